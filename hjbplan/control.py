@@ -1,0 +1,278 @@
+"""Control rules and the Bellman operator of eq. (8), in difference form.
+
+All functions work on the neighbour differences ``d[k, j] = J(nb_j) − J(x_k)`` of the m free
+nodes (neighbour order of :mod:`hjbplan.stencil`: column ``2i`` is ``x − e_i``, ``2i+1`` is
+``x + e_i``), so that nothing is lost to round-off at large σ.
+
+The chain (eq. 7, n-D form): for a unit control ``u`` (axis order),
+``w(±e_i) = σ²/2 + δ·max(±u_i, 0)``, ``N = δ·Σ|u_i| + n·σ²``, ``τ = δ²/N``, and the Bellman
+right-hand side with running cost c and λ = −ln γ is
+
+    (BJ)(x) = c(x)·τ + e^(−λτ) · Σ_j (w_j/N) J(nb_j)
+    (BJ)(x) − J(x) = c·τ + expm1(−λτ)·J(x) + e^(−λτ) · Σ_j w_j d_j / N.
+
+Two rules choose ``u`` at each node:
+
+* ``"paper"``: the steepest-descent direction of the piecewise-linear interpolation of J, i.e.
+  upwind one-sided differences per axis: along axis i take the lower neighbour, slope
+  ``g_i = max(J(x) − min(J(x ± e_i)), 0)/δ`` and ``u = ±g/|g|`` (eq. 8 as the paper states it). At a
+  node where no neighbour is lower, ``u`` is the unit vector towards the least-uphill neighbour.
+  Ties between ``x + e_i`` and ``x − e_i`` go to ``+e_i``.
+* ``"exact"``: ``u`` minimises the right-hand side above over the unit sphere. Since τ depends on
+  ``u``, this is not the gradient direction even at σ = 0. Writing ``a_i`` for the smaller of the
+  two differences along axis i, the objective depends on ``u`` only through ``s = Σ u_i`` and
+  ``t = Σ u_i a_i`` (u_i ≥ 0 towards the lower neighbour), is increasing in t, and its KKT points
+  are ``u ∝ (c − a)^+`` for a scalar c: a one-parameter family. In 2-D that is the angle
+  θ ∈ [0, π/4] from the lower axis, minimised by a coarse scan plus safeguarded Newton steps with
+  analytic derivatives; in other dimensions by golden-section search over c.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = [
+    "ControlRule",
+    "paper_control",
+    "exact_control",
+    "chain_weights",
+    "bellman_increment",
+    "improve",
+]
+
+ControlRule = Literal["paper", "exact"]
+
+
+def _lower_neighbours(d: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
+    """Per axis: the smaller difference ``a`` (m, n) and the sign ±1 of its direction."""
+    dm, dp = d[:, 0::2], d[:, 1::2]
+    plus = dp <= dm
+    return np.where(plus, dp, dm), np.where(plus, 1.0, -1.0)
+
+
+def paper_control(d: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The paper's rule: unit steepest-descent direction from upwind differences, shape (m, n)."""
+    a, sign = _lower_neighbours(d)
+    g = np.maximum(-a, 0.0)
+    norm = np.sqrt(np.einsum("ij,ij->i", g, g))
+    u = np.zeros_like(a)
+    ok = norm > 0
+    u[ok] = sign[ok] * g[ok] / norm[ok, None]
+    if not ok.all():
+        rows = np.flatnonzero(~ok)
+        k = np.argmin(a[rows], axis=1)
+        u[rows, k] = sign[rows, k]
+    return u
+
+
+def chain_weights(
+    u: NDArray[np.float64], sigma: float, spacing: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Advective parts ``adv`` (m, 2n) of the weights of eq. (7) and their total ``N`` (m,).
+
+    The full weights are ``w = σ²/2 + adv`` with ``adv(±e_i) = δ·max(±u_i, 0)``; they are kept
+    apart because at σ = 10⁶ the sum ``σ²/2 + δ u`` cannot be split again without losing digits.
+    """
+    m, n = u.shape
+    adv = np.empty((m, 2 * n))
+    adv[:, 0::2] = spacing * np.maximum(-u, 0.0)
+    adv[:, 1::2] = spacing * np.maximum(u, 0.0)
+    N = n * sigma * sigma + spacing * np.abs(u).sum(axis=1)
+    return adv, N
+
+
+def bellman_increment(
+    d: NDArray[np.float64],
+    J0: NDArray[np.float64],
+    adv: NDArray[np.float64],
+    N: NDArray[np.float64],
+    sigma: float,
+    lam: float,
+    spacing: float,
+    running_cost: NDArray[np.float64] | float = 0.0,
+    dsum: NDArray[np.float64] | None = None,
+) -> NDArray[np.float64]:
+    """``(BJ)(x) − J(x)`` for fixed weights (eq. 8 in difference form), shape (m,).
+
+    ``dsum`` (m,) replaces ``d.sum(axis=1)`` in the diffusion term ``σ²/2 · Σ_j d_j`` (the
+    deviation formulation passes the differences of U only, see :mod:`hjbplan.hjb`).
+    """
+    s = d.sum(axis=1) if dsum is None else dsum
+    tau = spacing * spacing / N
+    em1 = np.expm1(-lam * tau)
+    flow = 0.5 * sigma * sigma * s + np.einsum("ij,ij->i", adv, d)
+    return running_cost * tau + em1 * J0 + (1.0 + em1) * flow / N
+
+
+def _objective_2d(theta, dc1, dc2, L, J0, sigma, lam, spacing, c, derivs=False):
+    """G(θ) = BJ − J for u = (cos θ, sin θ) towards the lower neighbours (axis with dc1 first)."""
+    ct, st = np.cos(theta), np.sin(theta)
+    dl = spacing
+    N = 2.0 * sigma * sigma + dl * (ct + st)
+    mm = lam * dl * dl
+    h = c * dl * dl
+    x = mm / N
+    E = np.exp(-x)
+    em1 = np.expm1(-x)
+    qt = L + dl * (dc1 * ct + dc2 * st)
+    G = h / N + em1 * J0 + E * qt / N
+    if not derivs:
+        return G
+    Np = dl * (ct - st)
+    Npp = -dl * (ct + st)
+    qp = dl * (-dc1 * st + dc2 * ct)
+    qpp = -dl * (dc1 * ct + dc2 * st)
+    N2 = N * N
+    N3 = N2 * N
+    Pp = J0 * E * mm / N2 - h / N2
+    Ppp = J0 * E * (mm * mm / (N2 * N2) - 2.0 * mm / N3) + 2.0 * h / N3
+    g1 = E * (mm / N3 - 1.0 / N2)
+    g2 = E * (mm * mm / (N3 * N2) - 4.0 * mm / (N2 * N2) + 2.0 / N3)
+    g0 = E / N
+    F1 = Pp * Np + g1 * Np * qt + g0 * qp
+    F2 = Ppp * Np * Np + Pp * Npp + g2 * Np * Np * qt + g1 * Npp * qt + 2.0 * g1 * Np * qp + g0 * qpp
+    return G, F1, F2
+
+
+def _exact_2d(d, J0, sigma, lam, spacing, c, dsum):
+    a, sign = _lower_neighbours(d)
+    first = a[:, 0] <= a[:, 1]
+    dc1 = np.where(first, a[:, 0], a[:, 1])
+    dc2 = np.where(first, a[:, 1], a[:, 0])
+    L = 0.5 * sigma * sigma * (d.sum(axis=1) if dsum is None else dsum)
+    args = (dc1, dc2, L, J0, sigma, lam, spacing, c)
+    quarter = 0.25 * np.pi
+    # coarse scan (5 angles) brackets the global minimum on [0, π/4]
+    nscan = 5
+    grid = np.linspace(0.0, quarter, nscan)
+    Gs = np.stack([_objective_2d(np.full_like(dc1, t), *args) for t in grid])
+    jbest = np.argmin(Gs, axis=0)
+    h = grid[1] - grid[0]
+    lo = np.maximum(grid[jbest] - h, 0.0)
+    hi = np.minimum(grid[jbest] + h, quarter)
+    theta = grid[jbest].copy()
+    for _ in range(12):
+        _, F1, F2 = _objective_2d(theta, *args, derivs=True)
+        right = F1 > 0
+        hi = np.where(right, theta, hi)
+        lo = np.where(right, lo, theta)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tn = theta - F1 / F2
+        ok = (F2 > 0) & (tn >= lo) & (tn <= hi)
+        new = np.where(ok, tn, 0.5 * (lo + hi))
+        if np.max(np.abs(new - theta)) < 1e-15:
+            theta = new
+            break
+        theta = new
+    # safeguard: keep the best of the Newton point, the scan's best and the paper's direction
+    g = np.maximum(-np.stack([dc1, dc2], axis=1), 0.0)
+    tpaper = np.where(g[:, 0] > 0, np.arctan2(g[:, 1], g[:, 0]), 0.0)
+    cands = np.stack([theta, grid[jbest], tpaper])
+    Gc = np.stack([_objective_2d(t, *args) for t in cands])
+    theta = cands[np.argmin(Gc, axis=0), np.arange(theta.size)]
+    u1, u2 = np.cos(theta), np.sin(theta)
+    u = np.empty_like(a)
+    u[:, 0] = np.where(first, u1, u2) * sign[:, 0]
+    u[:, 1] = np.where(first, u2, u1) * sign[:, 1]
+    return u
+
+
+def _objective_family(uabs, a, L, J0, sigma, lam, spacing, c):
+    n = a.shape[1]
+    N = n * sigma * sigma + spacing * uabs.sum(axis=1)
+    x = lam * spacing * spacing / N
+    em1 = np.expm1(-x)
+    q = L + spacing * np.einsum("ij,ij->i", uabs, a)
+    return c * spacing * spacing / N + em1 * J0 + (1.0 + em1) * q / N
+
+
+def _family(a, r, amin, spread):
+    cc = amin + spread * r / (1.0 - r)
+    v = np.maximum(cc[:, None] - a, 0.0)
+    nv = np.sqrt(np.einsum("ij,ij->i", v, v))
+    out = np.zeros_like(a)
+    ok = nv > 0
+    out[ok] = v[ok] / nv[ok, None]
+    # c at the minimum itself: the pure axis
+    if not ok.all():
+        rows = np.flatnonzero(~ok)
+        out[rows, np.argmin(a[rows], axis=1)] = 1.0
+    return out
+
+
+def _exact_nd(d, J0, sigma, lam, spacing, c, dsum):
+    a, sign = _lower_neighbours(d)
+    m, n = a.shape
+    if n == 1:
+        return sign.copy()
+    L = 0.5 * sigma * sigma * (d.sum(axis=1) if dsum is None else dsum)
+    amin = a.min(axis=1)
+    spread = np.maximum(a.max(axis=1) - amin, 1e-300)
+    f = lambda r: _objective_family(_family(a, r, amin, spread), a, L, J0, sigma, lam, spacing, c)  # noqa: E731
+    invphi = (np.sqrt(5.0) - 1.0) / 2.0
+    lo = np.zeros(m)
+    hi = np.full(m, 1.0 - 1e-12)
+    x1 = hi - invphi * (hi - lo)
+    x2 = lo + invphi * (hi - lo)
+    f1, f2 = f(x1), f(x2)
+    for _ in range(60):
+        left = f1 <= f2
+        hi = np.where(left, x2, hi)
+        lo = np.where(left, lo, x1)
+        x2n = np.where(left, x1, lo + invphi * (hi - lo))
+        x1n = np.where(left, hi - invphi * (hi - lo), x2)
+        fnew = f(np.where(left, x1n, x2n))
+        f1, f2 = np.where(left, fnew, f2), np.where(left, f1, fnew)
+        x1, x2 = x1n, x2n
+    rg = 0.5 * (lo + hi)
+    cands = [_family(a, rg, amin, spread), _family(a, np.zeros(m), amin, spread),
+             np.full_like(a, 1.0 / np.sqrt(n)), np.abs(paper_control(d))]
+    Gc = np.stack([_objective_family(u, a, L, J0, sigma, lam, spacing, c) for u in cands])
+    best = np.argmin(Gc, axis=0)
+    uabs = np.stack(cands)[best, np.arange(m)]
+    return uabs * sign
+
+
+def exact_control(
+    d: NDArray[np.float64],
+    J0: NDArray[np.float64],
+    sigma: float,
+    lam: float,
+    spacing: float,
+    running_cost: NDArray[np.float64] | float = 0.0,
+    dsum: NDArray[np.float64] | None = None,
+) -> NDArray[np.float64]:
+    """The exact rule: unit ``u`` (m, n) minimising the Bellman right-hand side of eq. (8)."""
+    c = np.broadcast_to(np.asarray(running_cost, dtype=float), J0.shape)
+    if d.shape[1] == 4:
+        return _exact_2d(d, J0, sigma, lam, spacing, c, dsum)
+    return _exact_nd(d, J0, sigma, lam, spacing, c, dsum)
+
+
+def improve(
+    d: NDArray[np.float64],
+    J0: NDArray[np.float64],
+    rule: ControlRule,
+    sigma: float,
+    lam: float,
+    spacing: float,
+    running_cost: NDArray[np.float64] | float = 0.0,
+    dsum: NDArray[np.float64] | None = None,
+):
+    """Apply a control rule and evaluate the Bellman operator once.
+
+    Returns ``(u, adv, N, inc)``: controls (m, n), advective weights (m, 2n), weight sums (m,)
+    and ``BJ − J`` (m,).
+    """
+    if rule == "paper":
+        u = paper_control(d)
+    elif rule == "exact":
+        u = exact_control(d, J0, sigma, lam, spacing, running_cost, dsum)
+    else:  # pragma: no cover - validated by callers
+        raise ValueError(f"control must be 'paper' or 'exact'; got {rule!r}")
+    adv, N = chain_weights(u, sigma, spacing)
+    inc = bellman_increment(d, J0, adv, N, sigma, lam, spacing, running_cost, dsum)
+    return u, adv, N, inc

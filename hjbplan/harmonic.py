@@ -1,0 +1,178 @@
+"""The harmonic planner: Φ^δ, the discrete harmonic function with Φ = C on the boundary.
+
+Discretely (the (2n+1)-point average of section III):
+
+    Φ(x) = (1/k(x)) Σ_{nb not reflecting} Φ(nb)   on free nodes,   Φ = C on obstacle and goal nodes,
+
+where k(x) counts the non-reflecting neighbours (2n without reflecting walls). A reflecting
+neighbour (Neumann wall) is the node itself and drops out. Harmonic control descends ∇Φ
+(Connolly 1990, Akishita 1990); Theorem 3.2: J_σ^δ → Φ^δ as σ → ∞.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.sparse import csgraph
+
+from .control import paper_control
+from .linalg import solve_stencil_system, stencil_csr
+from .result import ConvergenceError, IterationInfo, Progress, Solution, Status
+from .stencil import Stencil, build_stencil
+from .world import World
+
+__all__ = ["solve_harmonic", "HarmonicMethod"]
+
+HarmonicMethod = Literal["auto", "direct", "amg", "multigrid", "jacobi", "gauss-seidel"]
+
+
+def _system(world: World, st: Stencil):
+    """diag, W, rhs of the harmonic system on the free nodes."""
+    ext = st.extend(world.cost, world.edge_cost)
+    active = ~st.is_self
+    diag = active.sum(axis=1).astype(float)
+    W = np.where(st.col >= 0, 1.0, 0.0)
+    bnd = active & (st.col < 0)
+    rhs = np.where(bnd, ext[st.nbr], 0.0).sum(axis=1)
+    return diag, W, rhs, bnd
+
+
+def check_well_posed(world: World, st: Stencil) -> None:
+    """Every free region must touch an absorbing (Dirichlet) node, else Φ is not unique."""
+    bnd = (~st.is_self & (st.col < 0)).any(axis=1)
+    if bnd.all():
+        return
+    diag, W, _, _ = _system(world, st)
+    A = stencil_csr(diag, W, st.col)
+    ncomp, lab = csgraph.connected_components(A, directed=False)
+    touching = np.zeros(ncomp, bool)
+    touching[lab[bnd]] = True
+    if not touching.all():
+        bad = int(np.flatnonzero(~touching)[0])
+        cells = np.flatnonzero(lab == bad)
+        first = tuple(int(i) for i in np.unravel_index(st.free_flat[cells[0]], world.shape))
+        raise ValueError(
+            f"a free region of {cells.size} cell(s) (first at index {first}) is enclosed by "
+            "reflecting walls only, so its value is not determined; add a goal in it, make one of "
+            "its walls absorbing, or mark it as obstacle"
+        )
+
+
+def _relax(st, diag, W, rhs, x, tol, max_iter, gauss_seidel, callback):
+    """Jacobi or red–black Gauss–Seidel relaxation of the harmonic average."""
+    col = st.col
+    colour = None
+    if gauss_seidel:
+        idx = np.unravel_index(st.free_flat, st.shape)
+        colour = (np.sum(idx, axis=0) % 2).astype(bool)
+        groups = [np.flatnonzero(~colour), np.flatnonzero(colour)]
+    res_hist: list[float] = []
+    xe = np.append(x, 0.0)  # slot −1 reads 0 (non-unknown neighbours are in rhs)
+    for it in range(1, max_iter + 1):
+        if gauss_seidel:
+            delta = 0.0
+            for g in groups:
+                new = (rhs[g] + np.einsum("ij,ij->i", W[g], xe[col[g]])) / diag[g]
+                delta = max(delta, float(np.max(np.abs(new - xe[g]), initial=0.0)))
+                xe[g] = new
+        else:
+            new = (rhs + np.einsum("ij,ij->i", W, xe[col])) / diag
+            delta = float(np.max(np.abs(new - xe[:-1])))
+            xe[:-1] = new
+        res_hist.append(delta)
+        if callback is not None:
+            callback(IterationInfo(it, delta, tol, max_iter, "harmonic"))
+        if delta <= tol:
+            return xe[:-1], res_hist, Status.CONVERGED
+    return xe[:-1], res_hist, Status.MAX_ITERATIONS
+
+
+def solve_harmonic(
+    world: World,
+    *,
+    tol: float = 1e-12,
+    method: HarmonicMethod = "auto",
+    max_iter: int | None = None,
+    callback: Progress | None = None,
+    throw: bool = True,
+) -> Solution:
+    """Solve for the discrete harmonic potential Φ^δ of ``world``.
+
+    Parameters
+    ----------
+    world : World
+    tol : float
+        Linear solvers: relative residual ``‖b − AΦ‖₂/‖b‖₂``. Relaxation (``"jacobi"``,
+        ``"gauss-seidel"``, the paper's method): max change per sweep.
+    method : {"auto", "direct", "amg", "multigrid", "jacobi", "gauss-seidel"}
+    max_iter : int, optional
+        Iteration cap (relaxation sweeps or Krylov iterations).
+    callback : callable, optional
+        Called with an :class:`~hjbplan.result.IterationInfo` after each relaxation sweep.
+    throw : bool
+        Raise :class:`~hjbplan.result.ConvergenceError` if the tolerance is not reached (default);
+        with ``throw=False`` the result carries the status instead.
+
+    Returns
+    -------
+    Solution
+        ``planner="harmonic"``; ``value`` is Φ (boundary nodes hold C), ``policy`` the unit
+        steepest-descent direction of Φ.
+
+    Examples
+    --------
+    >>> import numpy as np, hjbplan
+    >>> obstacle = np.zeros((1, 5), bool); goal = np.zeros((1, 5), bool); goal[0, 4] = True
+    >>> w = hjbplan.World(obstacle, goal, edge_cost=1.0)
+    >>> phi = hjbplan.solve_harmonic(w).value     # 1-D rows see the top and bottom edge too
+    >>> bool(phi[0, 3] < phi[0, 0])
+    True
+    """
+    if not (np.isfinite(tol) and tol > 0):
+        raise ValueError(f"tol must be a positive number; got {tol!r}")
+    t0 = time.perf_counter()
+    st = build_stencil(world)
+    check_well_posed(world, st)
+    diag, W, rhs, _ = _system(world, st)
+    if method in ("jacobi", "gauss-seidel"):
+        cap = max_iter if max_iter is not None else 1_000_000
+        x0 = np.zeros(st.m)
+        x, hist, status = _relax(st, diag, W, rhs, x0, tol, cap, method == "gauss-seidel", callback)
+        iters = len(hist)
+    else:
+        x, info = solve_stencil_system(
+            world.shape, world.free, diag, W, st.col, rhs, tol=tol, method=method,
+            symmetric=True, maxiter=max_iter or 500,
+        )
+        hist = info.residuals
+        iters = info.iterations
+        status = Status.CONVERGED if hist[-1] <= max(tol, 1e-15) or info.method == "direct" else (
+            Status.MAX_ITERATIONS)
+        if callback is not None:
+            callback(IterationInfo(iters, hist[-1], tol, max_iter or 500, "harmonic"))
+    value = np.array(world.cost, dtype=float)
+    value.ravel()[st.free_flat] = x
+    ext = st.extend(value, world.edge_cost)
+    u = paper_control(st.differences(ext))
+    policy = np.zeros(world.shape + (world.ndim,))
+    policy.reshape(-1, world.ndim)[st.free_flat] = u
+    sol = Solution(
+        world=world, planner="harmonic", value=value, policy=policy, iterations=iters,
+        residuals=tuple(float(r) for r in hist), status=status, method=str(method),
+        solve_time=time.perf_counter() - t0, tol=tol,
+    )
+    if throw and status is not Status.CONVERGED:
+        raise ConvergenceError(
+            f"harmonic solve did not converge: {sol.message}. Residual reached "
+            f"{sol.residual:.3g} > tol {tol:.3g}.", sol)
+    return sol
+
+
+def harmonic_residual(world: World, value: NDArray[np.float64]) -> float:
+    """Max-norm residual of the discrete harmonic equations for a full field ``value``."""
+    st = build_stencil(world)
+    ext = st.extend(value, world.edge_cost)
+    return float(np.max(np.abs(st.differences(ext).sum(axis=1))))

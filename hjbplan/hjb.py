@@ -1,0 +1,346 @@
+"""The optimal-control planner: J_σ^δ of the Kushner–Dupuis chain, eq. (7)–(8), any σ ≥ 0.
+
+The equation on every free node x (n-D form, λ = −ln γ, running cost c ≥ 0):
+
+    J(x) = min-or-rule_u  c(x)·τ(u) + γ^τ(u) Σ_j p_j(u) J(nb_j),   J = C on obstacle and goal nodes,
+
+solved either by **policy iteration** (Howard: evaluate the policy by one sparse linear solve, then
+apply the control rule) or by **value iteration** — the paper's relaxation — in Jacobi or red–black
+Gauss–Seidel form. Each policy-evaluation system is assembled in generator form,
+
+    N γ^(−τ) J(x) − Σ_j w_j J(nb_j) = c δ² γ^(−τ),     γ^(−τ) = 1 + expm1(λ δ²/N),
+
+an M-matrix (never ``1 − γ^τ`` by subtraction). For σ² ≥ δ (``formulation="auto"``) the unknown is
+the deviation ``U = J − Φ`` from the harmonic potential Φ^δ: since Φ^δ satisfies the σ²/2-weighted
+Laplacian part exactly, the right-hand side for U has no σ² term,
+
+    N γ^(−τ) U(x) − Σ_j w_j U(nb_j) = c δ² γ^(−τ) − N expm1(λτ) Φ(x) + δ Σ_j u_j^± (Φ(nb_j) − Φ(x)),
+
+so ``max|J_σ − Φ|`` ~ σ⁻² is resolved with relative precision up to σ = 10¹⁰ and beyond.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.sparse import csgraph
+
+from .control import ControlRule, improve
+from .harmonic import check_well_posed, solve_harmonic
+from .linalg import LinearMethod, solve_stencil_system, stencil_csr
+from .result import ConvergenceError, IterationInfo, Progress, Solution, Status
+from .stencil import Stencil, build_stencil
+from .world import World
+
+__all__ = ["solve_hjb", "bellman_residual", "HJBMethod"]
+
+HJBMethod = Literal["policy", "jacobi", "gauss-seidel"]
+Formulation = Literal["auto", "standard", "deviation"]
+
+
+def _validate(world, sigma, gamma, control, method, tol, formulation):
+    if not isinstance(world, World):
+        raise TypeError(f"world must be a hjbplan.World; got {type(world).__name__}")
+    try:
+        sigma = float(sigma)
+        gamma = float(gamma)
+    except (TypeError, ValueError):
+        raise ValueError(f"sigma and gamma must be numbers; got {sigma!r}, {gamma!r}") from None
+    if np.isnan(sigma) or sigma < 0:
+        raise ValueError(f"sigma must be >= 0 (the noise level); got {sigma!r}")
+    if not np.isfinite(sigma):
+        raise ValueError("sigma = inf is the harmonic planner: call hjbplan.solve_harmonic(world)")
+    if not (0.0 < gamma <= 1.0):
+        raise ValueError(f"gamma must lie in (0, 1] (the discount factor); got {gamma!r}")
+    if gamma == 1.0 and sigma == 0.0:
+        raise ValueError(
+            "gamma = 1 with sigma = 0 leaves the problem without a unique solution (every path that "
+            "reaches a goal costs the same and a vehicle may circle forever); use gamma < 1"
+        )
+    if control not in ("paper", "exact"):
+        raise ValueError(f"control must be 'paper' or 'exact'; got {control!r}")
+    if method not in ("policy", "jacobi", "gauss-seidel"):
+        raise ValueError(f"method must be 'policy', 'jacobi' or 'gauss-seidel'; got {method!r}")
+    if not (np.isfinite(tol) and tol > 0):
+        raise ValueError(f"tol must be a positive number; got {tol!r}")
+    if formulation not in ("auto", "standard", "deviation"):
+        raise ValueError(f"formulation must be 'auto', 'standard' or 'deviation'; got {formulation!r}")
+    return sigma, gamma
+
+
+def _running_cost(world: World, st: Stencil, running_cost) -> NDArray[np.float64] | float:
+    if running_cost is None:
+        return 0.0
+    c = np.asarray(running_cost, dtype=float)
+    if c.ndim == 0:
+        c = np.full(world.shape, float(c))
+    if c.shape != world.shape:
+        raise ValueError(f"running_cost must be a scalar or an array of shape {world.shape}; got {c.shape}")
+    cf = c.ravel()[st.free_flat]
+    if not np.all(np.isfinite(cf)) or np.any(cf < 0):
+        raise ValueError("running_cost must be finite and >= 0 on every free cell")
+    return cf
+
+
+def _initial_guess(world: World, st: Stencil, gamma: float) -> NDArray[np.float64]:
+    """J ≈ C(goal)·γ^(graph distance) from a multi-source shortest-path search; 0 where no goal is reachable."""
+    ext_goal = np.append(world.goal.ravel(), False)
+    near_goal = (ext_goal[st.nbr] & (st.col < 0) & ~st.is_self).any(axis=1)
+    if not near_goal.any():
+        return np.zeros(st.m)
+    W = np.where(st.col >= 0, 1.0, 0.0)
+    A = stencil_csr(np.zeros(st.m), -W, st.col)
+    dist = csgraph.dijkstra(A, directed=False, indices=np.flatnonzero(near_goal), min_only=True,
+                            unweighted=True)
+    c = float(world.cost[world.goal].min())
+    d = (dist + 1.0) * world.spacing
+    return np.where(np.isfinite(d), c * gamma ** np.where(np.isfinite(d), d, 0.0), 0.0)
+
+
+class _Problem:
+    """The solve's fixed data: stencil, base field (boundary costs or Φ) and its differences."""
+
+    def __init__(self, world, st, sigma, gamma, control, running_cost, deviation, tol):
+        self.world, self.st = world, st
+        self.sigma, self.gamma, self.lam = sigma, gamma, -np.log(gamma)
+        self.control, self.c, self.deviation = control, running_cost, deviation
+        self.delta = world.spacing
+        if deviation:
+            phi = solve_harmonic(world, tol=min(tol * 1e-3, 1e-13)).value
+            self.base = phi
+        else:
+            self.base = np.array(world.cost, dtype=float)
+            self.base.ravel()[st.free_flat] = 0.0
+        ext = st.extend(self.base, world.edge_cost)
+        self.dbase = st.differences(ext)
+        self.base0 = ext[st.free_flat]
+        self.lap_base = self.dbase.sum(axis=1)
+        self._uext = np.zeros(st.size + 1)
+
+    def diffs(self, U):
+        """Differences d (m, 2n), values J0 (m,) and diffusion sums of J = base + U.
+
+        In the deviation formulation the diffusion sum is that of U alone: U is defined against
+        the exact discrete Φ^δ, whose σ²/2-weighted Laplacian vanishes (its round-off is dropped).
+        """
+        st = self.st
+        self._uext[st.free_flat] = U
+        dU = self._uext[st.nbr] - U[:, None]
+        d = self.dbase + dU
+        dsum = dU.sum(axis=1) if self.deviation else d.sum(axis=1)
+        return d, self.base0 + U, dsum
+
+    def step(self, U, rows=None):
+        """Apply the control rule at ``rows``: returns (u, adv, N, BJ − J) there."""
+        d, J0, dsum = self.diffs(U)
+        c = self.c
+        if rows is not None:
+            d, J0, dsum = d[rows], J0[rows], dsum[rows]
+            c = c[rows] if np.ndim(c) else c
+        return improve(d, J0, self.control, self.sigma, self.lam, self.delta, c, dsum)
+
+    def residual(self, N, inc) -> float:
+        """Scaled Bellman residual max|BJ − J|·N/δ (= δ × the HJB residual; ≥ max|BJ − J|)."""
+        return float(np.max(np.abs(inc) * N, initial=0.0)) / self.delta
+
+    def evaluate(self, U, adv, N, linear_solver, tol):
+        """Solve the policy-evaluation system (generator form) for U, with fixed weights."""
+        st = self.st
+        half = 0.5 * self.sigma**2
+        tau = self.delta**2 / N
+        e1 = np.expm1(self.lam * tau)
+        w = half + adv
+        self_w = np.where(st.is_self, w, 0.0).sum(axis=1)
+        diag = N + N * e1 - self_w
+        Wf = np.where(st.col >= 0, w, 0.0)
+        flow = np.einsum("ij,ij->i", adv, self.dbase)
+        if not self.deviation:
+            flow = flow + half * self.lap_base
+        rhs = self.c * self.delta**2 * (1.0 + e1) - N * e1 * self.base0 + flow
+        scale = half + self.delta
+        return solve_stencil_system(
+            st.shape, self.world.free, diag / scale, Wf / scale, st.col, rhs / scale, x0=U,
+            tol=tol, method=linear_solver,
+        )
+
+    def full(self, U):
+        value = np.array(self.base, dtype=float)
+        value.ravel()[self.st.free_flat] += U
+        return value
+
+
+def solve_hjb(
+    world: World,
+    *,
+    sigma: float,
+    gamma: float,
+    control: ControlRule = "paper",
+    method: HJBMethod = "policy",
+    tol: float = 1e-10,
+    max_iter: int | None = None,
+    running_cost: ArrayLike | None = None,
+    formulation: Formulation = "auto",
+    linear_solver: LinearMethod = "auto",
+    initial: ArrayLike | None = None,
+    callback: Progress | None = None,
+    throw: bool = True,
+) -> Solution:
+    """Solve for the optimal-control value function J_σ^δ of eq. (7)–(8).
+
+    Parameters
+    ----------
+    world : World
+    sigma : float, keyword-only
+        Noise level σ ≥ 0 (σ = 0: shortest paths; use :func:`solve_harmonic` for σ = ∞).
+    gamma : float, keyword-only
+        Discount γ ∈ (0, 1] (γ = 1 needs σ > 0).
+    control : {"paper", "exact"}
+        ``"paper"``: θ = steepest-descent direction of the piecewise-linear interpolation of J
+        (eq. 8 as stated); ``"exact"``: θ minimises the Bellman right-hand side (see
+        :mod:`hjbplan.control`).
+    method : {"policy", "jacobi", "gauss-seidel"}
+        Policy iteration (default) or the paper's value iteration (relaxation).
+    tol : float
+        Stop when the scaled Bellman residual ``max|BJ − J|·N/δ`` is at most ``tol`` (for
+        Gauss–Seidel: the largest scaled update of a sweep). N/δ ≥ 1, so this bounds the plain
+        residual ``max|BJ − J|`` (see :func:`bellman_residual`) and, unlike it, does not vanish
+        like σ⁻² at large σ: it is δ times the residual of the discrete HJB equation, so J − Φ
+        is resolved to relative precision ~tol at every σ. ``Solution.residuals`` records it.
+    max_iter : int, optional
+        Cap on policy evaluations (default 100) or sweeps (default 1,000,000).
+    running_cost : float or array of the world's shape, optional
+        c(x) ≥ 0 per free cell, paid per unit time (eq. 2); default 0.
+    formulation : {"auto", "standard", "deviation"}
+        Unknown J (standard) or U = J − Φ (deviation, default for σ² ≥ δ).
+    linear_solver : {"auto", "direct", "amg", "multigrid"}
+        Solver of the policy-evaluation systems (see :mod:`hjbplan.linalg`).
+    initial : array of the world's shape, optional
+        Initial guess for J on free cells (warm start).
+    callback : callable, optional
+        Called with :class:`~hjbplan.result.IterationInfo` after every iteration.
+    throw : bool
+        Raise :class:`~hjbplan.result.ConvergenceError` when the tolerance is not reached.
+
+    Returns
+    -------
+    Solution
+        ``value`` J (boundary nodes hold C), ``policy`` unit controls in axis order, ``deviation``
+        J − Φ in the deviation formulation, the residual history and the status.
+
+    Examples
+    --------
+    >>> import numpy as np, hjbplan
+    >>> obstacle = np.zeros((5, 5), bool); goal = np.zeros((5, 5), bool); goal[2, 4] = True
+    >>> w = hjbplan.World(obstacle, goal)
+    >>> sol = hjbplan.solve_hjb(w, sigma=0.0, gamma=0.9)
+    >>> bool(sol.value[2, 3] < sol.value[2, 0] < 0)
+    True
+    """
+    sigma, gamma = _validate(world, sigma, gamma, control, method, tol, formulation)
+    t0 = time.perf_counter()
+    st = build_stencil(world)
+    if sigma > 0 or gamma == 1.0:
+        check_well_posed(world, st)
+    c = _running_cost(world, st, running_cost)
+    deviation = formulation == "deviation" or (formulation == "auto" and sigma**2 >= world.spacing)
+    prob = _Problem(world, st, sigma, gamma, control, c, deviation, tol)
+    if initial is not None:
+        init = np.asarray(initial, dtype=float)
+        if init.shape != world.shape or not np.all(np.isfinite(init.ravel()[st.free_flat])):
+            raise ValueError(f"initial must be a finite array of shape {world.shape}")
+        U = init.ravel()[st.free_flat] - prob.base0
+    elif deviation:
+        U = np.zeros(st.m)
+    else:
+        U = _initial_guess(world, st, gamma)
+
+    hist: list[float] = []
+    status = Status.MAX_ITERATIONS
+    u = None
+    if method == "policy":
+        cap = 100 if max_iter is None else int(max_iter)
+        best, since_best = np.inf, 0
+        lin_tol = 1e-12
+        for it in range(cap + 1):
+            u, w, N, inc = prob.step(U)
+            res = prob.residual(N, inc)
+            hist.append(res)
+            if callback is not None:
+                callback(IterationInfo(it, res, tol, cap, "policy"))
+            if res <= tol:
+                status = Status.CONVERGED
+                break
+            if res < 0.5 * best:
+                best, since_best = res, 0
+            else:
+                since_best += 1
+                if res < best:
+                    best = res
+                if since_best >= 8:
+                    status = Status.STAGNATED
+                    break
+            if it == cap:
+                break
+            U, _info = prob.evaluate(U, w, N, linear_solver, lin_tol)
+        iters = len(hist) - 1
+    else:
+        cap = 1_000_000 if max_iter is None else int(max_iter)
+        groups = None
+        if method == "gauss-seidel":
+            idx = np.unravel_index(st.free_flat, st.shape)
+            colour = (np.sum(idx, axis=0) % 2).astype(bool)
+            groups = [np.flatnonzero(~colour), np.flatnonzero(colour)]
+        for it in range(1, cap + 1):
+            if groups is None:
+                u, _, N, inc = prob.step(U)
+                U = U + inc
+                res = prob.residual(N, inc)
+            else:
+                res = 0.0
+                for g in groups:
+                    _, _, N, inc = prob.step(U, rows=g)
+                    U[g] += inc
+                    res = max(res, prob.residual(N, inc))
+            hist.append(res)
+            if callback is not None:
+                callback(IterationInfo(it, res, tol, cap, method))
+            if res <= tol:
+                status = Status.CONVERGED
+                break
+        u = prob.step(U)[0]
+        iters = len(hist)
+
+    policy = np.zeros(world.shape + (world.ndim,))
+    policy.reshape(-1, world.ndim)[st.free_flat] = u
+    dev = None
+    if deviation:
+        dev = np.zeros(world.shape)
+        dev.ravel()[st.free_flat] = U
+    sol = Solution(
+        world=world, planner="hjb", value=prob.full(U), policy=policy, iterations=iters,
+        residuals=tuple(hist), status=status, method=method, solve_time=time.perf_counter() - t0,
+        sigma=sigma, gamma=gamma, control=control, deviation=dev, tol=tol,
+    )
+    if throw and status is not Status.CONVERGED:
+        raise ConvergenceError(
+            f"solve_hjb(sigma={sigma:g}, gamma={gamma:g}, control={control!r}, method={method!r}) "
+            f"did not converge: Bellman residual {sol.residual:.3g} > tol {tol:.3g} after "
+            f"{iters} iterations ({status.message}).", sol)
+    return sol
+
+
+def bellman_residual(solution: Solution, *, control: ControlRule | None = None) -> float:
+    """``max|BJ − J|`` of a solution's value under a control rule (default: the solution's)."""
+    if solution.planner != "hjb":
+        raise ValueError("bellman_residual needs a solve_hjb solution")
+    world = solution.world
+    st = build_stencil(world)
+    ext = st.extend(solution.value, world.edge_cost)
+    d = st.differences(ext)
+    J0 = ext[st.free_flat]
+    lam = -np.log(solution.gamma)
+    _, _, _, inc = improve(d, J0, control or solution.control, solution.sigma, lam, world.spacing)
+    return float(np.max(np.abs(inc)))

@@ -1,0 +1,110 @@
+"""Pillow access shared by the Nav2 and plain-image readers: bounded, lazy, and error-wrapped."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .base import check_budget, regular_file_size
+from .errors import MapError
+
+__all__ = ["load_quanta", "BYTES_PER_PIXEL"]
+
+BYTES_PER_PIXEL = 48
+"""Peak memory per pixel while decoding and thresholding (decoded RGBA, int64 sums, float64
+shade, masks); used for the budget check made before any pixel is decoded."""
+
+_GRAY16 = ("I;16", "I;16B", "I;16L", "I;16N", "I")
+
+
+def load_quanta(
+    path: Path, max_bytes: int, *, what: str = "image", field: str | None = None,
+    yaml_path: Path | None = None,
+) -> tuple[NDArray[np.int64], NDArray[np.int64] | None, int]:
+    """Decode an image into 16-bit quanta, as GraphicsMagick (Q16) hands them to Nav2.
+
+    Returns
+    -------
+    color : int64 array (H, W, 3)
+        Red, green, blue in 0..65535 (8-bit values v become v·257; grey images give three equal
+        channels). Rows in file order (top row first).
+    alpha : int64 array (H, W) or None
+        Opacity in 0..65535 (65535 = opaque) when the image has an alpha channel (or a palette
+        transparency), else None.
+    bits : int
+        8 or 16, the sample depth of the decoded image.
+    """
+    # local import: Pillow is a dependency, but keep `import hjbplan.maps` light
+    try:
+        from PIL import Image
+    except ImportError as e:  # pragma: no cover - pillow is a hard dependency
+        raise ImportError("reading images needs Pillow: pip install pillow") from e
+
+    err_path = yaml_path if yaml_path is not None else path
+    regular_file_size(path)
+
+    def fail(problem: str) -> MapError:
+        if yaml_path is not None:
+            return MapError(yaml_path, f"its image {str(path)!r} {problem}", field=field)
+        return MapError(path, problem, field=field)
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            with Image.open(path) as im:
+                width, height = im.size
+                if width <= 0 or height <= 0:
+                    raise fail(f"has no pixels ({width} x {height}); give a non-empty {what}")
+                try:
+                    check_budget(err_path, height, width, BYTES_PER_PIXEL, max_bytes, field=field)
+                except MapError as e:
+                    raise fail(e.problem) from None
+                im.load()
+                return _to_quanta(im)
+    except MapError:
+        raise
+    except Image.DecompressionBombError as e:
+        raise fail(f"is too large for Pillow's decompression-bomb guard ({e}); crop or downsample it") from None
+    except Image.UnidentifiedImageError:
+        raise fail(
+            f"is not an image Pillow can read (PGM, PNG, BMP, ...); check that the file is a {what}"
+        ) from None
+    except MemoryError:
+        raise fail("needs more memory than is available to decode; crop or downsample it") from None
+    except Exception as e:  # noqa: BLE001 - Pillow raises many types on corrupt data
+        raise fail(f"cannot be decoded ({type(e).__name__}: {e}); the file is corrupt or truncated") from None
+
+
+def _to_quanta(im) -> tuple[NDArray[np.int64], NDArray[np.int64] | None, int]:
+    mode = im.mode
+    if mode in _GRAY16:
+        g = np.asarray(im).astype(np.int64)
+        g = np.clip(g, 0, 65535)
+        return np.repeat(g[:, :, None], 3, axis=2), None, 16
+    if mode in ("P", "PA"):
+        has_alpha = mode == "PA" or "transparency" in im.info
+        im = im.convert("RGBA" if has_alpha else "RGB")
+        mode = im.mode
+    elif mode == "1":
+        im = im.convert("L")
+        mode = "L"
+    elif mode == "La":
+        im = im.convert("LA")
+        mode = "LA"
+    elif mode == "RGBa":
+        im = im.convert("RGBA")
+        mode = "RGBA"
+    elif mode not in ("L", "LA", "RGB", "RGBA"):
+        im = im.convert("RGB")
+        mode = "RGB"
+    a = np.asarray(im).astype(np.int64) * 257
+    if mode == "L":
+        return np.repeat(a[:, :, None], 3, axis=2), None, 8
+    if mode == "LA":
+        return np.repeat(a[:, :, :1], 3, axis=2), a[:, :, 1], 8
+    if mode == "RGB":
+        return a, None, 8
+    return a[:, :, :3], a[:, :, 3], 8
