@@ -128,6 +128,12 @@ def _weights(frac: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np
     return w, dw
 
 
+def _drop_unweighted(w: NDArray[np.float64], corners: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Zero the corners of weight 0, so that a NaN ``fill`` does not leak onto the last node."""
+    mask = (w == 0).reshape(w.shape + (1,) * (corners.ndim - 2))
+    return np.where(mask & ~np.isnan(w).reshape(mask.shape), 0.0, corners)
+
+
 def _flatten_points(index: ArrayLike) -> tuple[NDArray[np.float64], tuple[int, ...]]:
     p = np.asarray(index, dtype=float)
     if p.ndim < 1:
@@ -164,7 +170,7 @@ def interpolate(
     p, lead = _flatten_points(index)
     corners, frac = cell_corners(values, p, fill=fill, periodic=periodic)
     w, _ = _weights(frac)
-    out = np.einsum("mc,mc...->m...", w, corners)
+    out = np.einsum("mc,mc...->m...", w, _drop_unweighted(w, corners))
     return out.reshape(lead + out.shape[1:])
 
 
@@ -189,7 +195,7 @@ def interpolate_gradient(
     p, lead = _flatten_points(index)
     corners, frac = cell_corners(values, p, fill=fill, periodic=periodic)
     w, dw = _weights(frac)
-    val = np.einsum("mc,mc...->m...", w, corners)
+    val = np.einsum("mc,mc...->m...", w, _drop_unweighted(w, corners))
     grad = np.einsum("mcj,mc...->m...j", dw, corners)
     return val.reshape(lead + val.shape[1:]), grad.reshape(lead + grad.shape[1:])
 
