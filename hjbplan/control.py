@@ -209,16 +209,23 @@ def _exact_nd(d, J0, sigma, lam, spacing, c, dsum):
     if n == 1:
         return sign.copy()
     L = 0.5 * sigma * sigma * (d.sum(axis=1) if dsum is None else dsum)
-    amin = a.min(axis=1)
-    spread = np.maximum(a.max(axis=1) - amin, 1e-300)
-    f = lambda r: _objective_family(_family(a, r, amin, spread), a, L, J0, sigma, lam, spacing, c)  # noqa: E731
+    srt = np.sort(a, axis=1)
+    # below the second-smallest a the family is the pure axis: start the search there
+    a2 = srt[:, 1]
+    spread = np.maximum(srt[:, -1] - srt[:, 0], 1e-300)
+    f = lambda r: _objective_family(_family(a, r, a2, spread), a, L, J0, sigma, lam, spacing, c)  # noqa: E731
+    top = 1.0 - 1e-12
+    scan = np.linspace(0.0, top, 17)
+    Fs = np.stack([f(np.full(m, r)) for r in scan])
+    j = np.argmin(Fs, axis=0)
+    h = scan[1] - scan[0]
+    lo = np.maximum(scan[j] - h, 0.0)
+    hi = np.minimum(scan[j] + h, top)
     invphi = (np.sqrt(5.0) - 1.0) / 2.0
-    lo = np.zeros(m)
-    hi = np.full(m, 1.0 - 1e-12)
     x1 = hi - invphi * (hi - lo)
     x2 = lo + invphi * (hi - lo)
     f1, f2 = f(x1), f(x2)
-    for _ in range(60):
+    for _ in range(45):
         left = f1 <= f2
         hi = np.where(left, x2, hi)
         lo = np.where(left, lo, x1)
@@ -227,9 +234,8 @@ def _exact_nd(d, J0, sigma, lam, spacing, c, dsum):
         fnew = f(np.where(left, x1n, x2n))
         f1, f2 = np.where(left, fnew, f2), np.where(left, f1, fnew)
         x1, x2 = x1n, x2n
-    rg = 0.5 * (lo + hi)
-    cands = [_family(a, rg, amin, spread), _family(a, np.zeros(m), amin, spread),
-             np.full_like(a, 1.0 / np.sqrt(n)), np.abs(paper_control(d))]
+    cands = [_family(a, 0.5 * (lo + hi), a2, spread), _family(a, scan[j], a2, spread),
+             _family(a, np.zeros(m), srt[:, 0], spread), np.abs(paper_control(d))]
     Gc = np.stack([_objective_family(u, a, L, J0, sigma, lam, spacing, c) for u in cands])
     best = np.argmin(Gc, axis=0)
     uabs = np.stack(cands)[best, np.arange(m)]

@@ -42,7 +42,7 @@ def _as_mask(name: str, a: ArrayLike) -> NDArray[np.bool_]:
         arr = arr.astype(bool)
     if arr.ndim < 1:
         raise ValueError(f"{name} must be an array with at least one axis; got a scalar")
-    return np.ascontiguousarray(arr)
+    return np.array(arr, dtype=bool, order="C", copy=True)
 
 
 @dataclass(frozen=True, eq=False)

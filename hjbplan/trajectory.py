@@ -1,0 +1,581 @@
+"""Trajectories by gradient descent on an interpolated value function.
+
+From each start point the path follows ``-∇J/|∇J|`` at unit speed, where ``J`` is the n-linear
+interpolant of the node values (boundary nodes hold their terminal cost C; beyond the array's
+edge the interpolant reads ``edge_value``, by default the world's ``edge_cost``). This is the
+paper's controller ``θ* = direction of −∇J`` (eq. 4) followed in continuous space.
+
+Conventions (see :mod:`hjbplan.world`)
+-------------------------------------
+* Start points and path points are **world points** ``(x, y, ...)`` in metres.
+* **Cells.** The cell of node ``i`` is the box of points whose nearest node is ``i``
+  (``|index - i| <= 1/2`` per axis). A path *reaches goal k* when it enters a cell of goal
+  component ``k`` (numbered by :meth:`World.goal_labels`: 1, 2, ... in raster order of each
+  component's first cell); it *hits an obstacle* when it must enter an obstacle cell (or leave the
+  array on a non-periodic axis). Periodic axes wrap; path points are kept on the map.
+
+Integrator and step control
+---------------------------
+* Unit-speed **Heun (RK2)** by default (``method="rk4"`` and ``"euler"`` are available), fixed
+  step ``step`` (default ``spacing/4``, at most ``spacing``), the step direction normalised so
+  that every accepted step has length exactly ``step``.
+* **Sliding on valleys.** The gradient of an n-linear interpolant jumps across cell faces. Where
+  the predictor crosses a face and the direction on the far side points back (a valley of the
+  interpolant, e.g. along a 1-wide corridor), the step uses the Filippov sliding direction, the
+  combination of both sides that is tangent to the face, instead of zig-zagging across it.
+* **Obstacles.** Every segment is tested exactly (slab test) against the cells it touches. A
+  segment that enters an obstacle cell is rejected and the step halved (down to ``min_step``);
+  after each accepted step the step doubles back towards ``step``. Only a segment that still
+  enters an obstacle cell at ``min_step`` ends the path with ``Outcome.OBSTACLE``. Segments are
+  closed at their far end, so a path cannot slip through the shared corner of two obstacle cells.
+* **Stalls.** Path length is cut into windows of ``stall_window`` (default ``4·spacing``). A
+  window is *idle* if the net displacement over it is below ``stall_radius`` (default
+  ``spacing``) or, where the gradient was resolved, J did not decrease over it. Two idle windows in
+  a row end the path with ``Outcome.STALLED`` (at or circling a local minimum of J). One idle
+  window alone (a U-turn around a thin wall) does not.
+* **Flat fields.** Where the cell's corner values agree to ``flat_rtol`` relative (``|∇J|``
+  underflows: e.g. the harmonic potential Φ far down a long corridor equals C to the last bit),
+  ``direction="auto"`` follows the interpolated policy (``Solution.policy``) instead; where that
+  vanishes too the path ends with ``Outcome.FLAT``. Descent is invariant under increasing
+  transforms of J, so a field kept with relative precision (e.g. ``-log(h)`` for the goal's
+  harmonic measure ``h = (C_obstacle − Φ)/2``) can be descended instead where J itself is flat.
+
+Accuracy: on a smooth field the path is second order in ``step`` (RK2 / Heun); against the
+exact gradient flow of the *continuous* J the error is dominated by the n-linear interpolation,
+O(spacing) in direction near a goal and O(spacing²) where J is smooth (tests in
+``tests/test_trajectory.py`` measure both).
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .interpolate import _weights, cell_corners, interpolate
+from .result import Solution
+from .world import World
+
+__all__ = ["Outcome", "Trajectories", "descend"]
+
+DescentMethod = Literal["rk2", "rk4", "euler"]
+DirectionSource = Literal["auto", "gradient", "policy"]
+
+
+class Outcome(enum.Enum):
+    """How a trajectory ended. ``outcome.message`` explains it in words.
+
+    The label strings (``Trajectories.labels``) are ``"goal k"`` for ``GOAL`` (k = goal component
+    number from :meth:`World.goal_labels`) and the enum value otherwise.
+    """
+
+    GOAL = "goal"
+    OBSTACLE = "obstacle"
+    STALLED = "stalled"
+    FLAT = "flat"
+    MAX_LENGTH = "max_length"
+
+    @property
+    def message(self) -> str:
+        return {
+            Outcome.GOAL: "entered a goal cell",
+            Outcome.OBSTACLE: "had to enter an obstacle cell (or leave the map) even at the "
+            "smallest step",
+            Outcome.STALLED: "stopped making progress: at or circling a local minimum of J",
+            Outcome.FLAT: "|∇J| underflowed (corner values equal to round-off) and no policy "
+            "direction was available; descend a field kept with relative precision instead",
+            Outcome.MAX_LENGTH: "reached max_length before any other outcome; raise max_length",
+        }[self]
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectories:
+    """Descent paths from many starts (result of :func:`descend`).
+
+    Attributes
+    ----------
+    world : World
+    points : tuple of ndarray, each shape ``(k_i, n)``
+        Path points in world coordinates ``(x, y, ...)``, start first, metres. The last point of a
+        ``GOAL`` / ``OBSTACLE`` path is where it enters the goal / obstacle cell.
+    values : tuple of ndarray, each shape ``(k_i,)``
+        Interpolated field along the path.
+    length : ndarray, shape ``(m,)``
+        Path length in metres.
+    outcome : tuple of Outcome, length m
+    goal : ndarray of int, shape ``(m,)``
+        Goal component reached (1..K, see :meth:`World.goal_labels`), 0 if none.
+    policy_steps : ndarray of int, shape ``(m,)``
+        Steps whose direction came from the policy because |∇J| underflowed.
+    """
+
+    world: World
+    points: tuple[NDArray[np.float64], ...]
+    values: tuple[NDArray[np.float64], ...]
+    length: NDArray[np.float64]
+    outcome: tuple[Outcome, ...]
+    goal: NDArray[np.int64]
+    policy_steps: NDArray[np.int64]
+
+    def __len__(self) -> int:
+        return len(self.outcome)
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        """Outcome label per trajectory: ``"goal k"``, ``"obstacle"``, ``"stalled"``, ``"flat"``,
+        ``"max_length"``."""
+        return tuple(
+            f"goal {int(g)}" if o is Outcome.GOAL else o.value
+            for o, g in zip(self.outcome, self.goal, strict=True)
+        )
+
+    @property
+    def reached(self) -> NDArray[np.bool_]:
+        """Whether each trajectory reached a goal, shape ``(m,)``."""
+        return np.array([o is Outcome.GOAL for o in self.outcome], dtype=bool)
+
+    @property
+    def end(self) -> NDArray[np.float64]:
+        """Last point of each path, shape ``(m, n)``."""
+        return np.array([p[-1] for p in self.points])
+
+    def counts(self) -> dict[str, int]:
+        """Number of trajectories per outcome label, every goal and outcome listed (0 if none)."""
+        _, k = self.world.goal_labels()
+        out = {f"goal {i}": 0 for i in range(1, k + 1)}
+        out.update({o.value: 0 for o in Outcome if o is not Outcome.GOAL})
+        for lab in self.labels:
+            out[lab] += 1
+        return out
+
+
+# --------------------------------------------------------------------------- helpers
+class _Field:
+    """Direction field of the descent: −∇J/|∇J| with a policy fallback (internal)."""
+
+    def __init__(self, world, value, policy, source, edge_value, flat_rtol):
+        self.world = world
+        self.value = value
+        self.policy = policy
+        self.source = source
+        self.edge_value = edge_value
+        self.flat_rtol = flat_rtol
+        self.periodic = world.periodic
+
+    def __call__(self, x):
+        """Unit directions (a, n) in index space, ok (a,), from_policy (a,)."""
+        a, n = x.shape
+        d = np.zeros((a, n))
+        ok = np.zeros(a, bool)
+        if self.source != "policy":
+            corners, frac = cell_corners(self.value, x, fill=self.edge_value, periodic=self.periodic)
+            _, dw = _weights(frac)
+            g = np.einsum("mcj,mc->mj", dw, corners)
+            gn = np.linalg.norm(g, axis=1)
+            spread = corners.max(axis=1) - corners.min(axis=1)
+            scale = np.abs(corners).max(axis=1)
+            ok = (spread > self.flat_rtol * scale) & (gn > 0) & np.isfinite(gn)
+            d[ok] = -g[ok] / gn[ok, None]
+        from_policy = np.zeros(a, bool)
+        if self.policy is not None and self.source != "gradient":
+            need = ~ok
+            if need.any():
+                pv = interpolate(self.policy, x[need], fill=0.0, periodic=self.periodic)
+                pn = np.linalg.norm(pv, axis=1)
+                good = pn > 1e-9
+                sel = np.flatnonzero(need)[good]
+                d[sel] = pv[good] / pn[good, None]
+                ok[sel] = True
+                from_policy[sel] = True
+        return d, ok, from_policy
+
+
+def _normalise(v, fallback):
+    nv = np.linalg.norm(v, axis=1)
+    good = nv > 1e-9
+    out = np.where(good[:, None], v / np.where(good, nv, 1.0)[:, None], fallback)
+    return out
+
+
+def _slide(x0, x1, d0, d1):
+    """Filippov sliding where the predictor crossed a face into a region pointing back."""
+    crossed = np.floor(x0) != np.floor(x1)
+    conflict = crossed & (d0 * d1 < 0)
+    nconf = conflict.sum(axis=1)
+    out = np.zeros_like(d0)
+    one = nconf == 1
+    if one.any():
+        i = np.argmax(conflict[one], axis=1)
+        r = np.arange(int(one.sum()))
+        a0 = d0[one][r, i]
+        a1 = d1[one][r, i]
+        alpha = a1 / (a1 - a0)
+        s = alpha[:, None] * d0[one] + (1 - alpha)[:, None] * d1[one]
+        s[r, i] = 0.0
+        out[one] = s
+    many = nconf > 1
+    if many.any():
+        s = 0.5 * (d0[many] + d1[many])
+        s[conflict[many]] = 0.0
+        out[many] = s
+    return nconf > 0, _normalise(out, d0)
+
+
+class _Cells:
+    """Cell kinds for the segment test: 0 free, 1 obstacle (or beyond a non-periodic edge), 2 goal."""
+
+    def __init__(self, world: World):
+        self.shape = np.asarray(world.shape)
+        self.periodic = np.asarray(world.periodic)
+        kind = np.zeros(world.shape, np.int8)
+        kind[world.obstacle] = 1
+        kind[world.goal] = 2
+        self.kind = kind
+        self.labels = world.goal_labels()[0]
+
+    def lookup(self, cell):
+        """kind (a,), goal label (a,) of integer cells (a, n)."""
+        c = np.where(self.periodic, np.mod(cell, self.shape), cell)
+        inside = np.all((c >= 0) & (c < self.shape), axis=1)
+        safe = tuple(np.where(inside[:, None], c, 0).T)
+        kind = np.where(inside, self.kind[safe], 1)
+        lab = np.where(inside, self.labels[safe], 0)
+        return kind, lab
+
+
+def _nearest(x):
+    return np.floor(x + 0.5)
+
+
+def _first_hit(cells: _Cells, a, b):
+    """First boundary cell entered by each segment a→b (index space, |b − a|∞ ≤ 1).
+
+    Returns t (a,) (inf if none), kind (a,) 0/1/2, goal label (a,).
+    """
+    m, n = a.shape
+    d = b - a
+    ca, cb = _nearest(a), _nearest(b)
+    lo = np.minimum(ca, cb)
+    span = ca != cb
+    best_t = np.full(m, np.inf)
+    best_kind = np.zeros(m, np.int8)
+    best_lab = np.zeros(m, np.int64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for c in range(2**n):
+            off = np.array([(c >> i) & 1 for i in range(n)], bool)
+            use = np.all(~off | span, axis=1)
+            if not use.any():
+                continue
+            cell = lo + off
+            kind, lab = cells.lookup(cell.astype(np.int64))
+            cand = use & (kind > 0)
+            if not cand.any():
+                continue
+            t1 = (cell - 0.5 - a) / d
+            t2 = (cell + 0.5 - a) / d
+            lo_t = np.minimum(t1, t2)
+            hi_t = np.maximum(t1, t2)
+            zero = d == 0
+            inside = (a >= cell - 0.5) & (a <= cell + 0.5)
+            lo_t = np.where(zero, np.where(inside, -np.inf, np.inf), lo_t)
+            hi_t = np.where(zero, np.where(inside, np.inf, -np.inf), hi_t)
+            te = np.maximum(lo_t.max(axis=1), 0.0)
+            tx = np.minimum(hi_t.min(axis=1), 1.0)
+            hit = cand & ((te < tx) | ((te == tx) & (te > 0)))
+            better = hit & ((te < best_t) | ((te == best_t) & (kind == 2)))
+            best_t = np.where(better, te, best_t)
+            best_kind = np.where(better, kind, best_kind)
+            best_lab = np.where(better, lab, best_lab)
+    return best_t, best_kind, best_lab
+
+
+def _wrap(x, shape, periodic):
+    return np.where(periodic, np.mod(x + 0.5, shape) - 0.5, x)
+
+
+def _min_image(dx, shape, periodic):
+    return np.where(periodic, dx - shape * np.round(dx / shape), dx)
+
+
+# --------------------------------------------------------------------------- main entry point
+def descend(
+    source: Solution | ArrayLike,
+    starts: ArrayLike,
+    *,
+    world: World | None = None,
+    policy: ArrayLike | None = None,
+    direction: DirectionSource = "auto",
+    method: DescentMethod = "rk2",
+    step: float | None = None,
+    min_step: float | None = None,
+    max_length: float | None = None,
+    stall_window: float | None = None,
+    stall_radius: float | None = None,
+    flat_rtol: float = 1e-11,
+    edge_value: float | None = None,
+) -> Trajectories:
+    """Follow ``−∇J/|∇J|`` at unit speed from many start points at once.
+
+    Parameters
+    ----------
+    source : Solution or array_like of shape ``world.shape``
+        A solved value function (its ``value`` is descended, its ``policy`` is the fallback where
+        |∇J| underflows) or a node field J (then ``world`` is required). Boundary nodes of the
+        field are part of the interpolant (they hold C for a solver's value).
+    starts : array_like, shape ``(m, n)`` or ``(n,)``
+        Start points in world coordinates ``(x, y, ...)``, metres. Any point of the map, not only
+        nodes; its nearest node must not be an obstacle.
+    world : World, optional
+        Required when ``source`` is an array; must be the solution's world if both are given.
+    policy : array_like, shape ``(*world.shape, n)``, optional
+        Unit controls in axis order for the fallback (default: ``source.policy`` of a Solution).
+    direction : {"auto", "gradient", "policy"}
+        ``"auto"``: −∇J where resolved, else the interpolated policy; ``"gradient"``: never the
+        policy (flat cells end the path with ``Outcome.FLAT``); ``"policy"``: follow the
+        interpolated policy everywhere.
+    method : {"rk2", "rk4", "euler"}
+        Integrator (unit-speed Heun, classical RK4, explicit Euler).
+    step : float, optional
+        Step length in metres, ``0 < step <= spacing``; default ``spacing / 4``.
+    min_step : float, optional
+        Smallest step of the step halving near obstacles; default ``step / 256``.
+    max_length : float, optional
+        Longest path in metres; default ``(free cells + sum(shape)) · spacing``.
+    stall_window, stall_radius : float, optional
+        Stall detection (see the module docs); defaults ``4·spacing`` and ``spacing``.
+    flat_rtol : float
+        Corner values that agree to this relative tolerance count as flat (|∇J| unresolved).
+    edge_value : float, optional
+        Field value beyond the array's edge; default ``world.edge_cost``.
+
+    Returns
+    -------
+    Trajectories
+        Points, values along the path, lengths, outcomes and goal numbers.
+
+    Raises
+    ------
+    ValueError
+        A start lies in an obstacle cell or off the map, or an option is out of range.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from hjbplan.world import World
+    >>> obstacle = np.zeros((5, 5), bool); goal = np.zeros((5, 5), bool); goal[2, 4] = True
+    >>> w = World(obstacle, goal)
+    >>> yy, xx = np.mgrid[0:5, 0:5]
+    >>> J = -0.9 ** np.hypot(xx - 4, yy - 2)                    # J = −γ^|x − g|
+    >>> tr = descend(J, [[0.0, 2.0]], world=w)
+    >>> tr.labels, round(float(tr.length[0]), 2)                # enters the goal cell at x = 3.5
+    (('goal 1',), 3.5)
+    """
+    # ---------------------------------------------------------------- validate
+    if isinstance(source, Solution):
+        if world is not None and world is not source.world:
+            raise ValueError("world differs from the solution's world; pass one or the other")
+        world = source.world
+        value = np.asarray(source.value, dtype=float)
+        if policy is None:
+            policy = source.policy
+    else:
+        if world is None:
+            raise ValueError("descending a plain array needs world=...; or pass a Solution")
+        value = np.asarray(source, dtype=float)
+    if value.shape != world.shape:
+        raise ValueError(f"the field must have the world's shape {world.shape}; got {value.shape}")
+    n = world.ndim
+    if policy is not None:
+        policy = np.asarray(policy, dtype=float)
+        if policy.shape != world.shape + (n,):
+            raise ValueError(
+                f"policy must have shape {world.shape + (n,)} (axis-order unit vectors per node); "
+                f"got {policy.shape}"
+            )
+    if direction not in ("auto", "gradient", "policy"):
+        raise ValueError(f"direction must be 'auto', 'gradient' or 'policy'; got {direction!r}")
+    if direction == "policy" and policy is None:
+        raise ValueError("direction='policy' needs a policy: pass a Solution or policy=...")
+    if method not in ("rk2", "rk4", "euler"):
+        raise ValueError(f"method must be 'rk2', 'rk4' or 'euler'; got {method!r}")
+    if np.isnan(value[world.free]).any():
+        raise ValueError("the field is NaN on some free node; descend a complete value function")
+    sp = world.spacing
+    h_max = sp / 4 if step is None else float(step)
+    if not (np.isfinite(h_max) and 0 < h_max <= sp):
+        raise ValueError(f"step must be in (0, spacing] = (0, {sp:g}]; got {step!r}")
+    h_min = h_max / 256 if min_step is None else float(min_step)
+    if not (0 < h_min <= h_max):
+        raise ValueError(f"min_step must be in (0, step]; got {min_step!r}")
+    if max_length is None:
+        max_length = (int(world.free.sum()) + int(sum(world.shape))) * sp
+    max_length = float(max_length)
+    if not max_length > 0:
+        raise ValueError(f"max_length must be positive; got {max_length!r}")
+    win = 4 * sp if stall_window is None else float(stall_window)
+    rad = sp if stall_radius is None else float(stall_radius)
+    if not (win > 0 and rad >= 0):
+        raise ValueError("stall_window must be positive and stall_radius non-negative")
+    edge = world.edge_cost if edge_value is None else float(edge_value)
+
+    p = np.asarray(starts, dtype=float)
+    if p.ndim == 1:
+        p = p[None, :]
+    if p.ndim != 2 or p.shape[1] != n:
+        raise ValueError(f"starts must have shape (m, {n}) (world points x, y, ...); got {p.shape}")
+    if not np.isfinite(p).all():
+        raise ValueError("starts must be finite world coordinates")
+    m = p.shape[0]
+    shape = np.asarray(world.shape, dtype=float)
+    per = np.asarray(world.periodic)
+    x = _wrap(world.to_index(p), shape, per)
+    cells = _Cells(world)
+    near = _nearest(x).astype(np.int64)
+    inside = np.all(per | ((near >= 0) & (near < shape)), axis=1)
+    if not inside.all():
+        i = int(np.flatnonzero(~inside)[0])
+        raise ValueError(
+            f"start {i} at {tuple(float(v) for v in p[i])} lies off the map (its nearest node is "
+            f"index {tuple(int(v) for v in near[i])}, shape {world.shape}); give points on the map"
+        )
+    kind0, lab0 = cells.lookup(near)
+    if (kind0 == 1).any():
+        i = int(np.flatnonzero(kind0 == 1)[0])
+        raise ValueError(
+            f"{int((kind0 == 1).sum())} start(s) lie in an obstacle cell (first: start {i} at "
+            f"{tuple(float(v) for v in p[i])}, node index {tuple(int(v) for v in near[i])}); "
+            "move the starts into free space"
+        )
+
+    field = _Field(world, value, policy, direction, edge, flat_rtol)
+    h = np.full(m, h_max / sp)  # step in index units
+    hmin = h_min / sp
+    hmax = h_max / sp
+    length = np.zeros(m)
+    outcome = np.full(m, -1, np.int64)  # index into _ORDER, -1 = running
+    goal = np.zeros(m, np.int64)
+    pol_steps = np.zeros(m, np.int64)
+    # stall state: checkpoint position, length, value, whether the policy was used, idle flag
+    ck_x = x.copy()
+    ck_len = np.zeros(m)
+    ck_J = interpolate(value, x, fill=edge, periodic=world.periodic)
+    ck_pol = np.zeros(m, bool)
+    idle_prev = np.zeros(m, bool)
+
+    order = [Outcome.GOAL, Outcome.OBSTACLE, Outcome.STALLED, Outcome.FLAT, Outcome.MAX_LENGTH]
+    code = {o: i for i, o in enumerate(order)}
+    at_goal = kind0 == 2
+    outcome[at_goal] = code[Outcome.GOAL]
+    goal[at_goal] = lab0[at_goal]
+
+    rec_i = [np.arange(m)]
+    rec_x = [x.copy()]
+    max_iter = int(np.ceil(8 * max_length / h_max)) + 1000
+    active = np.flatnonzero(outcome < 0)
+    it = 0
+    while active.size:
+        it += 1
+        xa = x[active]
+        ha = h[active]
+        d0, ok0, pol0 = field(xa)
+        # flat: no direction at the current point
+        flat = ~ok0
+        if flat.any():
+            outcome[active[flat]] = code[Outcome.FLAT]
+        keep = ~flat
+        act, xa, ha, d0, pol0 = active[keep], xa[keep], ha[keep], d0[keep], pol0[keep]
+        if act.size == 0:
+            active = np.flatnonzero(outcome < 0)
+            continue
+        if method == "euler":
+            dn = d0
+            usedpol = pol0
+        else:
+            x1 = xa + ha[:, None] * d0
+            d1, ok1, pol1 = field(x1)
+            d1 = np.where(ok1[:, None], d1, d0)
+            slid, ds = _slide(xa, x1, d0, d1)
+            if method == "rk2":
+                smooth = _normalise(d0 + d1, d0)
+                usedpol = pol0 | (pol1 & ok1)
+            else:  # rk4, stages normalised to unit speed
+                k2, ok2, p2 = field(xa + 0.5 * ha[:, None] * d0)
+                k2 = np.where(ok2[:, None], k2, d0)
+                k3, ok3, p3 = field(xa + 0.5 * ha[:, None] * k2)
+                k3 = np.where(ok3[:, None], k3, k2)
+                k4, ok4, p4 = field(xa + ha[:, None] * k3)
+                k4 = np.where(ok4[:, None], k4, k3)
+                smooth = _normalise(d0 + 2 * k2 + 2 * k3 + k4, d0)
+                usedpol = pol0 | (pol1 & ok1) | (p2 & ok2) | (p3 & ok3) | (p4 & ok4)
+            dn = np.where(slid[:, None], ds, smooth)
+        xb = xa + ha[:, None] * dn
+        t, kind, lab = _first_hit(cells, xa, xb)
+        # obstacle first: halve the step, or stop at the smallest step
+        hit_obs = kind == 1
+        at_min = ha <= hmin * (1 + 1e-12)
+        retry = hit_obs & ~at_min
+        h[act[retry]] = np.maximum(ha[retry] * 0.5, hmin)
+        stop_obs = hit_obs & at_min
+        hit_goal = kind == 2
+        end = stop_obs | hit_goal
+        if end.any():
+            xe = xa[end] + t[end, None] * (xb[end] - xa[end])
+            rec_i.append(act[end])
+            rec_x.append(_wrap(xe, shape, per))
+            length[act[end]] += t[end] * ha[end] * sp
+            outcome[act[stop_obs]] = code[Outcome.OBSTACLE]
+            outcome[act[hit_goal]] = code[Outcome.GOAL]
+            goal[act[hit_goal]] = lab[hit_goal]
+            pol_steps[act[end]] += usedpol[end]
+        acc = kind == 0
+        ia = act[acc]
+        if ia.size:
+            xn = _wrap(xb[acc], shape, per)
+            x[ia] = xn
+            length[ia] += ha[acc] * sp
+            h[ia] = np.minimum(ha[acc] * 2.0, hmax)
+            pol_steps[ia] += usedpol[acc]
+            ck_pol[ia] |= usedpol[acc]
+            rec_i.append(ia)
+            rec_x.append(xn)
+            # stall windows
+            due = length[ia] - ck_len[ia] >= win
+            if due.any():
+                j = ia[due]
+                disp = np.linalg.norm(_min_image(x[j] - ck_x[j], shape, per), axis=1) * sp
+                Jn = interpolate(value, x[j], fill=edge, periodic=world.periodic)
+                no_descent = ~ck_pol[j] & ~(Jn < ck_J[j])
+                idle = (disp < rad) | no_descent
+                stalled = idle & idle_prev[j]
+                outcome[j[stalled]] = code[Outcome.STALLED]
+                idle_prev[j] = idle
+                ck_x[j], ck_len[j], ck_J[j], ck_pol[j] = x[j], length[j], Jn, False
+            long = length[ia] >= max_length - 1e-12 * max_length
+            outcome[ia[long & (outcome[ia] < 0)]] = code[Outcome.MAX_LENGTH]
+        if it >= max_iter:
+            outcome[outcome < 0] = code[Outcome.MAX_LENGTH]
+        active = np.flatnonzero(outcome < 0)
+
+    # ---------------------------------------------------------------- assemble
+    ri = np.concatenate(rec_i)
+    rx = np.concatenate(rec_x)
+    perm = np.argsort(ri, kind="stable")
+    ri, rx = ri[perm], rx[perm]
+    vals = interpolate(value, rx, fill=edge, periodic=world.periodic)
+    pts_w = world.to_world(rx)
+    splits = np.searchsorted(ri, np.arange(1, m))
+    points = tuple(a for a in np.split(pts_w, splits))
+    values = tuple(a for a in np.split(vals, splits))
+    return Trajectories(
+        world=world,
+        points=points,
+        values=values,
+        length=length,
+        outcome=tuple(order[int(c)] for c in outcome),
+        goal=goal,
+        policy_steps=pol_steps,
+    )
+
