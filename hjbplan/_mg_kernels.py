@@ -116,6 +116,64 @@ def prolong_add(pip, pj, px, ec, x):  # pragma: no cover - compiled
         x[i] += s
 
 
+# --------------------------------------------------------------------------- vector ops
+@njit(cache=True, parallel=True)
+def dot(a, b):  # pragma: no cover - compiled
+    s = 0.0
+    for i in prange(a.shape[0]):
+        s += a[i] * b[i]
+    return s
+
+
+@njit(cache=True, parallel=True)
+def axpy2_norm(x, r, p, q, alpha):  # pragma: no cover - compiled
+    """x += alpha p; r -= alpha q; return ||r||^2."""
+    s = 0.0
+    for i in prange(x.shape[0]):
+        x[i] += alpha * p[i]
+        ri = r[i] - alpha * q[i]
+        r[i] = ri
+        s += ri * ri
+    return s
+
+
+@njit(cache=True, parallel=True)
+def xpby(z, beta, p):  # pragma: no cover - compiled
+    """p = z + beta p."""
+    for i in prange(p.shape[0]):
+        p[i] = z[i] + beta * p[i]
+
+
+@njit(cache=True, parallel=True)
+def bicg_p(r, beta, omega, v, p):  # pragma: no cover - compiled
+    """p = r + beta (p - omega v)."""
+    for i in prange(p.shape[0]):
+        p[i] = r[i] + beta * (p[i] - omega * v[i])
+
+
+@njit(cache=True, parallel=True)
+def axpy_to_norm(r, alpha, v, s):  # pragma: no cover - compiled
+    """s = r - alpha v; return ||s||^2."""
+    acc = 0.0
+    for i in prange(r.shape[0]):
+        si = r[i] - alpha * v[i]
+        s[i] = si
+        acc += si * si
+    return acc
+
+
+@njit(cache=True, parallel=True)
+def bicg_update(x, alpha, phat, omega, shat, s, t, r):  # pragma: no cover - compiled
+    """x += alpha phat + omega shat; r = s - omega t; return ||r||^2."""
+    acc = 0.0
+    for i in prange(x.shape[0]):
+        x[i] += alpha * phat[i] + omega * shat[i]
+        ri = s[i] - omega * t[i]
+        r[i] = ri
+        acc += ri * ri
+    return acc
+
+
 # --------------------------------------------------------------------------- smoothers
 @njit(cache=True)
 def gs_forward(indptr, indices, data, invdiag, x, b, sweeps):  # pragma: no cover
@@ -132,7 +190,8 @@ def gs_forward(indptr, indices, data, invdiag, x, b, sweeps):  # pragma: no cove
 def gs_backward(indptr, indices, data, invdiag, x, b, sweeps):  # pragma: no cover
     n = indptr.shape[0] - 1
     for _ in range(sweeps):
-        for i in range(n - 1, -1, -1):
+        for t in range(n):
+            i = n - 1 - t
             s = b[i]
             for p in range(indptr[i], indptr[i + 1]):
                 s -= data[p] * x[indices[p]]

@@ -26,11 +26,11 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.sparse import csgraph
+from scipy.sparse import csgraph, csr_matrix
 
 from .control import ControlRule, improve
 from .harmonic import check_well_posed, solve_harmonic
-from .linalg import LinearMethod, solve_stencil_system, stencil_csr
+from .linalg import LinearMethod, solve_stencil_system
 from .result import ConvergenceError, IterationInfo, Progress, Solution, Status
 from .stencil import Stencil, build_stencil
 from .world import World
@@ -86,18 +86,34 @@ def _running_cost(world: World, st: Stencil, running_cost) -> NDArray[np.float64
 
 
 def _initial_guess(world: World, st: Stencil, gamma: float) -> NDArray[np.float64]:
-    """J ≈ C(goal)·γ^(graph distance) from a multi-source shortest-path search; 0 where no goal is reachable."""
+    """A warm start for the standard formulation: J ≈ −max_g |C_g| γ^(path length to g).
+
+    A shortest-path search over the free nodes from every goal (with the goal's cost folded into
+    the source distance), so that the first greedy policy already leads to a goal. Positive goal
+    costs and nodes that reach no goal start at 0.
+    """
     ext_goal = np.append(world.goal.ravel(), False)
-    near_goal = (ext_goal[st.nbr] & (st.col < 0) & ~st.is_self).any(axis=1)
-    if not near_goal.any():
+    ext_cost = st.extend(world.cost, world.edge_cost)
+    to_goal = ext_goal[st.nbr] & (st.col < 0) & ~st.is_self
+    gcost = np.where(to_goal, ext_cost[st.nbr], np.inf).min(axis=1)
+    src = np.flatnonzero(np.isfinite(gcost) & (gcost < 0))
+    if src.size == 0:
         return np.zeros(st.m)
-    W = np.where(st.col >= 0, 1.0, 0.0)
-    A = stencil_csr(np.zeros(st.m), -W, st.col)
-    dist = csgraph.dijkstra(A, directed=False, indices=np.flatnonzero(near_goal), min_only=True,
-                            unweighted=True)
-    c = float(world.cost[world.goal].min())
-    d = (dist + 1.0) * world.spacing
-    return np.where(np.isfinite(d), c * gamma ** np.where(np.isfinite(d), d, 0.0), 0.0)
+    delta = world.spacing
+    lam = -np.log(gamma)
+    logc = np.log(-gcost[src])
+    K = float(logc.max())
+    extra = (K - logc) / lam if lam > 0 else np.zeros(src.size)
+    m = st.m
+    mask = st.col >= 0
+    rows = np.broadcast_to(np.arange(m)[:, None], st.col.shape)[mask]
+    r = np.concatenate([rows, np.full(src.size, m)])
+    c = np.concatenate([st.col[mask], src])
+    wts = np.concatenate([np.full(rows.size, delta), delta + extra])
+    G = csr_matrix((wts, (r, c)), shape=(m + 1, m + 1))
+    dist = csgraph.dijkstra(G, directed=True, indices=m)[:m]
+    ok = np.isfinite(dist)
+    return np.where(ok, -np.exp(K) * gamma ** np.where(ok, dist, 0.0), 0.0)
 
 
 class _Problem:
@@ -279,7 +295,7 @@ def solve_hjb(
                 since_best += 1
                 if res < best:
                     best = res
-                if since_best >= 8:
+                if since_best >= 20:
                     status = Status.STAGNATED
                     break
             if it == cap:

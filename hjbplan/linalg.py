@@ -109,7 +109,7 @@ def solve_stencil_system(
 
         ml = pyamg.ruge_stuben_solver(A)
         res: list[float] = []
-        x = ml.solve(rhs, x0=x0, tol=tol, maxiter=maxiter, accel="cg" if symmetric else "gmres",
+        x = ml.solve(rhs, x0=x0, tol=tol, maxiter=min(maxiter, m), accel="cg" if symmetric else "gmres",
                      residuals=res)
         rel = _relres(A, x, rhs)
         nb = float(np.linalg.norm(rhs)) or 1.0

@@ -75,6 +75,7 @@ __all__ = [
 
 _COARSE_SIZE = 1500  # solve directly below this many unknowns
 _MAX_LEVELS = 40
+_SMOOTH_LEVELS = 99  # smooth the prolongator on this many finest levels
 
 
 class LinearSolveError(RuntimeError):
@@ -241,13 +242,18 @@ def precompile() -> float:
     if not _HAVE_NUMBA:
         return 0.0
     t0 = time.perf_counter()
-    shape = (8, 8)
+    shape = (12, 12)
     free = np.ones(shape, bool)
-    free[3, 1:6] = False
+    free[5, 1:9] = False
     diag, W, nbcol = _laplace_stencil(shape, free)
     b = np.ones(diag.shape[0])
-    solve_stencil(shape, free, diag, W, nbcol, b, symmetric=True)
-    solve_stencil(shape, free, diag * 1.1, W, nbcol, b, symmetric=False)
+    for d, sym in ((diag, True), (diag * 1.1, False)):
+        fine = _fine_level(d, W, nbcol)
+        h = _build_numba(shape, free, fine, sym, coarse_size=8)
+        h = _build_numba(shape, free, fine, sym, aggs=[lv.agg for lv in h.levels[:-1]],
+                         coarse_size=8)
+        (_pcg if sym else _bicgstab)(h, fine, b, np.zeros_like(b), 1e-10, 50, 1.0, [])
+    _is_symmetric(W, nbcol)
     Wup = W.copy()
     Wup[:, 1::2] = 0.0
     solve_stencil(shape, free, diag, Wup, nbcol, b, symmetric=False)
@@ -406,7 +412,8 @@ def _coarse_factor(lv: _Level):
         ) from None
 
 
-def _build_numba(shape, free, fine: _Level, symmetric: bool, aggs=None) -> Hierarchy:
+def _build_numba(shape, free, fine: _Level, symmetric: bool, aggs=None,
+                 coarse_size: int = _COARSE_SIZE) -> Hierarchy:
     t0 = time.perf_counter()
     coords = None
     if aggs is None:
@@ -418,7 +425,7 @@ def _build_numba(shape, free, fine: _Level, symmetric: bool, aggs=None) -> Hiera
     lv = fine
     new_aggs: list[NDArray[np.int32]] = []
     for k in range(_MAX_LEVELS):
-        if lv.n <= _COARSE_SIZE:
+        if lv.n <= coarse_size:
             break
         if aggs is not None:
             if k >= len(aggs):
@@ -428,9 +435,9 @@ def _build_numba(shape, free, fine: _Level, symmetric: bool, aggs=None) -> Hiera
         else:
             cshape = (cshape + 1) // 2
             agg, nc, coords = _K.box_aggregate(lv.indptr, lv.indices, lv.data, coords, cshape)
-            if nc > 0.9 * lv.n and lv.n <= 40 * _COARSE_SIZE:
+            if nc > 0.9 * lv.n and lv.n <= 40 * coarse_size:
                 break  # coarsening stalled; the direct solve is still cheap here
-        fine_lv, lv = _coarsen(lv, agg, nc, smooth=True)
+        fine_lv, lv = _coarsen(lv, agg, nc, smooth=k < _SMOOTH_LEVELS)
         levels.append(fine_lv)
         new_aggs.append(agg)
     levels.append(lv)
@@ -501,42 +508,39 @@ def _vcycle(h: Hierarchy, fine: _Level, r: NDArray[np.float64], z: NDArray[np.fl
 
 
 # ----------------------------------------------------------------------------- Krylov
+# All vector updates are fused numba kernels working in place: no temporaries are allocated
+# inside the iteration (fresh pages are expensive, and each numpy temporary is a memory pass).
 def _pcg(h, fine, b, x, tol, maxiter, bnorm, res):
     A = fine
     r = np.empty_like(b)
     _K.residual(A.indptr, A.indices, A.data, x, b, r)
-    res.append(float(np.linalg.norm(r)) / bnorm)
+    res.append(np.sqrt(_K.dot(r, r)) / bnorm)
     if res[-1] <= tol:
         return Status.CONVERGED, 0
     z = np.empty_like(b)
     q = np.empty_like(b)
     _vcycle(h, fine, r, z)
     p = z.copy()
-    rz = float(r @ z)
+    rz = _K.dot(r, z)
     it = 0
     while it < maxiter:
         it += 1
         _K.matvec(A.indptr, A.indices, A.data, p, q)
-        pq = float(p @ q)
+        pq = _K.dot(p, q)
         if not pq > 0 or not rz > 0:
             return Status.STAGNATED, it
         alpha = rz / pq
-        x += alpha * p
-        r -= alpha * q
-        res.append(float(np.linalg.norm(r)) / bnorm)
+        res.append(np.sqrt(_K.axpy2_norm(x, r, p, q, alpha)) / bnorm)
         if res[-1] <= tol:
             _K.residual(A.indptr, A.indices, A.data, x, b, r)  # guard against drift
-            true = float(np.linalg.norm(r)) / bnorm
-            if true <= tol:
-                res[-1] = true
+            res[-1] = np.sqrt(_K.dot(r, r)) / bnorm
+            if res[-1] <= tol:
                 return Status.CONVERGED, it
-            res[-1] = true
         _vcycle(h, fine, r, z)
-        rz_new = float(r @ z)
+        rz_new = _K.dot(r, z)
         beta = rz_new / rz
         rz = rz_new
-        p *= beta
-        p += z
+        _K.xpby(z, beta, p)
     return Status.MAX_ITERATIONS, it
 
 
@@ -544,12 +548,13 @@ def _bicgstab(h, fine, b, x, tol, maxiter, bnorm, res):
     A = fine
     r = np.empty_like(b)
     _K.residual(A.indptr, A.indices, A.data, x, b, r)
-    res.append(float(np.linalg.norm(r)) / bnorm)
+    res.append(np.sqrt(_K.dot(r, r)) / bnorm)
     if res[-1] <= tol:
         return Status.CONVERGED, 0
     rhat = r.copy()
     p = np.zeros_like(b)
     v = np.zeros_like(b)
+    s = np.empty_like(b)
     phat = np.empty_like(b)
     shat = np.empty_like(b)
     t = np.empty_like(b)
@@ -558,7 +563,7 @@ def _bicgstab(h, fine, b, x, tol, maxiter, bnorm, res):
     restarts = 0
     while it < maxiter:
         it += 1
-        rho_new = float(rhat @ r)
+        rho_new = _K.dot(rhat, r)
         if rho_new == 0.0 or omega == 0.0:
             if restarts > 5:
                 return Status.STAGNATED, it
@@ -567,38 +572,30 @@ def _bicgstab(h, fine, b, x, tol, maxiter, bnorm, res):
             p[:] = 0.0
             v[:] = 0.0
             rho = alpha = omega = 1.0
-            rho_new = float(rhat @ r)
+            rho_new = _K.dot(rhat, r)
         beta = (rho_new / rho) * (alpha / omega)
-        p -= omega * v
-        p *= beta
-        p += r
+        _K.bicg_p(r, beta, omega, v, p)
         _vcycle(h, fine, p, phat)
         _K.matvec(A.indptr, A.indices, A.data, phat, v)
-        rv = float(rhat @ v)
+        rv = _K.dot(rhat, v)
         if rv == 0.0:
             return Status.STAGNATED, it
         alpha = rho_new / rv
-        s = r - alpha * v
-        snorm = float(np.linalg.norm(s)) / bnorm
+        snorm = np.sqrt(_K.axpy_to_norm(r, alpha, v, s)) / bnorm
         if snorm <= tol:
-            x += alpha * phat
-            r = s
+            _K.axpy2_norm(x, s, phat, v, alpha)  # x += alpha phat (s is scratch here)
             res.append(snorm)
         else:
             _vcycle(h, fine, s, shat)
             _K.matvec(A.indptr, A.indices, A.data, shat, t)
-            tt = float(t @ t)
-            omega = float(t @ s) / tt if tt > 0 else 0.0
-            x += alpha * phat
-            x += omega * shat
-            r = s - omega * t
-            res.append(float(np.linalg.norm(r)) / bnorm)
+            tt = _K.dot(t, t)
+            omega = _K.dot(t, s) / tt if tt > 0 else 0.0
+            res.append(np.sqrt(_K.bicg_update(x, alpha, phat, omega, shat, s, t, r)) / bnorm)
         rho = rho_new
         if res[-1] <= tol:
             _K.residual(A.indptr, A.indices, A.data, x, b, r)
-            true = float(np.linalg.norm(r)) / bnorm
-            res[-1] = true
-            if true <= tol:
+            res[-1] = np.sqrt(_K.dot(r, r)) / bnorm
+            if res[-1] <= tol:
                 return Status.CONVERGED, it
     return Status.MAX_ITERATIONS, it
 

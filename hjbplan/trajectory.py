@@ -166,18 +166,28 @@ class _Field:
         self.periodic = world.periodic
 
     def __call__(self, x):
-        """Unit directions (a, n) in index space, ok (a,), from_policy (a,)."""
+        """Unit directions (a, n) in index space, ok (a,), from_policy (a,), unresolved (a, n).
+
+        A gradient component is *unresolved* (set to 0) where the corner differences along its
+        axis are below ``flat_rtol`` times the largest corner magnitude: round-off only.
+        """
         a, n = x.shape
         d = np.zeros((a, n))
         ok = np.zeros(a, bool)
+        unres = np.zeros((a, n), bool)
         if self.source != "policy":
             corners, frac = cell_corners(self.value, x, fill=self.edge_value, periodic=self.periodic)
             _, dw = _weights(frac)
             g = np.einsum("mcj,mc->mj", dw, corners)
-            gn = np.linalg.norm(g, axis=1)
-            spread = corners.max(axis=1) - corners.min(axis=1)
             scale = np.abs(corners).max(axis=1)
-            ok = (spread > self.flat_rtol * scale) & (gn > 0) & np.isfinite(gn)
+            for i in range(n):
+                lo = [c for c in range(2**n) if not (c >> i) & 1]
+                hi = [c | (1 << i) for c in lo]
+                r = np.abs(corners[:, hi] - corners[:, lo]).max(axis=1)
+                unres[:, i] = ~(r > self.flat_rtol * scale)
+            g = np.where(unres, 0.0, g)
+            gn = np.linalg.norm(g, axis=1)
+            ok = (gn > 0) & np.isfinite(gn)
             d[ok] = -g[ok] / gn[ok, None]
         from_policy = np.zeros(a, bool)
         if self.policy is not None and self.source != "gradient":
@@ -190,18 +200,23 @@ class _Field:
                 d[sel] = pv[good] / pn[good, None]
                 ok[sel] = True
                 from_policy[sel] = True
-        return d, ok, from_policy
+                unres[sel] = False
+        return d, ok, from_policy, unres
 
 
-def _normalise(v, fallback):
+def _normalise(v, fallback, tiny=1e-9):
     nv = np.linalg.norm(v, axis=1)
-    good = nv > 1e-9
+    good = nv > tiny
     out = np.where(good[:, None], v / np.where(good, nv, 1.0)[:, None], fallback)
     return out
 
 
-def _slide(x0, x1, d0, d1):
-    """Filippov sliding where the predictor crossed a face into a region pointing back."""
+def _slide(x0, x1, d0, d1, unres):
+    """Filippov sliding where the predictor crossed a face into a region pointing back.
+
+    Returns (slid, direction, flat): ``flat`` where the sliding direction vanishes because the
+    derivative along the face is round-off only (``unres``).
+    """
     crossed = np.floor(x0) != np.floor(x1)
     conflict = crossed & (d0 * d1 < 0)
     nconf = conflict.sum(axis=1)
@@ -221,7 +236,12 @@ def _slide(x0, x1, d0, d1):
         s = 0.5 * (d0[many] + d1[many])
         s[conflict[many]] = 0.0
         out[many] = s
-    return nconf > 0, _normalise(out, d0)
+    # the tangential part may be tiny next to the face-normal part (a corridor far from the goal)
+    # yet resolved: unit directions carry ~1e-16 absolute error, so 1e-13 is still signal
+    tiny = 1e-13
+    vanished = np.linalg.norm(out, axis=1) <= tiny
+    flat = (nconf > 0) & vanished & (unres & ~conflict).any(axis=1)
+    return nconf > 0, _normalise(out, d0, tiny=tiny), flat
 
 
 class _Cells:
@@ -314,7 +334,7 @@ def descend(
     max_length: float | None = None,
     stall_window: float | None = None,
     stall_radius: float | None = None,
-    flat_rtol: float = 1e-11,
+    flat_rtol: float = 1e-12,
     edge_value: float | None = None,
 ) -> Trajectories:
     """Follow ``−∇J/|∇J|`` at unit speed from many start points at once.
@@ -480,13 +500,14 @@ def descend(
         it += 1
         xa = x[active]
         ha = h[active]
-        d0, ok0, pol0 = field(xa)
+        d0, ok0, pol0, un0 = field(xa)
         # flat: no direction at the current point
         flat = ~ok0
         if flat.any():
             outcome[active[flat]] = code[Outcome.FLAT]
         keep = ~flat
-        act, xa, ha, d0, pol0 = active[keep], xa[keep], ha[keep], d0[keep], pol0[keep]
+        act, xa, ha, d0, pol0, un0 = (
+            active[keep], xa[keep], ha[keep], d0[keep], pol0[keep], un0[keep])
         if act.size == 0:
             active = np.flatnonzero(outcome < 0)
             continue
@@ -495,22 +516,27 @@ def descend(
             usedpol = pol0
         else:
             x1 = xa + ha[:, None] * d0
-            d1, ok1, pol1 = field(x1)
+            d1, ok1, pol1, un1 = field(x1)
             d1 = np.where(ok1[:, None], d1, d0)
-            slid, ds = _slide(xa, x1, d0, d1)
+            slid, ds, flat_slide = _slide(xa, x1, d0, d1, un0 | (un1 & ok1[:, None]))
             if method == "rk2":
                 smooth = _normalise(d0 + d1, d0)
                 usedpol = pol0 | (pol1 & ok1)
             else:  # rk4, stages normalised to unit speed
-                k2, ok2, p2 = field(xa + 0.5 * ha[:, None] * d0)
+                k2, ok2, p2, _ = field(xa + 0.5 * ha[:, None] * d0)
                 k2 = np.where(ok2[:, None], k2, d0)
-                k3, ok3, p3 = field(xa + 0.5 * ha[:, None] * k2)
+                k3, ok3, p3, _ = field(xa + 0.5 * ha[:, None] * k2)
                 k3 = np.where(ok3[:, None], k3, k2)
-                k4, ok4, p4 = field(xa + ha[:, None] * k3)
+                k4, ok4, p4, _ = field(xa + ha[:, None] * k3)
                 k4 = np.where(ok4[:, None], k4, k3)
                 smooth = _normalise(d0 + 2 * k2 + 2 * k3 + k4, d0)
                 usedpol = pol0 | (pol1 & ok1) | (p2 & ok2) | (p3 & ok3) | (p4 & ok4)
             dn = np.where(slid[:, None], ds, smooth)
+            if flat_slide.any():
+                # on a valley floor whose along-valley slope is round-off: report, don't wander
+                outcome[act[flat_slide]] = code[Outcome.FLAT]
+                keep = ~flat_slide
+                act, xa, ha, dn, usedpol = act[keep], xa[keep], ha[keep], dn[keep], usedpol[keep]
         xb = xa + ha[:, None] * dn
         t, kind, lab = _first_hit(cells, xa, xb)
         # obstacle first: halve the step, or stop at the smallest step
@@ -526,7 +552,10 @@ def descend(
             rec_i.append(act[end])
             rec_x.append(_wrap(xe, shape, per))
             length[act[end]] += t[end] * ha[end] * sp
-            outcome[act[stop_obs]] = code[Outcome.OBSTACLE]
+            # a policy-fallback step into a wall from a flat cell: the field said nothing there
+            flat_wall = stop_obs & usedpol & (direction == "auto")
+            outcome[act[stop_obs & ~flat_wall]] = code[Outcome.OBSTACLE]
+            outcome[act[flat_wall]] = code[Outcome.FLAT]
             outcome[act[hit_goal]] = code[Outcome.GOAL]
             goal[act[hit_goal]] = lab[hit_goal]
             pol_steps[act[end]] += usedpol[end]

@@ -197,8 +197,8 @@ def read_movingai(
                 raise MapError(path, f"ends after {r} of the {H} rows the header promises; the file "
                                "is truncated or 'height' is wrong", line=lineno)
             if len(row) != W:
-                what = "longer" if len(row) > W else f"{len(row)} characters"
-                raise MapError(path, f"row {r + 1} is {what}, not the {W} characters of 'width'",
+                n = f"more than {W}" if len(row) > W else str(len(row))
+                raise MapError(path, f"row {r + 1} of the map has {n} characters; 'width' says {W}",
                                line=lineno)
             chars[r] = np.frombuffer(row, np.uint8)
         rest = f.read(4097)

@@ -336,6 +336,14 @@ def read_nav2(
     )
 
 
+def _short(corner: float, centre: float, h: float) -> float:
+    for digits in (6, 9, 12, 15):
+        c = float(f"{corner:.{digits}g}")
+        if c + h == centre:
+            return c
+    return corner
+
+
 def _fmt(v: float) -> str:
     return repr(float(v))
 
@@ -397,7 +405,7 @@ def write_nav2(
     pix[map_.obstacle] = 0
     if map_.unknown is not None:
         pix[map_.unknown] = 205
-    im = Image.fromarray(np.ascontiguousarray(pix[::-1]), mode="L")
+    im = Image.fromarray(np.ascontiguousarray(pix[::-1]))
     with atomic_write(img_path, "wb") as f:
         im.save(f, format=fmt)
     try:
@@ -407,7 +415,8 @@ def write_nav2(
     rel = rel.replace(os.sep, "/")
     yaw = float(map_.meta.get("yaw", 0.0))
     h = 0.5 * map_.resolution
-    x0, y0 = map_.origin[0] - h, map_.origin[1] - h
+    # the corner is origin − h; prefer a short decimal when it gives back the same cell centre
+    x0, y0 = (_short(c - h, c, h) for c in map_.origin)
     text = (
         f"image: {_yaml_str(rel)}\n"
         "mode: trinary\n"

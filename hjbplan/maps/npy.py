@@ -1,0 +1,285 @@
+"""NumPy masks: ``.npy`` (one boolean obstacle array) and ``.npz`` (named arrays).
+
+Arrays use the project's convention: axis 0 = y with **row 0 = smallest y**, axis 1 = x (no flip
+on reading or writing).
+
+``.npy``: a 2-D array, boolean or 0/1 numbers; True/1 = obstacle.
+
+``.npz`` keys:
+
+* ``obstacle`` (required): 2-D mask as above;
+* ``goal`` (optional): boolean mask or non-negative integer labels (0 = no goal), same shape, never
+  on obstacles;
+* ``unknown`` (optional): boolean mask of unknown cells (obstacles unless ``unknown="free"``);
+* ``resolution`` (optional): one number, metres per cell (default 1);
+* ``origin`` (optional): two numbers, world (x, y) of node (0, 0) = the lower-left cell's centre;
+* ``starts`` (optional): array ``(k, 2)`` of start points (x, y) in metres.
+
+Other keys are ignored (their names go to ``meta["extra_keys"]``), so a saved solution that also
+holds these keys reads as its map. Nothing is unpickled, and every array's header (shape, dtype)
+is checked against the memory budget before its data is read.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import os
+import zipfile
+from collections.abc import Sequence
+from pathlib import Path
+from typing import IO, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..atomic import atomic_write
+from .base import (
+    DEFAULT_MAX_BYTES,
+    MapData,
+    apply_unknown,
+    check_options,
+    override,
+    regular_file_size,
+)
+from .errors import MapError
+
+__all__ = ["read_npy", "read_npz", "write_npy", "write_npz"]
+
+_MAX_MEMBERS = 1024
+_KINDS = "biuf"
+
+
+def _read_header(fh: IO[bytes], path: Path, field: str) -> tuple[tuple[int, ...], bool, np.dtype]:
+    fmt = np.lib.format
+    try:
+        version = fmt.read_magic(fh)
+        if version == (1, 0):
+            shape, fortran, dtype = fmt.read_array_header_1_0(fh)
+        elif version == (2, 0):
+            shape, fortran, dtype = fmt.read_array_header_2_0(fh)
+        else:
+            shape, fortran, dtype = fmt._read_array_header(fh, version)  # noqa: SLF001 (v3.0)
+    except Exception as e:  # noqa: BLE001 - numpy raises ValueError/SyntaxError/... on junk
+        raise MapError(path, f"is not a valid .npy array ({type(e).__name__}: {e})", field=field) from None
+    return tuple(int(s) for s in shape), bool(fortran), dtype
+
+
+def _read_array(
+    fh: IO[bytes], path: Path, field: str, max_bytes: int, *, ndim: int | None = None,
+    max_size: int | None = None,
+) -> NDArray:
+    shape, fortran, dtype = _read_header(fh, path, field)
+    if dtype.hasobject or dtype.kind not in _KINDS or dtype.fields is not None or dtype.subdtype:
+        raise MapError(path, f"'{field}' has dtype {dtype}; give booleans or numbers", field=field)
+    if ndim is not None and len(shape) != ndim:
+        raise MapError(path, f"'{field}' must be a {ndim}-D array; got shape {shape}", field=field)
+    count = math.prod(shape)
+    if max_size is not None and count > max_size:
+        raise MapError(path, f"'{field}' must hold at most {max_size} values; got shape {shape}",
+                       field=field)
+    need = count * (dtype.itemsize + 3)
+    if need > max_bytes:
+        raise MapError(
+            path,
+            f"'{field}' of shape {shape} needs about {need / 2**30:.1f} GiB to load, more than the "
+            f"budget of {max_bytes / 2**30:.1f} GiB; crop or downsample it, or raise max_bytes",
+            field=field,
+        )
+    nbytes = count * dtype.itemsize
+    data = fh.read(nbytes)
+    if len(data) != nbytes:
+        raise MapError(path, f"'{field}' is truncated: {len(data)} of {nbytes} data bytes",
+                       field=field)
+    arr = np.frombuffer(data, dtype=dtype)
+    return arr.reshape(shape, order="F" if fortran else "C")
+
+
+def _mask(path: Path, a: NDArray, field: str) -> NDArray[np.bool_]:
+    if a.dtype == np.bool_:
+        return np.ascontiguousarray(a)
+    with np.errstate(invalid="ignore"):
+        ok = (a == 0) | (a == 1)
+    if not ok.all():
+        bad = tuple(int(i) for i in np.argwhere(~ok)[0])
+        raise MapError(
+            path,
+            f"'{field}' must be a mask of booleans or 0/1; it holds {a[bad]!r} at index {bad}",
+            field=field,
+        )
+    return np.ascontiguousarray(a != 0)
+
+
+def _check_2d(path: Path, a: NDArray, field: str) -> None:
+    if 0 in a.shape:
+        raise MapError(path, f"'{field}' is empty (shape {a.shape}); give at least one cell", field=field)
+
+
+def _open(path: Path):
+    try:
+        return open(path, "rb")
+    except OSError as e:
+        raise MapError(path, f"cannot be read ({e.strerror or e})") from None
+
+
+def read_npy(
+    path: str | os.PathLike[str],
+    *,
+    resolution: float | None = None,
+    origin: Sequence[float] | None = None,
+    unknown: Literal["obstacle", "free"] = "obstacle",
+    max_bytes: int = DEFAULT_MAX_BYTES,
+) -> MapData:
+    """Read a ``.npy`` obstacle mask (2-D, boolean or 0/1, row 0 = smallest y).
+
+    ``resolution`` (default 1 m) and ``origin`` (default (0, 0)) place it in the world;
+    ``unknown`` is accepted for a uniform interface (the format has no unknown cells).
+    """
+    check_options(unknown, max_bytes, resolution, origin)
+    path = Path(os.fspath(path))
+    regular_file_size(path)
+    with _open(path) as fh:
+        a = _read_array(fh, path, "obstacle", max_bytes, ndim=2)
+    _check_2d(path, a, "obstacle")
+    ob = _mask(path, a, "obstacle")
+    res, org = override(resolution, origin, 1.0, (0.0, 0.0))
+    return MapData(ob, resolution=res, origin=org, source=str(path), meta=dict(format="npy"))
+
+
+def read_npz(
+    path: str | os.PathLike[str],
+    *,
+    resolution: float | None = None,
+    origin: Sequence[float] | None = None,
+    unknown: Literal["obstacle", "free"] = "obstacle",
+    max_bytes: int = DEFAULT_MAX_BYTES,
+) -> MapData:
+    """Read a ``.npz`` map (keys in the module docstring). Options override the file's values."""
+    check_options(unknown, max_bytes, resolution, origin)
+    path = Path(os.fspath(path))
+    regular_file_size(path)
+    arrays: dict[str, NDArray] = {}
+    try:
+        with zipfile.ZipFile(path) as zf:
+            infos = zf.infolist()
+            if len(infos) > _MAX_MEMBERS:
+                raise MapError(path, f"holds {len(infos)} arrays; a map .npz holds a handful")
+            names = {i.filename: i for i in infos}
+            if "obstacle.npy" not in names:
+                keys = sorted(n.removesuffix(".npy") for n in names)[:10]
+                raise MapError(path, f"has no 'obstacle' array (keys: {keys}); save the obstacle "
+                               "mask as np.savez(path, obstacle=mask, ...)", field="obstacle")
+            extra = sorted(n.removesuffix(".npy") for n in names
+                           if n not in {f"{k}.npy" for k in
+                                        ("obstacle", "goal", "unknown", "resolution", "origin", "starts")})
+            budget = max_bytes
+            for key, ndim, max_size in (("obstacle", 2, None), ("goal", 2, None), ("unknown", 2, None),
+                                        ("resolution", None, 1), ("origin", None, 2),
+                                        ("starts", 2, 2 * 100_000)):
+                info = names.get(f"{key}.npy")
+                if info is None:
+                    continue
+                with zf.open(info) as fh:
+                    arrays[key] = _read_array(fh, path, key, budget, ndim=ndim, max_size=max_size)
+                budget -= arrays[key].nbytes
+    except MapError:
+        raise
+    except zipfile.BadZipFile:
+        raise MapError(path, "is not a valid .npz (zip) file; write it with numpy.savez") from None
+    except Exception as e:  # noqa: BLE001 - zlib.error, EOFError, NotImplementedError, ...
+        raise MapError(path, f"cannot be read as .npz ({type(e).__name__}: {e}); the file is "
+                       "corrupt or truncated") from None
+    ob_raw = arrays["obstacle"]
+    _check_2d(path, ob_raw, "obstacle")
+    occupied = _mask(path, ob_raw, "obstacle")
+    shape = occupied.shape
+    unk = None
+    if "unknown" in arrays:
+        if arrays["unknown"].shape != shape:
+            raise MapError(path, f"'unknown' has shape {arrays['unknown'].shape}, not the obstacle "
+                           f"shape {shape}", field="unknown")
+        unk = _mask(path, arrays["unknown"], "unknown")
+    labels = None
+    if "goal" in arrays:
+        g = arrays["goal"]
+        if g.shape != shape:
+            raise MapError(path, f"'goal' has shape {g.shape}, not the obstacle shape {shape}",
+                           field="goal")
+        if g.dtype == np.bool_:
+            labels = g.astype(np.int32)
+        else:
+            with np.errstate(invalid="ignore"):
+                ok = (g >= 0) & (g == np.floor(g)) & (g <= 2**31 - 1) if g.dtype.kind == "f" else \
+                    (g >= 0) & (g <= 2**31 - 1)
+            if not ok.all():
+                raise MapError(path, "'goal' must be a boolean mask or labels 0, 1, 2, ... (0 = "
+                               "no goal)", field="goal")
+            labels = g.astype(np.int32)
+        obstacle_now = apply_unknown(occupied, unk, unknown)
+        clash = (labels > 0) & obstacle_now
+        if clash.any():
+            r, c = (int(v) for v in np.argwhere(clash)[0])
+            raise MapError(path, f"'goal' marks {int(clash.sum())} obstacle cell(s) (first at row "
+                           f"{r}, column {c}); a cell is a goal or an obstacle", field="goal")
+    file_res = 1.0
+    if "resolution" in arrays:
+        r = arrays["resolution"].ravel()
+        v = float(r[0]) if r.size == 1 and r.dtype != np.bool_ else math.nan
+        if not (math.isfinite(v) and v > 0):
+            raise MapError(path, f"'resolution' must be one finite number > 0 (metres per cell); "
+                           f"got {r.tolist()}", field="resolution")
+        file_res = v
+    file_org: tuple[float, ...] = (0.0, 0.0)
+    if "origin" in arrays:
+        o = arrays["origin"].ravel()
+        if o.size != 2 or o.dtype == np.bool_ or not np.isfinite(o.astype(float)).all():
+            raise MapError(path, f"'origin' must be two finite numbers (x, y); got {o.tolist()}",
+                           field="origin")
+        file_org = tuple(float(v) for v in o)
+    starts: tuple[tuple[float, float], ...] = ()
+    if "starts" in arrays:
+        s = arrays["starts"]
+        if s.ndim != 2 or s.shape[1] != 2 or s.dtype == np.bool_ or not np.isfinite(s.astype(float)).all():
+            raise MapError(path, f"'starts' must be a (k, 2) array of finite (x, y) points; got "
+                           f"shape {s.shape}", field="starts")
+        starts = tuple((float(x), float(y)) for x, y in s)
+    res, org = override(resolution, origin, file_res, file_org)
+    return MapData(
+        apply_unknown(occupied, unk, unknown), resolution=res, origin=org, unknown=unk,
+        goal_labels=labels, starts=starts, source=str(path),
+        meta=dict(format="npz", extra_keys=tuple(extra)),
+    )
+
+
+def write_npy(path: str | os.PathLike[str], map_: MapData) -> None:
+    """Write the obstacle mask alone as a boolean ``.npy`` (row 0 = smallest y)."""
+    with atomic_write(path, "wb") as f:
+        np.lib.format.write_array(f, np.ascontiguousarray(map_.obstacle), allow_pickle=False)
+
+
+def write_npz(path: str | os.PathLike[str], map_: MapData) -> None:
+    """Write a map as ``.npz`` with the keys of the module docstring (deterministic bytes).
+
+    ``obstacle``, ``resolution`` and ``origin`` always; ``unknown``, ``goal`` (from
+    ``map_.goal_labels``) and ``starts`` when the map has them.
+    """
+    arrays: dict[str, NDArray] = {
+        "obstacle": np.ascontiguousarray(map_.obstacle),
+        "resolution": np.array(map_.resolution),
+        "origin": np.array(map_.origin, dtype=float),
+    }
+    if map_.unknown is not None:
+        arrays["unknown"] = np.ascontiguousarray(map_.unknown)
+    if map_.goal_labels is not None:
+        arrays["goal"] = np.ascontiguousarray(map_.goal_labels)
+    if map_.starts:
+        arrays["starts"] = np.array(map_.starts, dtype=float).reshape(-1, 2)
+    with atomic_write(path, "wb") as f:
+        with zipfile.ZipFile(f, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+            for key, arr in arrays.items():
+                buf = io.BytesIO()
+                np.lib.format.write_array(buf, arr, allow_pickle=False)
+                info = zipfile.ZipInfo(f"{key}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+                info.compress_type = zipfile.ZIP_DEFLATED
+                info.external_attr = 0o644 << 16
+                zf.writestr(info, buf.getvalue())

@@ -1,0 +1,240 @@
+import numpy as np
+import pytest
+
+import hjbplan
+from hjbplan import ConvergenceError, World, bellman_residual, solve_harmonic, solve_hjb
+
+from .conftest import wall_world
+
+
+def fitted_order(Ms, errs):
+    return -np.polyfit(np.log(Ms), np.log(errs), 1)[0]
+
+
+# ---------------------------------------------------------------- analytic solutions
+def disc_error(M, control, R=0.3, g=0.5):
+    """σ = 0 around a disc goal on an open square: J = −γ^(|x| − R) (exact data on the goal cells)."""
+    h = 3.0 / M
+    y, x = np.mgrid[0 : M + 1, 0 : M + 1] * h - 1.5
+    r = np.hypot(x, y)
+    goal = r <= R + 1e-12
+    exact = -(g ** (r - R))
+    w = World(np.zeros_like(goal), goal, spacing=h, cost=np.where(goal, exact, 0.0))
+    J = solve_hjb(w, sigma=0.0, gamma=g, control=control).value
+    return np.max(np.abs(J - exact)[w.free])
+
+
+@pytest.mark.parametrize("control", ["paper", "exact"])
+def test_sigma_zero_is_discounted_euclidean_distance_first_order(control):
+    Ms = [30, 60, 120]
+    errs = [disc_error(M, control) for M in Ms]
+    assert errs[-1] < 0.01
+    assert 0.85 < fitted_order(Ms, errs) < 1.15, errs
+
+
+def interval_error(M, sigma=0.5, g=0.9, Lx=2.0):
+    """1-D minimum discounted exit time from (0, Lx), goals at both ends.
+
+    HJB: −λJ − |J'| + σ²/2 J'' = 0, J(0) = J(Lx) = −1. On the left half J' > 0 and u = −1, so
+    J = A e^(r1 x) + B e^(r2 x) with σ²/2 r² − r − λ = 0, J(0) = −1, J'(Lx/2) = 0; mirror on the right.
+    """
+    h = Lx / M
+    x = np.arange(M + 1) * h
+    goal = np.zeros(M + 1, bool)
+    goal[[0, M]] = True
+    w = World(np.zeros_like(goal), goal, spacing=h)
+    J = solve_hjb(w, sigma=sigma, gamma=g).value
+    lam = -np.log(g)
+    q = np.sqrt(1 + 2 * sigma**2 * lam)
+    r1, r2 = (1 + q) / sigma**2, (1 - q) / sigma**2
+    A, B = np.linalg.solve([[1, 1], [r1 * np.exp(r1 * Lx / 2), r2 * np.exp(r2 * Lx / 2)]], [-1, 0])
+    xs = np.minimum(x, Lx - x)
+    exact = A * np.exp(r1 * xs) + B * np.exp(r2 * xs)
+    assert np.all(np.diff(exact[: M // 2 + 1]) > 0)  # the assumed sign of J' holds
+    return np.max(np.abs(J - exact))
+
+
+def test_one_dimensional_exit_problem_first_order():
+    Ms = [80, 160, 320, 640]
+    errs = [interval_error(M) for M in Ms]
+    assert errs[-1] < 2e-4
+    assert 0.9 < fitted_order(Ms, errs) < 1.1, errs
+
+
+# ---------------------------------------------------------------- solvers agree
+@pytest.mark.parametrize("control", ["paper", "exact"])
+@pytest.mark.parametrize("sigma", [0.0, 0.5, 5.0, 50.0])
+def test_value_iteration_and_policy_iteration_agree(sigma, control):
+    w = wall_world()
+    pi = solve_hjb(w, sigma=sigma, gamma=0.95, control=control, tol=1e-13)
+    assert pi.converged and bellman_residual(pi) < 1e-13
+    for method in ("jacobi", "gauss-seidel"):
+        vi = solve_hjb(w, sigma=sigma, gamma=0.95, control=control, method=method, tol=1e-13)
+        assert np.max(np.abs(vi.value - pi.value)) < 1e-10, method
+
+
+@pytest.mark.parametrize("sigma", [0.0, 0.5, 1.0, 5.0])
+def test_exact_rule_never_worse_than_paper_rule(sigma):
+    for shape in [(12, 12), (15, 9)]:
+        w = wall_world(shape)
+        paper = solve_hjb(w, sigma=sigma, gamma=0.9, control="paper").value
+        exact = solve_hjb(w, sigma=sigma, gamma=0.9, control="exact").value
+        assert np.all(exact <= paper + 1e-12)
+    if sigma == 0.0:
+        assert np.max(paper - exact) > 1e-6  # the rules differ: the test can fail
+
+
+def test_policy_iteration_is_fast_on_a_maze():
+    w = wall_world((40, 40))
+    for sigma in (0.0, 0.5, 1.0, 50.0, 1e6):
+        sol = solve_hjb(w, sigma=sigma, gamma=0.95)
+        assert sol.iterations <= 15, (sigma, sol.residuals)
+
+
+def test_linear_solvers_agree():
+    w = wall_world((20, 20))
+    for sigma in (0.5, 5.0):
+        ref = solve_hjb(w, sigma=sigma, gamma=0.95, linear_solver="direct").value
+        amg = solve_hjb(w, sigma=sigma, gamma=0.95, linear_solver="amg").value
+        assert np.max(np.abs(amg - ref)) < 1e-9
+
+
+# ---------------------------------------------------------------- Theorem 3.2
+def test_theorem_3_2_deviation_falls_like_sigma_minus_two():
+    w = wall_world((20, 20))
+    phi = solve_harmonic(w).value
+    sigmas = np.logspace(2, 8, 7)
+    dev = []
+    for s in sigmas:
+        sol = solve_hjb(w, sigma=s, gamma=0.95)
+        np.testing.assert_allclose(sol.value - phi, sol.deviation, atol=1e-15)
+        dev.append(np.max(np.abs(sol.deviation)))
+    slope = -np.polyfit(np.log(sigmas), np.log(dev), 1)[0]
+    assert abs(slope - 2.0) < 0.05
+    # resolved, not rounding noise: σ²·max|J − Φ| settles to a constant to many digits
+    const = np.array(dev) * sigmas**2
+    assert abs(const[-1] / const[-3] - 1) < 1e-6
+    assert dev[-1] < 1e-12  # and it is far below what J − Φ by subtraction could resolve
+
+
+def test_large_sigma_standard_and_deviation_formulations_agree():
+    w = wall_world()
+    a = solve_hjb(w, sigma=3.0, gamma=0.95, formulation="standard", tol=1e-13).value
+    b = solve_hjb(w, sigma=3.0, gamma=0.95, formulation="deviation", tol=1e-13).value
+    assert np.max(np.abs(a - b)) < 1e-11
+
+
+# ---------------------------------------------------------------- invariants
+@pytest.mark.parametrize("sigma", [0.0, 0.7, 20.0])
+def test_discrete_maximum_principle(sigma):
+    w = wall_world()
+    J = solve_hjb(w, sigma=sigma, gamma=0.9).value[w.free]
+    # J is a discounted average of terminal costs in [−1, 1]: strictly inside (−1, 1)
+    assert J.max() < 1 and J.min() > -1
+
+
+@pytest.mark.parametrize("control", ["exact", "paper"])
+@pytest.mark.parametrize("sigma", [0.0, 0.7, 5.0])
+def test_adding_obstacles_never_lowers_the_value(sigma, control):
+    rng = np.random.default_rng(7)
+    w = wall_world((14, 14))
+    J0 = solve_hjb(w, sigma=sigma, gamma=0.9, control=control).value
+    for _ in range(3):
+        ob = w.obstacle.copy()
+        free = np.argwhere(w.free)
+        extra = free[rng.choice(len(free), 6, replace=False)]
+        ob[tuple(extra.T)] = True
+        w2 = World(ob, w.goal)
+        J1 = solve_hjb(w2, sigma=sigma, gamma=0.9, control=control).value
+        assert np.all(J1[w2.free] >= J0[w2.free] - 1e-10)
+
+
+@pytest.mark.parametrize("sigma", [0.0, 0.5, 50.0])
+def test_mirror_symmetric_map_gives_mirror_symmetric_values(sigma):
+    ob = np.zeros((13, 14), bool)
+    ob[6, 3:11] = True
+    ob[9:11, 2] = ob[9:11, 11] = True
+    goal = np.zeros_like(ob)
+    goal[1, 6:8] = True
+    w = World(ob, goal)
+    for control in ("paper", "exact"):
+        J = solve_hjb(w, sigma=sigma, gamma=0.9, control=control).value
+        assert np.max(np.abs(J - J[:, ::-1])) < 1e-10
+    phi = solve_harmonic(w).value
+    assert np.max(np.abs(phi - phi[:, ::-1])) < 1e-12
+
+
+def test_three_dimensional_worlds_run_through_the_same_code():
+    w2 = wall_world((10, 10))
+    # a 3-D world constant along a periodic z axis reduces to the 2-D problem
+    w3 = World(np.repeat(w2.obstacle[None], 4, 0), np.repeat(w2.goal[None], 4, 0),
+               periodic=(True, False, False))
+    for sigma in (0.0,):
+        J2 = solve_hjb(w2, sigma=sigma, gamma=0.9).value
+        J3 = solve_hjb(w3, sigma=sigma, gamma=0.9).value
+        assert np.max(np.abs(J3 - J2[None])) < 1e-12
+    np.testing.assert_allclose(solve_harmonic(w3).value, solve_harmonic(w2).value[None] * np.ones((4, 1, 1)),
+                               atol=1e-12)
+    # a genuinely 3-D box: policy and value iteration agree for both rules
+    ob = np.zeros((6, 7, 8), bool)
+    ob[3, 1:6, 2:7] = True
+    goal = np.zeros_like(ob)
+    goal[5, 5, 6] = True
+    w = World(ob, goal)
+    for control in ("paper", "exact"):
+        for sigma in (0.0, 0.6):
+            pi = solve_hjb(w, sigma=sigma, gamma=0.9, control=control, tol=1e-12)
+            vi = solve_hjb(w, sigma=sigma, gamma=0.9, control=control, method="gauss-seidel",
+                           tol=1e-12)
+            assert np.max(np.abs(pi.value - vi.value)) < 1e-9
+            assert pi.policy.shape == (6, 7, 8, 3)
+
+
+# ---------------------------------------------------------------- results and errors
+def test_result_object(small_world):
+    sol = solve_hjb(small_world, sigma=0.5, gamma=0.9)
+    assert sol.converged and sol.value.shape == small_world.shape
+    assert np.all(sol.value[small_world.obstacle] == 1) and np.all(sol.value[small_world.goal] == -1)
+    f = small_world.free
+    np.testing.assert_allclose(np.linalg.norm(sol.policy[f], axis=-1), 1.0)
+    assert np.all(sol.policy[~f] == 0)
+    assert sol.theta.shape == small_world.shape and np.isnan(sol.theta[~f]).all()
+    assert sol.residuals[-1] <= 1e-10 and len(sol.residuals) == sol.iterations + 1
+    seen = []
+    solve_hjb(small_world, sigma=0.5, gamma=0.9, callback=seen.append)
+    assert [i.iteration for i in seen] == list(range(len(seen))) and seen[-1].residual <= 1e-10
+
+
+def test_non_convergence_raises_with_advice(small_world):
+    with pytest.raises(ConvergenceError, match="did not converge.*raise max_iter") as e:
+        solve_hjb(small_world, sigma=0.5, gamma=0.9, method="jacobi", max_iter=5)
+    assert e.value.solution.iterations == 5
+    sol = solve_hjb(small_world, sigma=0.5, gamma=0.9, method="jacobi", max_iter=5, throw=False)
+    assert sol.status is hjbplan.Status.MAX_ITERATIONS
+
+
+@pytest.mark.parametrize(
+    "kw, msg",
+    [
+        (dict(sigma=-1.0, gamma=0.9), "sigma must be >= 0"),
+        (dict(sigma=np.nan, gamma=0.9), "sigma must be >= 0"),
+        (dict(sigma=np.inf, gamma=0.9), "solve_harmonic"),
+        (dict(sigma=1.0, gamma=0.0), r"gamma must lie in \(0, 1\]"),
+        (dict(sigma=1.0, gamma=1.5), r"gamma must lie in \(0, 1\]"),
+        (dict(sigma=0.0, gamma=1.0), "use gamma < 1"),
+        (dict(sigma=1.0, gamma=0.9, control="best"), "control must be"),
+        (dict(sigma=1.0, gamma=0.9, method="newton"), "method must be"),
+        (dict(sigma=1.0, gamma=0.9, tol=0.0), "tol must be"),
+        (dict(sigma=1.0, gamma=0.9, running_cost=-1.0), "running_cost must be finite and >= 0"),
+        (dict(sigma=1.0, gamma=0.9, running_cost=np.ones((2, 2))), "running_cost must be a scalar"),
+    ],
+)
+def test_parameter_validation(small_world, kw, msg):
+    with pytest.raises(ValueError, match=msg):
+        solve_hjb(small_world, **kw)
+
+
+def test_gamma_one_with_noise_is_allowed(small_world):
+    sol = solve_hjb(small_world, sigma=1.0, gamma=1.0)
+    # undiscounted: J = P(obstacle) − P(goal) ∈ (−1, 1), and the harmonic limit still holds
+    assert sol.converged and np.all(np.abs(sol.value[small_world.free]) < 1)
