@@ -96,6 +96,7 @@ def solve_harmonic(
     tol: float = 1e-12,
     method: HarmonicMethod = "auto",
     max_iter: int | None = None,
+    initial: NDArray[np.float64] | None = None,
     callback: Progress | None = None,
     throw: bool = True,
 ) -> Solution:
@@ -110,6 +111,8 @@ def solve_harmonic(
     method : {"auto", "direct", "amg", "multigrid", "jacobi", "gauss-seidel"}
     max_iter : int, optional
         Iteration cap (relaxation sweeps or Krylov iterations).
+    initial : array of the world's shape, optional
+        Warm start for the iterative methods (e.g. the previous Φ after a map update).
     callback : callable, optional
         Called with an :class:`~hjbplan.result.IterationInfo` after each relaxation sweep.
     throw : bool
@@ -137,14 +140,19 @@ def solve_harmonic(
     st = build_stencil(world)
     check_well_posed(world, st)
     diag, W, rhs, _ = _system(world, st)
+    x0 = np.zeros(st.m)
+    if initial is not None:
+        init = np.asarray(initial, dtype=float)
+        if init.shape != world.shape:
+            raise ValueError(f"initial must have the world's shape {world.shape}; got {init.shape}")
+        x0 = np.nan_to_num(init.ravel()[st.free_flat])
     if method in ("jacobi", "gauss-seidel"):
         cap = max_iter if max_iter is not None else 1_000_000
-        x0 = np.zeros(st.m)
         x, hist, status = _relax(st, diag, W, rhs, x0, tol, cap, method == "gauss-seidel", callback)
         iters = len(hist)
     else:
         x, info = solve_stencil_system(
-            world.shape, world.free, diag, W, st.col, rhs, tol=tol, method=method,
+            world.shape, world.free, diag, W, st.col, rhs, x0=x0, tol=tol, method=method,
             symmetric=True, maxiter=max_iter or 500,
         )
         hist = info.residuals
