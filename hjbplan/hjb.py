@@ -119,14 +119,15 @@ def _initial_guess(world: World, st: Stencil, gamma: float) -> NDArray[np.float6
 class _Problem:
     """The solve's fixed data: stencil, base field (boundary costs or Φ) and its differences."""
 
-    def __init__(self, world, st, sigma, gamma, control, running_cost, deviation, tol):
+    def __init__(self, world, st, sigma, gamma, control, running_cost, deviation, tol, phi=None):
         self.world, self.st = world, st
         self.sigma, self.gamma, self.lam = sigma, gamma, -np.log(gamma)
         self.control, self.c, self.deviation = control, running_cost, deviation
         self.delta = world.spacing
         if deviation:
-            phi = solve_harmonic(world, tol=min(tol * 1e-3, 1e-13)).value
-            self.base = phi
+            if phi is None:
+                phi = solve_harmonic(world, tol=min(tol * 1e-3, 1e-13)).value
+            self.base = np.array(phi, dtype=float)
         else:
             self.base = np.array(world.cost, dtype=float)
             self.base.ravel()[st.free_flat] = 0.0
@@ -201,6 +202,7 @@ def solve_hjb(
     formulation: Formulation = "auto",
     linear_solver: LinearMethod = "auto",
     initial: ArrayLike | None = None,
+    harmonic: Solution | ArrayLike | None = None,
     callback: Progress | None = None,
     throw: bool = True,
 ) -> Solution:
@@ -235,6 +237,9 @@ def solve_hjb(
         Solver of the policy-evaluation systems (see :mod:`hjbplan.linalg`).
     initial : array of the world's shape, optional
         Initial guess for J on free cells (warm start).
+    harmonic : Solution or array of the world's shape, optional
+        Φ^δ of this same world, reused by the deviation formulation instead of solving for it
+        (e.g. across a sweep of σ values). It must be solved to ~1e-13 or better.
     callback : callable, optional
         Called with :class:`~hjbplan.result.IterationInfo` after every iteration.
     throw : bool
@@ -262,7 +267,12 @@ def solve_hjb(
         check_well_posed(world, st)
     c = _running_cost(world, st, running_cost)
     deviation = formulation == "deviation" or (formulation == "auto" and sigma**2 >= world.spacing)
-    prob = _Problem(world, st, sigma, gamma, control, c, deviation, tol)
+    phi = None
+    if harmonic is not None and deviation:
+        phi = harmonic.value if isinstance(harmonic, Solution) else np.asarray(harmonic, float)
+        if phi.shape != world.shape:
+            raise ValueError(f"harmonic must have the world's shape {world.shape}; got {phi.shape}")
+    prob = _Problem(world, st, sigma, gamma, control, c, deviation, tol, phi)
     if initial is not None:
         init = np.asarray(initial, dtype=float)
         if init.shape != world.shape or not np.all(np.isfinite(init.ravel()[st.free_flat])):
