@@ -18,7 +18,9 @@ from typing import IO, Literal
 
 __all__ = ["atomic_write"]
 
-_FLAGS = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_BINARY", 0)
+_FLAGS = (
+    os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_BINARY", 0)
+)
 
 
 def _fsync_dir(folder: Path) -> None:
@@ -84,7 +86,9 @@ def atomic_write(
     dest = Path(os.fspath(path))
     folder = dest.parent
     if not folder.is_dir():
-        raise FileNotFoundError(f"cannot write {str(dest)!r}: folder {str(folder)!r} does not exist")
+        raise FileNotFoundError(
+            f"cannot write {str(dest)!r}: folder {str(folder)!r} does not exist"
+        )
     if dest.is_dir():
         raise IsADirectoryError(f"cannot write {str(dest)!r}: it is a folder")
     for _ in range(100):

@@ -109,8 +109,9 @@ def _read_scen_map(path: str | os.PathLike[str], **options: Any) -> MapData:
     loc = {k: options[k] for k in ("resolution", "origin") if k in options}
     scens = read_scen(path, **loc)
     if not scens:
-        raise MapError(path, "holds no scenario lines; add lines 'bucket map width height sx sy gx gy "
-                       "length'")
+        raise MapError(
+            path, "holds no scenario lines; add lines 'bucket map width height sx sy gx gy length'"
+        )
     name = scens[0].map_name
     candidates = [path.parent / name, path.parent / Path(name.replace("\\", "/")).name]
     if path.name.endswith(".map.scen"):
@@ -121,7 +122,8 @@ def _read_scen_map(path: str | os.PathLike[str], **options: Any) -> MapData:
             break
     else:
         raise MapError(
-            path, f"names the map {name!r}, which was not found next to it (tried "
+            path,
+            f"names the map {name!r}, which was not found next to it (tried "
             f"{', '.join(repr(str(c)) for c in candidates)}); put the .map beside the .scen",
             line=scens[0].line,
         )
@@ -225,8 +227,7 @@ _SAMPLES = Path(__file__).resolve().parent.parent / "data" / "maps"
 
 def sample_names() -> list[str]:
     """File names of the sample maps shipped in ``hjbplan/data/maps``."""
-    return sorted(p.name for p in _SAMPLES.iterdir()
-                  if p.is_file() and p.suffix.lower() in FORMATS)
+    return sorted(p.name for p in _SAMPLES.iterdir() if p.is_file() and p.suffix.lower() in FORMATS)
 
 
 def sample_path(name: str) -> Path:

@@ -21,7 +21,11 @@ _GRAY16 = ("I;16", "I;16B", "I;16L", "I;16N", "I")
 
 
 def load_quanta(
-    path: Path, max_bytes: int, *, what: str = "image", field: str | None = None,
+    path: Path,
+    max_bytes: int,
+    *,
+    what: str = "image",
+    field: str | None = None,
     yaml_path: Path | None = None,
 ) -> tuple[NDArray[np.int64], NDArray[np.int64] | None, int]:
     """Decode an image into 16-bit quanta, as GraphicsMagick (Q16) hands them to Nav2.
@@ -67,7 +71,9 @@ def load_quanta(
     except MapError:
         raise
     except Image.DecompressionBombError as e:
-        raise fail(f"is too large for Pillow's decompression-bomb guard ({e}); crop or downsample it") from None
+        raise fail(
+            f"is too large for Pillow's decompression-bomb guard ({e}); crop or downsample it"
+        ) from None
     except Image.UnidentifiedImageError:
         raise fail(
             f"is not an image Pillow can read (PGM, PNG, BMP, ...); check that the file is a {what}"
@@ -75,7 +81,9 @@ def load_quanta(
     except MemoryError:
         raise fail("needs more memory than is available to decode; crop or downsample it") from None
     except Exception as e:  # noqa: BLE001 - Pillow raises many types on corrupt data
-        raise fail(f"cannot be decoded ({type(e).__name__}: {e}); the file is corrupt or truncated") from None
+        raise fail(
+            f"cannot be decoded ({type(e).__name__}: {e}); the file is corrupt or truncated"
+        ) from None
 
 
 def _to_quanta(im) -> tuple[NDArray[np.int64], NDArray[np.int64] | None, int]:

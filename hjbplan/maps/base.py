@@ -98,7 +98,9 @@ class MapData:
         set_ = object.__setattr__
         ob = np.asarray(self.obstacle)
         if ob.ndim != 2:
-            raise ValueError(f"obstacle must be a 2-D array (rows = y, columns = x); got {ob.ndim}-D")
+            raise ValueError(
+                f"obstacle must be a 2-D array (rows = y, columns = x); got {ob.ndim}-D"
+            )
         if 0 in ob.shape:
             raise ValueError(f"the map is empty (shape {ob.shape}); it needs at least one cell")
         if ob.dtype != np.bool_:
@@ -106,11 +108,15 @@ class MapData:
         set_(self, "obstacle", _readonly(ob))
         res = float(self.resolution)
         if not (math.isfinite(res) and res > 0):
-            raise ValueError(f"resolution must be a finite number > 0 (metres per cell); got {res!r}")
+            raise ValueError(
+                f"resolution must be a finite number > 0 (metres per cell); got {res!r}"
+            )
         set_(self, "resolution", res)
         origin = tuple(float(v) for v in self.origin)
         if len(origin) != 2 or not all(math.isfinite(v) for v in origin):
-            raise ValueError(f"origin must be two finite numbers (x, y) in metres; got {self.origin!r}")
+            raise ValueError(
+                f"origin must be two finite numbers (x, y) in metres; got {self.origin!r}"
+            )
         set_(self, "origin", origin)
         if self.unknown is not None:
             un = np.asarray(self.unknown)
@@ -124,7 +130,9 @@ class MapData:
             if (gl < 0).any():
                 raise ValueError("goal_labels must be >= 0 (0 = not a goal)")
             if (ob & (gl > 0)).any():
-                raise ValueError("goal_labels marks obstacle cells; a cell is a goal or an obstacle")
+                raise ValueError(
+                    "goal_labels marks obstacle cells; a cell is a goal or an obstacle"
+                )
             set_(self, "goal_labels", _readonly(gl.astype(np.int32)))
         set_(self, "goals", tuple(self.goals))
         set_(self, "starts", tuple((float(x), float(y)) for x, y in self.starts))
@@ -168,13 +176,26 @@ class MapData:
         """World point(s) ``(..., 2)`` = ``(x, y)`` in metres of node(s) ``(row, col)``."""
         r = np.asarray(row, dtype=float)
         c = np.asarray(col, dtype=float)
-        return np.stack([self.origin[0] + c * self.resolution, self.origin[1] + r * self.resolution], -1)
+        return np.stack(
+            [self.origin[0] + c * self.resolution, self.origin[1] + r * self.resolution], -1
+        )
 
     def replace(self, **changes: Any) -> MapData:
         """A copy with some fields changed (validated again)."""
-        kw = {f: getattr(self, f) for f in (
-            "obstacle", "resolution", "origin", "unknown", "goal_labels", "goals", "starts",
-            "source", "meta")}
+        kw = {
+            f: getattr(self, f)
+            for f in (
+                "obstacle",
+                "resolution",
+                "origin",
+                "unknown",
+                "goal_labels",
+                "goals",
+                "starts",
+                "source",
+                "meta",
+            )
+        }
         kw.update(changes)
         ob = kw.pop("obstacle")
         return MapData(ob, **kw)
@@ -238,12 +259,16 @@ class MapData:
                 elif arr.dtype.kind in "iu":
                     labels = arr.astype(np.int32)
                 else:
-                    raise ValueError(f"a goal array must be boolean or integer; got dtype {arr.dtype}")
+                    raise ValueError(
+                        f"a goal array must be boolean or integer; got dtype {arr.dtype}"
+                    )
                 if (labels < 0).any():
                     raise ValueError("goal labels must be >= 0 (0 = not a goal)")
                 labels = np.where(self.obstacle, 0, labels)
             elif arr is not None:
-                raise ValueError(f"a goal array must have the map's shape {self.shape}; got {arr.shape}")
+                raise ValueError(
+                    f"a goal array must have the map's shape {self.shape}; got {arr.shape}"
+                )
             else:
                 seq = list(goals)  # type: ignore[arg-type]
                 _, labels = goal_mask(self, seq)
@@ -260,8 +285,14 @@ class MapData:
         for lab, c in costs.items():
             cost[labels == lab] = c
         return World(
-            self.obstacle, goal, spacing=self.resolution, origin=self.origin, cost=cost,
-            obstacle_cost=obstacle_cost, goal_cost=goal_cost, **world_kw,
+            self.obstacle,
+            goal,
+            spacing=self.resolution,
+            origin=self.origin,
+            cost=cost,
+            obstacle_cost=obstacle_cost,
+            goal_cost=goal_cost,
+            **world_kw,
         )
 
 
@@ -285,7 +316,7 @@ def check_options(
 
 
 def regular_file_size(path: Path) -> int:
-    """Size in bytes of ``path`` after checking it is a readable regular file (no FIFOs, devices)."""
+    """Size of ``path`` in bytes, after checking it is a readable regular file (no FIFO, device)."""
     try:
         st = os.stat(path)
     except FileNotFoundError:
@@ -305,7 +336,8 @@ def read_bounded(path: Path, limit: int, what: str) -> bytes:
     if size > limit:
         raise MapError(
             path,
-            f"is {size} bytes, more than the {limit} bytes allowed for {what}; is this the right file?",
+            f"is {size} bytes, more than the {limit} bytes allowed for {what}; is this the "
+            "right file?",
         )
     try:
         with open(path, "rb") as f:
@@ -358,7 +390,10 @@ def apply_unknown(
 
 
 def override(
-    resolution: float | None, origin: Sequence[float] | None, file_res: float, file_origin: Sequence[float]
+    resolution: float | None,
+    origin: Sequence[float] | None,
+    file_res: float,
+    file_origin: Sequence[float],
 ) -> tuple[float, tuple[float, float]]:
     """The resolution and origin to use: explicit options win over what the file says."""
     res = float(file_res) if resolution is None else float(resolution)

@@ -53,7 +53,7 @@ GoalLike = Goal | Sequence[float]
 
 
 def as_goal(g: GoalLike, *, name: str = "goal") -> Goal:
-    """Validate one goal specification and return it as a :class:`Goal` (raises :class:`PointError`)."""
+    """Validate one goal specification and return it as a :class:`Goal` (or raise PointError)."""
     if isinstance(g, Goal):
         vals: tuple[Any, ...] = (g.x, g.y, g.radius, g.cost)
         label = g.label
@@ -77,9 +77,13 @@ def as_goal(g: GoalLike, *, name: str = "goal") -> Goal:
     except (TypeError, ValueError):
         raise PointError(f"{name} must hold numbers; got {g!r}") from None
     if not (math.isfinite(x) and math.isfinite(y)):
-        raise PointError(f"{name} position must be two finite numbers; got ({x}, {y})", point=(x, y))
+        raise PointError(
+            f"{name} position must be two finite numbers; got ({x}, {y})", point=(x, y)
+        )
     if not math.isfinite(r) or r < 0:
-        raise PointError(f"{name} radius must be a finite number >= 0 metres; got {r}", point=(x, y))
+        raise PointError(
+            f"{name} radius must be a finite number >= 0 metres; got {r}", point=(x, y)
+        )
     if cost is not None and not math.isfinite(cost):
         raise PointError(f"{name} cost must be a finite number; got {cost}", point=(x, y))
     if label is not None and (isinstance(label, bool) or int(label) != label or label < 1):
@@ -145,9 +149,11 @@ def point_to_index(
     col = min(int(math.floor(tx + 0.5)), nx - 1)
     row = min(int(math.floor(ty + 0.5)), ny - 1)
     if require_free and map_.obstacle[row, col]:
-        what = "an unknown cell (read as an obstacle)" if (
-            map_.unknown is not None and map_.unknown[row, col]
-        ) else "an obstacle"
+        what = (
+            "an unknown cell (read as an obstacle)"
+            if (map_.unknown is not None and map_.unknown[row, col])
+            else "an obstacle"
+        )
         raise PointError(
             f"{name} ({x:g}, {y:g}) lies on {what} in {_describe(map_)} (row {row}, column "
             f"{col}); move it onto a free cell",
@@ -217,8 +223,11 @@ def goal_mask(
         sel &= (labels == 0) | (labels == label)
         if not sel.any():
             if map_.obstacle[row, col]:
-                where = "radius 0 selects the nearest node, which" if g.radius == 0 else \
-                    f"its disc of radius {g.radius:g} m"
+                where = (
+                    "radius 0 selects the nearest node, which"
+                    if g.radius == 0
+                    else f"its disc of radius {g.radius:g} m"
+                )
                 raise PointError(
                     f"{who} lies on an obstacle in {_describe(map_)}: {where} holds no free "
                     "cell; move the goal onto a free cell or enlarge its radius",

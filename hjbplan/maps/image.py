@@ -79,14 +79,17 @@ def read_image(
     if unk is not None:
         occupied &= ~unk
     return MapData(
-        apply_unknown(occupied, unk, unknown), resolution=res, origin=org,  # type: ignore[arg-type]
-        unknown=unk, source=str(path),
+        apply_unknown(occupied, unk, unknown),
+        resolution=res,
+        origin=org,  # type: ignore[arg-type]
+        unknown=unk,
+        source=str(path),
         meta=dict(format="image", threshold=t, negate=bool(negate), shade=shade),
     )
 
 
 def write_image(path: str | os.PathLike[str], map_: MapData) -> None:
-    """Write a map as an 8-bit image: obstacles black (0), free white (255), top row = last grid row.
+    """Write a map as an 8-bit image: obstacles black (0), free white (255), top row = last row.
 
     PNG only: unknown cells (``map_.unknown``) are written fully transparent, so they read back as
     unknown. PGM and BMP have no alpha channel and keep only the obstacle mask.

@@ -78,16 +78,18 @@ def _text(path: Path, raw: bytes, lineno: int) -> str:
     try:
         return raw.decode("ascii")
     except UnicodeDecodeError:
-        raise MapError(path, "holds a non-ASCII byte; a Moving AI file is plain ASCII text",
-                       line=lineno) from None
+        raise MapError(
+            path, "holds a non-ASCII byte; a Moving AI file is plain ASCII text", line=lineno
+        ) from None
 
 
 def _int_field(path: Path, value: str, key: str, lineno: int) -> int:
     try:
         n = int(value, 10)
     except ValueError:
-        raise MapError(path, f"'{key}' must be a whole number; got {value!r}", line=lineno,
-                       field=key) from None
+        raise MapError(
+            path, f"'{key}' must be a whole number; got {value!r}", line=lineno, field=key
+        ) from None
     if n < 1:
         raise MapError(path, f"'{key}' must be at least 1; got {n}", line=lineno, field=key)
     return n
@@ -131,7 +133,9 @@ def read_movingai(
     """
     check_options(unknown, max_bytes, resolution, origin)
     if not isinstance(passable, str) or not set(passable) <= set(MOVINGAI_CHARS):
-        raise ValueError(f"passable must be a string of characters from {MOVINGAI_CHARS!r}; got {passable!r}")
+        raise ValueError(
+            f"passable must be a string of characters from {MOVINGAI_CHARS!r}; got {passable!r}"
+        )
     path = Path(os.fspath(path))
     size = regular_file_size(path)
     header: dict[str, Any] = {}
@@ -148,16 +152,24 @@ def read_movingai(
                     line=lineno,
                 )
             if len(raw) > MAX_HEADER_LINE:
-                raise MapError(path, f"header line longer than {MAX_HEADER_LINE} characters; is "
-                               "this a Moving AI .map file?", line=lineno)
+                raise MapError(
+                    path,
+                    f"header line longer than {MAX_HEADER_LINE} characters; is "
+                    "this a Moving AI .map file?",
+                    line=lineno,
+                )
             line = _text(path, raw, lineno).strip()
             if not line:
                 if lineno > _MAX_HEADER_LINES:
                     raise MapError(path, "no 'map' line in the header", line=lineno)
                 continue
             if lineno > _MAX_HEADER_LINES:
-                raise MapError(path, f"no 'map' line within the first {_MAX_HEADER_LINES} lines; "
-                               "a Moving AI header is 'type', 'height', 'width', 'map'", line=lineno)
+                raise MapError(
+                    path,
+                    f"no 'map' line within the first {_MAX_HEADER_LINES} lines; "
+                    "a Moving AI header is 'type', 'height', 'width', 'map'",
+                    line=lineno,
+                )
             parts = line.split()
             key = parts[0].lower()
             if key == "map" and len(parts) == 1:
@@ -170,15 +182,20 @@ def read_movingai(
                     line=lineno,
                 )
             if key in header:
-                raise MapError(path, f"'{key}' is given twice in the header", line=lineno, field=key)
+                raise MapError(
+                    path, f"'{key}' is given twice in the header", line=lineno, field=key
+                )
             header[key] = parts[1] if key == "type" else _int_field(path, parts[1], key, lineno)
             header[key + "_line"] = lineno
         for key in ("height", "width"):
             if key not in header:
-                raise MapError(path, f"the header has no '{key}' line; add '{key} N' before 'map'",
-                               field=key)
+                raise MapError(
+                    path, f"the header has no '{key}' line; add '{key} N' before 'map'", field=key
+                )
         H, W = header["height"], header["width"]
-        check_budget(path, H, W, _BYTES_PER_CELL, max_bytes, line=header["height_line"], field="height")
+        check_budget(
+            path, H, W, _BYTES_PER_CELL, max_bytes, line=header["height_line"], field="height"
+        )
         # the rows must fit in the file: refuse a header that promises more than the file holds
         if H * W > size:
             raise MapError(
@@ -194,17 +211,28 @@ def read_movingai(
             lineno += 1
             row = raw.rstrip(b"\r\n")
             if not raw:
-                raise MapError(path, f"ends after {r} of the {H} rows the header promises; the file "
-                               "is truncated or 'height' is wrong", line=lineno)
+                raise MapError(
+                    path,
+                    f"ends after {r} of the {H} rows the header promises; the file "
+                    "is truncated or 'height' is wrong",
+                    line=lineno,
+                )
             if len(row) != W:
                 n = f"more than {W}" if len(row) > W else str(len(row))
-                raise MapError(path, f"row {r + 1} of the map has {n} characters; 'width' says {W}",
-                               line=lineno)
+                raise MapError(
+                    path,
+                    f"row {r + 1} of the map has {n} characters; 'width' says {W}",
+                    line=lineno,
+                )
             chars[r] = np.frombuffer(row, np.uint8)
         rest = f.read(4097)
     if rest.strip():
-        raise MapError(path, f"holds more than the {H} rows the header promises; fix 'height' or "
-                       "remove the extra lines", line=lineno + 1)
+        raise MapError(
+            path,
+            f"holds more than the {H} rows the header promises; fix 'height' or "
+            "remove the extra lines",
+            line=lineno + 1,
+        )
     legal = np.zeros(256, bool)
     legal[np.frombuffer(MOVINGAI_CHARS.encode(), np.uint8)] = True
     bad = ~legal[chars]
@@ -225,14 +253,18 @@ def read_movingai(
     res = 1.0 if resolution is None else float(resolution)
     org = (0.0, 0.0) if origin is None else tuple(float(v) for v in origin)
     return MapData(
-        obstacle, resolution=res, origin=org, source=str(path),  # type: ignore[arg-type]
-        meta=dict(format="movingai", type=header.get("type", "octile"), passable=passable,
-                  terrain=terrain),
+        obstacle,
+        resolution=res,
+        origin=org,
+        source=str(path),  # type: ignore[arg-type]
+        meta=dict(
+            format="movingai", type=header.get("type", "octile"), passable=passable, terrain=terrain
+        ),
     )
 
 
 def write_movingai(path: str | os.PathLike[str], map_: MapData, *, type_: str = "octile") -> None:
-    """Write a map as a Moving AI ``.map``: ``@`` on obstacles, ``.`` elsewhere; top row = last grid row.
+    """Write a Moving AI ``.map``: ``@`` on obstacles, ``.`` elsewhere; top row = last grid row.
 
     If ``map_.meta["terrain"]`` holds the original characters (a map read by
     :func:`read_movingai`) and they agree with ``map_.obstacle`` under its ``passable`` set, they
@@ -244,7 +276,11 @@ def write_movingai(path: str | os.PathLike[str], map_: MapData, *, type_: str = 
     terrain = map_.meta.get("terrain")
     passable = map_.meta.get("passable", ".GS")
     chars = None
-    if isinstance(terrain, np.ndarray) and terrain.shape == map_.shape and terrain.dtype == np.uint8:
+    if (
+        isinstance(terrain, np.ndarray)
+        and terrain.shape == map_.shape
+        and terrain.dtype == np.uint8
+    ):
         lut = np.zeros(256, bool)
         lut[np.frombuffer(str(passable).encode(), np.uint8)] = True
         if np.array_equal(~lut[terrain], map_.obstacle):
@@ -299,7 +335,9 @@ class Scenario:
         return self.optimal_length * self.resolution
 
 
-def _cell_to_world(x: int, y: int, height: int, res: float, origin: Sequence[float]) -> tuple[float, float]:
+def _cell_to_world(
+    x: int, y: int, height: int, res: float, origin: Sequence[float]
+) -> tuple[float, float]:
     return (float(origin[0]) + x * res, float(origin[1]) + (height - 1 - y) * res)
 
 
@@ -349,8 +387,11 @@ def read_scen(
                 break
             lineno += 1
             if len(raw) > _MAX_SCEN_LINE:
-                raise MapError(path, f"line longer than {_MAX_SCEN_LINE} characters; is this a "
-                               ".scen file?", line=lineno)
+                raise MapError(
+                    path,
+                    f"line longer than {_MAX_SCEN_LINE} characters; is this a .scen file?",
+                    line=lineno,
+                )
             line = _text(path, raw, lineno).strip()
             if not line:
                 continue
@@ -361,10 +402,16 @@ def read_scen(
                 except ValueError:
                     ok = False
                 if not ok:
-                    raise MapError(path, f"the first line should be 'version 1'; got {line[:60]!r}",
-                                   line=1, field="version")
+                    raise MapError(
+                        path,
+                        f"the first line should be 'version 1'; got {line[:60]!r}",
+                        line=1,
+                        field="version",
+                    )
                 continue
-            fields = raw.decode("ascii").rstrip("\r\n").split("\t") if "\t" in line else line.split()
+            fields = (
+                raw.decode("ascii").rstrip("\r\n").split("\t") if "\t" in line else line.split()
+            )
             fields = [s.strip() for s in fields]
             if len(fields) != 9:
                 raise MapError(
@@ -378,17 +425,25 @@ def read_scen(
                 w, h, sx, sy, gx, gy = (int(v) for v in fields[2:8])
                 opt = float(fields[8])
             except ValueError:
-                raise MapError(path, "bucket, width, height and the coordinates must be whole "
-                               "numbers and the optimal length a number", line=lineno) from None
+                raise MapError(
+                    path,
+                    "bucket, width, height and the coordinates must be whole "
+                    "numbers and the optimal length a number",
+                    line=lineno,
+                ) from None
             if w < 1 or h < 1:
                 raise MapError(path, f"map size must be positive; got {w} x {h}", line=lineno)
             if not (math.isfinite(opt) and opt >= 0):
-                raise MapError(path, f"optimal length must be a finite number >= 0; got {fields[8]!r}",
-                               line=lineno)
+                raise MapError(
+                    path,
+                    f"optimal length must be a finite number >= 0; got {fields[8]!r}",
+                    line=lineno,
+                )
             for name, x, y in (("start", sx, sy), ("goal", gx, gy)):
                 if not (0 <= x < w and 0 <= y < h):
-                    raise MapError(path, f"{name} ({x}, {y}) lies outside the {w} x {h} map",
-                                   line=lineno)
+                    raise MapError(
+                        path, f"{name} ({x}, {y}) lies outside the {w} x {h} map", line=lineno
+                    )
             if map_ is not None and (w, h) != (map_.width, map_.height):
                 raise MapError(
                     path,
@@ -396,11 +451,21 @@ def read_scen(
                     f"{map_.width} x {map_.height}; pair the .scen with its own map",
                     line=lineno,
                 )
-            out.append(Scenario(
-                bucket, fields[1], w, h, (sx, sy), (gx, gy), opt,
-                _cell_to_world(sx, sy, h, res, org), _cell_to_world(gx, gy, h, res, org),
-                float(res), lineno,
-            ))
+            out.append(
+                Scenario(
+                    bucket,
+                    fields[1],
+                    w,
+                    h,
+                    (sx, sy),
+                    (gx, gy),
+                    opt,
+                    _cell_to_world(sx, sy, h, res, org),
+                    _cell_to_world(gx, gy, h, res, org),
+                    float(res),
+                    lineno,
+                )
+            )
     return tuple(out)
 
 
@@ -446,7 +511,9 @@ def write_scen(
         f.write("\n".join(lines) + "\n")
 
 
-def scenarios_to_points(scens: Sequence[Scenario]) -> tuple[tuple[tuple[float, float], ...], tuple[Goal, ...]]:
+def scenarios_to_points(
+    scens: Sequence[Scenario],
+) -> tuple[tuple[tuple[float, float], ...], tuple[Goal, ...]]:
     """Starts and goals of scenarios as MapData fields (``starts[i]`` pairs with ``goals[i]``)."""
     starts = tuple(s.start for s in scens)
     goals = tuple(Goal(s.goal[0], s.goal[1], label=i + 1) for i, s in enumerate(scens))

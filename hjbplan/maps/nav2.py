@@ -146,11 +146,15 @@ def read_nav2_yaml(path: str | os.PathLike[str]) -> Nav2Params:
         )
     # image
     if "image" not in doc:
-        raise MapError(path, "the required key 'image' is missing; add 'image: map.pgm'", field="image")
+        raise MapError(
+            path, "the required key 'image' is missing; add 'image: map.pgm'", field="image"
+        )
     img = doc["image"]
     if not isinstance(img, str) or not img.strip():
         raise MapError(
-            path, f"'image' must name the image file (e.g. map.pgm); got {img!r}", field="image",
+            path,
+            f"'image' must name the image file (e.g. map.pgm); got {img!r}",
+            field="image",
             line=_line_of(text, "image"),
         )
     if "\x00" in img:
@@ -161,13 +165,18 @@ def read_nav2_yaml(path: str | os.PathLike[str]) -> Nav2Params:
     resolution = _number(path, text, doc, "resolution", "0.05")
     if resolution <= 0:
         raise MapError(
-            path, f"'resolution' must be > 0 (metres per cell); got {doc['resolution']!r}",
-            field="resolution", line=_line_of(text, "resolution"),
+            path,
+            f"'resolution' must be > 0 (metres per cell); got {doc['resolution']!r}",
+            field="resolution",
+            line=_line_of(text, "resolution"),
         )
     # origin
     if "origin" not in doc:
-        raise MapError(path, "the required key 'origin' is missing; add 'origin: [0.0, 0.0, 0.0]'",
-                       field="origin")
+        raise MapError(
+            path,
+            "the required key 'origin' is missing; add 'origin: [0.0, 0.0, 0.0]'",
+            field="origin",
+        )
     org = doc["origin"]
     oline = _line_of(text, "origin")
     if not isinstance(org, list) or len(org) != 3:
@@ -176,38 +185,54 @@ def read_nav2_yaml(path: str | os.PathLike[str]) -> Nav2Params:
             path,
             "'origin' must be a list of 3 numbers [x, y, yaw]"
             + (f", not {n}" if n is not None else f"; got {org!r}"),
-            field="origin", line=oline,
+            field="origin",
+            line=oline,
         )
     try:
         if any(isinstance(v, bool) for v in org):
             raise ValueError
         origin = tuple(float(v) for v in org)
     except (TypeError, ValueError, OverflowError):
-        raise MapError(path, f"'origin' must hold numbers [x, y, yaw]; got {org!r}", field="origin",
-                       line=oline) from None
+        raise MapError(
+            path, f"'origin' must hold numbers [x, y, yaw]; got {org!r}", field="origin", line=oline
+        ) from None
     if not all(math.isfinite(v) for v in origin):
-        raise MapError(path, f"'origin' must hold finite numbers; got {org!r}", field="origin", line=oline)
+        raise MapError(
+            path, f"'origin' must hold finite numbers; got {org!r}", field="origin", line=oline
+        )
     occ_t = _number(path, text, doc, "occupied_thresh", "0.65")
     free_t = _number(path, text, doc, "free_thresh", "0.196")
     # negate: an int (non-zero = true) or a boolean, as Nav2 reads it
     if "negate" not in doc:
-        raise MapError(path, "the required key 'negate' is missing; add 'negate: 0'", field="negate")
+        raise MapError(
+            path, "the required key 'negate' is missing; add 'negate: 0'", field="negate"
+        )
     neg = doc["negate"]
     if isinstance(neg, bool):
         negate = neg
     elif isinstance(neg, int):
         negate = neg != 0
     else:
-        raise MapError(path, f"'negate' must be 0, 1, true or false; got {neg!r}", field="negate",
-                       line=_line_of(text, "negate"))
+        raise MapError(
+            path,
+            f"'negate' must be 0, 1, true or false; got {neg!r}",
+            field="negate",
+            line=_line_of(text, "negate"),
+        )
     mode = doc.get("mode", "trinary")
     if mode not in _MODES:
-        raise MapError(path, f"'mode' must be one of trinary, scale, raw; got {mode!r}", field="mode",
-                       line=_line_of(text, "mode"))
+        raise MapError(
+            path,
+            f"'mode' must be one of trinary, scale, raw; got {mode!r}",
+            field="mode",
+            line=_line_of(text, "mode"),
+        )
     if mode == "scale" and not free_t < occ_t:
         raise MapError(
-            path, f"mode 'scale' needs free_thresh < occupied_thresh; got {free_t} and {occ_t}",
-            field="free_thresh", line=_line_of(text, "free_thresh"),
+            path,
+            f"mode 'scale' needs free_thresh < occupied_thresh; got {free_t} and {occ_t}",
+            field="free_thresh",
+            line=_line_of(text, "free_thresh"),
         )
     return Nav2Params(path, image, resolution, origin, negate, occ_t, free_t, mode)  # type: ignore[arg-type]
 
@@ -304,8 +329,10 @@ def read_nav2(
         Any problem with the YAML or the image, naming the file and the key.
     """
     check_options(unknown, max_bytes, resolution, origin)
-    if isinstance(lethal_threshold, bool) or not isinstance(lethal_threshold, int | np.integer) or not (
-        1 <= lethal_threshold <= 100
+    if (
+        isinstance(lethal_threshold, bool)
+        or not isinstance(lethal_threshold, int | np.integer)
+        or not (1 <= lethal_threshold <= 100)
     ):
         raise ValueError(f"lethal_threshold must be an integer in 1..100; got {lethal_threshold!r}")
     p = read_nav2_yaml(path)
@@ -322,17 +349,29 @@ def read_nav2(
     unk = occ == OCC_UNKNOWN
     occupied = occ >= lethal_threshold
     res, org = override(
-        resolution, origin, p.resolution,
+        resolution,
+        origin,
+        p.resolution,
         (p.origin[0] + 0.5 * p.resolution, p.origin[1] + 0.5 * p.resolution),
     )
     meta: dict[str, Any] = dict(
-        format="nav2", mode=p.mode, negate=p.negate, occupied_thresh=p.occupied_thresh,
-        free_thresh=p.free_thresh, yaw=yaw, yaml_origin=(p.origin[0], p.origin[1]),
-        image=str(p.image), occupancy=occ,
+        format="nav2",
+        mode=p.mode,
+        negate=p.negate,
+        occupied_thresh=p.occupied_thresh,
+        free_thresh=p.free_thresh,
+        yaw=yaw,
+        yaml_origin=(p.origin[0], p.origin[1]),
+        image=str(p.image),
+        occupancy=occ,
     )
     return MapData(
-        apply_unknown(occupied, unk, unknown), resolution=res, origin=org, unknown=unk,
-        source=str(p.yaml), meta=meta,
+        apply_unknown(occupied, unk, unknown),
+        resolution=res,
+        origin=org,
+        unknown=unk,
+        source=str(p.yaml),
+        meta=meta,
     )
 
 

@@ -61,12 +61,19 @@ def _read_header(fh: IO[bytes], path: Path, field: str) -> tuple[tuple[int, ...]
         else:
             shape, fortran, dtype = fmt._read_array_header(fh, version)  # noqa: SLF001 (v3.0)
     except Exception as e:  # noqa: BLE001 - numpy raises ValueError/SyntaxError/... on junk
-        raise MapError(path, f"is not a valid .npy array ({type(e).__name__}: {e})", field=field) from None
+        raise MapError(
+            path, f"is not a valid .npy array ({type(e).__name__}: {e})", field=field
+        ) from None
     return tuple(int(s) for s in shape), bool(fortran), dtype
 
 
 def _read_array(
-    fh: IO[bytes], path: Path, field: str, max_bytes: int, *, ndim: int | None = None,
+    fh: IO[bytes],
+    path: Path,
+    field: str,
+    max_bytes: int,
+    *,
+    ndim: int | None = None,
     max_size: int | None = None,
 ) -> NDArray:
     shape, fortran, dtype = _read_header(fh, path, field)
@@ -76,8 +83,9 @@ def _read_array(
         raise MapError(path, f"'{field}' must be a {ndim}-D array; got shape {shape}", field=field)
     count = math.prod(shape)
     if max_size is not None and count > max_size:
-        raise MapError(path, f"'{field}' must hold at most {max_size} values; got shape {shape}",
-                       field=field)
+        raise MapError(
+            path, f"'{field}' must hold at most {max_size} values; got shape {shape}", field=field
+        )
     need = count * (dtype.itemsize + 3)
     if need > max_bytes:
         raise MapError(
@@ -89,8 +97,9 @@ def _read_array(
     nbytes = count * dtype.itemsize
     data = fh.read(nbytes)
     if len(data) != nbytes:
-        raise MapError(path, f"'{field}' is truncated: {len(data)} of {nbytes} data bytes",
-                       field=field)
+        raise MapError(
+            path, f"'{field}' is truncated: {len(data)} of {nbytes} data bytes", field=field
+        )
     arr = np.frombuffer(data, dtype=dtype)
     return arr.reshape(shape, order="F" if fortran else "C")
 
@@ -112,7 +121,9 @@ def _mask(path: Path, a: NDArray, field: str) -> NDArray[np.bool_]:
 
 def _check_2d(path: Path, a: NDArray, field: str) -> None:
     if 0 in a.shape:
-        raise MapError(path, f"'{field}' is empty (shape {a.shape}); give at least one cell", field=field)
+        raise MapError(
+            path, f"'{field}' is empty (shape {a.shape}); give at least one cell", field=field
+        )
 
 
 def _open(path: Path):
@@ -167,15 +178,30 @@ def read_npz(
             names = {i.filename: i for i in infos}
             if "obstacle.npy" not in names:
                 keys = sorted(n.removesuffix(".npy") for n in names)[:10]
-                raise MapError(path, f"has no 'obstacle' array (keys: {keys}); save the obstacle "
-                               "mask as np.savez(path, obstacle=mask, ...)", field="obstacle")
-            extra = sorted(n.removesuffix(".npy") for n in names
-                           if n not in {f"{k}.npy" for k in
-                                        ("obstacle", "goal", "unknown", "resolution", "origin", "starts")})
+                raise MapError(
+                    path,
+                    f"has no 'obstacle' array (keys: {keys}); save the obstacle "
+                    "mask as np.savez(path, obstacle=mask, ...)",
+                    field="obstacle",
+                )
+            extra = sorted(
+                n.removesuffix(".npy")
+                for n in names
+                if n
+                not in {
+                    f"{k}.npy"
+                    for k in ("obstacle", "goal", "unknown", "resolution", "origin", "starts")
+                }
+            )
             budget = max_bytes
-            for key, ndim, max_size in (("obstacle", 2, None), ("goal", 2, None), ("unknown", 2, None),
-                                        ("resolution", None, 1), ("origin", None, 2),
-                                        ("starts", 2, 2 * 100_000)):
+            for key, ndim, max_size in (
+                ("obstacle", 2, None),
+                ("goal", 2, None),
+                ("unknown", 2, None),
+                ("resolution", None, 1),
+                ("origin", None, 2),
+                ("starts", 2, 2 * 100_000),
+            ):
                 info = names.get(f"{key}.npy")
                 if info is None:
                     continue
@@ -187,8 +213,10 @@ def read_npz(
     except zipfile.BadZipFile:
         raise MapError(path, "is not a valid .npz (zip) file; write it with numpy.savez") from None
     except Exception as e:  # noqa: BLE001 - zlib.error, EOFError, NotImplementedError, ...
-        raise MapError(path, f"cannot be read as .npz ({type(e).__name__}: {e}); the file is "
-                       "corrupt or truncated") from None
+        raise MapError(
+            path,
+            f"cannot be read as .npz ({type(e).__name__}: {e}); the file is corrupt or truncated",
+        ) from None
     ob_raw = arrays["obstacle"]
     _check_2d(path, ob_raw, "obstacle")
     occupied = _mask(path, ob_raw, "obstacle")
@@ -196,57 +224,90 @@ def read_npz(
     unk = None
     if "unknown" in arrays:
         if arrays["unknown"].shape != shape:
-            raise MapError(path, f"'unknown' has shape {arrays['unknown'].shape}, not the obstacle "
-                           f"shape {shape}", field="unknown")
+            raise MapError(
+                path,
+                f"'unknown' has shape {arrays['unknown'].shape}, not the obstacle shape {shape}",
+                field="unknown",
+            )
         unk = _mask(path, arrays["unknown"], "unknown")
     labels = None
     if "goal" in arrays:
         g = arrays["goal"]
         if g.shape != shape:
-            raise MapError(path, f"'goal' has shape {g.shape}, not the obstacle shape {shape}",
-                           field="goal")
+            raise MapError(
+                path, f"'goal' has shape {g.shape}, not the obstacle shape {shape}", field="goal"
+            )
         if g.dtype == np.bool_:
             labels = g.astype(np.int32)
         else:
             with np.errstate(invalid="ignore"):
-                ok = (g >= 0) & (g == np.floor(g)) & (g <= 2**31 - 1) if g.dtype.kind == "f" else \
-                    (g >= 0) & (g <= 2**31 - 1)
+                ok = (
+                    (g >= 0) & (g == np.floor(g)) & (g <= 2**31 - 1)
+                    if g.dtype.kind == "f"
+                    else (g >= 0) & (g <= 2**31 - 1)
+                )
             if not ok.all():
-                raise MapError(path, "'goal' must be a boolean mask or labels 0, 1, 2, ... (0 = "
-                               "no goal)", field="goal")
+                raise MapError(
+                    path,
+                    "'goal' must be a boolean mask or labels 0, 1, 2, ... (0 = no goal)",
+                    field="goal",
+                )
             labels = g.astype(np.int32)
         obstacle_now = apply_unknown(occupied, unk, unknown)
         clash = (labels > 0) & obstacle_now
         if clash.any():
             r, c = (int(v) for v in np.argwhere(clash)[0])
-            raise MapError(path, f"'goal' marks {int(clash.sum())} obstacle cell(s) (first at row "
-                           f"{r}, column {c}); a cell is a goal or an obstacle", field="goal")
+            raise MapError(
+                path,
+                f"'goal' marks {int(clash.sum())} obstacle cell(s) (first at row "
+                f"{r}, column {c}); a cell is a goal or an obstacle",
+                field="goal",
+            )
     file_res = 1.0
     if "resolution" in arrays:
         r = arrays["resolution"].ravel()
         v = float(r[0]) if r.size == 1 and r.dtype != np.bool_ else math.nan
         if not (math.isfinite(v) and v > 0):
-            raise MapError(path, f"'resolution' must be one finite number > 0 (metres per cell); "
-                           f"got {r.tolist()}", field="resolution")
+            raise MapError(
+                path,
+                f"'resolution' must be one finite number > 0 (metres per cell); got {r.tolist()}",
+                field="resolution",
+            )
         file_res = v
     file_org: tuple[float, ...] = (0.0, 0.0)
     if "origin" in arrays:
         o = arrays["origin"].ravel()
         if o.size != 2 or o.dtype == np.bool_ or not np.isfinite(o.astype(float)).all():
-            raise MapError(path, f"'origin' must be two finite numbers (x, y); got {o.tolist()}",
-                           field="origin")
+            raise MapError(
+                path,
+                f"'origin' must be two finite numbers (x, y); got {o.tolist()}",
+                field="origin",
+            )
         file_org = tuple(float(v) for v in o)
     starts: tuple[tuple[float, float], ...] = ()
     if "starts" in arrays:
         s = arrays["starts"]
-        if s.ndim != 2 or s.shape[1] != 2 or s.dtype == np.bool_ or not np.isfinite(s.astype(float)).all():
-            raise MapError(path, f"'starts' must be a (k, 2) array of finite (x, y) points; got "
-                           f"shape {s.shape}", field="starts")
+        if (
+            s.ndim != 2
+            or s.shape[1] != 2
+            or s.dtype == np.bool_
+            or not np.isfinite(s.astype(float)).all()
+        ):
+            raise MapError(
+                path,
+                f"'starts' must be a (k, 2) array of finite (x, y) points; got shape {s.shape}",
+                field="starts",
+            )
         starts = tuple((float(x), float(y)) for x, y in s)
     res, org = override(resolution, origin, file_res, file_org)
     return MapData(
-        apply_unknown(occupied, unk, unknown), resolution=res, origin=org, unknown=unk,
-        goal_labels=labels, starts=starts, source=str(path),
+        apply_unknown(occupied, unk, unknown),
+        resolution=res,
+        origin=org,
+        unknown=unk,
+        goal_labels=labels,
+        starts=starts,
+        source=str(path),
         meta=dict(format="npz", extra_keys=tuple(extra)),
     )
 

@@ -76,7 +76,9 @@ def read_text(
     """
     check_options(unknown, max_bytes, resolution, origin)
     path = Path(os.fspath(path))
-    raw = read_bounded(path, max(1, max_bytes // _BYTES_PER_CHAR), "a text map of this memory budget")
+    raw = read_bounded(
+        path, max(1, max_bytes // _BYTES_PER_CHAR), "a text map of this memory budget"
+    )
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as e:
@@ -92,13 +94,21 @@ def read_text(
                 key = m.group(1).strip().lower()
                 if key in _KEYS:
                     if key in header:
-                        raise MapError(path, f"'{key}' is given twice (first on line "
-                                       f"{header[key][0]})", line=lineno, field=key)
+                        raise MapError(
+                            path,
+                            f"'{key}' is given twice (first on line {header[key][0]})",
+                            line=lineno,
+                            field=key,
+                        )
                     header[key] = (lineno, m.group(2))
                 elif difflib.get_close_matches(key, _KEYS, n=1, cutoff=0.75):
                     near = difflib.get_close_matches(key, _KEYS, n=1, cutoff=0.75)[0]
-                    raise MapError(path, f"unknown header '{key}'; did you mean '{near}'?",
-                                   line=lineno, field=key)
+                    raise MapError(
+                        path,
+                        f"unknown header '{key}'; did you mean '{near}'?",
+                        line=lineno,
+                        field=key,
+                    )
             continue
         row = line.rstrip(" \t")
         if not row:
@@ -106,8 +116,11 @@ def read_text(
                 blank_after_rows = lineno
             continue
         if blank_after_rows is not None:
-            raise MapError(path, f"a blank line (line {blank_after_rows}) splits the map; remove it",
-                           line=blank_after_rows)
+            raise MapError(
+                path,
+                f"a blank line (line {blank_after_rows}) splits the map; remove it",
+                line=blank_after_rows,
+            )
         rows.append((lineno, row))
     if not rows:
         raise MapError(path, "holds no map rows; draw the map with '#' (obstacle) and '.' (free)")
@@ -115,14 +128,25 @@ def read_text(
     legal = set(TEXT_CHARS)
     for lineno, row in rows:
         if len(row) != width:
-            raise MapError(path, f"this row has {len(row)} characters but the first row (line "
-                           f"{rows[0][0]}) has {width}; make all rows equally long", line=lineno)
+            raise MapError(
+                path,
+                f"this row has {len(row)} characters but the first row (line "
+                f"{rows[0][0]}) has {width}; make all rows equally long",
+                line=lineno,
+            )
         if not set(row) <= legal:
             col, ch = next((i, c) for i, c in enumerate(row) if c not in legal)
-            hint = " (header lines start with '# ', hash and space)" if col > 0 and row[0] == "#" \
-                and not set(row[1:]) <= legal else ""
-            raise MapError(path, f"column {col + 1} holds {ch!r}, which is not a map character "
-                           f"(one of {TEXT_CHARS!r}){hint}", line=lineno)
+            hint = (
+                " (header lines start with '# ', hash and space)"
+                if col > 0 and row[0] == "#" and not set(row[1:]) <= legal
+                else ""
+            )
+            raise MapError(
+                path,
+                f"column {col + 1} holds {ch!r}, which is not a map character "
+                f"(one of {TEXT_CHARS!r}){hint}",
+                line=lineno,
+            )
     chars = np.frombuffer("".join(r for _, r in rows).encode("ascii"), np.uint8)
     chars = chars.reshape(len(rows), width)[::-1]
     # header values
@@ -134,8 +158,12 @@ def read_text(
         except ValueError:
             file_res = math.nan
         if not (math.isfinite(file_res) and file_res > 0):
-            raise MapError(path, f"resolution must be a number > 0 (metres per cell); got {v!r}",
-                           line=ln, field="resolution")
+            raise MapError(
+                path,
+                f"resolution must be a number > 0 (metres per cell); got {v!r}",
+                line=ln,
+                field="resolution",
+            )
     file_org: tuple[float, float] = (0.0, 0.0)
     if "origin" in header:
         ln, v = header["origin"]
@@ -145,8 +173,12 @@ def read_text(
         except ValueError:
             vals = ()
         if len(vals) != 2 or not all(math.isfinite(p) for p in vals):
-            raise MapError(path, f"origin must be two numbers 'X Y' (metres); got {v!r}",
-                           line=ln, field="origin")
+            raise MapError(
+                path,
+                f"origin must be two numbers 'X Y' (metres); got {v!r}",
+                line=ln,
+                field="origin",
+            )
         file_org = vals  # type: ignore[assignment]
     res, org = override(resolution, origin, file_res, file_org)
     c = chars
@@ -160,12 +192,17 @@ def read_text(
     srows, scols = np.nonzero((c == ord("S"))[::-1])
     H = c.shape[0]
     starts = tuple(
-        (org[0] + float(cc) * res, org[1] + float(H - 1 - rr) * res) for rr, cc in zip(srows, scols, strict=True)
+        (org[0] + float(cc) * res, org[1] + float(H - 1 - rr) * res)
+        for rr, cc in zip(srows, scols, strict=True)
     )
     return MapData(
-        apply_unknown(occupied, unk, unknown), resolution=res, origin=org,
+        apply_unknown(occupied, unk, unknown),
+        resolution=res,
+        origin=org,
         unknown=unk if unk.any() else None,
-        goal_labels=labels if labels.any() else None, starts=starts, source=str(path),
+        goal_labels=labels if labels.any() else None,
+        starts=starts,
+        source=str(path),
         meta=dict(format="text"),
     )
 
@@ -185,14 +222,18 @@ def write_text(path: str | os.PathLike[str], map_: MapData, *, comment: str | No
     if map_.goal_labels is not None:
         gl = map_.goal_labels
         if gl.max() > 9:
-            raise ValueError(f"the text format holds goal labels 1..9; this map has label {int(gl.max())}")
+            raise ValueError(
+                f"the text format holds goal labels 1..9; this map has label {int(gl.max())}"
+            )
         c[gl == 1] = ord("G")
         for k in range(2, 10):
             c[gl == k] = ord(str(k))
     for i, s in enumerate(map_.starts):
         r, col = point_to_index(map_, s, name=f"start {i + 1}", require_free=True)
         if map_.goal_labels is not None and map_.goal_labels[r, col] > 0:
-            raise ValueError(f"start {i + 1} {s} lies on a goal cell; the text format cannot hold both")
+            raise ValueError(
+                f"start {i + 1} {s} lies on a goal cell; the text format cannot hold both"
+            )
         c[r, col] = ord("S")
     lines = []
     if comment:
