@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import re
 import warnings
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
-from .base import check_budget, regular_file_size
+from .base import check_budget, human_bytes, regular_file_size
 from .errors import MapError
 
 __all__ = ["load_quanta", "BYTES_PER_PIXEL"]
@@ -48,12 +49,16 @@ def load_quanta(
         raise ImportError("reading images needs Pillow: pip install pillow") from e
 
     err_path = yaml_path if yaml_path is not None else path
-    regular_file_size(path)
 
     def fail(problem: str) -> MapError:
         if yaml_path is not None:
             return MapError(yaml_path, f"its image {str(path)!r} {problem}", field=field)
         return MapError(path, problem, field=field)
+
+    try:
+        regular_file_size(path)
+    except MapError as e:
+        raise fail(e.problem) from None
 
     try:
         with warnings.catch_warnings():
@@ -71,6 +76,13 @@ def load_quanta(
     except MapError:
         raise
     except Image.DecompressionBombError as e:
+        m = re.search(r"\((\d+) pixels\)", str(e))
+        if m:
+            n = int(m.group(1))
+            raise fail(
+                f"has {n} pixels and needs about {human_bytes(n * BYTES_PER_PIXEL)} to load, more "
+                "than Pillow's decompression-bomb limit allows; crop or downsample it"
+            ) from None
         raise fail(
             f"is too large for Pillow's decompression-bomb guard ({e}); crop or downsample it"
         ) from None

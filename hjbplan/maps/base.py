@@ -349,7 +349,7 @@ def read_bounded(path: Path, limit: int, what: str) -> bytes:
     return data
 
 
-def _human(n: float) -> str:
+def human_bytes(n: float) -> str:
     for unit in ("bytes", "KiB", "MiB", "GiB", "TiB", "PiB", "EiB"):
         if n < 1024 or unit == "EiB":
             return f"{n:.0f} {unit}" if unit == "bytes" else f"{n:.1f} {unit}"
@@ -372,8 +372,8 @@ def check_budget(
     if need > max_bytes:
         raise MapError(
             path,
-            f"a {height} x {width} map needs about {_human(need)} of memory to load "
-            f"({bytes_per_cell} bytes per cell), more than the budget of {_human(max_bytes)}; "
+            f"a {height} x {width} map needs about {human_bytes(need)} of memory to load "
+            f"({bytes_per_cell} bytes per cell), more than the budget of {human_bytes(max_bytes)}; "
             "crop or downsample the map, or raise max_bytes",
             line=line,
             field=field,
