@@ -8,7 +8,7 @@ Every matrix here is CSR with the diagonal stored inside the rows *and* separate
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 __all__: list[str] = []  # private module
 
@@ -73,63 +73,40 @@ def stencil_to_csr(diag, W, nbcol):  # pragma: no cover - compiled
 
 
 # --------------------------------------------------------------------------- products
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def matvec(indptr, indices, data, x, y):  # pragma: no cover - compiled
     n = indptr.shape[0] - 1
-    for i in prange(n):
+    for i in range(n):
         s = 0.0
         for p in range(indptr[i], indptr[i + 1]):
             s += data[p] * x[indices[p]]
         y[i] = s
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def residual(indptr, indices, data, x, b, r):  # pragma: no cover - compiled
     n = indptr.shape[0] - 1
-    for i in prange(n):
+    for i in range(n):
         s = b[i]
         for p in range(indptr[i], indptr[i + 1]):
             s -= data[p] * x[indices[p]]
         r[i] = s
 
 
-@njit(cache=True)
-def residual_restrict(indptr, indices, data, x, b, pip, pj, px, rc):  # pragma: no cover
-    """rc = P^T (b - A x), fused (no fine residual vector is stored)."""
-    n = indptr.shape[0] - 1
-    rc[:] = 0.0
-    for i in range(n):
-        s = b[i]
-        for p in range(indptr[i], indptr[i + 1]):
-            s -= data[p] * x[indices[p]]
-        for q in range(pip[i], pip[i + 1]):
-            rc[pj[q]] += px[q] * s
-
-
-@njit(cache=True, parallel=True)
-def prolong_add(pip, pj, px, ec, x):  # pragma: no cover - compiled
-    n = pip.shape[0] - 1
-    for i in prange(n):
-        s = 0.0
-        for q in range(pip[i], pip[i + 1]):
-            s += px[q] * ec[pj[q]]
-        x[i] += s
-
-
 # --------------------------------------------------------------------------- vector ops
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def dot(a, b):  # pragma: no cover - compiled
     s = 0.0
-    for i in prange(a.shape[0]):
+    for i in range(a.shape[0]):
         s += a[i] * b[i]
     return s
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def axpy2_norm(x, r, p, q, alpha):  # pragma: no cover - compiled
     """x += alpha p; r -= alpha q; return ||r||^2."""
     s = 0.0
-    for i in prange(x.shape[0]):
+    for i in range(x.shape[0]):
         x[i] += alpha * p[i]
         ri = r[i] - alpha * q[i]
         r[i] = ri
@@ -137,36 +114,36 @@ def axpy2_norm(x, r, p, q, alpha):  # pragma: no cover - compiled
     return s
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def xpby(z, beta, p):  # pragma: no cover - compiled
     """p = z + beta p."""
-    for i in prange(p.shape[0]):
+    for i in range(p.shape[0]):
         p[i] = z[i] + beta * p[i]
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def bicg_p(r, beta, omega, v, p):  # pragma: no cover - compiled
     """p = r + beta (p - omega v)."""
-    for i in prange(p.shape[0]):
+    for i in range(p.shape[0]):
         p[i] = r[i] + beta * (p[i] - omega * v[i])
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def axpy_to_norm(r, alpha, v, s):  # pragma: no cover - compiled
     """s = r - alpha v; return ||s||^2."""
     acc = 0.0
-    for i in prange(r.shape[0]):
+    for i in range(r.shape[0]):
         si = r[i] - alpha * v[i]
         s[i] = si
         acc += si * si
     return acc
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def bicg_update(x, alpha, phat, omega, shat, s, t, r):  # pragma: no cover - compiled
     """x += alpha phat + omega shat; r = s - omega t; return ||r||^2."""
     acc = 0.0
-    for i in prange(x.shape[0]):
+    for i in range(x.shape[0]):
         x[i] += alpha * phat[i] + omega * shat[i]
         ri = s[i] - omega * t[i]
         r[i] = ri
@@ -318,103 +295,101 @@ def box_aggregate(indptr, indices, data, coords, cshape):  # pragma: no cover - 
 
 
 @njit(cache=True)
-def smoothed_prolongator(indptr, indices, data, invdiag, agg, omega):  # pragma: no cover
-    """P = (I - omega D^-1 A) P_tent with the piecewise-constant P_tent of ``agg``."""
+def galerkin_aggregate(indptr, indices, data, agg, nc):  # pragma: no cover - compiled
+    """A_c = P^T A P for the piecewise-constant P of ``agg`` (entries summed per aggregate pair).
+
+    Returns (cip, cj, cx, cdiag); the coarse diagonal is also stored inside the rows.
+    """
     n = indptr.shape[0] - 1
-    cap = indptr[n] + n
-    pip = np.zeros(n + 1, np.int64)
-    pj = np.empty(cap, np.int32)
-    px = np.empty(cap, np.float64)
-    c = 0
+    start = np.zeros(nc + 1, np.int64)
     for i in range(n):
-        start = c
-        pj[c] = agg[i]
-        px[c] = 1.0
-        c += 1
-        w = omega * invdiag[i]
-        for p in range(indptr[i], indptr[i + 1]):
-            J = agg[indices[p]]
-            v = -w * data[p]
-            found = False
-            for t in range(start, c):
-                if pj[t] == J:
-                    px[t] += v
-                    found = True
-                    break
-            if not found:
-                pj[c] = J
-                px[c] = v
-                c += 1
-        pip[i + 1] = c
-    return pip, pj[:c].copy(), px[:c].copy()
-
-
-@njit(cache=True)
-def tentative_prolongator(agg):  # pragma: no cover - compiled
-    n = agg.shape[0]
-    pip = np.arange(n + 1).astype(np.int64)
-    return pip, agg.copy(), np.ones(n, np.float64)
-
-
-@njit(cache=True)
-def transpose(indptr, indices, data, ncols):  # pragma: no cover - compiled
-    n = indptr.shape[0] - 1
-    nnz = indptr[n]
-    tp = np.zeros(ncols + 1, np.int64)
-    for p in range(nnz):
-        tp[indices[p] + 1] += 1
-    for j in range(ncols):
-        tp[j + 1] += tp[j]
-    fill = tp[:-1].copy()
-    ti = np.empty(nnz, np.int32)
-    tx = np.empty(nnz, np.float64)
+        start[agg[i] + 1] += 1
+    for c in range(nc):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    members = np.empty(n, np.int32)
     for i in range(n):
-        for p in range(indptr[i], indptr[i + 1]):
-            j = indices[p]
-            q = fill[j]
-            ti[q] = i
-            tx[q] = data[p]
-            fill[j] = q + 1
-    return tp, ti, tx
-
-
-@njit(cache=True)
-def spgemm(aip, aj, ax, bip, bj, bx, ncols):  # pragma: no cover - compiled
-    """C = A B for CSR A (n x k), B (k x ncols); two passes with a marker array."""
-    n = aip.shape[0] - 1
-    marker = np.full(ncols, -1, np.int64)
-    cip = np.zeros(n + 1, np.int64)
-    for i in range(n):
-        c = 0
-        for p in range(aip[i], aip[i + 1]):
-            k = aj[p]
-            for q in range(bip[k], bip[k + 1]):
-                col = bj[q]
-                if marker[col] != i:
-                    marker[col] = i
-                    c += 1
-        cip[i + 1] = cip[i] + c
-    nnz = cip[n]
-    cj = np.empty(nnz, np.int32)
-    cx = np.empty(nnz, np.float64)
-    marker[:] = -1
-    for i in range(n):
-        start = cip[i]
-        pos = start
-        for p in range(aip[i], aip[i + 1]):
-            k = aj[p]
-            a = ax[p]
-            for q in range(bip[k], bip[k + 1]):
-                col = bj[q]
-                m = marker[col]
-                if m < start:
-                    marker[col] = pos
-                    cj[pos] = col
-                    cx[pos] = a * bx[q]
+        members[fill[agg[i]]] = i
+        fill[agg[i]] += 1
+    cap = indptr[n]
+    cip = np.zeros(nc + 1, np.int64)
+    cj = np.empty(cap, np.int32)
+    cx = np.empty(cap, np.float64)
+    cdiag = np.zeros(nc, np.float64)
+    marker = np.full(nc, -1, np.int64)
+    pos = 0
+    for c in range(nc):
+        row0 = pos
+        for t in range(start[c], start[c + 1]):
+            i = members[t]
+            for p in range(indptr[i], indptr[i + 1]):
+                J = agg[indices[p]]
+                q = marker[J]
+                if q < row0:
+                    marker[J] = pos
+                    cj[pos] = J
+                    cx[pos] = data[p]
                     pos += 1
                 else:
-                    cx[m] += a * bx[q]
-    return cip, cj, cx
+                    cx[q] += data[p]
+        cip[c + 1] = pos
+        q = marker[c]
+        if q >= row0:
+            cdiag[c] = cx[q]
+    return cip, cj[:pos].copy(), cx[:pos].copy(), cdiag
+
+
+@njit(cache=True)
+def residual_restrict_agg(indptr, indices, data, x, b, agg, rc):  # pragma: no cover
+    """rc = P^T (b - A x) for the piecewise-constant P of ``agg``."""
+    n = indptr.shape[0] - 1
+    rc[:] = 0.0
+    for i in range(n):
+        s = b[i]
+        for p in range(indptr[i], indptr[i + 1]):
+            s -= data[p] * x[indices[p]]
+        rc[agg[i]] += s
+
+
+@njit(cache=True)
+def prolong_agg(agg, ec, x):  # pragma: no cover - compiled
+    """x += P ec for the piecewise-constant P of ``agg``."""
+    for i in range(x.shape[0]):
+        x[i] += ec[agg[i]]
+
+
+@njit(cache=True)
+def matvec_dot(indptr, indices, data, x, y):  # pragma: no cover - compiled
+    """y = A x; return x . y."""
+    n = indptr.shape[0] - 1
+    acc = 0.0
+    for i in range(n):
+        s = 0.0
+        for p in range(indptr[i], indptr[i + 1]):
+            s += data[p] * x[indices[p]]
+        y[i] = s
+        acc += s * x[i]
+    return acc
+
+
+@njit(cache=True)
+def validate_stencil(diag, W, nbcol):  # pragma: no cover - compiled
+    """0 if valid, else a code: 1 diag, 2 W, 3 nbcol range, 4 nbcol self-link."""
+    m, k = W.shape
+    for i in range(m):
+        d = diag[i]
+        if not (d > 0.0) or not np.isfinite(d):
+            return 1
+        for c in range(k):
+            w = W[i, c]
+            if not (w >= 0.0) or not np.isfinite(w):
+                return 2
+            j = nbcol[i, c]
+            if j < -1 or j >= m:
+                return 3
+            if j == i:
+                return 4
+    return 0
 
 
 @njit(cache=True)
@@ -426,18 +401,3 @@ def extract_diag(indptr, indices, data):  # pragma: no cover - compiled
             if indices[p] == i:
                 d[i] += data[p]
     return d
-
-
-@njit(cache=True)
-def gershgorin_dinv(indptr, indices, data, invdiag):  # pragma: no cover - compiled
-    """Upper bound on the spectral radius of D^-1 A (max absolute row sum)."""
-    n = indptr.shape[0] - 1
-    best = 0.0
-    for i in range(n):
-        s = 0.0
-        for p in range(indptr[i], indptr[i + 1]):
-            s += abs(data[p])
-        s *= abs(invdiag[i])
-        if s > best:
-            best = s
-    return best

@@ -28,13 +28,15 @@ Algorithm (numba backend)
 * **σ = 0 shortcut.** When no link carries weight in both directions the dependency graph may be
   acyclic (pure upwind advection); a Kahn topological order is tried and, if it covers every
   unknown, one Gauss–Seidel sweep in that order is an exact forward substitution.
-* **Multigrid.** Smoothed aggregation on geometric boxes: level ℓ+1 groups the nodes of level ℓ by
-  the 2×…×2 box of their (halved) grid coordinates, **split into connected pieces** of the matrix
-  graph, so an aggregate never straddles a thin wall. The prolongator is the piecewise constant
-  one smoothed by one damped Jacobi step, ``P = (I - ω D⁻¹A) P₀`` with ``ω = 4/(3ρ)`` (ρ a
-  Gershgorin bound of ρ(D⁻¹A)); coarse operators are Galerkin, ``A_c = Pᵀ A P``. The smoother is one
-  forward Gauss–Seidel sweep before and one backward sweep after the coarse correction (so the
-  V-cycle is a symmetric preconditioner); the coarsest level is solved by sparse LU.
+* **Multigrid.** Aggregation multigrid on geometric boxes: level ℓ+1 groups the nodes of level ℓ
+  by the 2×…×2 box of their (halved) grid coordinates, **split into connected pieces** of the
+  matrix graph, so an aggregate never straddles a thin wall (which is what makes plain geometric
+  multigrid fail on mazes). Interpolation is piecewise constant on the aggregates (operator
+  dependent through the connectivity split) and the coarse operators are Galerkin,
+  ``A_c = Pᵀ A P`` — for these stencils they stay (2n+1)-point-like, so setup is one cheap pass per
+  level. The smoother is one forward Gauss–Seidel sweep before and one backward sweep after the
+  coarse correction (the V-cycle is a symmetric preconditioner); the coarsest level (≤ 1500
+  unknowns) is solved by sparse LU.
 * **Krylov.** Preconditioned CG for symmetric operators, right-preconditioned BiCGStab otherwise.
 
 Without numba the solve falls back to pyamg (Ruge–Stuben + CG/GMRES) and says so in
@@ -75,7 +77,7 @@ __all__ = [
 
 _COARSE_SIZE = 1500  # solve directly below this many unknowns
 _MAX_LEVELS = 40
-_SMOOTH_LEVELS = 99  # smooth the prolongator on this many finest levels
+_SMOOTH_LEVELS = 99
 
 
 class LinearSolveError(RuntimeError):
@@ -94,10 +96,7 @@ class _Level:
     data: NDArray[np.float64]
     diag: NDArray[np.float64]
     invdiag: NDArray[np.float64]
-    # prolongator from the next coarser level to this one (None on the coarsest level)
-    pip: NDArray[np.int64] | None = None
-    pj: NDArray[np.int32] | None = None
-    px: NDArray[np.float64] | None = None
+    # aggregate (node of the next coarser level) of each node; None on the coarsest level
     agg: NDArray[np.int32] | None = None
     work_x: NDArray[np.float64] = field(default=None)  # type: ignore[assignment]
     work_b: NDArray[np.float64] = field(default=None)  # type: ignore[assignment]
@@ -108,8 +107,8 @@ class _Level:
 
     @property
     def nbytes(self) -> int:
-        arrs = [self.indptr, self.indices, self.data, self.diag, self.invdiag, self.pip, self.pj,
-                self.px, self.agg, self.work_x, self.work_b]
+        arrs = [self.indptr, self.indices, self.data, self.diag, self.invdiag, self.agg,
+                self.work_x, self.work_b]
         return int(sum(a.nbytes for a in arrs if a is not None))
 
 
@@ -344,7 +343,11 @@ def _validate_operator(shape, free, diag, W, nbcol, check: bool = True):
             f"W and nbcol must have shape ({m}, {2 * nd}) (free nodes x 2n neighbours), "
             f"got {W.shape} and {nbcol.shape}"
         )
-    if check and m:
+    if check and m and _HAVE_NUMBA:
+        code = _K.validate_stencil(diag, W, nbcol)
+        if code:
+            raise ValueError(_INVALID[code].format(m_1=m - 1))
+    elif check and m:
         if not np.all(diag > 0) or not np.all(np.isfinite(diag)):
             raise ValueError("diag must be finite and > 0 on every free node")
         if not (W.min() >= 0) or not np.all(np.isfinite(W)):
@@ -357,6 +360,15 @@ def _validate_operator(shape, free, diag, W, nbcol, check: bool = True):
                 "and give nbcol = -1, W = 0 there"
             )
     return shape, free, diag, W, nbcol
+
+
+_INVALID = {
+    1: "diag must be finite and > 0 on every free node",
+    2: "W must be finite and >= 0 (the operator is an M-matrix)",
+    3: "nbcol entries must lie in -1..{m_1} (-1 = not an unknown)",
+    4: "nbcol points a row at itself; fold self-links (reflecting walls) into diag and give "
+    "nbcol = -1, W = 0 there",
+}
 
 
 def _vector(name, v, m):
@@ -384,20 +396,10 @@ def _fine_level(diag, W, nbcol) -> _Level:
     return _make_level(indptr, indices, data, diag)
 
 
-def _coarsen(lv: _Level, agg, nc, smooth: bool):
-    if smooth:
-        rho = _K.gershgorin_dinv(lv.indptr, lv.indices, lv.data, lv.invdiag)
-        omega = 4.0 / (3.0 * max(rho, 1e-300))
-        pip, pj, px = _K.smoothed_prolongator(lv.indptr, lv.indices, lv.data, lv.invdiag, agg,
-                                              omega)
-    else:
-        pip, pj, px = _K.tentative_prolongator(agg)
-    ap = _K.spgemm(lv.indptr, lv.indices, lv.data, pip, pj, px, nc)
-    tp, ti, tx = _K.transpose(pip, pj, px, nc)
-    cp, cj, cx = _K.spgemm(tp, ti, tx, ap[0], ap[1], ap[2], nc)
-    fine = _Level(lv.indptr, lv.indices, lv.data, lv.diag, lv.invdiag, pip, pj, px, agg,
-                  lv.work_x, lv.work_b)
-    return fine, _make_level(cp, cj, cx)
+def _coarsen(lv: _Level, agg, nc):
+    cp, cj, cx, cd = _K.galerkin_aggregate(lv.indptr, lv.indices, lv.data, agg, nc)
+    fine = _Level(lv.indptr, lv.indices, lv.data, lv.diag, lv.invdiag, agg, lv.work_x, lv.work_b)
+    return fine, _make_level(cp, cj, cx, cd)
 
 
 def _coarse_factor(lv: _Level):
@@ -437,7 +439,7 @@ def _build_numba(shape, free, fine: _Level, symmetric: bool, aggs=None,
             agg, nc, coords = _K.box_aggregate(lv.indptr, lv.indices, lv.data, coords, cshape)
             if nc > 0.9 * lv.n and lv.n <= 40 * coarse_size:
                 break  # coarsening stalled; the direct solve is still cheap here
-        fine_lv, lv = _coarsen(lv, agg, nc, smooth=k < _SMOOTH_LEVELS)
+        fine_lv, lv = _coarsen(lv, agg, nc)
         levels.append(fine_lv)
         new_aggs.append(agg)
     levels.append(lv)
@@ -497,13 +499,12 @@ def _vcycle(h: Hierarchy, fine: _Level, r: NDArray[np.float64], z: NDArray[np.fl
         lv = fine if k == 0 else levels[k]
         P = levels[k]
         _K.gs_forward_zero(lv.indptr, lv.indices, lv.data, lv.invdiag, xs[k], bs[k])
-        _K.residual_restrict(lv.indptr, lv.indices, lv.data, xs[k], bs[k], P.pip, P.pj, P.px,
-                             bs[k + 1])
+        _K.residual_restrict_agg(lv.indptr, lv.indices, lv.data, xs[k], bs[k], P.agg, bs[k + 1])
     xs[L - 1][:] = h.coarse_lu.solve(bs[L - 1])
     for k in range(L - 2, -1, -1):
         lv = fine if k == 0 else levels[k]
         P = levels[k]
-        _K.prolong_add(P.pip, P.pj, P.px, xs[k + 1], xs[k])
+        _K.prolong_agg(P.agg, xs[k + 1], xs[k])
         _K.gs_backward(lv.indptr, lv.indices, lv.data, lv.invdiag, xs[k], bs[k], 1)
 
 
@@ -525,8 +526,7 @@ def _pcg(h, fine, b, x, tol, maxiter, bnorm, res):
     it = 0
     while it < maxiter:
         it += 1
-        _K.matvec(A.indptr, A.indices, A.data, p, q)
-        pq = _K.dot(p, q)
+        pq = _K.matvec_dot(A.indptr, A.indices, A.data, p, q)
         if not pq > 0 or not rz > 0:
             return Status.STAGNATED, it
         alpha = rz / pq

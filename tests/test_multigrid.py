@@ -1,0 +1,333 @@
+"""Tests for hjbplan.multigrid: the stencil-form solver against a naive sparse direct reference."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from hjbplan import multigrid as mg
+from hjbplan.multigrid import LinearSolveError, solve_stencil, stencil_matrix
+from hjbplan.result import Status
+
+
+# ----------------------------------------------------------------------------- naive builders
+def naive_stencil(free: np.ndarray, periodic=()) -> tuple[np.ndarray, np.ndarray]:
+    """nbcol (m, 2n) by plain loops, and the C-order coordinates of the unknowns."""
+    shape = free.shape
+    nd = len(shape)
+    index = -np.ones(shape, dtype=np.int64)
+    coords = [c for c in np.ndindex(shape) if free[c]]
+    for k, c in enumerate(coords):
+        index[c] = k
+    nbcol = -np.ones((len(coords), 2 * nd), dtype=np.int64)
+    for k, c in enumerate(coords):
+        for ax in range(nd):
+            for s, col in ((-1, 2 * ax), (1, 2 * ax + 1)):
+                q = list(c)
+                q[ax] += s
+                if ax in periodic:
+                    q[ax] %= shape[ax]
+                elif not 0 <= q[ax] < shape[ax]:
+                    continue
+                nbcol[k, col] = index[tuple(q)]
+    return nbcol, np.array(coords)
+
+
+def naive_csr(diag, W, nbcol) -> sp.csr_matrix:
+    """Reference A with a plain loop over rows and neighbours."""
+    m = len(diag)
+    A = sp.lil_matrix((m, m))
+    for i in range(m):
+        A[i, i] += diag[i]
+        for d in range(W.shape[1]):
+            j = nbcol[i, d]
+            if j >= 0:
+                A[i, j] -= W[i, d]
+    return A.tocsr()
+
+
+def thin_wall_mask(shape, rng, n_walls=None) -> np.ndarray:
+    """Random free mask with 1-cell-thick straight walls (with gaps) and a few point obstacles."""
+    free = np.ones(shape, bool)
+    nd = len(shape)
+    n_walls = n_walls or max(2, shape[0] // 6)
+    for _ in range(n_walls):
+        ax = rng.integers(nd)
+        pos = rng.integers(1, shape[ax] - 1)
+        sl = [slice(None)] * nd
+        sl[ax] = pos
+        wall = np.ones([s for a, s in enumerate(shape) if a != ax], bool)
+        gap = tuple(rng.integers(0, s) for s in wall.shape)
+        wall[gap] = False
+        free[tuple(sl)] &= ~wall
+    free[tuple(rng.integers(0, s, size=max(1, free.size // 200)) for s in shape)] = False
+    return free
+
+
+def laplace_system(free, periodic=(), rng=None):
+    """The harmonic planner's system: W = 1, diag = 2n, Dirichlet data C = ±1 in the rhs."""
+    nbcol, _ = naive_stencil(free, periodic)
+    m, k = nbcol.shape
+    W = np.ones((m, k))
+    diag = np.full(m, float(k))
+    rng = rng or np.random.default_rng(0)
+    C = rng.choice([-1.0, 1.0], size=(m, k))
+    rhs = np.where(nbcol < 0, W * C, 0.0).sum(1)
+    return diag, W, nbcol, rhs
+
+
+def hjb_system(free, sigma, periodic=(), rng=None, gamma=0.95, delta=1.0):
+    """A policy-evaluation system of the paper's chain (eq. 7) for a random unit control field."""
+    rng = rng or np.random.default_rng(1)
+    nbcol, _ = naive_stencil(free, periodic)
+    m, k = nbcol.shape
+    nd = k // 2
+    u = rng.normal(size=(m, nd))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    W = np.empty((m, k))
+    for ax in range(nd):
+        W[:, 2 * ax] = sigma**2 / 2 + delta * np.maximum(-u[:, ax], 0)
+        W[:, 2 * ax + 1] = sigma**2 / 2 + delta * np.maximum(u[:, ax], 0)
+    N = W.sum(1)
+    diag = N * (1 + np.expm1(-np.log(gamma) * delta**2 / N))
+    C = rng.choice([-1.0, 1.0], size=(m, k))
+    rhs = np.where(nbcol < 0, W * C, 0.0).sum(1)
+    return diag, W, nbcol, rhs
+
+
+def check_against_direct(shape, free, diag, W, nbcol, rhs, tol=1e-10, **kw):
+    A = naive_csr(diag, W, nbcol)
+    ref = spla.spsolve(A.tocsc(), rhs)
+    x, info = solve_stencil(shape, free, diag, W, nbcol, rhs, tol=tol, **kw)
+    rel = np.linalg.norm(rhs - A @ x) / np.linalg.norm(rhs)
+    assert info.converged
+    assert rel <= tol * 1.01
+    assert info.residual == pytest.approx(rel, rel=1e-3, abs=1e-16)
+    # forward error bounded by the condition number times the residual; these are tiny grids
+    assert np.max(np.abs(x - ref)) <= 1e-6 * max(1.0, np.max(np.abs(ref)))
+    return x, info
+
+
+# ----------------------------------------------------------------------------- the matrix
+def test_stencil_matrix_matches_naive_loop():
+    rng = np.random.default_rng(3)
+    free = thin_wall_mask((9, 11), rng)
+    diag, W, nbcol, _ = hjb_system(free, 0.7, periodic=(1,), rng=rng)
+    A = stencil_matrix(free.shape, free, diag, W, nbcol)
+    assert sp.isspmatrix_csr(A)
+    assert abs(A - naive_csr(diag, W, nbcol)).max() == 0.0
+
+
+def test_stencil_matrix_is_m_matrix_symmetric_for_laplace():
+    free = thin_wall_mask((12, 12), np.random.default_rng(4))
+    diag, W, nbcol, _ = laplace_system(free)
+    A = stencil_matrix(free.shape, free, diag, W, nbcol)
+    assert abs(A - A.T).max() == 0.0
+    off = A - sp.diags(A.diagonal())
+    assert off.max() <= 0.0
+
+
+# ----------------------------------------------------------------------------- symmetric
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_laplace_thin_walls_2d(seed):
+    rng = np.random.default_rng(seed)
+    free = thin_wall_mask((96, 128), rng, n_walls=20)
+    diag, W, nbcol, rhs = laplace_system(free, rng=rng)
+    x, info = check_against_direct(free.shape, free, diag, W, nbcol, rhs)
+    if mg.numba_available():
+        assert info.method == "cg+mg"
+        assert info.hierarchy.n_levels >= 3
+        assert info.convergence_factor < 0.3
+
+
+def test_maximum_principle_and_exact_constant():
+    """With C = 1 on every boundary node the harmonic solution is exactly 1."""
+    free = thin_wall_mask((64, 64), np.random.default_rng(5))
+    diag, W, nbcol, _ = laplace_system(free)
+    rhs = np.where(nbcol < 0, W, 0.0).sum(1)
+    x, info = solve_stencil(free.shape, free, diag, W, nbcol, rhs, tol=1e-12)
+    assert np.max(np.abs(x - 1.0)) < 1e-9
+
+
+def test_periodic_axes_2d():
+    rng = np.random.default_rng(6)
+    free = thin_wall_mask((48, 33), rng)  # odd periodic length: wrap couples equal parities
+    diag, W, nbcol, rhs = laplace_system(free, periodic=(1,), rng=rng)
+    assert (nbcol[:, 3] >= 0).any() and np.any(nbcol[:, 2] > np.arange(len(diag)))  # wraps
+    x, info = check_against_direct(free.shape, free, diag, W, nbcol, rhs)
+    assert info.convergence_factor < 0.3
+
+
+def test_one_dimensional():
+    free = np.ones(300, bool)
+    free[[50, 51, 170]] = False
+    diag, W, nbcol, rhs = laplace_system(free)
+    check_against_direct(free.shape, free, diag, W, nbcol, rhs)
+    d, Wh, nb, r = hjb_system(free, 0.5)
+    check_against_direct(free.shape, free, d, Wh, nb, r)
+
+
+def test_three_dimensional_periodic():
+    rng = np.random.default_rng(7)
+    free = thin_wall_mask((14, 13, 12), rng, n_walls=4)
+    diag, W, nbcol, rhs = laplace_system(free, periodic=(2,), rng=rng)
+    x, info = check_against_direct(free.shape, free, diag, W, nbcol, rhs)
+    assert info.convergence_factor < 0.3
+    d, Wh, nb, r = hjb_system(free, 1.0, periodic=(2,), rng=rng)
+    check_against_direct(free.shape, free, d, Wh, nb, r, symmetric=False)
+
+
+# ----------------------------------------------------------------------------- nonsymmetric
+@pytest.mark.parametrize("sigma", [0.0, 0.5, 1.0, 50.0, 1e6])
+def test_hjb_policy_systems(sigma):
+    rng = np.random.default_rng(8)
+    free = thin_wall_mask((64, 80), rng, n_walls=12)
+    diag, W, nbcol, rhs = hjb_system(free, sigma, rng=rng)
+    diag, W = diag * 3.0, W * 3.0  # rows may be scaled by the caller
+    x, info = check_against_direct(free.shape, free, diag, W, nbcol, rhs)
+    if sigma > 0:
+        assert info.method in ("bicgstab+mg", "pyamg-rs+gmres")
+    if mg.numba_available() and sigma > 0:
+        assert info.convergence_factor < 0.3
+
+
+def test_upwind_dag_is_one_substitution():
+    """Pure upwind advection along a field without cycles: one ordered sweep is exact."""
+    free = thin_wall_mask((40, 40), np.random.default_rng(9))
+    nbcol, coords = naive_stencil(free)
+    m = len(nbcol)
+    W = np.zeros((m, 4))
+    # flow towards the corner (0, 0): weight on the -e0 and -e1 neighbours only
+    W[:, 0] = 0.6
+    W[:, 2] = 0.8
+    diag = W.sum(1) * 1.02
+    rhs = np.where(nbcol < 0, W, 0.0).sum(1)
+    x, info = check_against_direct(free.shape, free, diag, W, nbcol, rhs, tol=1e-12)
+    if mg.numba_available():
+        assert info.method == "ordered-substitution"
+        assert info.iterations == 1
+
+
+# ----------------------------------------------------------------------------- reuse
+@pytest.mark.parametrize("reuse", ["all", "values"])
+def test_hierarchy_reuse_for_a_changed_operator(reuse):
+    rng = np.random.default_rng(10)
+    free = thin_wall_mask((64, 64), rng)
+    diag, W, nbcol, rhs = hjb_system(free, 1.0, rng=rng)
+    x1, info1 = solve_stencil(free.shape, free, diag, W, nbcol, rhs)
+    d2, W2, _, rhs2 = hjb_system(free, 1.1, rng=np.random.default_rng(11))
+    x2, info2 = solve_stencil(free.shape, free, d2, W2, nbcol, rhs2, x0=x1,
+                              hierarchy=info1.hierarchy, reuse=reuse)
+    A2 = naive_csr(d2, W2, nbcol)
+    assert np.linalg.norm(rhs2 - A2 @ x2) <= 1.01e-10 * np.linalg.norm(rhs2)
+    if reuse == "all" and mg.numba_available():
+        assert info2.hierarchy is info1.hierarchy
+
+
+def test_hierarchy_from_another_problem_is_refused():
+    free = np.ones((20, 20), bool)
+    diag, W, nbcol, rhs = laplace_system(free)
+    _, info = solve_stencil(free.shape, free, diag, W, nbcol, rhs)
+    free2 = free.copy()
+    free2[3, 3] = False
+    d2, W2, nb2, r2 = laplace_system(free2)
+    with pytest.raises(ValueError, match="hierarchy was built for another problem"):
+        solve_stencil(free2.shape, free2, d2, W2, nb2, r2, hierarchy=info.hierarchy)
+
+
+# ----------------------------------------------------------------------------- failure modes
+def test_non_convergence_is_reported():
+    free = thin_wall_mask((64, 64), np.random.default_rng(12))
+    diag, W, nbcol, rhs = laplace_system(free)
+    x, info = solve_stencil(free.shape, free, diag, W, nbcol, rhs, tol=1e-14, maxiter=2,
+                            throw=False)
+    assert info.status is Status.MAX_ITERATIONS
+    assert not info.converged
+    assert "maxiter" in info.message
+    assert info.residual > 1e-14
+    with pytest.raises(LinearSolveError, match="did not reach") as err:
+        solve_stencil(free.shape, free, diag, W, nbcol, rhs, tol=1e-14, maxiter=2)
+    assert err.value.info.iterations == 2
+
+
+def test_singular_operator_is_a_clear_error():
+    """A region closed by reflecting walls with no Dirichlet node and no absorption."""
+    free = np.ones((40, 40), bool)
+    nbcol, _ = naive_stencil(free)
+    W = np.where(nbcol >= 0, 1.0, 0.0)
+    diag = W.sum(1)  # reflecting everywhere: rows sum to zero
+    with pytest.raises((ValueError, LinearSolveError)):
+        solve_stencil(free.shape, free, diag, W, nbcol, np.ones(len(diag)) * 0 + 1.0)
+
+
+@pytest.mark.parametrize(
+    "mutate, match",
+    [
+        (lambda d, W, nb, r: (-d, W, nb, r), "diag must be"),
+        (lambda d, W, nb, r: (d, -W, nb, r), "W must be"),
+        (lambda d, W, nb, r: (d, W, nb + 10**6, r), "nbcol entries"),
+        (lambda d, W, nb, r: (d, W, nb.astype(float), r), "integer"),
+        (lambda d, W, nb, r: (d[:-1], W, nb, r), "diag must have shape"),
+        (lambda d, W, nb, r: (d, W[:, :2], nb, r), "W and nbcol"),
+        (lambda d, W, nb, r: (d, W, nb, r[:-1]), "rhs must have shape"),
+    ],
+)
+def test_bad_input_gives_clear_errors(mutate, match):
+    free = np.ones((6, 7), bool)
+    args = laplace_system(free)
+    d, W, nb, r = mutate(*args)
+    with pytest.raises(ValueError, match=match):
+        solve_stencil(free.shape, free, d, W, nb, r)
+
+
+def test_self_link_is_refused():
+    free = np.ones((4, 4), bool)
+    d, W, nb, r = laplace_system(free)
+    nb[5, 0] = 5
+    with pytest.raises(ValueError, match="fold self-links"):
+        solve_stencil(free.shape, free, d, W, nb, r)
+
+
+def test_zero_rhs_gives_zero():
+    free = np.ones((5, 5), bool)
+    d, W, nb, _ = laplace_system(free)
+    x, info = solve_stencil(free.shape, free, d, W, nb, np.zeros(len(d)))
+    assert np.all(x == 0) and info.converged and info.iterations == 0
+
+
+# ----------------------------------------------------------------------------- without numba
+def test_fallback_without_numba(monkeypatch):
+    monkeypatch.setattr(mg, "_HAVE_NUMBA", False)
+    rng = np.random.default_rng(13)
+    free = thin_wall_mask((40, 48), rng)
+    diag, W, nbcol, rhs = laplace_system(free, rng=rng)
+    x, info = check_against_direct(free.shape, free, diag, W, nbcol, rhs)
+    assert info.backend == "pyamg"
+    assert "numba is not installed" in info.message
+    d, Wh, nb, r = hjb_system(free, 0.5, rng=rng)
+    x, info = check_against_direct(free.shape, free, d, Wh, nb, r)
+    assert info.backend == "pyamg"
+    assert mg.precompile() == 0.0
+
+
+def test_module_imports_without_numba():
+    """A subprocess where `import numba` fails still imports and solves."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; sys.modules['numba'] = None\n"
+        "import numpy as np\n"
+        "from hjbplan import multigrid as mg\n"
+        "assert not mg.numba_available()\n"
+        "nb = np.array([[-1, -1, -1, 1], [-1, -1, 0, 2], [-1, -1, 1, -1]])\n"
+        "x, info = mg.solve_stencil((1, 3), np.ones((1, 3), bool), np.full(3, 2.0),"
+        " np.ones((3, 4)), nb, np.array([1.0, 0.0, 1.0]))\n"
+        "assert np.allclose(x, 1.0) and info.backend in ('pyamg', 'direct'), info\n"
+        "print('ok')\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "ok"
