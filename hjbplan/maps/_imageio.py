@@ -88,7 +88,7 @@ def load_quanta(
         ) from None
     except Image.UnidentifiedImageError:
         raise fail(
-            f"is not an image Pillow can read (PGM, PNG, BMP, ...); check that the file is a {what}"
+            f"is not an image Pillow can read (PGM, PNG, BMP, ...); check that it is the {what}"
         ) from None
     except MemoryError:
         raise fail("needs more memory than is available to decode; crop or downsample it") from None

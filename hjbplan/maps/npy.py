@@ -79,6 +79,8 @@ def _read_array(
     shape, fortran, dtype = _read_header(fh, path, field)
     if dtype.hasobject or dtype.kind not in _KINDS or dtype.fields is not None or dtype.subdtype:
         raise MapError(path, f"'{field}' has dtype {dtype}; give booleans or numbers", field=field)
+    if any(n < 0 for n in shape):
+        raise MapError(path, f"'{field}' has a negative dimension in shape {shape}", field=field)
     if ndim is not None and len(shape) != ndim:
         raise MapError(path, f"'{field}' must be a {ndim}-D array; got shape {shape}", field=field)
     count = math.prod(shape)
