@@ -32,7 +32,12 @@ def test_image_threshold_negate_and_flip(tmp_path):
     assert m.unknown is None and m.resolution == 0.2 and m.origin == (1.0, 1.0)
     assert read_map(tmp_path / "a.png", threshold=0.2).obstacle[1].tolist() == [True] + [False] * 3
     # negate: light pixels (shade > 1 - 0.5) are the obstacles
-    assert read_map(tmp_path / "a.png", negate=True).obstacle[1].tolist() == [False, False, True, True]
+    assert read_map(tmp_path / "a.png", negate=True).obstacle[1].tolist() == [
+        False,
+        False,
+        True,
+        True,
+    ]
 
 
 def test_image_rgb_shade_is_the_channel_mean(tmp_path):
@@ -95,8 +100,16 @@ def test_npz_keys_and_round_trip(tmp_path):
     goal[3, 4] = 2
     unk = np.zeros((4, 5), bool)
     unk[0, 0] = True
-    np.savez(tmp_path / "a.npz", obstacle=ob, goal=goal, unknown=unk, resolution=0.1,
-             origin=[2.0, 3.0], starts=[[2.0, 3.0]], value=np.zeros(3))
+    np.savez(
+        tmp_path / "a.npz",
+        obstacle=ob,
+        goal=goal,
+        unknown=unk,
+        resolution=0.1,
+        origin=[2.0, 3.0],
+        starts=[[2.0, 3.0]],
+        value=np.zeros(3),
+    )
     m = read_map(tmp_path / "a.npz")
     np.testing.assert_array_equal(m.obstacle, ob | unk)
     np.testing.assert_array_equal(m.goal_labels, goal)
@@ -262,8 +275,15 @@ def test_read_map_refuses_a_fifo_without_blocking(tmp_path):
 
 def test_every_sample_reads_and_they_agree():
     names = sample_names()
-    assert {"office.yaml", "office.map", "office.map.scen", "office.png", "office.npz",
-            "office.txt", "corridor.txt"} <= set(names)
+    assert {
+        "office.yaml",
+        "office.map",
+        "office.map.scen",
+        "office.png",
+        "office.npz",
+        "office.txt",
+        "corridor.txt",
+    } <= set(names)
     maps = {n: read_map(sample_path(n)) for n in names}
     ref = maps["office.yaml"]
     assert ref.shape == (88, 128) and ref.shape[0] <= 200 and ref.shape[1] <= 200

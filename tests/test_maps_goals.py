@@ -23,7 +23,9 @@ def test_point_to_index_nearest_node_and_faces(room):
     assert point_to_index(room, (1.0 - 0.25, -1.0 - 0.25)) == (0, 0)
     assert point_to_index(room, (1.0 + 7.5 * 0.5, -1.0 + 5.5 * 0.5)) == (5, 7)
     for p in [(1.0 - 0.2500001, 0.0), (0.0 + 5.0, 0.0), (2.0, -1.26), (2.0, 1.76)]:
-        with pytest.raises(PointError, match=r"outside the map 'room\.txt'.*x in \[0\.75, 4\.75\]") as e:
+        with pytest.raises(
+            PointError, match=r"outside the map 'room\.txt'.*x in \[0\.75, 4\.75\]"
+        ) as e:
             point_to_index(room, p, name="start")
         assert e.value.reason == "outside" and str(e.value).startswith("start")
 
@@ -49,8 +51,9 @@ def naive_disc(m, x, y, r):
     return out
 
 
-@pytest.mark.parametrize("x, y, r", [(2.3, 0.4, 0.8), (1.0, -1.0, 1.3), (4.6, 1.6, 0.51),
-                                     (3.0, 0.0, 2.0)])
+@pytest.mark.parametrize(
+    "x, y, r", [(2.3, 0.4, 0.8), (1.0, -1.0, 1.3), (4.6, 1.6, 0.51), (3.0, 0.0, 2.0)]
+)
 def test_goal_discs_match_a_naive_raster(room, x, y, r):
     mask, labels = goal_mask(room, [(x, y, r)])
     np.testing.assert_array_equal(mask, naive_disc(room, x, y, r))
@@ -137,3 +140,9 @@ def test_mapdata_validation():
     assert not m.obstacle.flags.writeable
     with pytest.raises(TypeError):
         m.meta["b"] = 2  # read-only view
+
+
+def test_to_world_accepts_a_float_array_of_goal_rows(room):
+    w = room.to_world(np.array([[4.5, 1.5, 0.0, -3.0], [1.0, -1.0, 0.0, -1.0]]))
+    assert w.goal[5, 7] and w.goal[0, 0] and w.goal.sum() == 2
+    assert w.cost[5, 7] == -3.0 and w.cost[0, 0] == -1.0

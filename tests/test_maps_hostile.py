@@ -37,8 +37,14 @@ def seeds(tmp_path_factory):
     unk[8, 10:] = True
     labels = np.zeros((9, 12), np.int32)
     labels[6, 9] = 1
-    m = MapData(ob | unk, resolution=0.1, origin=(0.05, 0.05), unknown=unk, goal_labels=labels,
-                starts=((0.25, 0.25),))
+    m = MapData(
+        ob | unk,
+        resolution=0.1,
+        origin=(0.05, 0.05),
+        unknown=unk,
+        goal_labels=labels,
+        starts=((0.25, 0.25),),
+    )
     for suffix in SUFFIXES:
         if suffix == ".scen":
             write_scen(d / "m.scen", m, [((2, 2), (9, 2))], map_name="m.map", optimal_lengths=[7.0])
@@ -61,7 +67,7 @@ def check(path, **options):
 
 
 def setup_folder(folder, seeds, suffix, data):
-    """Write ``data`` as the file under test, with valid companions (the PGM, the .map) beside it."""
+    """Write ``data`` as the file under test, next to valid companions (the PGM, the .map)."""
     folder.mkdir(exist_ok=True)
     for s in (".pgm", ".map"):
         (folder / f"m{s}").write_bytes(seeds[s])
@@ -109,13 +115,32 @@ def test_corrupted_nav2_image(tmp_path, seeds, m, which):
     check(y)
 
 
-HOSTILE_NUMBERS = ["-1", "0", "nan", "NaN", "inf", "-inf", "1e400", "1.5", "0x10", "", " ",
-                   "99999999999999999999999", "9" * 5000, "1_000", "\x00", "\u00b2", "+3", "3e5"]
+HOSTILE_NUMBERS = [
+    "-1",
+    "0",
+    "nan",
+    "NaN",
+    "inf",
+    "-inf",
+    "1e400",
+    "1.5",
+    "0x10",
+    "",
+    " ",
+    "99999999999999999999999",
+    "9" * 5000,
+    "1_000",
+    "\x00",
+    "\u00b2",
+    "+3",
+    "3e5",
+]
 
 
 @PROFILE
-@given(h=st.sampled_from(HOSTILE_NUMBERS), w=st.sampled_from(HOSTILE_NUMBERS),
-       rows=st.integers(0, 4))
+@given(
+    h=st.sampled_from(HOSTILE_NUMBERS), w=st.sampled_from(HOSTILE_NUMBERS), rows=st.integers(0, 4)
+)
 def test_hostile_moving_ai_headers(tmp_path, h, w, rows):
     text = f"type octile\nheight {h}\nwidth {w}\nmap\n" + "...\n" * rows
     p = tmp_path / "h.map"
@@ -125,10 +150,31 @@ def test_hostile_moving_ai_headers(tmp_path, h, w, rows):
         assert m.shape == (rows, 3)
 
 
-YAML_VALUES = [".nan", "-1", "0", "1e400", "-.inf", "[1, 2]", "[.nan, 0, 0]", "[1, 2, 3, 4]",
-               "'0.05'", "{a: 1}", "!!binary AAAA", "&a [*a, *a]", "!!python/object:os.system",
-               "2001-01-01", "9" * 5000, "null", "true", "[]", "'/dev/zero'", "'.'", "m.yaml",
-               "\"\\0\"", "[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[]]]]]]]]]]]]]]]]]]]]]]]]]]]]]]]]"]
+YAML_VALUES = [
+    ".nan",
+    "-1",
+    "0",
+    "1e400",
+    "-.inf",
+    "[1, 2]",
+    "[.nan, 0, 0]",
+    "[1, 2, 3, 4]",
+    "'0.05'",
+    "{a: 1}",
+    "!!binary AAAA",
+    "&a [*a, *a]",
+    "!!python/object:os.system",
+    "2001-01-01",
+    "9" * 5000,
+    "null",
+    "true",
+    "[]",
+    "'/dev/zero'",
+    "'.'",
+    "m.yaml",
+    '"\\0"',
+    "[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[]]]]]]]]]]]]]]]]]]]]]]]]]]]]]]]]",
+]
 YAML_KEYS = ["image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh", "mode"]
 
 
@@ -163,7 +209,8 @@ def test_hostile_npy_headers(tmp_path, shape, descr, payload, zipped):
     buf = io.BytesIO()
     try:
         np.lib.format.write_array_header_1_0(
-            buf, {"descr": descr, "fortran_order": False, "shape": tuple(shape)})
+            buf, {"descr": descr, "fortran_order": False, "shape": tuple(shape)}
+        )
     except Exception:  # noqa: BLE001 - numpy refuses some of these headers itself
         buf = io.BytesIO(b"\x93NUMPY\x01\x00\x10\x00{'descr': 1}    \n")
     raw = buf.getvalue() + payload
@@ -178,17 +225,21 @@ def test_hostile_npy_headers(tmp_path, shape, descr, payload, zipped):
 
 
 @PROFILE
-@given(res=st.sampled_from(HOSTILE_NUMBERS), org=st.sampled_from(HOSTILE_NUMBERS + ["1 2", "1,2"]),
-       body=st.text(alphabet="#.?SG129x \t", max_size=40))
+@given(
+    res=st.sampled_from(HOSTILE_NUMBERS),
+    org=st.sampled_from(HOSTILE_NUMBERS + ["1 2", "1,2"]),
+    body=st.text(alphabet="#.?SG129x \t", max_size=40),
+)
 def test_hostile_text_maps(tmp_path, res, org, body):
     p = tmp_path / "h.txt"
-    p.write_bytes(f"# resolution: {res}\n# origin: {org}\n{body}\n".encode("utf-8"))
+    p.write_bytes(f"# resolution: {res}\n# origin: {org}\n{body}\n".encode())
     check(p)
 
 
 @PROFILE
-@given(fields=st.lists(st.sampled_from(HOSTILE_NUMBERS + ["m.map", "3", "2"]), min_size=0,
-                       max_size=10))
+@given(
+    fields=st.lists(st.sampled_from(HOSTILE_NUMBERS + ["m.map", "3", "2"]), min_size=0, max_size=10)
+)
 def test_hostile_scen_lines(tmp_path, seeds, fields):
     d = tmp_path / "s"
     s = setup_folder(d, seeds, ".scen", ("version 1\n" + "\t".join(fields) + "\n").encode())
@@ -201,23 +252,33 @@ def test_huge_declared_sizes_are_refused_before_allocation(tmp_path):
 
     # a PNG whose header claims 60000 x 60000 pixels (3.6 G) in a file of a few dozen bytes
     def chunk(kind, data):
-        return struct.pack(">I", len(data)) + kind + data + struct.pack(
-            ">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+        return (
+            struct.pack(">I", len(data))
+            + kind
+            + data
+            + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+        )
 
-    png = b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", 60000, 60000, 8, 0, 0, 0, 0))
+    png = b"\x89PNG\r\n\x1a\n" + chunk(
+        b"IHDR", struct.pack(">IIBBBBB", 60000, 60000, 8, 0, 0, 0, 0)
+    )
     png += chunk(b"IDAT", zlib.compress(b"\x00" * 100)) + chunk(b"IEND", b"")
     (tmp_path / "big.png").write_bytes(png)
     with pytest.raises(MapError, match=r"big\.png.*needs about .*GiB"):
         read_map(tmp_path / "big.png")
-    (tmp_path / "m.yaml").write_text("image: big.png\nresolution: 0.05\norigin: [0, 0, 0]\n"
-                                     "negate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n")
+    (tmp_path / "m.yaml").write_text(
+        "image: big.png\nresolution: 0.05\norigin: [0, 0, 0]\n"
+        "negate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n"
+    )
     with pytest.raises(MapError, match=r"m\.yaml.*big\.png.*needs about"):
         read_map(tmp_path / "m.yaml")
     # a small PNG is refused under a small budget, with the size it would need
     png = b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", 1000, 1000, 8, 0, 0, 0, 0))
     png += chunk(b"IDAT", zlib.compress(b"\x00" * 100)) + chunk(b"IEND", b"")
     (tmp_path / "mid.png").write_bytes(png)
-    with pytest.raises(MapError, match=r"1000 x 1000 map needs about 45\.8 MiB .* budget of 1\.0 MiB"):
+    with pytest.raises(
+        MapError, match=r"1000 x 1000 map needs about 61\.0 MiB .* budget of 1\.0 MiB"
+    ):
         read_map(tmp_path / "mid.png", max_bytes=2**20)
     # text maps: the file size is checked against the budget before reading
     (tmp_path / "t.txt").write_text("." * 5000)

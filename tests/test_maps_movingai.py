@@ -153,11 +153,18 @@ def test_scen_without_its_map(tmp_path):
 
 def test_write_scen_round_trip(tmp_path):
     m = MapData(np.zeros((4, 6), bool))
-    write_scen(tmp_path / "s.scen", m, [((0, 0), (5, 3)), ((2, 1), (3, 1))], map_name="m.map",
-               optimal_lengths=[6.2, 1.0])
+    write_scen(
+        tmp_path / "s.scen",
+        m,
+        [((0, 0), (5, 3)), ((2, 1), (3, 1))],
+        map_name="m.map",
+        optimal_lengths=[6.2, 1.0],
+    )
     s = read_scen(tmp_path / "s.scen", m)
     assert [(x.start_cell, x.goal_cell, x.optimal_length, x.bucket) for x in s] == [
-        ((0, 0), (5, 3), 6.2, 1), ((2, 1), (3, 1), 1.0, 0)]
+        ((0, 0), (5, 3), 6.2, 1),
+        ((2, 1), (3, 1), 1.0, 0),
+    ]
 
 
 def octile_reference(free, start):

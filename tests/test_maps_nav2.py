@@ -1,4 +1,4 @@
-"""Nav2 / ROS map_server maps: semantics checked against a pixel-by-pixel reference of map_io.cpp."""
+"""Nav2 / ROS map_server maps: semantics checked against a per-pixel reference of map_io.cpp."""
 
 from __future__ import annotations
 
@@ -14,11 +14,26 @@ from hjbplan.maps.nav2 import read_nav2, read_nav2_yaml
 MAXQ = 65535
 
 
-def write_yaml(path, image="map.png", *, mode=None, negate=0, occ=0.65, free=0.196, res=0.1,
-               origin=(0.0, 0.0, 0.0), extra=""):
-    lines = [f"image: {image}", f"resolution: {res!r}", f"origin: [{origin[0]!r}, {origin[1]!r}, "
-             f"{origin[2]!r}]", f"negate: {negate}", f"occupied_thresh: {occ!r}",
-             f"free_thresh: {free!r}"]
+def write_yaml(
+    path,
+    image="map.png",
+    *,
+    mode=None,
+    negate=0,
+    occ=0.65,
+    free=0.196,
+    res=0.1,
+    origin=(0.0, 0.0, 0.0),
+    extra="",
+):
+    lines = [
+        f"image: {image}",
+        f"resolution: {res!r}",
+        f"origin: [{origin[0]!r}, {origin[1]!r}, {origin[2]!r}]",
+        f"negate: {negate}",
+        f"occupied_thresh: {occ!r}",
+        f"free_thresh: {free!r}",
+    ]
     if mode is not None:
         lines.append(f"mode: {mode}")
     path.write_text("\n".join(lines) + "\n" + extra)
@@ -26,7 +41,7 @@ def write_yaml(path, image="map.png", *, mode=None, negate=0, occ=0.65, free=0.1
 
 
 def reference_occupancy(img_path, mode, negate, occ_t, free_t):
-    """A literal transcription of nav2_map_server loadMapFromFile (GraphicsMagick Q16), per pixel."""
+    """A literal per-pixel transcription of nav2_map_server loadMapFromFile (GraphicsMagick Q16)."""
     im = Image.open(img_path)
     matte = im.mode in ("LA", "RGBA", "PA") or "transparency" in im.info
     rgba = im.convert("RGBA") if matte else im.convert("RGB")
@@ -117,8 +132,9 @@ def test_negate_swaps_light_and_dark(tmp_path):
 def test_trinary_averages_alpha_in_as_a_fourth_channel(tmp_path):
     # (r, g, b, a): black transparent -> shade 0 -> occupied; white transparent -> 0.75 -> occ
     # 0.25 -> unknown; opaque 205 grey -> trunc((3*205*257 + 65535)/4)/65535 = 0.8529 -> free
-    px = np.array([[[0, 0, 0, 0], [255, 255, 255, 0], [205, 205, 205, 255], [0, 0, 0, 255]]],
-                  np.uint8)
+    px = np.array(
+        [[[0, 0, 0, 0], [255, 255, 255, 0], [205, 205, 205, 255], [0, 0, 0, 255]]], np.uint8
+    )
     Image.fromarray(px).save(tmp_path / "map.png")
     y = write_yaml(tmp_path / "m.yaml")
     np.testing.assert_array_equal(nav2_occupancy(y)[0], [100, -1, 0, 100])
@@ -126,8 +142,10 @@ def test_trinary_averages_alpha_in_as_a_fourth_channel(tmp_path):
 
 
 def test_scale_mode_intermediate_values_and_transparency(tmp_path):
-    px = np.array([[[128, 128, 128, 255], [128, 128, 128, 254], [0, 0, 0, 255],
-                    [255, 255, 255, 255]]], np.uint8)
+    px = np.array(
+        [[[128, 128, 128, 255], [128, 128, 128, 254], [0, 0, 0, 255], [255, 255, 255, 255]]],
+        np.uint8,
+    )
     Image.fromarray(px).save(tmp_path / "map.png")
     y = write_yaml(tmp_path / "m.yaml", mode="scale", occ=0.65, free=0.25)
     # 128: occ = 1 - 128/255 = 0.49804; (0.49804 - 0.25) / 0.4 * 100 = 62.01 -> 62
@@ -168,7 +186,7 @@ def test_top_image_row_is_the_last_grid_row_and_cell_centres(tmp_path):
 def test_relative_image_path_is_resolved_against_the_yaml_folder(tmp_path, monkeypatch):
     (tmp_path / "maps" / "img").mkdir(parents=True)
     Image.fromarray(np.zeros((2, 2), np.uint8)).save(tmp_path / "maps" / "img" / "a.pgm")
-    y = write_yaml(tmp_path / "maps" / "m.yaml", "img/a.pgm")
+    write_yaml(tmp_path / "maps" / "m.yaml", "img/a.pgm")
     monkeypatch.chdir(tmp_path)  # a cwd where img/a.pgm does not exist
     assert read_map("maps/m.yaml").obstacle.all()
     absolute = write_yaml(tmp_path / "abs.yaml", str(tmp_path / "maps" / "img" / "a.pgm"))
@@ -203,8 +221,14 @@ def test_yaw_is_refused_unless_allowed(tmp_path):
 
 @pytest.mark.parametrize(
     "drop, field",
-    [("image", "image"), ("resolution", "resolution"), ("origin", "origin"), ("negate", "negate"),
-     ("occupied_thresh", "occupied_thresh"), ("free_thresh", "free_thresh")],
+    [
+        ("image", "image"),
+        ("resolution", "resolution"),
+        ("origin", "origin"),
+        ("negate", "negate"),
+        ("occupied_thresh", "occupied_thresh"),
+        ("free_thresh", "free_thresh"),
+    ],
 )
 def test_missing_required_keys_are_named(tmp_path, drop, field):
     y = write_yaml(tmp_path / "m.yaml")
@@ -216,16 +240,25 @@ def test_missing_required_keys_are_named(tmp_path, drop, field):
 
 @pytest.mark.parametrize(
     "line, field",
-    [("resolution: .nan", "resolution"), ("resolution: -0.05", "resolution"),
-     ("resolution: abc", "resolution"), ("resolution: true", "resolution"),
-     ("origin: [0, 0]", "origin"), ("origin: [0, .inf, 0]", "origin"), ("origin: 3", "origin"),
-     ("negate: maybe", "negate"), ("image: ''", "image"), ("occupied_thresh: [1]", "occupied_thresh")],
+    [
+        ("resolution: .nan", "resolution"),
+        ("resolution: -0.05", "resolution"),
+        ("resolution: abc", "resolution"),
+        ("resolution: true", "resolution"),
+        ("origin: [0, 0]", "origin"),
+        ("origin: [0, .inf, 0]", "origin"),
+        ("origin: 3", "origin"),
+        ("negate: maybe", "negate"),
+        ("image: ''", "image"),
+        ("occupied_thresh: [1]", "occupied_thresh"),
+    ],
 )
 def test_invalid_values_name_the_field_and_line(tmp_path, line, field):
     y = write_yaml(tmp_path / "m.yaml")
     key = line.split(":")[0]
-    text = "".join((line if ln.startswith(key + ":") else ln) + "\n"
-                   for ln in y.read_text().splitlines())
+    text = "".join(
+        (line if ln.startswith(key + ":") else ln) + "\n" for ln in y.read_text().splitlines()
+    )
     y.write_text(text)
     with pytest.raises(MapError) as e:
         read_map(y)

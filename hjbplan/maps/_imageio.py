@@ -14,9 +14,10 @@ from .errors import MapError
 
 __all__ = ["load_quanta", "BYTES_PER_PIXEL"]
 
-BYTES_PER_PIXEL = 48
-"""Peak memory per pixel while decoding and thresholding (decoded RGBA, int64 sums, float64
-shade, masks); used for the budget check made before any pixel is decoded."""
+BYTES_PER_PIXEL = 64
+"""Peak memory per pixel while decoding and thresholding (Pillow's RGBA and its copy, int64 sums
+and alpha, float64 shade and occupancy, masks); the budget check made before any pixel is
+decoded uses it."""
 
 _GRAY16 = ("I;16", "I;16B", "I;16L", "I;16N", "I")
 
@@ -33,9 +34,9 @@ def load_quanta(
 
     Returns
     -------
-    color : int64 array (H, W, 3)
-        Red, green, blue in 0..65535 (8-bit values v become v·257; grey images give three equal
-        channels). Rows in file order (top row first).
+    color_sum : int64 array (H, W)
+        Sum of the red, green and blue quanta, each in 0..65535 (an 8-bit value v becomes v·257;
+        grey images count as three equal channels). Rows in file order (top row first).
     alpha : int64 array (H, W) or None
         Opacity in 0..65535 (65535 = opaque) when the image has an alpha channel (or a palette
         transparency), else None.
@@ -101,9 +102,8 @@ def load_quanta(
 def _to_quanta(im) -> tuple[NDArray[np.int64], NDArray[np.int64] | None, int]:
     mode = im.mode
     if mode in _GRAY16:
-        g = np.asarray(im).astype(np.int64)
-        g = np.clip(g, 0, 65535)
-        return np.repeat(g[:, :, None], 3, axis=2), None, 16
+        g = np.clip(np.asarray(im), 0, 65535).astype(np.int64)
+        return 3 * g, None, 16
     if mode in ("P", "PA"):
         has_alpha = mode == "PA" or "transparency" in im.info
         im = im.convert("RGBA" if has_alpha else "RGB")
@@ -120,11 +120,12 @@ def _to_quanta(im) -> tuple[NDArray[np.int64], NDArray[np.int64] | None, int]:
     elif mode not in ("L", "LA", "RGB", "RGBA"):
         im = im.convert("RGB")
         mode = "RGB"
-    a = np.asarray(im).astype(np.int64) * 257
+    a = np.asarray(im)  # uint8, (H, W) or (H, W, channels)
     if mode == "L":
-        return np.repeat(a[:, :, None], 3, axis=2), None, 8
+        return a.astype(np.int64) * (3 * 257), None, 8
     if mode == "LA":
-        return np.repeat(a[:, :, :1], 3, axis=2), a[:, :, 1], 8
+        return a[:, :, 0].astype(np.int64) * (3 * 257), a[:, :, 1].astype(np.int64) * 257, 8
+    csum = a[:, :, :3].sum(axis=2, dtype=np.int64) * 257
     if mode == "RGB":
-        return a, None, 8
-    return a[:, :, :3], a[:, :, 3], 8
+        return csum, None, 8
+    return csum, a[:, :, 3].astype(np.int64) * 257, 8

@@ -216,7 +216,7 @@ class MapData:
         goals : None, array, or sequence of Goal / (x, y[, radius[, cost]])
             * ``None`` — use the goals the file marks (:attr:`goal_labels`, else :attr:`goals`);
             * a boolean or integer array of the map's shape — goal cells (integers: labels);
-            * a sequence of goal specifications in metres, rasterised by
+            * a sequence (or a float array of rows) of goal specifications in metres, rasterised by
               :func:`hjbplan.maps.goal_mask` (a per-goal ``cost`` sets C on that goal's cells).
         goal_cost, obstacle_cost : float
             Default terminal costs C on goal and obstacle cells (paper: −1 and +1).
@@ -252,7 +252,12 @@ class MapData:
         if goals is not None:
             arr = None
             if isinstance(goals, np.ndarray):
-                arr = goals
+                if goals.shape == self.shape and goals.dtype.kind in "biu":
+                    arr = goals  # a mask or a label raster
+                elif goals.ndim == 2 and goals.shape[1] in (2, 3, 4) and goals.dtype.kind in "iuf":
+                    goals = [tuple(row) for row in goals.tolist()]  # rows of (x, y[, r[, cost]])
+                else:
+                    arr = goals
             if arr is not None and arr.shape == self.shape:
                 if arr.dtype == np.bool_:
                     labels = arr.astype(np.int32)

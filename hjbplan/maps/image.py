@@ -66,9 +66,9 @@ def read_image(
     if not (math.isfinite(t) and 0.0 < t <= 1.0):
         raise ValueError(f"threshold must be in (0, 1]; got {threshold!r}")
     path = Path(os.fspath(path))
-    color, alpha, _bits = load_quanta(path, max_bytes, what="image")
-    shade = (color.sum(axis=2) / (3 * 65535.0))[::-1]
-    del color
+    csum, alpha, _bits = load_quanta(path, max_bytes, what="image")
+    shade = (csum / (3 * 65535.0))[::-1]
+    del csum
     dark = (shade > 1.0 - t) if negate else (shade < t)
     unk = None if alpha is None else np.ascontiguousarray((alpha == 0)[::-1])
     shade = np.ascontiguousarray(shade)

@@ -256,10 +256,9 @@ def nav2_occupancy(
     """
     if not isinstance(params, Nav2Params):
         params = read_nav2_yaml(params)
-    color, alpha, _bits = load_quanta(
+    csum, alpha, _bits = load_quanta(
         params.image, max_bytes, what="map image", field="image", yaml_path=params.yaml
     )
-    csum = color.sum(axis=2)
     if params.mode == "trinary" and alpha is not None:
         mean_q = (csum + alpha) // 4  # the Quantum argument truncates the double mean
     else:
