@@ -318,3 +318,9 @@ def test_samples_are_reproducible(tmp_path):
             np.testing.assert_array_equal(a.obstacle, b.obstacle)
         else:
             assert p.read_bytes() == shipped.read_bytes(), p.name
+
+
+def test_text_byte_order_mark_is_ignored(tmp_path):
+    p = tmp_path / "bom.txt"
+    p.write_bytes(b"\xef\xbb\xbf#.\n..\n")
+    assert read_map(p).obstacle.tolist() == [[False, False], [True, False]]

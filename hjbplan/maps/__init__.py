@@ -5,16 +5,12 @@ smallest y** (the bottom of the picture), axis 1 = x. Node ``(row, col)`` is the
 cell, at ``origin + (col, row) · resolution`` metres. Image-like files (Nav2, plain images, Moving
 AI, text maps) store their top row first; every reader flips it to the last grid row.
 
-=============================  ==================  ==========================================
-file                            reader               what it carries
-=============================  ==================  ==========================================
-``.yaml``/``.yml`` + image      :func:`read_nav2`    ROS map_server / Nav2, exact Nav2 semantics
-``.map``                        :func:`read_movingai` Moving AI grid (``.`` ``G`` ``S`` free)
-``.scen``                       :func:`read_map`     the ``.map`` it names + starts/goals
-``.png`` ``.pgm`` ``.bmp`` ...  :func:`read_image`   dark pixels = obstacles
-``.npy`` / ``.npz``             :func:`read_npy`     boolean masks (+ goal, resolution, origin)
-``.txt``                        :func:`read_text`    hand-made maps with goals and starts
-=============================  ==================  ==========================================
+* ``.yaml``/``.yml`` + its image — :func:`read_nav2`: ROS map_server / Nav2, exact Nav2 semantics;
+* ``.map`` — :func:`read_movingai`: Moving AI grid (``.``, ``G``, ``S`` free; ``@ O T W`` blocked);
+* ``.scen`` — :func:`read_map` reads the ``.map`` it names, with its starts and goals;
+* ``.png``, ``.pgm``, ``.bmp``, ... — :func:`read_image`: dark pixels are obstacles;
+* ``.npy`` / ``.npz`` — :func:`read_npy` / :func:`read_npz`: masks (+ goal, resolution, origin);
+* ``.txt`` — :func:`read_text`: hand-made maps with goals and starts.
 
 Every reader raises only :class:`MapError` for a bad file (naming the file and the line or field)
 and refuses a map that would need more than ``max_bytes`` (default 2 GiB) before allocating it.

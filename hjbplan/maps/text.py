@@ -80,7 +80,7 @@ def read_text(
         path, max(1, max_bytes // _BYTES_PER_CHAR), "a text map of this memory budget"
     )
     try:
-        text = raw.decode("utf-8")
+        text = raw.decode("utf-8-sig")  # a leading byte-order mark is dropped
     except UnicodeDecodeError as e:
         raise MapError(path, f"is not UTF-8 text (byte {e.start}); is this a text map?") from None
     rows: list[tuple[int, str]] = []
