@@ -401,3 +401,92 @@ def extract_diag(indptr, indices, data):  # pragma: no cover - compiled
             if indices[p] == i:
                 d[i] += data[p]
     return d
+
+
+@njit(cache=True)
+def stencil_two_way_fraction(W, nbcol):  # pragma: no cover - compiled
+    """Fraction of weighted links whose reverse link also carries weight (1 = pure diffusion)."""
+    m, k = W.shape
+    tot = 0
+    two = 0
+    for i in range(m):
+        for d in range(k):
+            j = nbcol[i, d]
+            if j >= 0 and W[i, d] != 0.0:
+                tot += 1
+                if W[j, d ^ 1] != 0.0:
+                    two += 1
+    return two / tot if tot > 0 else 1.0
+
+
+@njit(cache=True)
+def upwind_order(indptr, indices, data, n):  # pragma: no cover - compiled
+    """Approximate topological (upwind) order: Kahn's algorithm after dropping the weaker
+    direction of every two-way link; nodes left on longer cycles are appended in index order.
+    """
+    keep = np.zeros(indptr[n], np.bool_)
+    indeg = np.zeros(n, np.int32)
+    cnt = np.zeros(n + 1, np.int64)
+    for i in range(n):
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            if j == i or data[p] == 0.0:
+                continue
+            a = abs(data[p])
+            b = 0.0
+            for q in range(indptr[j], indptr[j + 1]):
+                if indices[q] == i:
+                    b += abs(data[q])
+            if a > b or (a == b and i > j):
+                keep[p] = True
+                indeg[i] += 1
+                cnt[j + 1] += 1
+    for j in range(n):
+        cnt[j + 1] += cnt[j]
+    dep = np.empty(cnt[n], np.int32)
+    fill = cnt[:-1].copy()
+    for i in range(n):
+        for p in range(indptr[i], indptr[i + 1]):
+            if keep[p]:
+                j = indices[p]
+                dep[fill[j]] = i
+                fill[j] += 1
+    order = np.empty(n, np.int32)
+    placed = np.zeros(n, np.bool_)
+    head = 0
+    tail = 0
+    for i in range(n):
+        if indeg[i] == 0:
+            order[tail] = i
+            placed[i] = True
+            tail += 1
+    nxt = 0
+    while tail < n or head < tail:
+        if head == tail:  # a cycle: release the lowest unplaced node
+            while placed[nxt]:
+                nxt += 1
+            order[tail] = nxt
+            placed[nxt] = True
+            tail += 1
+        j = order[head]
+        head += 1
+        for q in range(cnt[j], cnt[j + 1]):
+            i = dep[q]
+            indeg[i] -= 1
+            if indeg[i] == 0 and not placed[i]:
+                order[tail] = i
+                placed[i] = True
+                tail += 1
+    return order
+
+
+@njit(cache=True)
+def ordered_sweep_zero(indptr, indices, data, invdiag, order, x, b):  # pragma: no cover
+    """x = one Gauss–Seidel sweep in ``order`` from x = 0."""
+    x[:] = 0.0
+    for t in range(order.shape[0]):
+        i = order[t]
+        s = b[i]
+        for p in range(indptr[i], indptr[i + 1]):
+            s -= data[p] * x[indices[p]]
+        x[i] += s * invdiag[i]

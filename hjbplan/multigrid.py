@@ -28,6 +28,9 @@ Algorithm (numba backend)
 * **σ = 0 shortcut.** When no link carries weight in both directions the dependency graph may be
   acyclic (pure upwind advection); a Kahn topological order is tried and, if it covers every
   unknown, one Gauss–Seidel sweep in that order is an exact forward substitution.
+* **Advection-dominated operators** (most weighted links one-way, σ ≈ 0 with cycles): BiCGStab
+  preconditioned by one Gauss–Seidel sweep in an approximate upwind order (Kahn's order after
+  dropping the weaker direction of each two-way link); falls through to multigrid if it stalls.
 * **Multigrid.** Aggregation multigrid on geometric boxes: level ℓ+1 groups the nodes of level ℓ
   by the 2×…×2 box of their (halved) grid coordinates, **split into connected pieces** of the
   matrix graph, so an aggregate never straddles a thin wall (which is what makes plain geometric
@@ -251,7 +254,14 @@ def precompile() -> float:
         h = _build_numba(shape, free, fine, sym, coarse_size=8)
         h = _build_numba(shape, free, fine, sym, aggs=[lv.agg for lv in h.levels[:-1]],
                          coarse_size=8)
-        (_pcg if sym else _bicgstab)(h, fine, b, np.zeros_like(b), 1e-10, 50, 1.0, [])
+        if sym:
+            _pcg(h, fine, b, np.zeros_like(b), 1e-10, 50, 1.0, [])
+        else:
+            _bicgstab(lambda r, z: _vcycle(h, fine, r, z), fine, b, np.zeros_like(b), 1e-10, 50,
+                      1.0, [])
+    _K.stencil_two_way_fraction(W, nbcol)
+    order = _K.upwind_order(fine.indptr, fine.indices, fine.data, fine.n)
+    _K.ordered_sweep_zero(fine.indptr, fine.indices, fine.data, fine.invdiag, order, b.copy(), b)
     _is_symmetric(W, nbcol)
     Wup = W.copy()
     Wup[:, 1::2] = 0.0
@@ -544,7 +554,7 @@ def _pcg(h, fine, b, x, tol, maxiter, bnorm, res):
     return Status.MAX_ITERATIONS, it
 
 
-def _bicgstab(h, fine, b, x, tol, maxiter, bnorm, res):
+def _bicgstab(precond, fine, b, x, tol, maxiter, bnorm, res):
     A = fine
     r = np.empty_like(b)
     _K.residual(A.indptr, A.indices, A.data, x, b, r)
@@ -575,7 +585,7 @@ def _bicgstab(h, fine, b, x, tol, maxiter, bnorm, res):
             rho_new = _K.dot(rhat, r)
         beta = (rho_new / rho) * (alpha / omega)
         _K.bicg_p(r, beta, omega, v, p)
-        _vcycle(h, fine, p, phat)
+        precond(p, phat)
         _K.matvec(A.indptr, A.indices, A.data, phat, v)
         rv = _K.dot(rhat, v)
         if rv == 0.0:
@@ -586,7 +596,7 @@ def _bicgstab(h, fine, b, x, tol, maxiter, bnorm, res):
             _K.axpy2_norm(x, s, phat, v, alpha)  # x += alpha phat (s is scratch here)
             res.append(snorm)
         else:
-            _vcycle(h, fine, s, shat)
+            precond(s, shat)
             _K.matvec(A.indptr, A.indices, A.data, shat, t)
             tt = _K.dot(t, t)
             omega = _K.dot(t, s) / tt if tt > 0 else 0.0
@@ -792,6 +802,21 @@ def solve_stencil(
                               t1 - t0, time.perf_counter() - t1)
             x = np.zeros(m) if x0 is None else _vector("x0", x0, m).copy()
 
+    # advection-dominated (most links one-way): Gauss–Seidel in upwind order is nearly exact
+    if not symmetric and _K.stencil_two_way_fraction(W, nbcol) < 0.5:
+        order = _K.upwind_order(fine.indptr, fine.indices, fine.data, m)
+        t1 = time.perf_counter()
+        res = []
+
+        def sweep(r, z):
+            _K.ordered_sweep_zero(fine.indptr, fine.indices, fine.data, fine.invdiag, order, z, r)
+
+        status, it = _bicgstab(sweep, fine, b, x, tol, maxiter, bnorm, res)
+        if status is Status.CONVERGED:
+            return finish(x, status, it, res, "bicgstab+upwind-gs", "numba", hierarchy,
+                          t1 - t0, time.perf_counter() - t1)
+        x = np.zeros(m) if x0 is None else _vector("x0", x0, m).copy()
+
     if hierarchy is not None and hierarchy.backend == "numba":
         if reuse == "all":
             h = hierarchy
@@ -801,12 +826,13 @@ def solve_stencil(
     else:
         h = _build_numba(shape, free, fine, symmetric)
     t1 = time.perf_counter()
-    res: list[float] = []
+    res = []
     if symmetric:
         status, it = _pcg(h, fine, b, x, tol, maxiter, bnorm, res)
         method = "cg+mg"
     else:
-        status, it = _bicgstab(h, fine, b, x, tol, maxiter, bnorm, res)
+        status, it = _bicgstab(lambda r, z: _vcycle(h, fine, r, z), fine, b, x, tol, maxiter,
+                               bnorm, res)
         method = "bicgstab+mg"
     return finish(x, status, it, res, method, "numba", h, t1 - t0, time.perf_counter() - t1)
 

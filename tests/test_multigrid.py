@@ -189,6 +189,9 @@ def test_hjb_policy_systems(sigma):
     x, info = check_against_direct(free.shape, free, diag, W, nbcol, rhs)
     if sigma > 0:
         assert info.method in ("bicgstab+mg", "pyamg-rs+gmres")
+    elif mg.numba_available():  # random controls make cycles: the upwind-ordered GS path
+        assert info.method == "bicgstab+upwind-gs"
+        assert info.iterations <= 60
     if mg.numba_available() and sigma > 0:
         assert info.convergence_factor < 0.3
 
