@@ -257,7 +257,8 @@ def precompile() -> float:
         if sym:
             _pcg(h, fine, b, np.zeros_like(b), 1e-10, 50, 1.0, [])
         else:
-            _bicgstab(lambda r, z: _vcycle(h, fine, r, z), fine, b, np.zeros_like(b), 1e-10, 50,
+            _bicgstab(lambda r, z, h=h, f=fine: _vcycle(h, f, r, z), fine, b, np.zeros_like(b),
+                      1e-10, 50,
                       1.0, [])
     _K.stencil_two_way_fraction(W, nbcol)
     order = _K.upwind_order(fine.indptr, fine.indices, fine.data, fine.n)
