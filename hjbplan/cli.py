@@ -163,11 +163,12 @@ def _solve(args, world):
     cb = _progress(args, f"{args.planner} solve")
     try:
         if args.planner == "harmonic":
-            return solve_harmonic(world, tol=args.tol or 1e-12, callback=cb)
+            return solve_harmonic(world, tol=args.tol or 1e-12, max_iter=args.max_iter, callback=cb)
         if args.sigma is None:
             raise CLIError(EXIT_USAGE, "--planner hjb needs --sigma S (the noise level, >= 0)")
         return solve_hjb(world, sigma=args.sigma, gamma=args.gamma, control=args.control,
-                         method=args.method, tol=args.tol or 1e-10, callback=cb)
+                         method=args.method, tol=args.tol or 1e-10, max_iter=args.max_iter,
+                         callback=cb)
     except ConvergenceError as e:
         raise CLIError(EXIT_NOT_CONVERGED, f"{e} Try --method policy, a larger --tol, or a "
                        "smaller map.") from None
@@ -238,7 +239,7 @@ def cmd_plan(args) -> int:
         if args.json:
             _write_json(args.json, summary)
         raise CLIError(EXIT_NO_PATH, summary["message"])
-    lines = ["x,y"] + [f"{x!r},{y!r}" for x, y in pts]
+    lines = ["x,y"] + [f"{float(x)!r},{float(y)!r}" for x, y in pts]
     outputs = []
     if args.plot:
         from .plotting import plot_solution, save_figure
@@ -293,7 +294,8 @@ def _load_field(path: str):
                            sigma=meta.get("sigma"), gamma=meta.get("gamma"),
                            control=meta.get("control"))
     except (OSError, KeyError, ValueError, json.JSONDecodeError) as e:
-        raise CLIError(EXIT_MAP, f"field file {path!r} is not a 'hjbplan solve --save' file: {e}") from None
+        raise CLIError(EXIT_MAP, f"field file {path!r} is not a 'hjbplan solve --save' file: "
+                       f"{e}") from None
     return sol
 
 
@@ -348,7 +350,7 @@ def cmd_convergence(args) -> int:
     study = refinement_study(Ms, gamma=args.gamma, control=args.control)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    print("Theorem 3.2 on paper-maze (γ = %g, control = %s)" % (args.gamma, args.control))
+    print(f"Theorem 3.2 on paper-maze (γ = {args.gamma:g}, control = {args.control})")
     print(f"{'sigma':>10} {'max|J-Phi|':>14} {'H1 distance':>14} {'sigma^2*max':>14}")
     for s, m, h, c in zip(sweep.sigmas, sweep.max_dev, sweep.h1_dev, sweep.constant, strict=True):
         print(f"{s:>10.3g} {m:>14.6e} {h:>14.6e} {c:>14.8f}")
@@ -402,6 +404,7 @@ def _problem_options(p) -> None:
     p.add_argument("--control", choices=["paper", "exact"], default="paper")
     p.add_argument("--method", choices=["policy", "jacobi", "gauss-seidel"], default="policy")
     p.add_argument("--tol", type=float, default=None, help="solver tolerance")
+    p.add_argument("--max-iter", type=int, default=None, help="iteration cap of the solver")
     p.add_argument("--unknown", choices=["obstacle", "free"], default="obstacle",
                    help="how unknown map cells are treated (default obstacle)")
 
@@ -414,8 +417,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"hjbplan {__version__}")
     parser.add_argument("--quiet", "-q", action="store_true", help="no progress or messages on stderr")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    quiet = argparse.ArgumentParser(add_help=False)
+    quiet.add_argument("--quiet", "-q", action="store_true", default=argparse.SUPPRESS,
+                       help="no progress or messages on stderr")
 
-    p = sub.add_parser("plan", help="solve and write the path from a start to a goal",
+    p = sub.add_parser("plan", parents=[quiet], help="solve and write the path from a start to a goal",
                        formatter_class=argparse.RawDescriptionHelpFormatter, epilog=EPILOG)
     _problem_options(p)
     p.add_argument("--start", required=True, metavar="X,Y", help="start point in metres (map frame)")
@@ -425,13 +431,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", metavar="FIG.png", help="picture of the value, field and path")
     p.set_defaults(func=cmd_plan)
 
-    p = sub.add_parser("solve", help="solve and save the value field and policy (.npz)",
+    p = sub.add_parser("solve", parents=[quiet], help="solve and save the value field and policy (.npz)",
                        formatter_class=argparse.RawDescriptionHelpFormatter, epilog=EPILOG)
     _problem_options(p)
     p.add_argument("--save", required=True, metavar="FIELD.npz")
     p.set_defaults(func=cmd_solve)
 
-    p = sub.add_parser("plot", help="draw a saved field (value, obstacles, streamlines, paths)")
+    p = sub.add_parser("plot", parents=[quiet], help="draw a saved field (value, obstacles, streamlines, paths)")
     p.add_argument("field", metavar="FIELD.npz")
     p.add_argument("--out", required=True, metavar="FIG.png")
     p.add_argument("--start", action="append", metavar="X,Y", help="draw a trajectory from here")
@@ -440,7 +446,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     for name, func, helptext in (("figure2", cmd_figure2, "reproduce the paper's Figure 2"),
                                  ("convergence", cmd_convergence, "Theorems 3.1 and 3.2 as experiments")):
-        p = sub.add_parser(name, help=helptext)
+        p = sub.add_parser(name, parents=[quiet], help=helptext)
         p.add_argument("--out", default="out", metavar="DIR", help="output folder (default out/)")
         p.add_argument("--gamma", type=float, default=0.95)
         p.add_argument("--control", choices=["paper", "exact"], default="paper")
