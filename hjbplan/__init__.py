@@ -4,9 +4,12 @@
 σ → ∞: the harmonic planner. See ``docs/architecture.md`` for the conventions.
 """
 
+from .atomic import atomic_write
 from .harmonic import solve_harmonic
 from .hjb import bellman_residual, solve_hjb
+from .maps import Goal, MapData, MapError, PointError, goal_mask, point_to_index, read_map, write_map
 from .result import ConvergenceError, IterationInfo, Solution, Status
+from .trajectory import Outcome, Trajectories, descend
 from .world import World
 
 __version__ = "0.1.0"
@@ -20,5 +23,17 @@ __all__ = [
     "Status",
     "ConvergenceError",
     "IterationInfo",
+    "descend",
+    "Outcome",
+    "Trajectories",
+    "read_map",
+    "write_map",
+    "MapData",
+    "MapError",
+    "PointError",
+    "Goal",
+    "goal_mask",
+    "point_to_index",
+    "atomic_write",
     "__version__",
 ]
