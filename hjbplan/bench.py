@@ -1,0 +1,1145 @@
+"""The benchmark of issue 5: hjbplan against the tools users would pick instead, in one run.
+
+Run it with ``hjbplan bench`` or ``python benchmarks/run.py`` (same options; ``--help``). For each
+map family (the paper's maze scaled up, an open room with walls, a dense random map, a long thin
+maze; see :mod:`hjbplan.mapgen`) and size it runs, side by side:
+
+* **harmonic**: :func:`hjbplan.harmonic.solve_harmonic` vs pyamg (Ruge–Stuben setup + CG-accelerated
+  solve, ``tol=1e-10``) vs SciPy's sparse direct ``spsolve`` (small sizes only), each on the same
+  5-point Laplace system (assembled here, independently of hjbplan's stencil); relative residual
+  ``‖b − AΦ‖₂/‖b‖₂`` of every answer and max difference of the values;
+* **σ = 0**: :func:`hjbplan.hjb.solve_hjb` vs scikit-fmm ``travel_time`` (obstacles masked, speed 1,
+  ``dx = δ``, goals as the zero level set), comparing J with −γ^T;
+* **σ ∈ {0, 0.5, 1, 50, 10⁶}**: hjbplan's default (policy iteration) path for both control rules,
+  and, on the smallest maze, its own value iteration (Gauss–Seidel and Jacobi: the paper's
+  relaxation) capped at a sweep budget and extrapolated to the tolerance from the observed rate.
+
+Every case runs in its own subprocess (``python -m hjbplan.bench --case ...``) so that its peak
+memory can be read (VmHWM of ``/proc/self/status``, reset with ``/proc/self/clear_refs`` just before
+the solve; ``ru_maxrss`` where that is not possible). Each subprocess first solves a small map of
+the same kind (numba compilation and caches warm), then times the solve ``reps`` times and reports
+the median. Results go to a Markdown report (default ``docs/benchmarks.md``).
+
+This module is the benchmark *runner*, a thin layer over the numerical core: it prints, writes
+files and spawns processes; the core does none of that.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import math
+import os
+import platform
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+import traceback
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["main", "build_world", "laplace_system", "extrapolate_sweeps", "fit_exponent",
+           "FAMILIES", "SIGMAS"]
+
+FAMILIES = ("maze", "room", "random", "longmaze")
+FAMILY_TEXT = {
+    "maze": "the paper's maze (Fig. 2, 60×60, δ = 1) scaled up by np.kron (δ = 1 kept)",
+    "room": "open room with 3 baffle walls (`open_room(n, walls=3)`)",
+    "random": "dense random map, 30 % obstacle cells, cut-off pockets filled (`random_map(n, 0.3, 0)`)",
+    "longmaze": "long thin perfect maze, corridors 3 cells, walls 1 (`long_maze(n, 3, 0)`)",
+}
+SIGMAS = (0.0, 0.5, 1.0, 50.0, 1e6)
+GAMMA = 0.99
+HJB_TOL = 1e-10
+HARM_TOL = 1e-10
+DEFAULT_SIZES = (256, 512, 1024, 2048, 4096)
+QUICK_SIZES = (256, 512)
+
+
+# ============================================================================== maps
+def _paper_maze():
+    """The lead's paper maze if it has landed, else a stand-in 60×60 maze (said in the report)."""
+    try:
+        from hjbplan.experiments.paper_maze import paper_maze  # type: ignore[import-not-found]
+
+        return paper_maze(), "hjbplan.experiments.paper_maze.paper_maze()"
+    except Exception:  # noqa: BLE001 - any failure means: not available yet
+        from hjbplan.mapgen import long_maze
+
+        return (long_maze(60, 6, 0, wall_width=2),
+                "stand-in: long_maze(60, 6, 0, wall_width=2) (paper_maze not available)")
+
+
+def build_world(family: str, n: int):
+    """The benchmark map of ``family`` at about ``n × n`` cells (the maze: ``60·round(n/60)``).
+
+    Returns ``(world, description)``.
+    """
+    from hjbplan import mapgen
+
+    if family == "maze":
+        base, src = _paper_maze()
+        k = max(1, round(n / base.shape[0]))
+        return mapgen.scaled(base, k), f"{src}, k = {k}"
+    if family == "room":
+        return mapgen.open_room(n, walls=3, seed=0), "open_room"
+    if family == "random":
+        return mapgen.random_map(n, 0.3, seed=0), "random_map"
+    if family == "longmaze":
+        return mapgen.long_maze(n, 3, seed=0), "long_maze"
+    raise ValueError(f"unknown map family {family!r}; choose from {', '.join(FAMILIES)}")
+
+
+def _cached_world(family: str, n: int, cache: Path | None):
+    from hjbplan.world import World
+
+    if cache is None:
+        return build_world(family, n)[0]
+    f = cache / f"{family}_{n}.npz"
+    if f.exists():
+        z = np.load(f)
+        return World(z["obstacle"], z["goal"], spacing=float(z["spacing"]), cost=z["cost"],
+                     edge_cost=float(z["edge_cost"]))
+    w = build_world(family, n)[0]
+    tmp = f.with_suffix(".tmp.npz")
+    np.savez(tmp, obstacle=w.obstacle, goal=w.goal, cost=w.cost, spacing=w.spacing,
+             edge_cost=w.edge_cost)
+    os.replace(tmp, f)
+    return w
+
+
+def laplace_system(world):
+    """The 5-point (2n+1-point) Laplace system of a world on its free cells, assembled here.
+
+    ``A Φ = b`` with ``A = 2n·I − (free-neighbour adjacency)`` and ``b`` the sum of the terminal
+    costs of boundary neighbours (beyond the array edge: ``edge_cost``). Only for worlds without
+    periodic axes or reflecting walls (the generated ones). Returns ``(A, b, free_flat)``.
+    """
+    import scipy.sparse as sp
+
+    if any(world.periodic) or world.reflecting.any() or world.edge_reflecting:
+        raise ValueError("laplace_system handles absorbing, non-periodic worlds only")
+    free = world.free
+    shape = world.shape
+    m_idx = -np.ones(shape, np.int64)
+    free_flat = np.flatnonzero(free)
+    m_idx.ravel()[free_flat] = np.arange(free_flat.size)
+    cost = np.where(free, 0.0, world.cost)
+    nd = world.ndim
+    rows, cols = [], []
+    b = np.zeros(free_flat.size)
+    for ax in range(nd):
+        for s in (-1, 1):
+            # neighbour of every cell along ax by s, padded with the edge
+            nb_idx = np.full(shape, -2, np.int64)  # -2: beyond the edge
+            nb_cost = np.full(shape, world.edge_cost)
+            src = [slice(None)] * nd
+            dst = [slice(None)] * nd
+            if s == 1:
+                dst[ax], src[ax] = slice(0, -1), slice(1, None)
+            else:
+                dst[ax], src[ax] = slice(1, None), slice(0, -1)
+            nb_idx[tuple(dst)] = m_idx[tuple(src)]
+            nb_cost[tuple(dst)] = cost[tuple(src)]
+            nbf = nb_idx.ravel()[free_flat]
+            inner = nbf >= 0
+            rows.append(np.flatnonzero(inner))
+            cols.append(nbf[inner])
+            b += np.where(inner, 0.0, nb_cost.ravel()[free_flat])
+    r = np.concatenate(rows)
+    c = np.concatenate(cols)
+    m = free_flat.size
+    A = sp.csr_matrix((-np.ones(r.size), (r, c)), shape=(m, m)) + 2.0 * nd * sp.identity(
+        m, format="csr")
+    return A.tocsr(), b, free_flat
+
+
+# ============================================================================== numerics of the report
+def extrapolate_sweeps(residuals: Sequence[float], tol: float) -> tuple[float, float]:
+    """Sweeps a linearly converging iteration needs to reach ``tol``, from its residual history.
+
+    The convergence factor ρ is the least-squares slope of ``log r_k`` over the last half of the
+    history (at least 4 points). Returns ``(rho, sweeps)``; ``sweeps`` is ``len(residuals)`` when
+    already converged and ``inf`` when no decrease is observed (ρ ≥ 1).
+    """
+    r = np.asarray(residuals, dtype=float)
+    if r.size and r[-1] <= tol:
+        return float("nan"), float(r.size)
+    ok = np.isfinite(r) & (r > 0)
+    k = np.arange(1, r.size + 1)[ok]
+    r = r[ok]
+    if r.size < 4:
+        return float("nan"), float("inf")
+    tail = slice(r.size // 2, None)
+    if r[tail].size < 4:
+        tail = slice(-4, None)
+    slope = np.polyfit(k[tail], np.log(r[tail]), 1)[0]
+    rho = float(np.exp(slope))
+    if not rho < 1.0:
+        return rho, float("inf")
+    return rho, float(k[-1] + max(0.0, math.log(tol / r[-1]) / math.log(rho)))
+
+
+def fit_exponent(cells: Sequence[float], times: Sequence[float]) -> float:
+    """Least-squares slope of ``log t`` against ``log cells`` (NaN with fewer than 2 points)."""
+    c = np.asarray(cells, float)
+    t = np.asarray(times, float)
+    ok = np.isfinite(t) & (t > 0) & (c > 0)
+    if ok.sum() < 2:
+        return float("nan")
+    return float(np.polyfit(np.log(c[ok]), np.log(t[ok]), 1)[0])
+
+
+# ============================================================================== one case (child side)
+def _reset_peak() -> bool:
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        return True
+    except OSError:
+        return False
+
+
+def _rss_mb(key: str) -> float:
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith(key + ":"):
+                    return float(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _copy_time(size: int, reps: int = 5) -> float:
+    a = np.random.default_rng(0).random(size)
+    b = np.empty_like(a)
+    ts = []
+    for _ in range(reps):
+        t = time.perf_counter()
+        np.copyto(b, a)
+        ts.append(time.perf_counter() - t)
+    return float(np.median(ts))
+
+
+def _relres(A, x, b) -> float:
+    return float(np.linalg.norm(b - A @ x) / np.linalg.norm(b))
+
+
+def _solve_once(spec: dict, world, state: dict) -> dict:
+    """One timed solve of a case. Returns metrics; stores the value field in ``state``."""
+    solver = spec["solver"]
+    out: dict[str, Any] = {}
+    if solver == "hjbplan-harmonic":
+        from hjbplan.harmonic import solve_harmonic
+
+        t = time.perf_counter()
+        sol = solve_harmonic(world, tol=spec.get("tol", HARM_TOL))
+        out["time"] = time.perf_counter() - t
+        out["iterations"] = sol.iterations
+        state["value"] = sol.value
+    elif solver == "pyamg":
+        import pyamg
+
+        A, b = state["A"], state["b"]
+        t = time.perf_counter()
+        ml = pyamg.ruge_stuben_solver(A)
+        t1 = time.perf_counter()
+        res: list[float] = []
+        x = ml.solve(b, tol=spec.get("tol", HARM_TOL), accel="cg", residuals=res, maxiter=500)
+        t2 = time.perf_counter()
+        out.update(time=t2 - t, setup=t1 - t, solve=t2 - t1, iterations=max(len(res) - 1, 0))
+        state["x"] = x
+    elif solver == "direct":
+        import scipy.sparse.linalg as spla
+
+        A, b = state["A"], state["b"]
+        t = time.perf_counter()
+        x = spla.spsolve(A.tocsc(), b)
+        out["time"] = time.perf_counter() - t
+        out["iterations"] = 1
+        state["x"] = x
+    elif solver == "skfmm":
+        import skfmm
+
+        # zero level set AT the goal nodes (phi = -1e-6 there, +1 elsewhere): skfmm places the
+        # front by linear interpolation, so T is the node-to-goal-node distance as in hjbplan
+        # (phi = -1/+1 would put it half a cell out and shift T by δ/2)
+        phi = np.ma.MaskedArray(np.where(world.goal, -1e-6, 1.0), mask=world.obstacle)
+        speed = np.ones(world.shape)
+        t = time.perf_counter()
+        T = skfmm.travel_time(phi, speed, dx=world.spacing)
+        out["time"] = time.perf_counter() - t
+        out["iterations"] = 1
+        T = np.ma.filled(T, np.nan)
+        T[world.goal] = 0.0  # goal nodes: travel time 0 by definition (skfmm gives ~1e-6 there)
+        state["T"] = T
+    elif solver in ("hjbplan-hjb", "vi"):
+        from hjbplan.hjb import bellman_residual, solve_hjb
+
+        kw = dict(sigma=spec["sigma"], gamma=spec.get("gamma", GAMMA), control=spec["control"],
+                  tol=spec.get("tol", HJB_TOL))
+        stamps: list[float] = []
+        if solver == "vi":
+            kw.update(method=spec["method"], max_iter=spec["cap"], throw=False,
+                      callback=lambda info: stamps.append(time.perf_counter()))
+        t = time.perf_counter()
+        sol = solve_hjb(world, **kw)
+        out["time"] = time.perf_counter() - t
+        out["iterations"] = sol.iterations
+        out["residual"] = sol.residual
+        out["converged"] = bool(sol.converged)
+        out["bellman"] = bellman_residual(sol)
+        if solver == "vi":
+            out["residuals"] = [float(r) for r in sol.residuals]
+            st = np.asarray(stamps) - t
+            out["stamps"] = st.tolist()
+        state["value"] = sol.value
+    else:
+        raise ValueError(f"unknown solver {solver!r}")
+    return out
+
+
+def _warm_up(spec: dict) -> float:
+    """Solve the same case on a small map of the family: compiles numba, fills caches."""
+    t = time.perf_counter()
+    try:
+        from hjbplan import multigrid
+
+        multigrid.precompile()
+    except Exception:  # noqa: BLE001 - the solve below still warms what it uses
+        pass
+    small = dict(spec, n=64)
+    if small["solver"] == "vi":
+        small["cap"] = 5
+    w = build_world(spec["family"], 64)[0]
+    state: dict = {}
+    if small["solver"] in ("pyamg", "direct"):
+        state["A"], state["b"], _ = laplace_system(w)
+    try:
+        _solve_once(small, w, state)
+    except Exception:  # noqa: BLE001 - a failure shows up in the timed run
+        pass
+    return time.perf_counter() - t
+
+
+def run_case(spec: dict, cache: Path | None, outdir: Path | None, *, warm: bool = True) -> dict:
+    """Run one benchmark case and return its metrics (the child's entry point).
+
+    ``spec``: family, n, solver, and for the HJB cases sigma, control (method, cap for "vi").
+    The value field is written to ``outdir/<id>.npy`` (or kept in the result under "_value" when
+    ``outdir`` is None) for the parent's comparisons.
+    """
+    res: dict[str, Any] = {"spec": spec}
+    warm_s = _warm_up(spec) if warm else 0.0
+    world = _cached_world(spec["family"], spec["n"], cache)
+    res["shape"] = list(world.shape)
+    res["cells"] = int(np.prod(world.shape))
+    res["free"] = int(world.free.sum())
+    res["warmup_s"] = warm_s
+    state: dict = {}
+    if spec["solver"] in ("pyamg", "direct", "hjbplan-harmonic"):
+        state["A"], state["b"], state["free_flat"] = laplace_system(world)
+    res["copy_s"] = _copy_time(res["cells"])
+    res["baseline_mb"] = _rss_mb("VmRSS")
+    reset_ok = _reset_peak()
+    reps = int(spec.get("reps", 3))
+    runs = []
+    for i in range(reps):
+        runs.append(_solve_once(spec, world, state))
+        if i == 0 and runs[0]["time"] > spec.get("rep_limit_s", 10.0):
+            break  # one run is all that is affordable
+    res["peak_mb"] = _rss_mb("VmHWM") if reset_ok else _rss_mb("VmHWM")
+    res["peak_method"] = "VmHWM after clear_refs" if reset_ok else "ru_maxrss (process lifetime)"
+    res["reps"] = len(runs)
+    res["time"] = float(np.median([r["time"] for r in runs]))
+    for k in ("setup", "solve"):
+        if k in runs[0]:
+            res[k] = float(np.median([r[k] for r in runs]))
+    for k, v in runs[-1].items():
+        if k not in ("time", "setup", "solve"):
+            res[k] = v
+    # a value field for comparisons (full grid, NaN off the unknowns where needed)
+    A, b = state.get("A"), state.get("b")
+    if "x" in state:
+        res["relres"] = _relres(A, state["x"], b)
+        val = np.array(world.cost, dtype=float)
+        val.ravel()[state["free_flat"]] = state["x"]
+    elif "T" in state:
+        val = state["T"]
+    else:
+        val = state["value"]
+        if A is not None:
+            res["relres"] = _relres(A, val.ravel()[state["free_flat"]], b)
+    if spec["solver"] != "vi":
+        if outdir is None:
+            res["_value"] = val
+        else:
+            f = outdir / f"{spec['id']}.npy"
+            np.save(f, val)
+            res["value_file"] = str(f)
+    return res
+
+
+# ============================================================================== plan and parent side
+@dataclass
+class Plan:
+    cases: list[dict] = field(default_factory=list)
+
+    def add(self, **spec) -> None:
+        spec["id"] = "c%04d" % len(self.cases)
+        self.cases.append(spec)
+
+
+def make_plan(families: Sequence[str], sizes: Sequence[int], *, reps: int, vi_cap: int,
+              vi_size: int, direct_max: int, pyamg_max: int, all_families_max: int,
+              exact_max: int, sigmas: Sequence[float] = SIGMAS) -> Plan:
+    """The ordered list of cases (most important first, so a time budget cuts the least useful).
+
+    All families at sizes ≤ ``all_families_max``; only the maze above (the issue's target map);
+    the exact rule above ``exact_max`` only at σ = 0.5; pyamg up to ``pyamg_max``; the direct solve
+    up to ``direct_max``; value iteration on the maze at ``vi_size`` only.
+    """
+    plan = Plan()
+    big = [n for n in sorted(sizes) if n > all_families_max]
+    small = [n for n in sorted(sizes) if n <= all_families_max]
+    order = [(f, n) for n in small for f in families]
+    order += [(f, n) for n in big for f in families if f == "maze"]
+    for f, n in order:
+        common = dict(family=f, n=n, reps=reps)
+        plan.add(group="harmonic", solver="hjbplan-harmonic", **common)
+        if n <= pyamg_max:
+            plan.add(group="harmonic", solver="pyamg", **common)
+        if n <= direct_max:
+            plan.add(group="harmonic", solver="direct", **common)
+        plan.add(group="sigma0", solver="skfmm", **common)
+        for s in sigmas:
+            for c in ("paper", "exact"):
+                if c == "exact" and n > exact_max and s != 0.5:
+                    continue
+                plan.add(group="hjb", solver="hjbplan-hjb", sigma=float(s), control=c, **common)
+        if f == "maze" and n == vi_size:
+            for s in sigmas:
+                for c in ("paper", "exact"):
+                    for m in ("gauss-seidel", "jacobi"):
+                        plan.add(group="vi", solver="vi", sigma=float(s), control=c, method=m,
+                                 cap=vi_cap, family=f, n=n, reps=1)
+    return plan
+
+
+def _key(spec: dict) -> tuple:
+    return (spec["family"], spec["solver"], spec.get("sigma"), spec.get("control"),
+            spec.get("method"))
+
+
+def _run_child(spec: dict, cache: Path, outdir: Path, timeout: float) -> dict:
+    cmd = [sys.executable, "-m", "hjbplan.bench", "--case", json.dumps(spec), "--cache",
+           str(cache), "--outdir", str(outdir)]
+    env = dict(os.environ)
+    try:
+        p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
+    except subprocess.TimeoutExpired:
+        return {"spec": spec, "error": f"timeout after {timeout:.0f} s"}
+    lines = [ln for ln in p.stdout.splitlines() if ln.startswith("{")]
+    if p.returncode != 0 or not lines:
+        err = (p.stderr.strip().splitlines() or ["no output"])[-1]
+        if p.returncode < 0 or p.returncode == 137:
+            err = f"killed (signal {-p.returncode}; out of memory?) {err}"
+        return {"spec": spec, "error": err[:300]}
+    return json.loads(lines[-1])
+
+
+def _compare(results: list[dict], inline: bool) -> None:
+    """Cross-comparisons between value fields of the same map; drops the fields afterwards."""
+    def load(r):
+        if "_value" in r:
+            return r["_value"]
+        f = r.get("value_file")
+        return np.load(f) if f and os.path.exists(f) else None
+
+    by_map: dict[tuple, list[dict]] = {}
+    for r in results:
+        if "error" not in r:
+            by_map.setdefault((r["spec"]["family"], r["spec"]["n"]), []).append(r)
+    for (_f, _n), rs in by_map.items():
+        world = None
+        ref = {r["spec"]["solver"]: r for r in rs if r["spec"]["group"] == "harmonic"}
+        if "hjbplan-harmonic" in ref:
+            v0 = load(ref["hjbplan-harmonic"])
+            for name in ("pyamg", "direct"):
+                if name in ref and v0 is not None:
+                    v1 = load(ref[name])
+                    ref[name]["maxdiff"] = float(np.max(np.abs(v1 - v0)))
+        fast = {(r["spec"]["sigma"], r["spec"]["control"]): r for r in rs
+                if r["spec"]["solver"] == "hjbplan-hjb"}
+        fmm = next((r for r in rs if r["spec"]["solver"] == "skfmm"), None)
+        if fmm is not None:
+            T = load(fmm)
+            for c in ("paper", "exact"):
+                r = fast.get((0.0, c))
+                if r is None or T is None:
+                    continue
+                J = load(r)
+                if world is None:
+                    from hjbplan.world import World  # noqa: F401
+
+                free = np.isfinite(T) & (J < 0) & np.isfinite(J)
+                mask = np.isfinite(T)
+                gam = r["spec"].get("gamma", GAMMA)
+                ref_J = -np.power(gam, np.where(mask, T, 0.0))
+                d = np.abs(J - ref_J)[mask & ~np.isnan(J)]
+                # only cells the solver actually sees as free (T > 0 off the goal)
+                r["fmm_maxdiff"] = float(d.max()) if d.size else float("nan")
+                r["fmm_meandiff"] = float(d.mean()) if d.size else float("nan")
+                rep = free & (J < -1e-290) & (T > 0)
+                if rep.any():
+                    Th = np.log(-J[rep]) / np.log(gam)
+                    rel = np.abs(Th - T[rep]) / T[rep]
+                    r["fmm_T_median_rel"] = float(np.median(rel))
+                    r["fmm_T_max_rel"] = float(np.max(rel))
+                    r["fmm_T_cells"] = int(rep.sum())
+        for r in rs:
+            r.pop("_value", None)
+            f = r.pop("value_file", None)
+            if f and os.path.exists(f):
+                os.remove(f)
+
+
+# ============================================================================== report
+def _fmt(x, spec=".3g", none="—") -> str:
+    if x is None:
+        return none
+    if isinstance(x, float) and not math.isfinite(x):
+        return "∞" if x > 0 else none
+    return format(x, spec)
+
+
+def _machine() -> dict:
+    info: dict[str, Any] = {}
+    model = platform.processor() or "unknown"
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    model = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    info["cpu"] = model
+    info["cores"] = os.cpu_count()
+    try:
+        info["cores_usable"] = len(os.sched_getaffinity(0))
+    except AttributeError:
+        info["cores_usable"] = os.cpu_count()
+    mem = "unknown"
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemTotal"):
+                    mem = f"{int(line.split()[1]) / 1024**2:.1f} GiB"
+    except OSError:
+        pass
+    info["memory"] = mem
+    vers = {"python": platform.python_version()}
+    for mod in ("numpy", "scipy", "pyamg", "numba", "skfmm"):
+        try:
+            vers[mod] = __import__(mod).__version__
+        except Exception:  # noqa: BLE001
+            vers[mod] = "not installed"
+    info["versions"] = vers
+    blas = "unknown"
+    try:
+        cfg = np.show_config(mode="dicts")
+        b = cfg.get("Build Dependencies", {}).get("blas", {})
+        blas = f"{b.get('name', '?')} {b.get('version', '')}".strip()
+    except Exception:  # noqa: BLE001
+        pass
+    envs = {k: os.environ[k] for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+                                       "NUMBA_NUM_THREADS") if k in os.environ}
+    try:
+        import numba
+
+        envs.setdefault("numba threads", str(numba.config.NUMBA_NUM_THREADS))
+    except Exception:  # noqa: BLE001
+        pass
+    info["blas"] = blas
+    info["threads"] = ", ".join(f"{k}={v}" for k, v in envs.items()) or (
+        "no thread variables set (libraries use all cores)")
+    info["platform"] = platform.platform()
+    return info
+
+
+def _by(results, **match):
+    out = []
+    for r in results:
+        s = r["spec"]
+        if all(s.get(k) == v for k, v in match.items()):
+            out.append(r)
+    return out
+
+
+def _one(results, **match):
+    rs = [r for r in _by(results, **match) if "error" not in r]
+    return rs[0] if rs else None
+
+
+def _time_or_err(r) -> str:
+    if r is None:
+        return "—"
+    if "error" in r:
+        return "failed: " + r["error"][:80].replace("|", "/")
+    return _fmt(r["time"], ".3f")
+
+
+def _ratio(a, b) -> float | None:
+    if a is None or b is None or "error" in a or "error" in b:
+        return None
+    return a["time"] / b["time"] if b["time"] > 0 else None
+
+
+def _mb(r) -> str:
+    return "—" if r is None or "error" in r else f"{r['peak_mb']:.0f}"
+
+
+def _passes(r) -> str:
+    if r is None or "error" in r or r.get("copy_s", 0) <= 0:
+        return "—"
+    return f"{r['time'] / r['copy_s']:.0f}"
+
+
+def write_report(results: list[dict], meta: dict, path: Path) -> str:
+    """Render the Markdown report and write it to ``path`` (atomically); return the text."""
+    R = results
+    mach = meta["machine"]
+    v = mach["versions"]
+    L: list[str] = []
+    A = L.append
+    A("# Benchmarks (issue 5)")
+    A("")
+    A(f"Generated by `{meta['command']}` on {meta['date']} in {meta['wall_s'] / 60:.1f} min "
+      "(this file is written by the runner; do not edit by hand).")
+    A("")
+    A("## Machine")
+    A("")
+    A(f"- CPU: {mach['cpu']}, {mach['cores']} cores ({mach['cores_usable']} usable), "
+      f"memory {mach['memory']}; {mach['platform']}")
+    A(f"- Python {v['python']}, numpy {v['numpy']}, scipy {v['scipy']}, pyamg {v['pyamg']}, "
+      f"numba {v['numba']}, scikit-fmm {v['skfmm']}; BLAS: {mach['blas']}; threads: "
+      f"{mach['threads']}")
+    A("")
+    A("## How it is measured")
+    A("")
+    A("- Every case runs in its own subprocess. It first solves the same case on a 64² map of the "
+      "same family (numba compilation and caches warm: **compile time is excluded** from every "
+      "timing), then times the solve `reps` times (3, or 1 when one run takes over "
+      f"{meta['rep_limit_s']:.0f} s) and reports the **median** wall time. The reps column says "
+      "how many.")
+    A("- **Peak memory**: the subprocess's peak resident set (VmHWM of /proc/self/status) during "
+      "the timed solves, reset with `/proc/self/clear_refs` just before them; it includes the "
+      "interpreter, the libraries and the map (the *baseline* RSS before the solve is "
+      "listed per family below).")
+    A("- **Memory pass**: a measured `np.copyto` of a float64 array with one entry per grid "
+      "cell; *passes* = solve time / copy time, i.e. how many full sweeps over one float64 "
+      "grid the solve costs (the bandwidth floor is ~1 pass; a relaxation sweep over the "
+      "stencil is ~10).")
+    A(f"- Tolerances: hjbplan HJB `tol={HJB_TOL:g}` (scaled Bellman residual max|BJ−J|·N/δ, which "
+      "bounds the plain one); the *Bellman* column is the plain `bellman_residual(sol)` = "
+      f"max|BJ − J|. Harmonic: hjbplan and pyamg `tol={HARM_TOL:g}` (relative residual; pyamg "
+      "Ruge–Stuben, `accel='cg'`); spsolve is a direct LU (SuperLU, COLAMD). The *rel. res.* "
+      "column is ‖b − AΦ‖₂/‖b‖₂ of each answer against the same Laplace system, assembled by the "
+      "runner independently of hjbplan.")
+    A(f"- Discount γ = {GAMMA} for every HJB solve; δ = 1 on every map; goal cost −1, obstacle "
+      "and edge cost +1.")
+    A("- Maps: " + "; ".join(f"**{f}**: {FAMILY_TEXT[f]}" for f in meta["families"]) + ".")
+    A(f"- Maze source: {meta['maze_source']}.")
+    A("")
+    # ------------------------------------------------------------------ targets
+    A("## Targets of issue 5")
+    A("")
+    A("| target | measured | met? |")
+    A("| --- | --- | --- |")
+    for row in _targets(R, meta):
+        A("| " + " | ".join(row) + " |")
+    A("")
+    # ------------------------------------------------------------------ harmonic
+    A("## Harmonic (Laplace, σ → ∞)")
+    A("")
+    A("| map | n | free cells | method | time (s) | pyamg setup / solve (s) | reps | iters "
+      "| rel. res. | max abs diff of values vs hjbplan | peak MB | time / pyamg | passes |")
+    A("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    for f, n in _maps(R):
+        pa = _one(R, family=f, n=n, solver="pyamg")
+        for solver in ("hjbplan-harmonic", "pyamg", "direct"):
+            for r in _by(R, family=f, n=n, solver=solver):
+                ok = "error" not in r
+                sp_ = f"{r['setup']:.3f} / {r['solve']:.3f}" if ok and "setup" in r else "—"
+                A(f"| {f} | {_shape(r)} | {_free(r)} | {solver} | {_time_or_err(r)} | {sp_} | "
+                  f"{r.get('reps', '—')} | {r.get('iterations', '—')} | {_fmt(r.get('relres'))} | "
+                  f"{_fmt(r.get('maxdiff'))} | {_mb(r)} | {_fmt(_ratio(r, pa), '.2f')} | "
+                  f"{_passes(r)} |")
+    A("")
+    # ------------------------------------------------------------------ sigma = 0
+    A("## σ = 0: hjbplan vs scikit-fmm")
+    A("")
+    A("J is compared with −γ^T (T = scikit-fmm travel time, speed 1, dx = δ, obstacles masked, "
+      "φ = −10⁻⁶ on goal nodes and +1 elsewhere so that the zero level set sits on the goal nodes "
+      "and T is the node-to-goal distance, as in hjbplan; φ = ±1 would shift T by δ/2). The "
+      "schemes differ "
+      "(FMM: first-order upwind eikonal, isotropic; hjbplan: the Kushner–Dupuis chain, whose "
+      "diagonal moves are a random walk over the 4 neighbours), so a first-order discrepancy is "
+      "expected. *T rel. diff* compares T̂ = ln(−J)/ln γ with T on the cells where J is "
+      "representable (J < −1e−290; γ^T underflows in long mazes).")
+    A("")
+    A("| map | n | method | time (s) | reps | iters | Bellman | peak MB | time / fmm | "
+      "max / mean abs(J + γ^T) | T rel. diff median / max | passes |")
+    A("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    for f, n in _maps(R):
+        fmm = _one(R, family=f, n=n, solver="skfmm")
+        for r in _by(R, family=f, n=n, solver="skfmm"):
+            A(f"| {f} | {_shape(r)} | skfmm travel_time | {_time_or_err(r)} | {r.get('reps', '—')}"
+              f" | — | — | {_mb(r)} | 1 | — | — | {_passes(r)} |")
+        for c in ("paper", "exact"):
+            for r in _by(R, family=f, n=n, solver="hjbplan-hjb", sigma=0.0, control=c):
+                dd = (f"{_fmt(r.get('fmm_maxdiff'))} / {_fmt(r.get('fmm_meandiff'))}"
+                      if "fmm_maxdiff" in r else "—")
+                tt = (f"{_fmt(r.get('fmm_T_median_rel'))} / {_fmt(r.get('fmm_T_max_rel'))}"
+                      if "fmm_T_median_rel" in r else "—")
+                A(f"| {f} | {_shape(r)} | hjbplan {c} | {_time_or_err(r)} | {r.get('reps', '—')} | "
+                  f"{r.get('iterations', '—')} | {_fmt(r.get('bellman'))} | {_mb(r)} | "
+                  f"{_fmt(_ratio(r, fmm), '.2f')} | {dd} | {tt} | {_passes(r)} |")
+    A("")
+    # ------------------------------------------------------------------ hjb fast
+    A("## Optimal control, hjbplan's fast path (policy iteration), every σ")
+    A("")
+    A("*time / pyamg*: against pyamg's Laplace setup + solve on the same map (the target's "
+      "reference); *exact / paper*: time of the exact rule over the paper's rule at that σ.")
+    A("")
+    A("| map | n | σ | rule | time (s) | reps | policy iters | Bellman | peak MB | time / pyamg | "
+      "exact / paper | passes |")
+    A("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    for f, n in _maps(R):
+        pa = _one(R, family=f, n=n, solver="pyamg")
+        for s in SIGMAS:
+            pp = _one(R, family=f, n=n, solver="hjbplan-hjb", sigma=float(s), control="paper")
+            for c in ("paper", "exact"):
+                for r in _by(R, family=f, n=n, solver="hjbplan-hjb", sigma=float(s), control=c):
+                    ep = _ratio(r, pp) if c == "exact" else None
+                    A(f"| {f} | {_shape(r)} | {s:g} | {c} | {_time_or_err(r)} | {r.get('reps', '—')}"
+                      f" | {r.get('iterations', '—')} | {_fmt(r.get('bellman'))} | {_mb(r)} | "
+                      f"{_fmt(_ratio(r, pa), '.2f')} | {_fmt(ep, '.2f')} | {_passes(r)} |")
+    A("")
+    # ------------------------------------------------------------------ VI
+    vis = _by(R, solver="vi")
+    if vis:
+        A("## Against the paper's value iteration (hjbplan's own Jacobi / red–black Gauss–Seidel)")
+        A("")
+        A(f"Each relaxation is **capped at {meta['vi_cap']} sweeps**; the sweeps to reach the "
+          f"tolerance ({HJB_TOL:g}, the same scaled residual as the fast path) are "
+          "**extrapolated** from the convergence factor ρ fitted to the last half of the "
+          "observed residuals, and the time from the measured time per sweep (callback time "
+          "stamps). This is an estimate: value iteration at large σ often slows down further "
+          "in its tail, so the extrapolated time is more likely an under- than an over-estimate. "
+          "At σ² ≥ δ hjbplan iterates the deviation J − Φ and starts from Φ (Φ's solve is in the "
+          "time). *speed-up* = extrapolated VI time / fast-path time (same σ and rule).")
+        A("")
+        A("| map | n | σ | rule | method | sweeps run | time run (s) | residual reached | ρ | "
+          "sweeps to tol (extrap.) | time to tol (extrap., s) | speed-up of fast path |")
+        A("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+        for r in vis:
+            s = r["spec"]
+            if "error" in r:
+                A(f"| {s['family']} | {s['n']}² | {s['sigma']:g} | {s['control']} | {s['method']} | "
+                  f"{_time_or_err(r)} | | | | | | |")
+                continue
+            fast = _one(R, family=s["family"], n=s["n"], solver="hjbplan-hjb", sigma=s["sigma"],
+                        control=s["control"])
+            sp_ = (r["vi_time_est"] / fast["time"]) if fast and math.isfinite(
+                r["vi_time_est"]) else None
+            conv = " (converged)" if r.get("converged") else ""
+            A(f"| {s['family']} | {_shape(r)} | {s['sigma']:g} | {s['control']} | {s['method']} | "
+              f"{r['iterations']}{conv} | {r['time']:.2f} | {_fmt(r['residual'])} | "
+              f"{_fmt(r['vi_rho'], '.6f')} | {_fmt(r['vi_sweeps_est'], '.3g')} | "
+              f"{_fmt(r['vi_time_est'], '.3g')} | {_fmt(sp_, '.0f')} |")
+        A("")
+    # ------------------------------------------------------------------ scaling
+    A("## Scaling: fitted exponent of time against cell count")
+    A("")
+    A("Least-squares slope of log(time) against log(cells) over the sizes measured "
+      "(256² … 2048² where present; the target is ≤ 1.15).")
+    A("")
+    A("| map | method | sizes | exponent |")
+    A("| --- | --- | --- | --- |")
+    for row in _exponents(R):
+        A("| " + " | ".join(row) + " |")
+    A("")
+    # ------------------------------------------------------------------ skipped
+    skipped = meta.get("skipped", [])
+    fails = [r for r in R if "error" in r]
+    if skipped or fails:
+        A("## Skipped and failed cases")
+        A("")
+        for r in fails:
+            A(f"- failed: {_desc(r['spec'])}: {r['error']}")
+        for s, why in skipped:
+            A(f"- skipped: {_desc(s)}: {why}")
+        A("")
+    A("## Baseline memory (RSS before the solve, MB)")
+    A("")
+    base = {}
+    for r in R:
+        if "error" not in r:
+            base.setdefault((r["spec"]["family"], r["spec"]["n"]), []).append(r["baseline_mb"])
+    A("| map | n | baseline MB (min–max over cases) |")
+    A("| --- | --- | --- |")
+    for (f, n), b in base.items():
+        A(f"| {f} | {n} | {min(b):.0f}–{max(b):.0f} |")
+    A("")
+    text = "\n".join(L) + "\n"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
+    return text
+
+
+def _desc(s: dict) -> str:
+    parts = [s["family"], f"{s['n']}²", s["solver"]]
+    if s.get("sigma") is not None:
+        parts.append(f"σ={s['sigma']:g}")
+    if s.get("control"):
+        parts.append(s["control"])
+    if s.get("method"):
+        parts.append(s["method"])
+    return " ".join(parts)
+
+
+def _shape(r) -> str:
+    if "shape" in r:
+        return "×".join(str(x) for x in r["shape"])
+    return f"{r['spec']['n']}²"
+
+
+def _free(r) -> str:
+    return f"{r['free']:,}" if "free" in r else "—"
+
+
+def _maps(R):
+    seen = []
+    for r in R:
+        k = (r["spec"]["family"], r["spec"]["n"])
+        if k not in seen:
+            seen.append(k)
+    return seen
+
+
+def _exponents(R) -> list[list[str]]:
+    rows = []
+    keys = []
+    for r in R:
+        s = r["spec"]
+        k = (s["family"], s["solver"], s.get("sigma"), s.get("control"))
+        if s["solver"] != "vi" and k not in keys:
+            keys.append(k)
+    for f, solver, sigma, c in keys:
+        rs = [r for r in _by(R, family=f, solver=solver, sigma=sigma, control=c)
+              if "error" not in r and r["spec"]["n"] <= 2048]
+        if len(rs) < 2:
+            continue
+        e = fit_exponent([r["cells"] for r in rs], [r["time"] for r in rs])
+        name = solver + (f" σ={sigma:g} {c}" if sigma is not None else "")
+        sizes = ", ".join(str(r["spec"]["n"]) for r in rs)
+        rows.append([f, name, sizes, _fmt(e, ".2f")])
+    return rows
+
+
+def _target_map(R, n_target=1024):
+    """The maze at 1024² if measured, else the largest maze measured (said in the table)."""
+    ns = sorted({r["spec"]["n"] for r in R if r["spec"]["family"] == "maze"})
+    if not ns:
+        return None
+    return n_target if n_target in ns else max(n for n in ns if n <= n_target) if any(
+        n <= n_target for n in ns) else ns[0]
+
+
+def _targets(R, meta) -> list[list[str]]:
+    rows: list[list[str]] = []
+    n = _target_map(R)
+    if n is None:
+        return [["(no maze measured)", "—", "—"]]
+    where = f"maze {n}²" + ("" if n == 1024 else " (1024² not measured: this is the nearest)")
+
+    def verdict(ok: bool | None, miss: str = "") -> str:
+        if ok is None:
+            return "not measured"
+        return "**met**" if ok else f"**missed** {miss}".strip()
+
+    h = _one(R, family="maze", n=n, solver="hjbplan-harmonic")
+    pa = _one(R, family="maze", n=n, solver="pyamg")
+    rat = _ratio(h, pa)
+    if rat is not None:
+        okres = h.get("relres", 1) <= 1e-10
+        rows.append([f"harmonic ≤ 1/5 of pyamg setup+solve, rel. res. ≤ 1e-10 ({where})",
+                     f"hjbplan {h['time']:.3f} s vs pyamg {pa['time']:.3f} s = {rat:.2f}× "
+                     f"(target ≤ 0.20); rel. res. {h['relres']:.2g}",
+                     verdict(rat <= 0.2 and okres,
+                             f"(by {rat / 0.2:.1f}×)" if rat > 0.2 else "(residual)")])
+    else:
+        rows.append([f"harmonic ≤ 1/5 of pyamg ({where})", _time_or_err(h), "not measured"])
+    for s in SIGMAS:
+        r = _one(R, family="maze", n=n, solver="hjbplan-hjb", sigma=float(s), control="paper")
+        rr = _ratio(r, pa)
+        if rr is None:
+            bad = _by(R, family="maze", n=n, solver="hjbplan-hjb", sigma=float(s), control="paper")
+            rows.append([f"σ = {s:g}, paper rule ≤ pyamg's Laplace time, Bellman ≤ 1e-10",
+                         _time_or_err(bad[0]) if bad else "—", "**missed** (no result)"])
+            continue
+        okb = r["bellman"] <= 1e-10
+        rows.append([f"σ = {s:g}, paper rule ≤ pyamg's Laplace time, Bellman ≤ 1e-10",
+                     f"{r['time']:.3f} s = {rr:.2f}× pyamg; Bellman {r['bellman']:.2g}",
+                     verdict(rr <= 1.0 and okb, f"(by {rr:.1f}×)" if rr > 1 else "(residual)")])
+    for s in SIGMAS:
+        p = _one(R, family="maze", n=n, solver="hjbplan-hjb", sigma=float(s), control="paper")
+        e = _one(R, family="maze", n=n, solver="hjbplan-hjb", sigma=float(s), control="exact")
+        rr = _ratio(e, p)
+        if rr is None:
+            bad = _by(R, family="maze", n=n, solver="hjbplan-hjb", sigma=float(s), control="exact")
+            rows.append([f"σ = {s:g}: exact rule ≤ 3× paper rule",
+                         _time_or_err(bad[0]) if bad else "—",
+                         "**missed** (no result)" if bad else "not measured"])
+            continue
+        rows.append([f"σ = {s:g}: exact rule ≤ 3× paper rule",
+                     f"{e['time']:.3f} s / {p['time']:.3f} s = {rr:.2f}×; Bellman "
+                     f"{e['bellman']:.2g}", verdict(rr <= 3.0 and e["bellman"] <= 1e-10,
+                                                     f"(by {rr / 3:.1f}×)" if rr > 3 else
+                                                     "(residual)")])
+    fm = _one(R, family="maze", n=n, solver="skfmm")
+    z = _one(R, family="maze", n=n, solver="hjbplan-hjb", sigma=0.0, control="paper")
+    rr = _ratio(z, fm)
+    rows.append(["σ = 0 ≤ 2× scikit-fmm", f"{z['time']:.3f} s vs {fm['time']:.3f} s = {rr:.2f}×"
+                 if rr is not None else "—",
+                 verdict(None if rr is None else rr <= 2.0, f"(by {(rr or 0) / 2:.1f}×)")])
+    vi = [r for r in _by(R, solver="vi", sigma=50.0) if "error" not in r]
+    if vi:
+        best = []
+        for r in vi:
+            fast = _one(R, family=r["spec"]["family"], n=r["spec"]["n"], solver="hjbplan-hjb",
+                        sigma=50.0, control=r["spec"]["control"])
+            if fast and math.isfinite(r["vi_time_est"]):
+                best.append((r["vi_time_est"] / fast["time"], r))
+        if best:
+            lo = min(best, key=lambda t: t[0])
+            txt = "; ".join(f"{r['spec']['control']}/{r['spec']['method']}: {x:.0f}×"
+                            for x, r in best)
+            rows.append([f"≥ 1000× faster than value iteration at σ = 50 on "
+                         f"{vi[0]['spec']['n']}² (extrapolated VI)", txt,
+                         verdict(lo[0] >= 1000, f"(worst {lo[0]:.0f}×)")])
+    else:
+        rows.append(["≥ 1000× faster than value iteration at σ = 50 on 256²", "—", "not measured"])
+    for name, solver, sig in (("harmonic", "hjbplan-harmonic", None),
+                              ("σ = 0 paper", "hjbplan-hjb", 0.0),
+                              ("σ = 0.5 paper", "hjbplan-hjb", 0.5),
+                              ("σ = 50 paper", "hjbplan-hjb", 50.0)):
+        match = dict(family="maze", solver=solver)
+        if sig is not None:
+            match.update(sigma=sig, control="paper")
+        rs = [r for r in _by(R, **match) if "error" not in r and 256 <= r["spec"]["n"] <= 2048]
+        if len(rs) >= 2:
+            e = fit_exponent([r["cells"] for r in rs], [r["time"] for r in rs])
+            span = f"{min(r['spec']['n'] for r in rs)}²–{max(r['spec']['n'] for r in rs)}²"
+            full = span == "256²–2048²"
+            rows.append([f"time ∝ cells^≤1.15, 256²–2048² ({name}, maze)",
+                         f"exponent {e:.2f} over {span}" + ("" if full else " (partial range)"),
+                         verdict(e <= 1.15, f"({e:.2f} > 1.15)")])
+    big = [r for r in _by(R, family="maze", n=4096) if r["spec"]["solver"] in (
+        "hjbplan-hjb", "hjbplan-harmonic")]
+    if big:
+        ok = [r for r in big if "error" not in r]
+        worst = max((r["peak_mb"] for r in ok), default=float("nan"))
+        allok = len(ok) == len(big) and worst <= 8192
+        rows.append(["4096² solve at any σ fits in 8 GB (maze)",
+                     f"{len(ok)}/{len(big)} solves ran; worst peak {worst:.0f} MB",
+                     verdict(allok, "(see the tables)")])
+    else:
+        rows.append(["4096² solve at any σ fits in 8 GB", "—", "not measured (4096² not run)"])
+    return rows
+
+
+# ============================================================================== main
+def _parse(argv):
+    p = argparse.ArgumentParser(
+        prog="hjbplan bench",
+        description="Benchmark hjbplan against pyamg, SciPy's direct solver, scikit-fmm and its "
+        "own value iteration; writes a Markdown report (docs/benchmarks.md).")
+    p.add_argument("--sizes", type=str, default=None,
+                   help="comma-separated side lengths (default 256,512,1024,2048,4096)")
+    p.add_argument("--quick", action="store_true",
+                   help="sizes 256,512 only, 1 repetition, VI cap 200 sweeps (a few minutes)")
+    p.add_argument("--families", type=str, default=",".join(FAMILIES),
+                   help=f"comma-separated map families ({', '.join(FAMILIES)})")
+    p.add_argument("--out", type=Path, default=Path("docs/benchmarks.md"),
+                   help="Markdown report to write (default docs/benchmarks.md)")
+    p.add_argument("--json", type=Path, default=None, help="also write the raw results as JSON")
+    p.add_argument("--reps", type=int, default=3, help="timed repetitions per case (median)")
+    p.add_argument("--rep-limit", type=float, default=10.0,
+                   help="one repetition only when a run takes longer than this (s)")
+    p.add_argument("--vi-cap", type=int, default=400, help="sweep budget of value iteration")
+    p.add_argument("--vi-size", type=int, default=256, help="map size of the value iteration")
+    p.add_argument("--direct-max", type=int, default=1024, help="largest n for spsolve")
+    p.add_argument("--pyamg-max", type=int, default=2048, help="largest n for pyamg")
+    p.add_argument("--all-families-max", type=int, default=1024,
+                   help="above this n only the maze is run")
+    p.add_argument("--exact-max", type=int, default=1024,
+                   help="above this n the exact rule runs at σ = 0.5 only")
+    p.add_argument("--case-timeout", type=float, default=300.0, help="per-case limit (s)")
+    p.add_argument("--budget", type=float, default=1500.0,
+                   help="total time budget (s); cases beyond it are skipped and listed")
+    p.add_argument("--inline", action="store_true",
+                   help="run cases in this process (no subprocess, no memory isolation; for "
+                   "smoke tests)")
+    p.add_argument("--no-warmup", action="store_true", help="skip the warm-up solve (tests)")
+    p.add_argument("--case", type=str, default=None, help=argparse.SUPPRESS)
+    p.add_argument("--cache", type=Path, default=None, help=argparse.SUPPRESS)
+    p.add_argument("--outdir", type=Path, default=None, help=argparse.SUPPRESS)
+    return p.parse_args(argv)
+
+
+def _sizes(args) -> list[int]:
+    if args.sizes:
+        try:
+            sizes = [int(s) for s in args.sizes.split(",") if s.strip()]
+        except ValueError:
+            raise SystemExit(f"--sizes must be comma-separated integers; got {args.sizes!r}") from None
+        if not sizes or min(sizes) < 8:
+            raise SystemExit("--sizes must list side lengths of at least 8 cells")
+        return sizes
+    return list(QUICK_SIZES if args.quick else DEFAULT_SIZES)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the benchmark (see ``--help``); returns the exit status (0 on success)."""
+    args = _parse(argv)
+    if args.case is not None:  # child process: one case, JSON on stdout
+        spec = json.loads(args.case)
+        try:
+            res = run_case(spec, args.cache, args.outdir, warm=not args.no_warmup)
+        except MemoryError:
+            print("MemoryError: out of memory", file=sys.stderr)
+            return 3
+        except Exception as e:  # noqa: BLE001 - reported to the parent as the case's error
+            traceback.print_exc(limit=2, file=sys.stderr)
+            print(f"{type(e).__name__}: {e}".replace("\n", " "), file=sys.stderr)
+            return 2
+        print(json.dumps(res))
+        return 0
+
+    families = [f.strip() for f in args.families.split(",") if f.strip()]
+    bad = [f for f in families if f not in FAMILIES]
+    if bad:
+        print(f"hjbplan bench: unknown map family {bad[0]!r}; choose from {', '.join(FAMILIES)}",
+              file=sys.stderr)
+        return 2
+    sizes = _sizes(args)
+    if args.quick:
+        args.reps = min(args.reps, 1)
+        args.vi_cap = min(args.vi_cap, 200)
+    plan = make_plan(families, sizes, reps=args.reps, vi_cap=args.vi_cap, vi_size=args.vi_size,
+                     direct_max=args.direct_max, pyamg_max=args.pyamg_max,
+                     all_families_max=args.all_families_max, exact_max=args.exact_max)
+    for c in plan.cases:
+        c["rep_limit_s"] = args.rep_limit
+    t_start = time.perf_counter()
+    deadline = t_start + args.budget
+    results: list[dict] = []
+    skipped: list[tuple[dict, str]] = []
+    dead: dict[tuple, str] = {}
+    tmp = tempfile.TemporaryDirectory(prefix="hjbplan-bench-")
+    cache = Path(tmp.name) / "maps"
+    outdir = Path(tmp.name) / "values"
+    cache.mkdir()
+    outdir.mkdir()
+    last_map = None
+    try:
+        for i, spec in enumerate(plan.cases):
+            key = _key(spec)
+            if key in dead:
+                skipped.append((spec, dead[key]))
+                continue
+            left = deadline - time.perf_counter()
+            if left < 5:
+                skipped.append((spec, f"total time budget of {args.budget:.0f} s used up"))
+                continue
+            mp = (spec["family"], spec["n"])
+            if last_map is not None and mp != last_map:
+                _compare([r for r in results if (r["spec"]["family"], r["spec"]["n"]) == last_map],
+                         args.inline)
+            last_map = mp
+            print(f"[{i + 1}/{len(plan.cases)} {time.perf_counter() - t_start:6.0f} s] "
+                  f"{_desc(spec)} ...", end=" ", flush=True)
+            if args.inline:
+                try:
+                    r = run_case(spec, None, None, warm=not args.no_warmup)
+                except Exception as e:  # noqa: BLE001 - recorded as the case's failure
+                    r = {"spec": spec, "error": f"{type(e).__name__}: {e}"[:300]}
+            else:
+                r = _run_child(spec, cache, outdir, min(args.case_timeout, left))
+            if "error" in r:
+                print("FAILED:", r["error"][:120], flush=True)
+                dead[key] = f"skipped after the failure at {spec['n']}²"
+            else:
+                print(f"{r['time']:.3f} s" + (f" (VI est. {_vi_est(r)})" if spec["solver"] == "vi"
+                                               else ""), flush=True)
+                if r["time"] > args.case_timeout / 2:
+                    dead[key] = (f"the {spec['n']}² run took {r['time']:.0f} s, over half the "
+                                 f"per-case limit ({args.case_timeout:.0f} s)")
+            results.append(r)
+        if last_map is not None:
+            _compare([r for r in results if (r["spec"]["family"], r["spec"]["n"]) == last_map],
+                     args.inline)
+    finally:
+        tmp.cleanup()
+    for r in results:
+        if r["spec"]["solver"] == "vi" and "error" not in r:
+            _vi_est(r)
+    cmd = "hjbplan bench " + " ".join(argv if argv is not None else sys.argv[1:])
+    meta = dict(machine=_machine(), date=_dt.datetime.now().strftime("%Y-%m-%d %H:%M"),
+                command=cmd.strip(), wall_s=time.perf_counter() - t_start,
+                families=families, maze_source=_paper_maze()[1], vi_cap=args.vi_cap,
+                rep_limit_s=args.rep_limit, skipped=skipped)
+    write_report(results, meta, args.out)
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        clean = [{k: v for k, v in r.items() if k not in ("residuals", "stamps")} for r in results]
+        args.json.write_text(json.dumps(dict(meta=meta, results=clean), indent=1, default=str))
+    print(f"report written to {args.out} ({time.perf_counter() - t_start:.0f} s)")
+    return 0
+
+
+def _vi_est(r: dict) -> str:
+    """Extrapolate a capped value iteration to the tolerance (stored in the result)."""
+    if "vi_time_est" not in r:
+        res = r.get("residuals", [])
+        st = r.get("stamps", [])
+        tol = r["spec"].get("tol", HJB_TOL)
+        rho, sweeps = extrapolate_sweeps(res, tol)
+        if len(st) >= 4:
+            k = np.arange(1, len(st) + 1)
+            half = slice(len(st) // 2, None)
+            per = float(np.polyfit(k[half], np.asarray(st)[half], 1)[0])
+        else:
+            per = r["time"] / max(1, r["iterations"])
+        t_run = float(st[-1]) if st else r["time"]
+        r["vi_rho"], r["vi_sweeps_est"], r["vi_per_sweep"] = rho, sweeps, per
+        r["vi_time_est"] = t_run + max(0.0, sweeps - len(res)) * per if math.isfinite(
+            sweeps) else float("inf")
+    return f"{r['vi_sweeps_est']:.3g} sweeps, {r['vi_time_est']:.3g} s"
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
