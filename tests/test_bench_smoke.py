@@ -1,0 +1,117 @@
+"""The benchmark runner: its numerics (extrapolation, exponent fit, Laplace assembly) and a tiny
+end-to-end run on 32² maps whose hjbplan and reference values must agree."""
+
+import json
+
+import numpy as np
+import pytest
+
+from hjbplan import bench
+from hjbplan.mapgen import open_room, random_map
+
+
+def test_extrapolate_sweeps_recovers_a_geometric_rate():
+    rho = 0.97
+    r = 3.0 * rho ** np.arange(1, 201)
+    est_rho, sweeps = bench.extrapolate_sweeps(r, 1e-10)
+    assert est_rho == pytest.approx(rho, rel=1e-9)
+    exact = np.log(1e-10 / 3.0) / np.log(rho)  # r_k = tol at this k
+    assert sweeps == pytest.approx(exact, rel=1e-6)
+
+
+def test_extrapolate_sweeps_converged_and_stalled():
+    assert bench.extrapolate_sweeps([1.0, 1e-3, 1e-12], 1e-10)[1] == 3
+    rho, sweeps = bench.extrapolate_sweeps(np.ones(50), 1e-10)
+    assert sweeps == np.inf and rho >= 1.0
+
+
+def test_fit_exponent_of_a_power_law():
+    cells = np.array([256, 512, 1024, 2048]) ** 2
+    assert bench.fit_exponent(cells, 2e-7 * cells**1.3) == pytest.approx(1.3)
+    assert np.isnan(bench.fit_exponent([10], [1.0]))
+
+
+def _naive_laplace(world):
+    """Dense (2n+1)-point system written out cell by cell."""
+    free = np.argwhere(world.free)
+    index = {tuple(p): k for k, p in enumerate(free)}
+    m = len(free)
+    A = np.zeros((m, m))
+    b = np.zeros(m)
+    ny, nx = world.shape
+    for k, (r, c) in enumerate(free):
+        A[k, k] = 4.0
+        for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+            rr, cc = r + dr, c + dc
+            if not (0 <= rr < ny and 0 <= cc < nx):
+                b[k] += world.edge_cost
+            elif (rr, cc) in index:
+                A[k, index[(rr, cc)]] = -1.0
+            else:
+                b[k] += world.cost[rr, cc]
+    return A, b
+
+
+def test_laplace_system_matches_a_naive_assembly():
+    w = random_map(12, 0.3, seed=2).replace(edge_cost=0.5)
+    A, b, free_flat = bench.laplace_system(w)
+    An, bn = _naive_laplace(w)
+    assert np.array_equal(free_flat, np.flatnonzero(w.free))
+    np.testing.assert_array_equal(A.toarray(), An)
+    np.testing.assert_allclose(b, bn)
+
+
+def test_build_world_families_and_errors():
+    for f in bench.FAMILIES:
+        w, _ = bench.build_world(f, 64)
+        assert w.ndim == 2 and abs(w.shape[0] - 64) <= 30 and w.goal.any()
+    with pytest.raises(ValueError, match="unknown map family"):
+        bench.build_world("nope", 64)
+
+
+def test_main_rejects_an_unknown_family(tmp_path, capsys):
+    assert bench.main(["--families", "nope", "--out", str(tmp_path / "x.md")]) == 2
+    assert "unknown map family" in capsys.readouterr().err
+
+
+def test_smoke_run_writes_the_table_and_values_agree(tmp_path):
+    out = tmp_path / "bench.md"
+    js = tmp_path / "bench.json"
+    rc = bench.main([
+        "--sizes", "32", "--families", "room,longmaze", "--inline", "--no-warmup", "--reps", "1",
+        "--vi-size", "32", "--vi-cap", "20", "--out", str(out), "--json", str(js),
+    ])
+    assert rc == 0
+    text = out.read_text()
+    for heading in ("## Machine", "## Targets of issue 5", "## Harmonic", "## σ = 0",
+                    "## Optimal control", "## Scaling"):
+        assert heading in text
+    res = json.loads(js.read_text())["results"]
+    assert not [r for r in res if "error" in r], [r["error"] for r in res if "error" in r]
+    by = {(r["spec"]["family"], r["spec"]["solver"], r["spec"].get("sigma"),
+           r["spec"].get("control")): r for r in res}
+    for fam in ("room", "longmaze"):
+        # harmonic: hjbplan, pyamg and the direct solve give the same Φ, all with small residuals
+        assert by[(fam, "direct", None, None)]["maxdiff"] < 1e-8
+        assert by[(fam, "pyamg", None, None)]["maxdiff"] < 1e-8
+        for s in ("hjbplan-harmonic", "pyamg", "direct"):
+            assert by[(fam, s, None, None)]["relres"] <= 1e-9
+        # σ = 0: J against −γ^T of scikit-fmm (first-order discrepancy only)
+        r0 = by[(fam, "hjbplan-hjb", 0.0, "paper")]
+        assert r0["fmm_meandiff"] < 0.05 and r0["fmm_T_median_rel"] < 0.15
+        # every fast solve reaches the Bellman tolerance
+        for s in bench.SIGMAS:
+            for c in ("paper", "exact"):
+                assert by[(fam, "hjbplan-hjb", s, c)]["bellman"] <= 1e-9
+    assert "| room | 32×32 |" in text
+
+
+def test_value_iteration_case_is_extrapolated():
+    w = open_room(24, walls=1)
+    assert w.shape == (24, 24)
+    spec = dict(family="room", n=24, solver="vi", sigma=1.0, control="paper",
+                method="gauss-seidel", cap=60, reps=1, id="t")
+    r = bench.run_case(spec, None, None, warm=False)
+    assert r["iterations"] == 60 and len(r["stamps"]) == 60
+    bench._vi_est(r)
+    assert 0 < r["vi_rho"] < 1 and r["vi_sweeps_est"] > 60 and r["vi_time_est"] > r["time"] * 0.5
