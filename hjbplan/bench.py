@@ -401,17 +401,17 @@ class Plan:
 def make_plan(families: Sequence[str], sizes: Sequence[int], *, reps: int, vi_cap: int,
               vi_size: int, direct_max: int, pyamg_max: int, all_families_max: int,
               exact_max: int, sigmas: Sequence[float] = SIGMAS) -> Plan:
-    """The ordered list of cases (most important first, so a time budget cuts the least useful).
+    """The ordered list of cases, most important first, so that a time budget cuts the least useful.
 
-    All families at sizes ≤ ``all_families_max``; only the maze above (the issue's target map);
-    the exact rule above ``exact_max`` only at σ = 0.5; pyamg up to ``pyamg_max``; the direct solve
-    up to ``direct_max``; value iteration on the maze at ``vi_size`` only.
+    First the maze (the issue's target map) at every size, ascending; then the other families at
+    sizes ≤ ``all_families_max``. The exact rule runs above ``exact_max`` only at σ = 0.5; pyamg up
+    to ``pyamg_max``; the direct solve up to ``direct_max``; value iteration on the maze at
+    ``vi_size`` only.
     """
     plan = Plan()
-    big = [n for n in sorted(sizes) if n > all_families_max]
-    small = [n for n in sorted(sizes) if n <= all_families_max]
-    order = [(f, n) for n in small for f in families]
-    order += [(f, n) for n in big for f in families if f == "maze"]
+    order = [("maze", n) for n in sorted(sizes) if "maze" in families]
+    order += [(f, n) for n in sorted(sizes) if n <= all_families_max for f in families
+              if f != "maze"]
     for f, n in order:
         common = dict(family=f, n=n, reps=reps)
         plan.add(group="harmonic", solver="hjbplan-harmonic", **common)
@@ -633,6 +633,11 @@ def write_report(results: list[dict], meta: dict, path: Path) -> str:
     A(f"- Python {v['python']}, numpy {v['numpy']}, scipy {v['scipy']}, pyamg {v['pyamg']}, "
       f"numba {v['numba']}, scikit-fmm {v['skfmm']}; BLAS: {mach['blas']}; threads: "
       f"{mach['threads']}")
+    if "load" in meta:
+        l0, l1 = meta["load"]
+        A(f"- Load average (1 / 5 / 15 min) at the start {l0[0]:.2f} / {l0[1]:.2f} / {l0[2]:.2f}, at "
+          f"the end {l1[0]:.2f} / {l1[1]:.2f} / {l1[2]:.2f}: other work on this machine shares the "
+          "cores, so absolute times carry that noise; the ratios compare solves of the same run.")
     A("")
     A("## How it is measured")
     A("")
@@ -1059,6 +1064,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     results: list[dict] = []
     skipped: list[tuple[dict, str]] = []
     dead: dict[tuple, str] = {}
+    seen_t: dict[tuple, tuple[int, float]] = {}
+    load0 = os.getloadavg()
     tmp = tempfile.TemporaryDirectory(prefix="hjbplan-bench-")
     cache = Path(tmp.name) / "maps"
     outdir = Path(tmp.name) / "values"
@@ -1071,6 +1078,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             if key in dead:
                 skipped.append((spec, dead[key]))
                 continue
+            if key in seen_t:
+                n0, t0 = seen_t[key]
+                pred = t0 * (spec["n"] / n0) ** 2.2  # cells^1.1 from the last size measured
+                if pred > args.case_timeout:
+                    skipped.append((spec, f"predicted {pred:.0f} s from {t0:.1f} s at {n0}² "
+                                          f"(× cells^1.1) exceeds the per-case limit of "
+                                          f"{args.case_timeout:.0f} s"))
+                    continue
             left = deadline - time.perf_counter()
             if left < 5:
                 skipped.append((spec, f"total time budget of {args.budget:.0f} s used up"))
@@ -1095,6 +1110,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             else:
                 print(f"{r['time']:.3f} s" + (f" (VI est. {_vi_est(r)})" if spec["solver"] == "vi"
                                                else ""), flush=True)
+                seen_t[key] = (spec["n"], r["time"])
                 if r["time"] > args.case_timeout / 2:
                     dead[key] = (f"the {spec['n']}² run took {r['time']:.0f} s, over half the "
                                  f"per-case limit ({args.case_timeout:.0f} s)")
@@ -1111,7 +1127,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     meta = dict(machine=_machine(), date=_dt.datetime.now().strftime("%Y-%m-%d %H:%M"),
                 command=cmd.strip(), wall_s=time.perf_counter() - t_start,
                 families=families, maze_source=_paper_maze()[1], vi_cap=args.vi_cap,
-                rep_limit_s=args.rep_limit, skipped=skipped)
+                rep_limit_s=args.rep_limit, skipped=skipped,
+                load=(load0, os.getloadavg()))
     write_report(results, meta, args.out)
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)

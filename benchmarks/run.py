@@ -1,0 +1,25 @@
+"""Run the issue-5 benchmark and write docs/benchmarks.md (same options as ``hjbplan bench``).
+
+    python benchmarks/run.py                 # the full run (about 25 minutes on 2 cores)
+    python benchmarks/run.py --quick         # 256² and 512² only, one repetition
+    python benchmarks/run.py --sizes 256,1024 --families maze
+
+See benchmarks/README.md for what is measured and how.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+from hjbplan.bench import main
+
+if __name__ == "__main__":
+    argv = sys.argv[1:]
+    root = Path(__file__).resolve().parent.parent
+    if "--out" not in argv:
+        argv += ["--out", os.path.relpath(root / "docs" / "benchmarks.md")]
+    if "--json" not in argv:
+        argv += ["--json", os.path.relpath(root / "benchmarks" / "results.json")]
+    raise SystemExit(main(argv))
