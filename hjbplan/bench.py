@@ -394,7 +394,7 @@ class Plan:
     cases: list[dict] = field(default_factory=list)
 
     def add(self, **spec) -> None:
-        spec["id"] = "c%04d" % len(self.cases)
+        spec["id"] = f"c{len(self.cases):04d}"
         self.cases.append(spec)
 
 
