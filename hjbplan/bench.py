@@ -403,15 +403,20 @@ def make_plan(families: Sequence[str], sizes: Sequence[int], *, reps: int, vi_ca
               exact_max: int, sigmas: Sequence[float] = SIGMAS) -> Plan:
     """The ordered list of cases, most important first, so that a time budget cuts the least useful.
 
-    First the maze (the issue's target map) at every size, ascending; then the other families at
-    sizes ≤ ``all_families_max``. The exact rule runs above ``exact_max`` only at σ = 0.5; pyamg up
+    First the maze (the issue's target map) up to 1024², then every other family at the smallest
+    size, then the maze above 1024², then the other families at the remaining sizes
+    ≤ ``all_families_max``. The exact rule runs above ``exact_max`` only at σ = 0.5; pyamg up
     to ``pyamg_max``; the direct solve up to ``direct_max``; value iteration on the maze at
     ``vi_size`` only.
     """
     plan = Plan()
-    order = [("maze", n) for n in sorted(sizes) if "maze" in families]
-    order += [(f, n) for n in sorted(sizes) if n <= all_families_max for f in families
-              if f != "maze"]
+    ns = sorted(sizes)
+    others = [f for f in families if f != "maze"]
+    maze = "maze" in families
+    order = [("maze", n) for n in ns if maze and n <= 1024]
+    order += [(f, n) for n in ns[:1] for f in others]  # every family at the smallest size
+    order += [("maze", n) for n in ns if maze and n > 1024]
+    order += [(f, n) for n in ns[1:] if n <= all_families_max for f in others]
     for f, n in order:
         common = dict(family=f, n=n, reps=reps)
         plan.add(group="harmonic", solver="hjbplan-harmonic", **common)
