@@ -9,10 +9,10 @@
 * **Mixed, per region**: some obstacle regions reflect, others absorb (:func:`reflecting_mask`
   with a list of labels).
 * **Mixed, weighted** (Connolly & Grupen 1993): ``Φ_α = α Φ_D + (1 − α) Φ_N`` with
-  ``α ∈ [0, 1]``. Both potentials are discrete harmonic on the free nodes, so Φ_α is too: it has
-  no local minimum in the interior (maximum principle) and descent still reaches a goal. It
-  satisfies the Robin-like wall condition ``∂_n Φ_α = α ∂_n Φ_D``: α trades the Dirichlet
-  field's safety margin for the Neumann field's short, wall-hugging paths continuously.
+  ``α ∈ [0, 1]``. Away from reflecting walls both potentials are discrete harmonic, so Φ_α is
+  too; at a wall it blends the two wall conditions (``∂_n Φ_α = α ∂_n Φ_D``). α trades the
+  Dirichlet field's safety margin for the Neumann field's short, wall-hugging paths
+  continuously (the tests measure the wall distance as α varies).
 
 Goals stay Dirichlet. The Neumann problem is well posed only if every free region touches an
 absorbing cell — at least one goal (or absorbing wall) per region; otherwise Φ is determined up to

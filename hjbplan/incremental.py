@@ -1,0 +1,269 @@
+"""Incremental planning: keep a solution and re-solve warm after map changes (section IV).
+
+The paper notes that relaxation lets newly detected obstacles and goals enter during the
+computation. :class:`IncrementalPlanner` holds a world and its solution; obstacles and goals can
+be added or removed (and costs changed), and the next :meth:`~IncrementalPlanner.solve` starts
+from the previous value instead of from scratch:
+
+* cells that stay free start from their previous value;
+* cells that became free (a removed obstacle or goal) start from the value of the nearest
+  previously free cell (their old boundary cost C would be a poor guess);
+* the harmonic planner passes that field as ``solve_harmonic(initial=...)``; the optimal-control
+  planner as ``solve_hjb(initial=...)``, and in the deviation formulation (σ² ≥ δ) it also keeps
+  Φ^δ warm and hands it over as ``harmonic=``.
+
+The result is the same fixed point as a cold solve of the final map, to the solver's tolerance
+(the warm start changes the iterations, not the equations; ``tests/test_incremental.py`` checks
+this property over random update sequences). What a warm start saves depends on the solver: for
+policy iteration it saves policy-improvement rounds, for Krylov/multigrid solves only Krylov
+iterations — the multigrid setup is repeated on every solve (see ``benchmarks/bench_incremental.py``).
+
+Updates are validated at once (a cell cannot be goal and obstacle; the world must keep a goal);
+an invalid update raises ``ValueError`` and leaves the planner unchanged.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy import ndimage
+
+from .harmonic import solve_harmonic
+from .hjb import solve_hjb
+from .result import Solution
+from .world import World
+
+__all__ = ["IncrementalPlanner", "SolveRecord"]
+
+
+@dataclass(frozen=True)
+class SolveRecord:
+    """One solve of an :class:`IncrementalPlanner`: whether it was warm, iterations, seconds."""
+
+    warm: bool
+    iterations: int
+    seconds: float
+    changed_cells: int
+
+
+def _mask(name: str, world: World, mask: ArrayLike) -> NDArray[np.bool_]:
+    m = np.asarray(mask)
+    if m.shape != world.shape:
+        raise ValueError(f"{name} must be a bool mask of the grid's shape {world.shape}; got {m.shape}")
+    if m.dtype != np.bool_:
+        if m.dtype.kind not in "biuf" or (m.size and not np.all((m == 0) | (m == 1))):
+            raise ValueError(f"{name} must be a boolean mask (True = changed cell)")
+        m = m.astype(bool)
+    return m
+
+
+class IncrementalPlanner:
+    """A planner that keeps its solution and re-solves warm-started after map updates.
+
+    Parameters
+    ----------
+    world : World
+    planner : {"harmonic", "hjb"}
+    sigma, gamma : float
+        For ``planner="hjb"`` (required there).
+    running_cost : float or array, optional
+        c(x) ≥ 0 for the optimal-control planner (see :mod:`hjbplan.costs`).
+    **options
+        Passed to :func:`~hjbplan.harmonic.solve_harmonic` or :func:`~hjbplan.hjb.solve_hjb`
+        (``tol``, ``method``, ``control``, ...).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from hjbplan.world import World
+    >>> ob = np.zeros((8, 8), bool); go = np.zeros((8, 8), bool); go[7, 7] = True
+    >>> p = IncrementalPlanner(World(ob, go), planner="harmonic")
+    >>> v0 = p.solution.value
+    >>> wall = np.zeros((8, 8), bool); wall[4, 2:6] = True
+    >>> p.add_obstacle(wall).solution.value[4, 3]       # re-solved warm on access
+    1.0
+    """
+
+    def __init__(
+        self,
+        world: World,
+        *,
+        planner: Literal["harmonic", "hjb"] = "harmonic",
+        sigma: float | None = None,
+        gamma: float | None = None,
+        running_cost: ArrayLike | float | None = None,
+        **options: Any,
+    ):
+        if not isinstance(world, World):
+            raise TypeError(f"world must be a hjbplan World; got {type(world).__name__}")
+        if planner not in ("harmonic", "hjb"):
+            raise ValueError(f"planner must be 'harmonic' or 'hjb'; got {planner!r}")
+        if planner == "hjb" and (sigma is None or gamma is None):
+            raise ValueError("planner='hjb' needs sigma=... and gamma=...")
+        if planner == "harmonic" and (sigma is not None or running_cost is not None):
+            raise ValueError("the harmonic planner takes no sigma or running_cost; use planner='hjb'")
+        self._world = world
+        self.planner = planner
+        self.sigma = None if sigma is None else float(sigma)
+        self.gamma = None if gamma is None else float(gamma)
+        self._running_cost = running_cost
+        self.options = dict(options)
+        self._solution: Solution | None = None
+        self._phi: Solution | None = None
+        self._solved_world: World | None = None
+        self.history: list[SolveRecord] = []
+
+    # ------------------------------------------------------------------ state
+    @property
+    def world(self) -> World:
+        """The current world (with every update applied)."""
+        return self._world
+
+    @property
+    def stale(self) -> bool:
+        """Whether the world changed since the last solve."""
+        return self._solution is None or self._solved_world is not self._world
+
+    @property
+    def solution(self) -> Solution:
+        """The solution of the current world (solved, warm, on first access after a change)."""
+        if self.stale:
+            self.solve()
+        return self._solution
+
+    @property
+    def running_cost(self):
+        return self._running_cost
+
+    # ------------------------------------------------------------------ updates
+    def _set(self, world: World) -> IncrementalPlanner:
+        self._world = world
+        return self
+
+    def _cost_with(self, mask, cost, default):
+        C = np.array(self._world.cost, dtype=float)
+        if cost is None:
+            C[mask] = default
+        else:
+            c = np.asarray(cost, dtype=float)
+            if not np.all(np.isfinite(c)):
+                raise ValueError("cost must be finite")
+            C[mask] = c if c.ndim == 0 else c[mask]
+        return C
+
+    def add_obstacle(self, mask: ArrayLike, *, cost: float | ArrayLike | None = None,
+                     reflecting: bool = False) -> IncrementalPlanner:
+        """Mark cells as obstacles (free or goal cells alike), terminal cost ``cost``
+        (default ``world.obstacle_cost``); ``reflecting=True`` makes them Neumann walls."""
+        w = self._world
+        m = _mask("mask", w, mask)
+        C = self._cost_with(m, cost, w.obstacle_cost)
+        refl = np.asarray(w.reflecting) & ~m
+        if reflecting:
+            refl = refl | m
+        return self._set(w.replace(obstacle=w.obstacle | m, goal=w.goal & ~m, cost=C, reflecting=refl))
+
+    def remove_obstacle(self, mask: ArrayLike) -> IncrementalPlanner:
+        """Make obstacle cells free (cells of ``mask`` that are not obstacles are ignored)."""
+        w = self._world
+        m = _mask("mask", w, mask) & w.obstacle
+        return self._set(w.replace(obstacle=w.obstacle & ~m, cost=np.array(w.cost),
+                                   reflecting=np.asarray(w.reflecting) & ~m))
+
+    def add_goal(self, mask: ArrayLike, *, cost: float | ArrayLike | None = None) -> IncrementalPlanner:
+        """Mark cells as goals (free or obstacle cells alike), terminal cost ``cost``
+        (default ``world.goal_cost``)."""
+        w = self._world
+        m = _mask("mask", w, mask)
+        C = self._cost_with(m, cost, w.goal_cost)
+        return self._set(w.replace(obstacle=w.obstacle & ~m, goal=w.goal | m, cost=C,
+                                   reflecting=np.asarray(w.reflecting) & ~m))
+
+    def remove_goal(self, mask: ArrayLike) -> IncrementalPlanner:
+        """Make goal cells free. Raises if no goal would be left."""
+        w = self._world
+        m = _mask("mask", w, mask) & w.goal
+        return self._set(w.replace(goal=w.goal & ~m, cost=np.array(w.cost)))
+
+    def set_costs(self, cost: ArrayLike) -> IncrementalPlanner:
+        """Replace the terminal costs C (array of the grid's shape; read on boundary cells)."""
+        return self._set(self._world.replace(cost=np.asarray(cost, dtype=float)))
+
+    def set_running_cost(self, running_cost: ArrayLike | float | None) -> IncrementalPlanner:
+        """Replace the running cost c(x) (optimal-control planner only)."""
+        if self.planner != "hjb":
+            raise ValueError("only the optimal-control planner (planner='hjb') has a running cost")
+        self._running_cost = running_cost
+        # force a re-solve: same world object would otherwise count as up to date
+        self._world = self._world.replace()
+        return self
+
+    # ------------------------------------------------------------------ solving
+    def _warm_field(self, previous: Solution | None, new: World) -> NDArray[np.float64] | None:
+        if previous is None:
+            return None
+        old = previous.world
+        value = np.asarray(previous.value, dtype=float)
+        was_free = np.asarray(old.free)
+        if not was_free.any():
+            return None
+        newly = new.free & ~was_free
+        init = np.where(was_free, value, 0.0)
+        if newly.any():
+            _, idx = ndimage.distance_transform_edt(~was_free, return_indices=True)
+            nearest = value[tuple(idx)]
+            init = np.where(newly, nearest, init)
+        return np.where(new.free, init, new.cost)
+
+    def _changed(self, new: World) -> int:
+        if self._solved_world is None:
+            return int(np.prod(new.shape))
+        old = self._solved_world
+        diff = (old.obstacle != new.obstacle) | (old.goal != new.goal) | (
+            (old.cost != new.cost) & new.boundary) | (old.reflecting != new.reflecting)
+        return int(diff.sum())
+
+    def _deviation(self, world: World) -> bool:
+        form = self.options.get("formulation", "auto")
+        return form == "deviation" or (form == "auto" and self.sigma**2 >= world.spacing)
+
+    def solve(self) -> Solution:
+        """Solve the current world, warm-started from the previous solution if there is one."""
+        world = self._world
+        warm = self._solution is not None
+        changed = self._changed(world)
+        t0 = time.perf_counter()
+        iters = 0
+        if self.planner == "harmonic":
+            init = self._warm_field(self._solution, world)
+            sol = solve_harmonic(world, initial=init, **self.options)
+            iters = sol.iterations
+        else:
+            phi = None
+            if self._deviation(world):
+                tol = self.options.get("tol", 1e-10)
+                phi_init = self._warm_field(self._phi, world)
+                phi = solve_harmonic(world, tol=min(tol * 1e-3, 1e-13), initial=phi_init)
+                iters += phi.iterations
+                self._phi = phi
+            init = self._warm_field(self._solution, world)
+            sol = solve_hjb(world, sigma=self.sigma, gamma=self.gamma,
+                            running_cost=self._running_cost, initial=init, harmonic=phi,
+                            **self.options)
+            iters += sol.iterations
+        self._solution = sol
+        self._solved_world = world
+        self.history.append(SolveRecord(warm, iters, time.perf_counter() - t0, changed))
+        return sol
+
+    def cold_solve(self) -> Solution:
+        """Solve the current world from scratch (no warm start); the planner's state is unchanged."""
+        world = self._world
+        if self.planner == "harmonic":
+            return solve_harmonic(world, **self.options)
+        return solve_hjb(world, sigma=self.sigma, gamma=self.gamma,
+                         running_cost=self._running_cost, **self.options)
