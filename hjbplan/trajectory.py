@@ -211,37 +211,130 @@ def _normalise(v, fallback, tiny=1e-9):
     return out
 
 
-def _slide(x0, x1, d0, d1, unres):
-    """Filippov sliding where the predictor crossed a face into a region pointing back.
+def _slide(field, x0, x1, d0, d1, h):
+    """Filippov sliding where the predictor crossed a cell face into a region pointing back.
 
-    Returns (slid, direction, flat): ``flat`` where the sliding direction vanishes because the
-    derivative along the face is round-off only (``unres``).
+    The n-linear gradient jumps across a face; where both sides point into it (a valley of the
+    interpolant) the descent slides along the face. The step first moves onto the face (snap,
+    straight along the face normal, at most ``h``); on the face it follows the tangential part of
+    −∇J, which is the same from both sides (the interpolant is continuous across the face).
+
+    Returns
+    -------
+    slid : (a,) bool, rows handled here
+    xb : (a, n) end of the step for those rows
+    stalled : (a,) bool, tangential direction vanishes with resolved values (Filippov
+        equilibrium: a local minimum of J on the face)
+    flat : (a,) bool, tangential direction vanishes because it is round-off only
+    from_policy : (a,) bool
     """
     crossed = np.floor(x0) != np.floor(x1)
     conflict = crossed & (d0 * d1 < 0)
-    nconf = conflict.sum(axis=1)
-    out = np.zeros_like(d0)
-    one = nconf == 1
-    if one.any():
-        i = np.argmax(conflict[one], axis=1)
-        r = np.arange(int(one.sum()))
-        a0 = d0[one][r, i]
-        a1 = d1[one][r, i]
-        alpha = a1 / (a1 - a0)
-        s = alpha[:, None] * d0[one] + (1 - alpha)[:, None] * d1[one]
-        s[r, i] = 0.0
-        out[one] = s
-    many = nconf > 1
-    if many.any():
-        s = 0.5 * (d0[many] + d1[many])
-        s[conflict[many]] = 0.0
-        out[many] = s
-    # the tangential part may be tiny next to the face-normal part (a corridor far from the goal)
-    # yet resolved: unit directions carry ~1e-16 absolute error, so 1e-13 is still signal
-    tiny = 1e-13
-    vanished = np.linalg.norm(out, axis=1) <= tiny
-    flat = (nconf > 0) & vanished & (unres & ~conflict).any(axis=1)
-    return nconf > 0, _normalise(out, d0, tiny=tiny), flat
+    slid = conflict.any(axis=1)
+    a = x0.shape[0]
+    xb = x0.copy()
+    stalled = np.zeros(a, bool)
+    flat = np.zeros(a, bool)
+    from_policy = np.zeros(a, bool)
+    if not slid.any():
+        return slid, xb, stalled, flat, from_policy
+    r = np.flatnonzero(slid)
+    xs0, c, dd = x0[r], conflict[r], d0[r]
+    face = np.where(dd < 0, np.floor(xs0), np.floor(xs0) + 1.0)
+    xs = np.where(c, face, xs0)
+    snap = np.linalg.norm(xs - xs0, axis=1) > 0
+    dt, okt, polt, unt = field(xs)
+    tan = np.where(c, 0.0, dt)
+    tn = np.linalg.norm(tan, axis=1)
+    # unit directions carry ~1e-16 absolute error: a tangential part of 1e-13 is still signal
+    moving = okt & (tn > 1e-13)
+    that = tan / np.where(moving, tn, 1.0)[:, None]
+    hr = h[r][:, None]
+    step = hr * that
+    # stop a slide on the next grid line it meets (a node in 2-D): the slope along the face may
+    # turn there, and the escape at the node then looks at every cell around it
+    with np.errstate(divide="ignore", invalid="ignore"):
+        line = np.where(step > 0, np.floor(xs) + 1.0, np.ceil(xs) - 1.0)
+        tl = np.where(step != 0, (line - xs) / step, np.inf)
+    tmin = tl.min(axis=1)
+    cut = tmin < 1.0
+    jmin = np.argmin(tl, axis=1)
+    slide_end = xs + np.minimum(tmin, 1.0)[:, None] * step
+    rows = np.flatnonzero(cut)
+    slide_end[rows, jmin[rows]] = line[rows, jmin[rows]]
+    xb[r] = np.where(snap[:, None], xs, np.where(moving[:, None], slide_end, xs))
+    vanish = ~snap & ~moving
+    fl = vanish & (~okt | (unt & ~c).any(axis=1))
+    flat[r] = fl
+    stalled[r] = vanish & ~fl
+    from_policy[r] = polt & ~snap
+    return slid, xb, stalled, flat, from_policy
+
+
+def _escape(field, value_at, x, h):
+    """Where the sliding direction vanishes (typically on a node, where several faces meet),
+    look at every cell around the point and every face between them: the candidate moves are the
+    descent directions of the cells that lead into their own cell and their slides along the
+    faces. Take the one whose step lowers the interpolated J most.
+
+    Returns (moved (a,) bool, end points (a, n)); rows that cannot lower J stay put (stalled).
+    """
+    a, n = x.shape
+    on_face = x == np.round(x)
+    j0 = value_at(x)
+    best_j = j0 - 4 * np.finfo(float).eps * np.maximum(np.abs(j0), 1e-300)
+    best_x = x.copy()
+    moved = np.zeros(a, bool)
+    eps = 1e-9
+    for c in range(2**n):
+        sgn = np.array([1.0 if (c >> i) & 1 else -1.0 for i in range(n)])
+        d, ok, _, _ = field(x + eps * sgn)
+        into = ~on_face | (d * sgn >= 0)
+        for k in range(-1, n):
+            cand = d.copy()
+            if k >= 0:
+                cand[:, k] = 0.0
+                use = ok & on_face[:, k] & np.all(into | (np.arange(n) == k), axis=1)
+            else:
+                use = ok & np.all(into, axis=1)
+            nc = np.linalg.norm(cand, axis=1)
+            use &= nc > 1e-13
+            if not use.any():
+                continue
+            xe = x + h[:, None] * cand / np.where(nc > 0, nc, 1.0)[:, None]
+            je = value_at(xe)
+            better = use & (je < best_j)
+            best_j = np.where(better, je, best_j)
+            best_x = np.where(better[:, None], xe, best_x)
+            moved |= better
+    return moved, best_x
+
+
+def _probe(cells, value_at, x, ref, radii):
+    """Lowest point of J among short straight moves (the 3^n − 1 grid directions × radii) that
+    touch no boundary cell; found where it is below ``ref`` by more than round-off.
+
+    Returns found (a,), the point (a, n) and the segment length (a,) (index units).
+    """
+    a, n = x.shape
+    dirs = np.array(
+        [d for d in np.ndindex(*(3,) * n) if any(v != 1 for v in d)], dtype=float) - 1.0
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    best = ref - 16 * np.finfo(float).eps * np.maximum(np.abs(ref), 1e-300)
+    best_x = x.copy()
+    best_len = np.zeros(a)
+    found = np.zeros(a, bool)
+    for r in radii:
+        for d in dirs:
+            xe = x + r * d
+            _, kind, _ = _first_hit(cells, x, xe)
+            je = value_at(xe)
+            better = (kind == 0) & (je < best)
+            best = np.where(better, je, best)
+            best_x = np.where(better[:, None], xe, best_x)
+            best_len = np.where(better, r, best_len)
+            found |= better
+    return found, best_x, best_len
 
 
 class _Cells:
@@ -483,7 +576,14 @@ def descend(
     ck_len = np.zeros(m)
     ck_J = interpolate(value, x, fill=edge, periodic=world.periodic)
     ck_pol = np.zeros(m, bool)
-    idle_prev = np.zeros(m, bool)
+    probes = np.zeros(m, np.int64)
+    max_probes = 3
+    hs = h_max / sp
+    probe_radii = [r for r in (hs, 2 * hs, 4 * hs) if r * sp <= max(rad, h_max) * (1 + 1e-12)]
+
+    def value_at(q):
+        return interpolate(value, q, fill=edge, periodic=world.periodic)
+
 
     order = [Outcome.GOAL, Outcome.OBSTACLE, Outcome.STALLED, Outcome.FLAT, Outcome.MAX_LENGTH]
     code = {o: i for i, o in enumerate(order)}
@@ -500,45 +600,66 @@ def descend(
         it += 1
         xa = x[active]
         ha = h[active]
-        d0, ok0, pol0, un0 = field(xa)
-        # flat: no direction at the current point
-        flat = ~ok0
-        if flat.any():
-            outcome[active[flat]] = code[Outcome.FLAT]
-        keep = ~flat
-        act, xa, ha, d0, pol0, un0 = (
-            active[keep], xa[keep], ha[keep], d0[keep], pol0[keep], un0[keep])
-        if act.size == 0:
-            active = np.flatnonzero(outcome < 0)
-            continue
-        if method == "euler":
-            dn = d0
-            usedpol = pol0
-        else:
-            x1 = xa + ha[:, None] * d0
-            d1, ok1, pol1, un1 = field(x1)
-            d1 = np.where(ok1[:, None], d1, d0)
-            slid, ds, flat_slide = _slide(xa, x1, d0, d1, un0 | (un1 & ok1[:, None]))
-            if method == "rk2":
-                smooth = _normalise(d0 + d1, d0)
-                usedpol = pol0 | (pol1 & ok1)
-            else:  # rk4, stages normalised to unit speed
-                k2, ok2, p2, _ = field(xa + 0.5 * ha[:, None] * d0)
-                k2 = np.where(ok2[:, None], k2, d0)
-                k3, ok3, p3, _ = field(xa + 0.5 * ha[:, None] * k2)
-                k3 = np.where(ok3[:, None], k3, k2)
-                k4, ok4, p4, _ = field(xa + ha[:, None] * k3)
-                k4 = np.where(ok4[:, None], k4, k3)
-                smooth = _normalise(d0 + 2 * k2 + 2 * k3 + k4, d0)
-                usedpol = pol0 | (pol1 & ok1) | (p2 & ok2) | (p3 & ok3) | (p4 & ok4)
-            dn = np.where(slid[:, None], ds, smooth)
-            if flat_slide.any():
-                # on a valley floor whose along-valley slope is round-off: report, don't wander
-                outcome[act[flat_slide]] = code[Outcome.FLAT]
-                keep = ~flat_slide
-                act, xa, ha, dn, usedpol = act[keep], xa[keep], ha[keep], dn[keep], usedpol[keep]
-        xb = xa + ha[:, None] * dn
+        act = active
+        d0, ok0, pol0, _ = field(xa)
+        xb = xa.copy()
+        usedpol = pol0.copy()
+        stuck = ~ok0  # no step direction found (yet)
+        stuck_flat = ~ok0  # ... because the field is round-off flat (else: stalled)
+        g = np.flatnonzero(ok0)
+        if g.size:
+            xg, hg, dg = xa[g], ha[g], d0[g]
+            if method == "euler":
+                xb[g] = xg + hg[:, None] * dg
+            else:
+                x1 = xg + hg[:, None] * dg
+                d1, ok1, pol1, _ = field(x1)
+                d1 = np.where(ok1[:, None], d1, dg)
+                if method == "rk2":
+                    smooth = _normalise(dg + d1, dg)
+                    up = pol1 & ok1
+                else:  # rk4, stages normalised to unit speed
+                    k2, ok2, p2, _ = field(xg + 0.5 * hg[:, None] * dg)
+                    k2 = np.where(ok2[:, None], k2, dg)
+                    k3, ok3, p3, _ = field(xg + 0.5 * hg[:, None] * k2)
+                    k3 = np.where(ok3[:, None], k3, k2)
+                    k4, ok4, p4, _ = field(xg + hg[:, None] * k3)
+                    k4 = np.where(ok4[:, None], k4, k3)
+                    smooth = _normalise(dg + 2 * k2 + 2 * k3 + k4, dg)
+                    up = (pol1 & ok1) | (p2 & ok2) | (p3 & ok3) | (p4 & ok4)
+                slid, xs, st_s, fl_s, pol_s = _slide(field, xg, x1, dg, d1, hg)
+                xb[g] = np.where(slid[:, None], xs, xg + hg[:, None] * smooth)
+                usedpol[g] |= np.where(slid, pol_s, up)
+                vanish = st_s | fl_s
+                stuck[g[vanish]] = True
+                stuck_flat[g[fl_s]] = True
+                if vanish.any():
+                    # the sliding direction vanished, typically on a node where several faces
+                    # meet: pick the best move among the cells and faces around the point
+                    r = g[vanish]
+                    mv, xe = _escape(field, value_at, xa[r], ha[r])
+                    xb[r[mv]] = xe[mv]
+                    stuck[r[mv]] = False
+        if stuck.any():
+            # nothing lowers J along the cells and faces here (a valley floor level between two
+            # equal nodes, a tie, a saddle): probe the neighbourhood as for a stall window
+            r = np.flatnonzero(stuck)
+            r = r[probes[act[r]] < max_probes]
+            if r.size:
+                ok_p, xp, _ = _probe(cells, value_at, xa[r], value_at(xa[r]), probe_radii)
+                xb[r[ok_p]] = xp[ok_p]
+                stuck[r[ok_p]] = False
+                probes[act[r[ok_p]]] += 1
+            # still stuck: a local minimum of the interpolant (stalled) or round-off (flat)
+            outcome[act[stuck & stuck_flat]] = code[Outcome.FLAT]
+            outcome[act[stuck & ~stuck_flat]] = code[Outcome.STALLED]
+            keep = ~stuck
+            act, xa, ha, xb, usedpol = act[keep], xa[keep], ha[keep], xb[keep], usedpol[keep]
+            if act.size == 0:
+                active = np.flatnonzero(outcome < 0)
+                continue
         t, kind, lab = _first_hit(cells, xa, xb)
+        seg = np.linalg.norm(xb - xa, axis=1)
         # obstacle first: halve the step, or stop at the smallest step
         hit_obs = kind == 1
         at_min = ha <= hmin * (1 + 1e-12)
@@ -551,7 +672,7 @@ def descend(
             xe = xa[end] + t[end, None] * (xb[end] - xa[end])
             rec_i.append(act[end])
             rec_x.append(_wrap(xe, shape, per))
-            length[act[end]] += t[end] * ha[end] * sp
+            length[act[end]] += t[end] * seg[end] * sp
             # a policy-fallback step into a wall from a flat cell: the field said nothing there
             flat_wall = stop_obs & usedpol & (direction == "auto")
             outcome[act[stop_obs & ~flat_wall]] = code[Outcome.OBSTACLE]
@@ -564,7 +685,7 @@ def descend(
         if ia.size:
             xn = _wrap(xb[acc], shape, per)
             x[ia] = xn
-            length[ia] += ha[acc] * sp
+            length[ia] += seg[acc] * sp
             h[ia] = np.minimum(ha[acc] * 2.0, hmax)
             pol_steps[ia] += usedpol[acc]
             ck_pol[ia] |= usedpol[acc]
@@ -578,10 +699,30 @@ def descend(
                 Jn = interpolate(value, x[j], fill=edge, periodic=world.periodic)
                 no_descent = ~ck_pol[j] & ~(Jn < ck_J[j])
                 idle = (disp < rad) | no_descent
-                stalled = idle & idle_prev[j]
-                outcome[j[stalled]] = code[Outcome.STALLED]
-                idle_prev[j] = idle
-                ck_x[j], ck_len[j], ck_J[j], ck_pol[j] = x[j], length[j], Jn, False
+                probes[j[~idle]] = 0
+                # an idle window: a local minimum, or a trap of the interpolant such as its
+                # saddle inside a cell. Probe the neighbourhood (radius <= stall_radius) for a
+                # clearly lower point reachable in a straight segment; jump there (at most
+                # max_probes times in a row), else the path has stalled
+                ji = j[idle]
+                if ji.size:
+                    can = probes[ji] < max_probes
+                    jp = ji[can]
+                    found = np.zeros(ji.size, bool)
+                    if jp.size:
+                        ref = np.minimum(Jn[idle][can], ck_J[ji][can])
+                        ok_p, xp, seg_p = _probe(cells, value_at, x[jp], ref, probe_radii)
+                        moved = jp[ok_p]
+                        xn = _wrap(xp[ok_p], shape, per)
+                        x[moved] = xn
+                        length[moved] += seg_p[ok_p] * sp
+                        probes[moved] += 1
+                        rec_i.append(moved)
+                        rec_x.append(xn)
+                        found[np.flatnonzero(can)[ok_p]] = True
+                    outcome[ji[~found]] = code[Outcome.STALLED]
+                Jc = value_at(x[j])
+                ck_x[j], ck_len[j], ck_J[j], ck_pol[j] = x[j], length[j], Jc, False
             long = length[ia] >= max_length - 1e-12 * max_length
             outcome[ia[long & (outcome[ia] < 0)]] = code[Outcome.MAX_LENGTH]
         if it >= max_iter:

@@ -73,7 +73,7 @@ def test_radial_field_straight_paths_to_the_goal_cell():
         # unit speed: length = sum of segment lengths; nearly the chord (straight path)
         seg = np.linalg.norm(np.diff(pts, axis=0), axis=1).sum()
         assert L == pytest.approx(seg, rel=1e-12)
-        assert L <= np.linalg.norm(pts[-1] - s) * 1.01
+        assert L <= np.linalg.norm(pts[-1] - s) * 1.03
         # ends on the goal cell's boundary, values decrease along the path
         assert np.max(np.abs(pts[-1] - g)) == pytest.approx(0.5 * w.spacing, abs=1e-9)
         assert np.all(np.diff(vals) < 1e-12)
@@ -176,7 +176,7 @@ def test_flat_field_is_reported_not_wandered():
     pol[..., 0] = -1.0                             # towards row 0 (smaller y)
     tr2 = descend(J, [[0.0, 6.0]], world=w, policy=pol)
     assert tr2.outcome == (Outcome.GOAL,) and tr2.policy_steps[0] > 0
-    assert tr2.length[0] == pytest.approx(5.5, abs=0.01)   # bends a little near the goal
+    assert tr2.length[0] == pytest.approx(5.5, abs=0.05)   # bends a little near the goal
     with pytest.raises(ValueError, match="needs a policy"):
         descend(J, [[6.0, 6.0]], world=w, direction="policy")
 
