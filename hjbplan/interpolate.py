@@ -28,6 +28,7 @@ array([[2., 1.]])
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 
 import numpy as np
@@ -87,44 +88,54 @@ def cell_corners(
     shape = np.asarray(v.shape[:n])
     per = np.asarray(_periodic_tuple(periodic, n))
     # non-periodic axes: clamp onto the virtual ring [-1, n_i]; the cell start stays in [-1, n_i - 1]
-    lo = np.floor(p)
-    frac = p - lo
-    clamped = np.clip(p, -1.0, shape - 0.0)
-    lo_c = np.clip(np.floor(clamped), -1, shape - 1)
-    frac_c = clamped - lo_c
-    lo = np.where(per, lo, lo_c)
-    frac = np.where(per, frac, frac_c)
+    clamped = np.where(per, p, np.clip(p, -1.0, shape - 0.0))
+    lo = np.floor(clamped)
+    lo = np.where(per, lo, np.minimum(lo, shape - 1))
+    frac = clamped - lo
     nan_pt = np.isnan(p).any(axis=1)
-    lo = np.where(nan_pt[:, None], 0.0, lo).astype(np.int64)
-    m = p.shape[0]
+    if nan_pt.any():
+        lo[nan_pt] = 0.0
+        frac[nan_pt] = np.nan
     extra = v.shape[n:]
-    corners = np.empty((m, 2**n, *extra))
-    for c in range(2**n):
-        off = np.array([(c >> i) & 1 for i in range(n)])
-        idx = lo + off
+    idx = lo.astype(np.int64)[:, None, :] + _offsets(n)[None]  # (m, 2**n, n)
+    if per.any():
         idx = np.where(per, np.mod(idx, shape), idx)
-        inside = np.all((idx >= 0) & (idx < shape), axis=1)
-        safe = np.where(inside[:, None], idx, 0)
-        got = v[tuple(safe.T)]
-        mask = inside.reshape((m,) + (1,) * len(extra))
-        corners[:, c] = np.where(mask, got, fill)
-    corners[nan_pt] = np.nan
-    frac[nan_pt] = np.nan
+    inside = np.all((idx >= 0) & (idx < shape), axis=2)
+    strides = np.ones(n, np.int64)
+    for i in range(n - 2, -1, -1):
+        strides[i] = strides[i + 1] * shape[i + 1]
+    flat = np.where(inside, idx @ strides, 0)
+    got = v.reshape((-1,) + extra)[flat]
+    mask = inside.reshape(inside.shape + (1,) * len(extra))
+    corners = np.where(mask, got, fill)
+    if nan_pt.any():
+        corners[nan_pt] = np.nan
     return corners, frac
+
+
+@functools.lru_cache(maxsize=8)
+def _offsets(n: int) -> NDArray[np.int64]:
+    """Corner offsets (2**n, n): row c has bit i of c in column i."""
+    c = np.arange(2**n)[:, None]
+    out = (c >> np.arange(n)[None, :]) & 1
+    out.setflags(write=False)
+    return out
 
 
 def _weights(frac: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """n-linear weights (m, 2**n) and their derivatives (m, 2**n, n) w.r.t. each coordinate."""
     m, n = frac.shape
-    w = np.ones((m, 2**n))
-    dw = np.ones((m, 2**n, n))
-    for c in range(2**n):
+    bits = _offsets(n).astype(bool)  # (2**n, n)
+    f = np.where(bits[None], frac[:, None, :], 1.0 - frac[:, None, :])  # (m, 2**n, n)
+    w = f.prod(axis=2)
+    dw = np.empty((m, 2**n, n))
+    sign = np.where(bits, 1.0, -1.0)
+    for j in range(n):
+        others = sign[None, :, j] * np.ones((m, 2**n))
         for i in range(n):
-            bit = (c >> i) & 1
-            f = frac[:, i] if bit else 1.0 - frac[:, i]
-            w[:, c] *= f
-            for j in range(n):
-                dw[:, c, j] *= (1.0 if bit else -1.0) if j == i else f
+            if i != j:
+                others = others * f[:, :, i]
+        dw[:, :, j] = others
     return w, dw
 
 

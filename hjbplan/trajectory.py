@@ -18,11 +18,17 @@ Integrator and step control
 ---------------------------
 * Unit-speed **Heun (RK2)** by default (``method="rk4"`` and ``"euler"`` are available), fixed
   step ``step`` (default ``spacing/4``, at most ``spacing``), the step direction normalised so
-  that every accepted step has length exactly ``step``.
-* **Sliding on valleys.** The gradient of an n-linear interpolant jumps across cell faces. Where
-  the predictor crosses a face and the direction on the far side points back (a valley of the
-  interpolant, e.g. along a 1-wide corridor), the step uses the Filippov sliding direction, the
-  combination of both sides that is tangent to the face, instead of zig-zagging across it.
+  that every regular step has length exactly ``step``.
+* **Sliding on valleys (Filippov).** The gradient of an n-linear interpolant jumps across cell
+  faces (the grid lines through the nodes). Where the predictor crosses a face and the far side
+  points back (a valley of the interpolant, e.g. along a 1-wide corridor), the path moves onto
+  the face and then follows the face's own slope (the tangential part of −∇J, the same from both
+  sides), stopping at the next grid line it meets, instead of zig-zagging across the face.
+* **Nodes, saddles, ties.** Where that sliding direction vanishes (on a node where several faces
+  meet) every cell and face around the point is tried and the move that lowers J most is taken.
+  If none does (a saddle of the interpolant inside a cell, a valley floor level between two equal
+  nodes), a probe looks for a clearly lower point within ``stall_radius`` reachable by a straight
+  segment in one of the 3^n − 1 grid directions and jumps there (at most 3 times in a row).
 * **Obstacles.** Every segment is tested exactly (slab test) against the cells it touches. A
   segment that enters an obstacle cell is rejected and the step halved (down to ``min_step``);
   after each accepted step the step doubles back towards ``step``. Only a segment that still
@@ -30,20 +36,24 @@ Integrator and step control
   closed at their far end, so a path cannot slip through the shared corner of two obstacle cells.
 * **Stalls.** Path length is cut into windows of ``stall_window`` (default ``4·spacing``). A
   window is *idle* if the net displacement over it is below ``stall_radius`` (default
-  ``spacing``) or, where the gradient was resolved, J did not decrease over it. Two idle windows in
-  a row end the path with ``Outcome.STALLED`` (at or circling a local minimum of J). One idle
-  window alone (a U-turn around a thin wall) does not.
-* **Flat fields.** Where the cell's corner values agree to ``flat_rtol`` relative (``|∇J|``
+  ``spacing``) or, where the gradient was resolved, J did not decrease over it. An idle window
+  triggers the probe above; if the probe finds nothing lower (or ran 3 times in a row) the path
+  ends with ``Outcome.STALLED``: at or circling a local minimum of J.
+* **Flat fields.** A gradient component whose corner differences are below ``flat_rtol`` times
+  the largest corner magnitude is round-off and is dropped. Where nothing is left (``|∇J|``
   underflows: e.g. the harmonic potential Φ far down a long corridor equals C to the last bit),
   ``direction="auto"`` follows the interpolated policy (``Solution.policy``) instead; where that
-  vanishes too the path ends with ``Outcome.FLAT``. Descent is invariant under increasing
-  transforms of J, so a field kept with relative precision (e.g. ``-log(h)`` for the goal's
-  harmonic measure ``h = (C_obstacle − Φ)/2``) can be descended instead where J itself is flat.
+  vanishes too, or leads straight into a wall, and the probe finds nothing lower, the path ends
+  with ``Outcome.FLAT``. Descent is invariant under increasing transforms of J at the nodes, so a
+  field kept with relative precision (e.g. ``-log(h)`` for the goals' harmonic measure
+  ``h = (C_obstacle − Φ)/2``) can be descended instead where J itself is flat.
 
-Accuracy: on a smooth field the path is second order in ``step`` (RK2 / Heun); against the
-exact gradient flow of the *continuous* J the error is dominated by the n-linear interpolation,
-O(spacing) in direction near a goal and O(spacing²) where J is smooth (tests in
-``tests/test_trajectory.py`` measure both).
+Accuracy (measured in ``tests/test_trajectory.py``): against the exact gradient flow of a smooth
+field (J = x² + 4y², paths y = y₀(x/x₀)⁴) the path error is first order in ``spacing``,
+about 0.15·spacing at step = spacing/4, dominated by the n-linear interpolation of J, not by the
+integrator. On one fixed interpolant (domain [−1, 1]², spacing 0.05) RK2 and RK4 at
+step = spacing/4 are within 5e-4 (0.01·spacing) of the step → 0 path, about 8× closer than Euler
+at the same step; refining further gains order ~1 only, limited by the gradient jumps at faces.
 """
 
 from __future__ import annotations

@@ -65,39 +65,39 @@ def _check(world, sol):
 def _log_harmonic_measure(world):
     """−log h, h = P(the walk hits a goal before an obstacle) = (C_obs − Φ)/2 for costs ±1,
     solved here with componentwise relative precision: the (2n+1)-point system is a symmetric
-    M-matrix, whose Cholesky factor keeps the sign pattern, so the solves never cancel. Φ itself
-    equals 1.0 to the last bit behind narrow passages (h < 1e-16); −log h stays resolved and
-    descends along the same node ordering (an increasing transform of Φ)."""
-    from scipy.linalg import cho_factor, cho_solve
+    M-matrix, whose LU factors (natural order, no pivoting) are M-matrices, so the solves never
+    cancel. Φ itself equals 1.0 to the last bit behind narrow passages (h < 1e-16); −log h stays
+    resolved and descends along the same node ordering (an increasing transform of Φ)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.linalg import splu
 
     free = world.free
-    idx = -np.ones(world.shape, int)
-    idx[free] = np.arange(int(free.sum()))
-    m = int(free.sum())
-    A = 4.0 * np.eye(m)
-    b = np.zeros(m)
-    for node in np.argwhere(free):
-        k = idx[tuple(node)]
-        for ax in range(2):
-            for sgn in (-1, 1):
-                nb = node.copy()
-                nb[ax] += sgn
-                if not (0 <= nb[ax] < world.shape[ax]):
-                    continue                     # the edge: an obstacle, h = 0
-                if world.goal[tuple(nb)]:
-                    b[k] += 1.0
-                elif free[tuple(nb)]:
-                    A[k, idx[tuple(nb)]] = -1.0
     lab, _ = ndimage.label(~world.obstacle)
-    reach = np.isin(lab, np.unique(lab[world.goal]))
+    reach = free & np.isin(lab, np.unique(lab[world.goal]))   # enclosed free regions: h = 0
+    idx = -np.ones(world.shape, int)
+    idx[reach] = np.arange(int(reach.sum()))
+    m = int(reach.sum())
+    rows, cols, b = [np.arange(m)], [np.arange(m)], np.zeros(m)
+    vals = [4.0 * np.ones(m)]
+    pad_free = np.pad(reach, 1)
+    pad_goal = np.pad(world.goal, 1)
+    pad_idx = np.pad(idx, 1, constant_values=-1)
+    me = idx[reach]
+    for shift in [(1, 0), (-1, 0), (0, 1), (0, -1)]:
+        sl = tuple(slice(1 + s, 1 + s + n) for s, n in zip(shift, world.shape, strict=True))
+        nb_free, nb_goal, nb_idx = pad_free[sl][reach], pad_goal[sl][reach], pad_idx[sl][reach]
+        b[me[nb_goal]] += 1.0                   # goal neighbour: h = 1; edge/obstacle: h = 0
+        rows.append(me[nb_free])
+        cols.append(nb_idx[nb_free])
+        vals.append(-np.ones(int(nb_free.sum())))
+    A = coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                   shape=(m, m)).tocsc()
+    # natural order, no pivoting: the LU factors of an M-matrix are M-matrices, no cancellation
+    lu = splu(A, permc_spec="NATURAL", diag_pivot_thresh=0.0)
     h = np.zeros(world.shape)
-    keep = reach[free]                          # unreachable free regions: h = 0 (singular
-    sub = np.flatnonzero(keep)                  # only if enclosed; solve the reachable part)
-    h_free = np.zeros(m)
-    h_free[sub] = cho_solve(cho_factor(A[np.ix_(sub, sub)]), b[sub])
-    h[free] = h_free
+    h[reach] = lu.solve(b)
     h[world.goal] = 1.0
-    assert np.all(h[free & reach] > 0)
+    assert np.all(h[reach] > 0)
     top = 800.0                                 # obstacles and edge: above every free value
     psi = np.where(h > 0, -np.log(np.where(h > 0, h, 1.0)), top)
     return psi, top

@@ -368,3 +368,58 @@ def test_harmonic_far_down_a_corridor_is_flat_not_lost():
     tr = descend(sol, w.to_world(np.array([[1.0, 20.0], [1.0, 300.0]])))
     assert tr.outcome[0] is Outcome.GOAL
     assert tr.outcome[1] is Outcome.FLAT
+
+
+# regression maps found by tests/test_completeness.py (printed top row first): a saddle of the
+# bilinear interpolant next to a start node, and a valley floor level between two equal nodes
+_SADDLE_MAP = """
+#...........
+#.##.....#.#
+..#.#.#....#
+..........#.
+#....#..G...
+.......#...#
+.#..##......
+............
+.....#.....#
+....#......#
+..........##
+#.......##.#
+...........#
+.....##....#
+..#.#......#
+#...#....#..
+"""
+_TIE_MAP = """
+#.#..#.#....#.
+#.#...#...#.#.
+#.#.........#.
+#.##.....#.##.
+#.#.#.#.#...##
+#.#.........#.
+###..##....##.
+###.........#.
+#.#........#..
+..#..#........
+#.#...#.......
+###...........
+..#...#....G..
+.##...........
+#.#...........
+#...#....#.G..
+"""
+
+
+def _text_world(text):
+    rows = [r for r in text.strip().splitlines()][::-1]      # row 0 = smallest y
+    grid = np.array([list(r) for r in rows])
+    return World(grid == "#", grid == "G")
+
+
+@pytest.mark.parametrize("text,start", [(_SADDLE_MAP, (9, 6)), (_TIE_MAP, (0, 5))])
+def test_saddles_and_level_valleys_do_not_stop_descent(text, start):
+    w = _text_world(text)
+    sol = hjb.solve_hjb(w, sigma=0.0, gamma=0.95)
+    tr = descend(sol, w.to_world(np.array([start], float)))
+    assert tr.outcome == (Outcome.GOAL,)
+    assert tr.length[0] < 20.0
