@@ -163,7 +163,7 @@ class _Problem:
         """Scaled Bellman residual max|BJ − J|·N/δ (= δ × the HJB residual; ≥ max|BJ − J|)."""
         return float(np.max(np.abs(inc) * N, initial=0.0)) / self.delta
 
-    def evaluate(self, U, adv, N, linear_solver, tol):
+    def evaluate(self, U, adv, N, linear_solver, tol, cache=None):
         """Solve the policy-evaluation system (generator form) for U, with fixed weights."""
         st = self.st
         half = 0.5 * self.sigma**2
@@ -180,8 +180,18 @@ class _Problem:
         scale = half + self.delta
         return solve_stencil_system(
             st.shape, self.world.free, diag / scale, Wf / scale, st.col, rhs / scale, x0=U,
-            tol=tol, method=linear_solver,
+            tol=tol, method=linear_solver, cache=cache,
         )
+
+    def sweep(self, U, nsweeps):
+        """Upwind-ordered Gauss–Seidel sweeps (standard formulation; see :mod:`hjbplan._sweep`)."""
+        from ._sweep import upwind_sweeps
+
+        ext = self.st.extend(self.full(U), self.world.edge_cost)
+        cost = self.c if np.ndim(self.c) else np.full(self.st.m, float(self.c))
+        upwind_sweeps(ext, self.st, self.sigma, self.lam, self.delta, cost, self.control == "exact",
+                      nsweeps)
+        return ext[self.st.free_flat] - self.base0
 
     def full(self, U):
         value = np.array(self.base, dtype=float)
@@ -287,9 +297,17 @@ def solve_hjb(
     status = Status.MAX_ITERATIONS
     u = None
     if method == "policy":
+        from . import _sweep
+
+        nsweeps = 0
+        if (not deviation and _sweep.AVAILABLE
+                and (control == "paper" or world.ndim == 2)):
+            nsweeps = 2
+        if nsweeps:
+            U = prob.sweep(U, nsweeps)
         cap = 100 if max_iter is None else int(max_iter)
         best, since_best = np.inf, 0
-        lin_tol = 1e-12
+        lin_cache: dict = {}
         for it in range(cap + 1):
             u, w, N, inc = prob.step(U)
             res = prob.residual(N, inc)
@@ -310,7 +328,11 @@ def solve_hjb(
                     break
             if it == cap:
                 break
-            U, _info = prob.evaluate(U, w, N, linear_solver, lin_tol)
+            # inexact (optimistic) policy evaluation: solve only as far as the outer residual needs
+            lin_tol = min(1e-6, max(1e-13, 1e-3 * res))
+            U, _info = prob.evaluate(U, w, N, linear_solver, lin_tol, lin_cache)
+            if nsweeps:
+                U = prob.sweep(U, nsweeps)
         iters = len(hist) - 1
     else:
         cap = 1_000_000 if max_iter is None else int(max_iter)

@@ -58,11 +58,9 @@ def _relres(A, x, b) -> float:
 
 
 def _multigrid_available() -> bool:
-    try:
-        from . import multigrid  # noqa: F401
-    except Exception:
-        return False
-    return getattr(multigrid, "AVAILABLE", True)
+    from . import multigrid
+
+    return multigrid.numba_available()
 
 
 def solve_stencil_system(
@@ -78,8 +76,14 @@ def solve_stencil_system(
     method: LinearMethod = "auto",
     symmetric: bool = False,
     maxiter: int = 500,
+    cache: dict | None = None,
 ) -> tuple[NDArray[np.float64], LinearInfo]:
-    """Solve ``A x = rhs`` for a stencil-form system; see the module docstring."""
+    """Solve ``A x = rhs`` for a stencil-form system; see the module docstring.
+
+    ``cache`` (a dict the caller keeps between calls on the same grid, e.g. across policy
+    iterations) lets the multigrid reuse its aggregates and only refresh the coarse operators.
+    A solve that misses ``tol`` returns with ``converged=False`` (callers decide what to do).
+    """
     m = diag.size
     if method == "auto":
         if m <= DIRECT_LIMIT:
@@ -91,13 +95,15 @@ def solve_stencil_system(
     if method == "multigrid":
         from . import multigrid
 
+        hier = cache.get("hierarchy") if cache is not None else None
         x, info = multigrid.solve_stencil(
-            shape, free, diag, W, np.where(col >= 0, col, -1), rhs, x0=x0, tol=tol,
-            maxiter=maxiter, symmetric=symmetric,
+            shape, free, diag, W, col, rhs, x0=x0, tol=tol, maxiter=maxiter,
+            symmetric=symmetric, hierarchy=hier, reuse="values", throw=False, check=False,
         )
-        hist = list(getattr(info, "residuals", []))
-        return x, LinearInfo("multigrid", int(getattr(info, "iterations", len(hist))), hist,
-                             bool(getattr(info, "converged", True)))
+        if cache is not None:
+            cache["hierarchy"] = info.hierarchy
+        return x, LinearInfo("multigrid", int(info.iterations), list(info.residuals),
+                             bool(info.converged))
     A = stencil_csr(diag, W, col)
     if method == "direct":
         lu = spla.splu(A.tocsc())

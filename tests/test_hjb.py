@@ -170,8 +170,8 @@ def test_three_dimensional_worlds_run_through_the_same_code():
     w3 = World(np.repeat(w2.obstacle[None], 4, 0), np.repeat(w2.goal[None], 4, 0),
                periodic=(True, False, False))
     for sigma in (0.0,):
-        J2 = solve_hjb(w2, sigma=sigma, gamma=0.9).value
-        J3 = solve_hjb(w3, sigma=sigma, gamma=0.9).value
+        J2 = solve_hjb(w2, sigma=sigma, gamma=0.9, tol=1e-14).value
+        J3 = solve_hjb(w3, sigma=sigma, gamma=0.9, tol=1e-14).value
         assert np.max(np.abs(J3 - J2[None])) < 1e-12
     np.testing.assert_allclose(solve_harmonic(w3).value, solve_harmonic(w2).value[None] * np.ones((4, 1, 1)),
                                atol=1e-12)

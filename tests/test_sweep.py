@@ -1,0 +1,44 @@
+"""The scalar numba sweep kernel against the vectorised Bellman update of hjbplan.control."""
+
+import numpy as np
+import pytest
+
+from hjbplan import World, solve_hjb
+from hjbplan import _sweep
+from hjbplan.control import improve
+from hjbplan.stencil import build_stencil
+
+pytestmark = pytest.mark.skipif(not _sweep.AVAILABLE, reason="numba not installed")
+
+
+@pytest.mark.parametrize("shape, rule", [((9, 11), "paper"), ((9, 11), "exact"), ((5, 6, 4), "paper"),
+                                         ((30,), "paper")])
+@pytest.mark.parametrize("sigma", [0.0, 0.7])
+def test_node_update_equals_vectorised_update(shape, rule, sigma):
+    rng = np.random.default_rng(0)
+    ob = rng.uniform(size=shape) < 0.15
+    goal = np.zeros(shape, bool)
+    goal.flat[0] = True
+    ob.flat[0] = False
+    w = World(ob, goal, spacing=0.8)
+    st = build_stencil(w)
+    J = np.where(w.free, rng.uniform(-1, 0.5, size=shape), w.cost)
+    ext = st.extend(J, w.edge_cost)
+    cost = rng.uniform(0, 0.3, st.m)
+    lam = -np.log(0.9)
+    _, _, _, inc = improve(st.differences(ext), ext[st.free_flat], rule, sigma, lam, 0.8, cost)
+    a, sgn, d = np.empty(w.ndim), np.empty(w.ndim), np.empty(2 * w.ndim)
+    scalar = np.array([
+        _sweep._node_increment(k, ext, st.nbr, st.free_flat, w.ndim, sigma**2, lam, 0.8, cost,
+                               rule == "exact", a, sgn, d) for k in range(st.m)])
+    np.testing.assert_allclose(scalar, inc, atol=1e-13, rtol=0)
+
+
+def test_sweeps_do_not_change_the_fixed_point():
+    from tests.conftest import wall_world
+
+    w = wall_world((16, 16))
+    for control in ("paper", "exact"):
+        ref = solve_hjb(w, sigma=0.3, gamma=0.9, control=control, method="gauss-seidel", tol=1e-13)
+        pi = solve_hjb(w, sigma=0.3, gamma=0.9, control=control, tol=1e-13)
+        assert np.max(np.abs(pi.value - ref.value)) < 1e-10
