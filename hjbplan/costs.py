@@ -337,7 +337,8 @@ def running_cost_from_distance(
         ("power", power, np.isfinite(power) and power > 0),
     ):
         if not ok:
-            raise ValueError(f"{name} must be a finite number ({'>= 0' if name == 'weight' else '> 0'}); got {v!r}")
+            bound = ">= 0" if name == "weight" else "> 0"
+            raise ValueError(f"{name} must be a finite number {bound}; got {v!r}")
     d = obstacle_distance(world)
     c = weight * np.maximum(0.0, 1.0 - d / radius) ** power
     return validate_running_cost(world, c)

@@ -25,7 +25,8 @@ Outcome labels are those of :mod:`hjbplan.trajectory` (:class:`~hjbplan.trajecto
 ``"goal k"`` when the position enters a cell of goal component k (cells: nodes' nearest-node
 boxes, components from :meth:`World.goal_labels`), ``"obstacle"`` when it enters an obstacle cell
 or leaves the map on a non-periodic axis, ``"stalled"`` when two consecutive time windows are idle
-(net displacement below ``stall_radius``, or no decrease of J: stopped or circling), ``"max_length"`` when time runs out.
+(net displacement below ``stall_radius``, or no decrease of J: stopped or circling),
+``"max_length"`` when time runs out.
 
 Built in: :class:`HolonomicPoint` (any dimension; unit directions, optional stop) and
 :class:`UnicycleCar` (x, y, heading; bounded turn rate; forward speed in a range).
@@ -85,7 +86,8 @@ class Dynamics:
         """Upper bound of |d position/dt| over the control set (sets the default time step)."""
         raise NotImplementedError
 
-    def flow(self, state: NDArray[np.float64], control: NDArray[np.float64], dt: float) -> NDArray[np.float64]:
+    def flow(self, state: NDArray[np.float64], control: NDArray[np.float64],
+             dt: float) -> NDArray[np.float64]:
         """State after time ``dt`` with the control held (classical RK4)."""
         k1 = self.f(state, control)
         k2 = self.f(state + 0.5 * dt * k1, control)
@@ -187,7 +189,8 @@ class UnicycleCar(Dynamics):
                  cost_per_time: float = 0.0, cost_per_turn: float = 0.0):
         vmin, vmax = (float(v) for v in speed)
         if not (0 <= vmin <= vmax and vmax > 0 and np.isfinite(vmax)):
-            raise ValueError(f"speed must be (v_min, v_max) with 0 <= v_min <= v_max, v_max > 0; got {speed!r}")
+            raise ValueError(
+                f"speed must be (v_min, v_max) with 0 <= v_min <= v_max, v_max > 0; got {speed!r}")
         if not (np.isfinite(max_turn_rate) and max_turn_rate > 0):
             raise ValueError(f"max_turn_rate must be a positive number; got {max_turn_rate!r}")
         if int(n_speeds) < 1 or int(n_turns) < 2:
