@@ -57,7 +57,7 @@ def _check(world, sol):
     # the goal reached is one of those in the start's component
     lab, _ = ndimage.label(~world.obstacle)
     glab = world.goal_labels()[0]
-    for node, end, k in zip(nodes, tr.end, tr.goal, strict=True):
+    for node, k in zip(nodes, tr.goal, strict=True):
         comp = lab[tuple(node)]
         assert k in set(glab[(lab == comp) & world.goal])
 

@@ -232,10 +232,11 @@ def _walled_world():
     return World(ob, go)
 
 
-@pytest.mark.parametrize("sigma", [0.5, 1.0, 5.0])
-def test_chain_estimate_agrees_with_the_solved_value(sigma):
+@pytest.mark.parametrize(
+    "sigma,control", [(0.5, "paper"), (1.0, "paper"), (5.0, "paper"), (1.0, "exact")])
+def test_chain_estimate_agrees_with_the_solved_value(sigma, control):
     w = _walled_world()
-    sol = hjb.solve_hjb(w, sigma=sigma, gamma=0.95)
+    sol = hjb.solve_hjb(w, sigma=sigma, gamma=0.95, control=control)
     starts = np.array([[2, 2], [7, 0], [10, 10], [4, 8], [13, 13]])
     mc = simulate_chain(sol, starts, 4000, seed=int(10 * sigma), level=0.99)
     J = sol.value[tuple(starts.T)]

@@ -184,15 +184,20 @@ def test_flat_field_is_reported_not_wandered():
 def _corridor_harmonic_measure(length):
     """h = P(hit the goal first) for the 3-wide corridor, solved here (M-matrix LU: relative
     precision), goal = column 0, edge = obstacle. Φ = 1 − 2h for costs +1 / −1."""
-    from scipy.sparse import diags, kron, identity
-    from scipy.sparse.linalg import spsolve
+    from scipy.sparse import diags, identity, kron
+    from scipy.sparse.linalg import splu
 
     ny, nx = 3, length - 1       # unknowns: columns 1..length-1
-    t = lambda k: diags([-np.ones(k - 1), 4 * np.ones(k) / 2, -np.ones(k - 1)], [-1, 0, 1])
+
+    def t(k):
+        return diags([-np.ones(k - 1), 2 * np.ones(k), -np.ones(k - 1)], [-1, 0, 1])
+
     A = kron(identity(ny), t(nx)) + kron(t(ny), identity(nx))
     b = np.zeros((ny, nx))
     b[:, 0] = 1.0                  # goal column 0 holds h = 1
-    h = spsolve(A.tocsc(), b.ravel()).reshape(ny, nx)
+    # natural order, no pivoting: the LU factors of this M-matrix never cancel
+    lu = splu(A.tocsc(), permc_spec="NATURAL", diag_pivot_thresh=0.0)
+    h = lu.solve(b.ravel()).reshape(ny, nx)
     full = np.ones((ny, length))
     full[:, 1:] = h
     return full
