@@ -84,7 +84,7 @@ class IncrementalPlanner:
     >>> p = IncrementalPlanner(World(ob, go), planner="harmonic")
     >>> v0 = p.solution.value
     >>> wall = np.zeros((8, 8), bool); wall[4, 2:6] = True
-    >>> p.add_obstacle(wall).solution.value[4, 3]       # re-solved warm on access
+    >>> float(p.add_obstacle(wall).solution.value[4, 3])   # re-solved warm on access
     1.0
     """
 
