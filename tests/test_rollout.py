@@ -245,3 +245,19 @@ def test_chain_estimate_agrees_with_the_solved_value(sigma, control):
     z = (mc.estimate - J) / mc.stderr
     assert np.mean(z**2) < 4.0
     assert np.all(mc.probability["timeout"] == 0)
+
+
+def test_chain_in_3d_matches_the_naive_solve():
+    ob = np.zeros((4, 5, 4), bool)
+    go = np.zeros((4, 5, 4), bool)
+    ob[2, 1:4, 1:3] = True
+    go[3, 4, 3] = True
+    w = World(ob, go, cost=np.where(ob, 0.5, np.where(go, -2.0, 0.0)))
+    rng = np.random.default_rng(8)
+    u = rng.normal(size=(4, 5, 4, 3))
+    u /= np.linalg.norm(u, axis=-1, keepdims=True)
+    u[~w.free] = 0.0
+    J = _naive_chain_value(w, u, 0.8, 0.9)
+    starts = np.array([[0, 0, 0], [3, 2, 1], [1, 4, 3]])
+    mc = simulate_chain(_hand_solution(w, u, 0.8, 0.9), starts, 3000, seed=2)
+    assert mc.contains(J[tuple(starts.T)]).all(), (mc.estimate, J[tuple(starts.T)], mc.stderr)
