@@ -15,11 +15,12 @@ the vectorised Jacobi update). Without numba, :data:`AVAILABLE` is False and cal
 
 from __future__ import annotations
 
+import heapq
 import math
 
 import numpy as np
 
-__all__ = ["AVAILABLE", "upwind_sweeps"]
+__all__ = ["AVAILABLE", "upwind_sweeps", "ordered_upwind"]
 
 try:  # pragma: no cover - exercised when numba is installed
     from numba import njit
@@ -166,3 +167,115 @@ def upwind_sweeps(ext, st, sigma, lam, spacing, cost, exact: bool, nsweeps: int 
     _sweeps(ext, order, np.ascontiguousarray(st.nbr), np.ascontiguousarray(st.free_flat),
             st.ndim, float(sigma) ** 2, float(lam), float(spacing), c, bool(exact) and st.ndim == 2,
             int(nsweeps), int(local))
+
+
+# ----------------------------------------------------------------------------- σ = 0: ordered upwind
+@njit(cache=True)
+def _local_sigma0(k, ext, known, nbr, free_flat, n, lam, dl, c, exact, a, d):
+    """Tentative J at node k from its known neighbours only (σ = 0, eq. 8 solved locally).
+
+    Unknown neighbours are excluded (+inf). The paper's rule makes the control depend on J(x)
+    itself, so its local equation is iterated to its fixed point; the exact rule is explicit.
+    """
+    best_any = np.inf
+    for i in range(n):
+        ai = np.inf
+        for s in range(2):
+            j = nbr[k, 2 * i + s]
+            if known[j] and ext[j] < ai:
+                ai = ext[j]
+        a[i] = ai
+        if ai < best_any:
+            best_any = ai
+    if not np.isfinite(best_any):
+        return np.inf
+    gam_d = math.exp(-lam * dl)
+    J = c * dl + gam_d * best_any  # the 1-D update along the best axis
+    if n == 2 and exact and np.isfinite(a[0]) and np.isfinite(a[1]):
+        lo, hi = (a[0], a[1]) if a[0] <= a[1] else (a[1], a[0])
+        # objective in absolute values: use differences to J0 = 0 (σ = 0: no diffusion term)
+        t = _exact_theta(lo, hi, 0.0, 0.0, 0.0, lam, dl, c)
+        ct, st = math.cos(t), math.sin(t)
+        N = dl * (ct + st)
+        tau = dl * dl / N
+        Jt = c * tau + math.exp(-lam * tau) * dl * (lo * ct + hi * st) / N
+        return min(J, Jt)
+    if exact:
+        return J
+    for _ in range(30):
+        norm2 = 0.0
+        for i in range(n):
+            gi = J - a[i] if np.isfinite(a[i]) and J > a[i] else 0.0
+            d[i] = gi
+            norm2 += gi * gi
+        if norm2 == 0.0:
+            return J
+        nrm = math.sqrt(norm2)
+        usum = 0.0
+        flow = 0.0
+        for i in range(n):
+            if d[i] > 0.0:
+                ui = d[i] / nrm
+                usum += ui
+                flow += ui * a[i]
+        N = dl * usum
+        tau = dl * dl / N
+        Jn = c * tau + math.exp(-lam * tau) * dl * flow / N
+        if abs(Jn - J) <= 1e-16 * (1.0 + abs(J)):
+            return Jn
+        J = Jn
+    return J
+
+
+@njit(cache=True)
+def _ordered_upwind(ext, known, nbr, free_flat, pos, n, lam, dl, cost, exact):
+    m = free_flat.size
+    tent = np.full(m, np.inf)
+    done = np.zeros(m, np.bool_)
+    a = np.empty(n)
+    d = np.empty(n)
+    heap = [(0.0, np.int64(0))]
+    heap.pop()
+    for k in range(m):
+        for j in range(2 * n):
+            if known[nbr[k, j]] and ext[nbr[k, j]] < 0.0:
+                v = _local_sigma0(k, ext, known, nbr, free_flat, n, lam, dl, cost[k], exact, a, d)
+                tent[k] = v
+                heapq.heappush(heap, (v, np.int64(k)))
+                break
+    while len(heap) > 0:
+        v, k = heapq.heappop(heap)
+        if done[k] or v != tent[k]:
+            continue
+        done[k] = True
+        node = free_flat[k]
+        ext[node] = v
+        known[node] = True
+        for j in range(2 * n):
+            q = pos[nbr[k, j]]
+            if q < 0 or done[q]:
+                continue
+            vq = _local_sigma0(q, ext, known, nbr, free_flat, n, lam, dl, cost[q], exact, a, d)
+            if vq < tent[q]:
+                tent[q] = vq
+                heapq.heappush(heap, (vq, np.int64(q)))
+    for k in range(m):
+        if not done[k]:
+            ext[free_flat[k]] = 0.0  # no goal reachable: circling forever is worth γ^∞ = 0
+
+
+def ordered_upwind(world, st, lam: float, cost, exact: bool):
+    """σ = 0 value by an ordered (Dijkstra-like) upwind pass; returns J on the free nodes (m,).
+
+    Exact where the local updates are causal (each node depends only on smaller values); policy
+    iteration then verifies (and, where needed, corrects) it. Needs goal costs < 0 ≤ obstacle costs.
+    """
+    ext = st.extend(np.where(world.free, np.inf, world.cost), world.edge_cost)
+    known = np.ones(st.size + 1, np.bool_)
+    known[st.free_flat] = False
+    pos = np.full(st.size + 1, -1, np.int64)
+    pos[st.free_flat] = np.arange(st.m)
+    c = np.broadcast_to(np.asarray(cost, float), (st.m,)).copy()
+    _ordered_upwind(ext, known, np.ascontiguousarray(st.nbr), np.ascontiguousarray(st.free_flat),
+                    pos, st.ndim, float(lam), float(world.spacing), c, bool(exact))
+    return ext[st.free_flat]

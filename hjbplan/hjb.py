@@ -116,6 +116,15 @@ def _initial_guess(world: World, st: Stencil, gamma: float) -> NDArray[np.float6
     return np.where(ok, -np.exp(K) * gamma ** np.where(ok, dist, 0.0), 0.0)
 
 
+def _ordered_ok(world: World) -> bool:
+    """The ordered σ = 0 pass needs numba, goal costs < 0 and obstacle/edge costs >= 0."""
+    from . import _sweep
+
+    if not _sweep.AVAILABLE or world.edge_cost < 0:
+        return False
+    return bool(np.all(world.cost[world.goal] < 0) and np.all(world.cost[world.obstacle] >= 0))
+
+
 class _Problem:
     """The solve's fixed data: stencil, base field (boundary costs or Φ) and its differences."""
 
@@ -290,6 +299,11 @@ def solve_hjb(
         U = init.ravel()[st.free_flat] - prob.base0
     elif deviation:
         U = np.zeros(st.m)
+    elif sigma == 0.0 and _ordered_ok(world):
+        from ._sweep import ordered_upwind
+
+        # σ = 0 is causal: one ordered (Dijkstra-like) upwind pass, then PI verifies/corrects it
+        U = ordered_upwind(world, st, prob.lam, c, control == "exact")
     else:
         U = _initial_guess(world, st, gamma)
 
