@@ -581,6 +581,22 @@ def _machine() -> dict:
     return info
 
 
+def _git_state() -> str:
+    """The commit of the checkout and whether hjbplan/ has uncommitted changes ('' outside git)."""
+    root = Path(__file__).resolve().parent.parent
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, text=True,
+                              capture_output=True, timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", "hjbplan"], cwd=root,
+                               text=True, capture_output=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return ""
+    if not head:
+        return ""
+    n = len(dirty.splitlines())
+    return f"commit {head}" + (f" with {n} uncommitted file(s) under hjbplan/" if n else "")
+
+
 def _by(results, **match):
     out = []
     for r in results:
@@ -643,6 +659,11 @@ def write_report(results: list[dict], meta: dict, path: Path) -> str:
         A(f"- Load average (1 / 5 / 15 min) at the start {l0[0]:.2f} / {l0[1]:.2f} / {l0[2]:.2f}, at "
           f"the end {l1[0]:.2f} / {l1[1]:.2f} / {l1[2]:.2f}: other work on this machine shares the "
           "cores, so absolute times carry that noise; the ratios compare solves of the same run.")
+    if meta.get("git") and meta["git"][0]:
+        g0, g1 = meta["git"]
+        A(f"- Code: {g0} at the start" + ("" if g1 == g0 else f", {g1} at the end (the core "
+          "changed during the run: each case imports the working tree as it was when it "
+          "started)") + ".")
     A("")
     A("## How it is measured")
     A("")
@@ -1071,6 +1092,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     dead: dict[tuple, str] = {}
     seen_t: dict[tuple, tuple[int, float]] = {}
     load0 = os.getloadavg()
+    git0 = _git_state()
     tmp = tempfile.TemporaryDirectory(prefix="hjbplan-bench-")
     cache = Path(tmp.name) / "maps"
     outdir = Path(tmp.name) / "values"
@@ -1133,7 +1155,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 command=cmd.strip(), wall_s=time.perf_counter() - t_start,
                 families=families, maze_source=_paper_maze()[1], vi_cap=args.vi_cap,
                 rep_limit_s=args.rep_limit, skipped=skipped,
-                load=(load0, os.getloadavg()))
+                load=(load0, os.getloadavg()), git=(git0, _git_state()))
     write_report(results, meta, args.out)
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
