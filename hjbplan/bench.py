@@ -583,6 +583,9 @@ def _machine() -> dict:
 
 def _git_state() -> str:
     """The commit of the checkout and whether hjbplan/ has uncommitted changes ('' outside git)."""
+    pinned = os.environ.get("HJBPLAN_BENCH_COMMIT")
+    if pinned:  # a run from a clean snapshot (git archive) of that commit
+        return f"commit {pinned} (a clean snapshot of it)"
     root = Path(__file__).resolve().parent.parent
     try:
         head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, text=True,
