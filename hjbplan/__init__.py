@@ -8,7 +8,9 @@ from .atomic import atomic_write
 from .harmonic import solve_harmonic
 from .hjb import bellman_residual, solve_hjb
 from .maps import Goal, MapData, MapError, PointError, goal_mask, point_to_index, read_map, write_map
+from .interpolate import interpolate, interpolate_gradient, sample_field
 from .result import ConvergenceError, IterationInfo, Solution, Status
+from .rollout import MonteCarlo, simulate_chain, simulate_sde
 from .trajectory import Outcome, Trajectories, descend
 from .world import World
 
@@ -26,6 +28,12 @@ __all__ = [
     "descend",
     "Outcome",
     "Trajectories",
+    "simulate_chain",
+    "simulate_sde",
+    "MonteCarlo",
+    "interpolate",
+    "interpolate_gradient",
+    "sample_field",
     "read_map",
     "write_map",
     "MapData",

@@ -123,7 +123,8 @@ def solve_harmonic(
     -------
     Solution
         ``planner="harmonic"``; ``value`` is Φ (boundary nodes hold C), ``policy`` the unit
-        steepest-descent direction of Φ.
+        steepest-descent direction of Φ (zero where all neighbour differences of Φ are exactly
+        zero: Φ flat to round-off, e.g. deep in a long corridor).
 
     Examples
     --------
@@ -164,7 +165,9 @@ def solve_harmonic(
     value = np.array(world.cost, dtype=float)
     value.ravel()[st.free_flat] = x
     ext = st.extend(value, world.edge_cost)
-    u = paper_control(st.differences(ext))
+    d = st.differences(ext)
+    u = paper_control(d)
+    u[np.all(d == 0.0, axis=1)] = 0.0  # Φ flat to the last bit here: no direction (not a wall)
     policy = np.zeros(world.shape + (world.ndim,))
     policy.reshape(-1, world.ndim)[st.free_flat] = u
     sol = Solution(
