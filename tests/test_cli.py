@@ -122,3 +122,14 @@ def test_exit_6_not_converged_and_good_file_kept(tmp_path):
     assert_failure(r, 6, "did not converge")
     assert out.read_text() == "x,y\n1,2\n"  # never overwritten by a failed run
     assert [p.name for p in tmp_path.iterdir()] == ["p.csv"]  # and no temporary left behind
+
+
+def test_harmonic_plan_works_down_a_long_corridor(tmp_path):
+    m = tmp_path / "corridor.txt"
+    m.write_text("#" * 402 + "\n#G" + "." * 399 + "#\n" + "#" * 402 + "\n")
+    out, js = tmp_path / "p.csv", tmp_path / "s.json"
+    r = run("plan", m, "--start", "399,1", "--planner", "harmonic", "--out", out, "--json", js)
+    assert r.returncode == 0, r.stderr
+    s = json.loads(js.read_text())
+    assert s["outcome"] == "goal 1" and s["descended"] == "log_goal_measure"
+    assert s["length"] == pytest.approx(397.5, abs=1e-6)

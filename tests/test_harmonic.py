@@ -78,3 +78,24 @@ def test_enclosed_reflecting_region_is_refused():
     w = World(ob, goal, reflecting=ob)
     with pytest.raises(ValueError, match="enclosed by reflecting walls"):
         solve_harmonic(w)
+
+
+def test_log_goal_measure_descends_a_long_corridor():
+    from hjbplan.harmonic import log_goal_measure
+    from hjbplan.trajectory import descend
+
+    ob = np.zeros((3, 400), bool)
+    goal = np.zeros_like(ob)
+    goal[1, 0] = True
+    w = World(ob, goal)
+    phi = solve_harmonic(w).value
+    assert np.all(phi[1, 200:] == 1.0)  # Φ is flat to the last bit far down the corridor
+    psi, top = log_goal_measure(w)
+    assert np.all(np.diff(psi[1, 1:]) > 0)  # ψ = −log h keeps increasing: resolved everywhere
+    # against the closed form of the 3-wide strip: h decays like r^k with r the root of
+    # the transfer equation, so ψ grows linearly far from the goal
+    slope = np.diff(psi[1, 100:300])
+    assert np.ptp(slope) < 1e-8 * slope.mean()
+    tr = descend(psi, w.to_world(np.array([[1.0, 399.0], [1.0, 200.0]])), world=w, edge_value=top)
+    assert tr.labels == ("goal 1", "goal 1")
+    np.testing.assert_allclose(tr.length, [398.5, 199.5], atol=1e-6)
