@@ -9,8 +9,8 @@ from the previous value instead of from scratch:
 * cells that became free (a removed obstacle or goal) start from the value of the nearest
   previously free cell (their old boundary cost C would be a poor guess);
 * the harmonic planner passes that field as ``solve_harmonic(initial=...)``; the optimal-control
-  planner as ``solve_hjb(initial=...)``, and in the deviation formulation (σ² ≥ δ) it also keeps
-  Φ^δ warm and hands it over as ``harmonic=``.
+  planner as ``solve_hjb(initial=...)`` (in the deviation formulation, σ² ≥ δ, Φ^δ itself is
+  re-solved cold inside ``solve_hjb``: warm-starting it at 1e-13 was measured slower).
 
 The result is the same fixed point as a cold solve of the final map, to the solver's tolerance
 (the warm start changes the iterations, not the equations; ``tests/test_incremental.py`` checks
@@ -113,7 +113,6 @@ class IncrementalPlanner:
         self._running_cost = running_cost
         self.options = dict(options)
         self._solution: Solution | None = None
-        self._phi: Solution | None = None
         self._solved_world: World | None = None
         self.history: list[SolveRecord] = []
 
@@ -227,10 +226,6 @@ class IncrementalPlanner:
             (old.cost != new.cost) & new.boundary) | (old.reflecting != new.reflecting)
         return int(diff.sum())
 
-    def _deviation(self, world: World) -> bool:
-        form = self.options.get("formulation", "auto")
-        return form == "deviation" or (form == "auto" and self.sigma**2 >= world.spacing)
-
     def solve(self) -> Solution:
         """Solve the current world, warm-started from the previous solution if there is one."""
         world = self._world
@@ -243,13 +238,10 @@ class IncrementalPlanner:
             sol = solve_harmonic(world, initial=init, **self.options)
             iters = sol.iterations
         else:
+            # Deviation formulation (σ² ≥ δ): Φ^δ is solved inside solve_hjb, cold. Warm-starting
+            # Φ here at the 1e-13 tolerance it needs made the whole re-solve 9x slower than cold
+            # at 1024² (benchmarks/bench_incremental.py), so it is not done.
             phi = None
-            if self._deviation(world):
-                tol = self.options.get("tol", 1e-10)
-                phi_init = self._warm_field(self._phi, world)
-                phi = solve_harmonic(world, tol=min(tol * 1e-3, 1e-13), initial=phi_init)
-                iters += phi.iterations
-                self._phi = phi
             init = self._warm_field(self._solution, world)
             sol = solve_hjb(world, sigma=self.sigma, gamma=self.gamma,
                             running_cost=self._running_cost, initial=init, harmonic=phi,
