@@ -135,7 +135,7 @@ class _Problem:
         self.delta = world.spacing
         if deviation:
             if phi is None:
-                phi = solve_harmonic(world, tol=min(tol * 1e-3, 1e-13)).value
+                phi = solve_harmonic(world, tol=1e-12, throw=False).value
             self.base = np.array(phi, dtype=float)
         else:
             self.base = np.array(world.cost, dtype=float)
@@ -258,7 +258,7 @@ def solve_hjb(
         Initial guess for J on free cells (warm start).
     harmonic : Solution or array of the world's shape, optional
         Φ^δ of this same world, reused by the deviation formulation instead of solving for it
-        (e.g. across a sweep of σ values). It must be solved to ~1e-13 or better.
+        (e.g. across a sweep of σ values), solved to a relative residual of 1e-12 or better.
     callback : callable, optional
         Called with :class:`~hjbplan.result.IterationInfo` after every iteration.
     throw : bool
