@@ -5,8 +5,13 @@
 """
 
 from .atomic import atomic_write
+from .boundary import mixed_harmonic, neumann, with_reflecting
+from .configspace import TwoLinkArm, arm_world, building_world
+from .costs import running_cost_from_costmap, running_cost_from_distance, with_region_costs
+from .dynamics import HolonomicPoint, UnicycleCar, simulate
 from .harmonic import solve_harmonic
 from .hjb import bellman_residual, solve_hjb
+from .incremental import IncrementalPlanner
 from .maps import Goal, MapData, MapError, PointError, goal_mask, point_to_index, read_map, write_map
 from .interpolate import interpolate, interpolate_gradient, sample_field
 from .result import ConvergenceError, IterationInfo, Solution, Status
@@ -43,5 +48,18 @@ __all__ = [
     "goal_mask",
     "point_to_index",
     "atomic_write",
+    "IncrementalPlanner",
+    "neumann",
+    "with_reflecting",
+    "mixed_harmonic",
+    "with_region_costs",
+    "running_cost_from_distance",
+    "running_cost_from_costmap",
+    "UnicycleCar",
+    "HolonomicPoint",
+    "simulate",
+    "TwoLinkArm",
+    "arm_world",
+    "building_world",
     "__version__",
 ]
