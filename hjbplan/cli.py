@@ -40,7 +40,7 @@ not converge, 1 internal error.
 
 examples:
   hjbplan plan paper-maze --start 50,40 --planner hjb --sigma 0.5 --out path.csv --plot path.png
-  hjbplan plan hjbplan/data/maps/office.yaml --start 1.0,1.0 --goal 8.0,6.0,0.3 --out path.csv
+  hjbplan plan hjbplan/data/maps/office.yaml --start 0.5,0.5 --goal 5.5,3.5,0.2 --out path.csv
   hjbplan solve paper-maze --sigma 1 --save field.npz && hjbplan plot field.npz --out field.png
   hjbplan figure2 --out out/
   hjbplan convergence --out out/
