@@ -6,7 +6,8 @@ Exit codes (documented in ``hjbplan --help`` and the README):
 0     success
 1     internal error (a bug: please report it; set HJBPLAN_DEBUG=1 for the traceback)
 2     usage: bad option or parameter value (σ < 0, γ outside (0, 1], ...)
-3     the map file is unreadable or invalid (the message names the file and the line/field)
+3     the map file is unreadable or invalid (the message names the file and the line/field), or
+      the map is too large to solve in the memory available
 4     a start or goal lies outside the map or inside an obstacle
 5     no path: the start cannot reach any goal, or the trajectory stalled / hit an obstacle
 6     the solver did not converge
@@ -34,7 +35,7 @@ from . import __version__
 EXIT_OK, EXIT_INTERNAL, EXIT_USAGE, EXIT_MAP, EXIT_POINT, EXIT_NO_PATH, EXIT_NOT_CONVERGED = range(7)
 
 EPILOG = """\
-exit codes: 0 success, 2 usage, 3 unreadable or invalid map file, 4 start or goal outside the map
+exit codes: 0 success, 2 usage, 3 unreadable, invalid or too large map, 4 start or goal outside the map
 or inside an obstacle, 5 no path (unreachable goal, or the trajectory stalled), 6 the solver did
 not converge, 1 internal error.
 
@@ -172,6 +173,8 @@ def _solve(args, world):
     except ConvergenceError as e:
         raise CLIError(EXIT_NOT_CONVERGED, f"{e} Try --method policy, a larger --tol, or a "
                        "smaller map.") from None
+    except MemoryError as e:
+        raise CLIError(EXIT_MAP, f"map too large: {e}") from None
     except ValueError as e:
         raise CLIError(EXIT_USAGE, str(e)) from None
 

@@ -21,7 +21,7 @@ from scipy.sparse import csgraph
 from .control import paper_control
 from .linalg import solve_stencil_system, stencil_csr
 from .result import ConvergenceError, IterationInfo, Progress, Solution, Status
-from .stencil import Stencil, build_stencil
+from .stencil import Stencil, build_stencil, check_memory
 from .world import World
 
 __all__ = ["solve_harmonic", "log_goal_measure", "HarmonicMethod"]
@@ -138,6 +138,7 @@ def solve_harmonic(
     if not (np.isfinite(tol) and tol > 0):
         raise ValueError(f"tol must be a positive number; got {tol!r}")
     t0 = time.perf_counter()
+    check_memory(world, "harmonic")
     st = build_stencil(world)
     check_well_posed(world, st)
     diag, W, rhs, _ = _system(world, st)

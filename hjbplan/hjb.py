@@ -32,7 +32,7 @@ from .control import ControlRule, improve
 from .harmonic import check_well_posed, solve_harmonic
 from .linalg import LinearMethod, solve_stencil_system
 from .result import ConvergenceError, IterationInfo, Progress, Solution, Status
-from .stencil import Stencil, build_stencil
+from .stencil import Stencil, build_stencil, check_memory
 from .world import World
 
 __all__ = ["solve_hjb", "bellman_residual", "HJBMethod"]
@@ -281,6 +281,7 @@ def solve_hjb(
     """
     sigma, gamma = _validate(world, sigma, gamma, control, method, tol, formulation)
     t0 = time.perf_counter()
+    check_memory(world, "hjb")
     st = build_stencil(world)
     if sigma > 0 or gamma == 1.0:
         check_well_posed(world, st)

@@ -108,3 +108,38 @@ def build_stencil(world: World) -> Stencil:
     st = Stencil(tuple(shape), free_flat, nbr, col, is_self)
     world._cache["stencil"] = st
     return st
+
+
+#: Measured peak memory per grid cell of a solve (480² paper maze, 2-D; see docs/benchmarks.md),
+#: rounded up: policy iteration ~1.1 kB, the harmonic solve ~0.75 kB. Scaled by n/2 in n-D.
+BYTES_PER_CELL = {"hjb": 1200, "harmonic": 800}
+
+
+def _available_bytes() -> int | None:
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return None
+
+
+def check_memory(world: World, planner: str) -> None:
+    """Refuse, before allocating, a solve that would not fit in the memory available now.
+
+    Raises MemoryError with the estimate and what to do. Skipped where the available memory
+    cannot be read (non-Linux).
+    """
+    need = BYTES_PER_CELL[planner] * max(world.ndim, 2) / 2 * float(np.prod(world.shape))
+    have = _available_bytes()
+    if have is not None and need > have:
+        raise MemoryError(
+            f"the {world.shape} grid needs about {_human(need)} to solve ({planner}) but only "
+            f"{_human(have)} is available; coarsen the map (a larger spacing), crop it, or run on "
+            "a machine with more memory")
+
+
+def _human(n: float) -> str:
+    return f"{n / 2**30:.1f} GiB" if n >= 2**30 else f"{n / 2**20:.0f} MiB"

@@ -238,3 +238,17 @@ def test_gamma_one_with_noise_is_allowed(small_world):
     sol = solve_hjb(small_world, sigma=1.0, gamma=1.0)
     # undiscounted: J = P(obstacle) − P(goal) ∈ (−1, 1), and the harmonic limit still holds
     assert sol.converged and np.all(np.abs(sol.value[small_world.free]) < 1)
+
+
+def test_a_grid_too_large_for_memory_is_refused_before_allocation(monkeypatch):
+    import hjbplan.stencil as stencil
+
+    monkeypatch.setattr(stencil, "_available_bytes", lambda: 10 * 2**20)  # 10 MiB free
+    ob = np.zeros((200, 200), bool)
+    goal = np.zeros_like(ob)
+    goal[0, 0] = True
+    w = World(ob, goal)
+    with pytest.raises(MemoryError, match=r"needs about 46 MiB .* only 10 MiB is available; coarsen the map"):
+        solve_hjb(w, sigma=0.5, gamma=0.9)
+    with pytest.raises(MemoryError, match="harmonic"):
+        solve_harmonic(w)
