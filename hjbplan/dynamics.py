@@ -43,7 +43,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .interpolate import cell_corners, interpolate, interpolate_gradient
 from .result import Solution
-from .trajectory import Outcome
+from .trajectory import Outcome, outcome_counts
 from .world import World
 
 __all__ = [
@@ -438,12 +438,7 @@ class VehicleTrajectories:
 
     def counts(self) -> dict[str, int]:
         """Runs per outcome label, every goal and outcome listed."""
-        _, k = self.world.goal_labels()
-        out = {f"goal {i}": 0 for i in range(1, k + 1)}
-        out.update({o.value: 0 for o in Outcome if o is not Outcome.GOAL})
-        for lab in self.labels:
-            out[lab] += 1
-        return out
+        return outcome_counts(self.world, self.labels)
 
 
 def _cell_kind(world: World, labels, pos):

@@ -154,12 +154,18 @@ class Trajectories:
 
     def counts(self) -> dict[str, int]:
         """Number of trajectories per outcome label, every goal and outcome listed (0 if none)."""
-        _, k = self.world.goal_labels()
-        out = {f"goal {i}": 0 for i in range(1, k + 1)}
-        out.update({o.value: 0 for o in Outcome if o is not Outcome.GOAL})
-        for lab in self.labels:
-            out[lab] += 1
-        return out
+        return outcome_counts(self.world, self.labels)
+
+
+def outcome_counts(world: World, labels) -> dict[str, int]:
+    """Count outcome labels (``"goal k"``, ``"obstacle"``, ...), listing every goal of ``world``
+    and every outcome, 0 where none."""
+    _, k = world.goal_labels()
+    out = {f"goal {i}": 0 for i in range(1, k + 1)}
+    out.update({o.value: 0 for o in Outcome if o is not Outcome.GOAL})
+    for lab in labels:
+        out[lab] += 1
+    return out
 
 
 # --------------------------------------------------------------------------- helpers
