@@ -395,15 +395,19 @@ def solve_hjb(
     return sol
 
 
-def bellman_residual(solution: Solution, *, control: ControlRule | None = None) -> float:
-    """``max|BJ − J|`` of a solution's value under a control rule (default: the solution's)."""
+def bellman_residual(solution: Solution, *, control: ControlRule | None = None,
+                     running_cost: ArrayLike | None = None) -> float:
+    """``max|BJ − J|`` of a solution's value (plain, unscaled) under a control rule.
+
+    ``control`` defaults to the solution's rule; pass the ``running_cost`` the solve used, if any.
+    """
     if solution.planner != "hjb":
         raise ValueError("bellman_residual needs a solve_hjb solution")
     world = solution.world
     st = build_stencil(world)
     ext = st.extend(solution.value, world.edge_cost)
-    d = st.differences(ext)
-    J0 = ext[st.free_flat]
+    c = _running_cost(world, st, running_cost)
     lam = -np.log(solution.gamma)
-    _, _, _, inc = improve(d, J0, control or solution.control, solution.sigma, lam, world.spacing)
+    _, _, _, inc = improve(st.differences(ext), ext[st.free_flat], control or solution.control,
+                           solution.sigma, lam, world.spacing, c)
     return float(np.max(np.abs(inc)))

@@ -252,3 +252,10 @@ def test_a_grid_too_large_for_memory_is_refused_before_allocation(monkeypatch):
         solve_hjb(w, sigma=0.5, gamma=0.9)
     with pytest.raises(MemoryError, match="harmonic"):
         solve_harmonic(w)
+
+
+def test_bellman_residual_with_running_cost(small_world):
+    c = np.full(small_world.shape, 0.2)
+    sol = solve_hjb(small_world, sigma=0.5, gamma=0.9, running_cost=c, tol=1e-12)
+    assert bellman_residual(sol, running_cost=c) < 1e-12
+    assert bellman_residual(sol) > 1e-3  # without the cost the same J is far from a fixed point
