@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-__all__ = ["AVAILABLE", "upwind_sweeps", "ordered_upwind"]
+__all__ = ["AVAILABLE", "upwind_sweeps", "ordered_upwind", "improve_all"]
 
 try:  # pragma: no cover - exercised when numba is installed
     from numba import njit
@@ -86,13 +86,12 @@ def _exact_theta(dc1, dc2, L, J0, sig2, lam, dl, c):
 
 
 @njit(cache=True)
-def _node_increment(k, ext, nbr, free_flat, n, sig2, lam, dl, cost, exact, a, sgn, d):
-    """BJ − J at free node k (scalar version of control.improve)."""
-    J0 = ext[free_flat[k]]
-    s = 0.0
-    for j in range(2 * n):
-        d[j] = ext[nbr[k, j]] - J0
-        s += d[j]
+def _node_update(d, s, J0, n, sig2, lam, dl, c, exact, a, sgn, uabs):
+    """Control and BJ − J at one node from its differences ``d`` (2n) and diffusion sum ``s``.
+
+    Scalar form of :func:`hjbplan.control.improve`: writes the control magnitudes ``uabs`` (n,
+    towards the lower neighbour of each axis) and their signs ``sgn``; returns ``(inc, N)``.
+    """
     for i in range(n):
         if d[2 * i + 1] <= d[2 * i]:
             a[i] = d[2 * i + 1]
@@ -100,43 +99,102 @@ def _node_increment(k, ext, nbr, free_flat, n, sig2, lam, dl, cost, exact, a, sg
         else:
             a[i] = d[2 * i]
             sgn[i] = -1.0
-    c = cost[k]
+        uabs[i] = 0.0
     L = 0.5 * sig2 * s
-    # controls u_i >= 0 towards the lower neighbour of axis i (stored in a, reusing sgn for sign)
     if exact and n == 2:
         if a[0] <= a[1]:
             t = _exact_theta(a[0], a[1], L, J0, sig2, lam, dl, c)
-            u0, u1 = math.cos(t), math.sin(t)
+            uabs[0], uabs[1] = math.cos(t), math.sin(t)
         else:
             t = _exact_theta(a[1], a[0], L, J0, sig2, lam, dl, c)
-            u1, u0 = math.cos(t), math.sin(t)
-        flow = dl * (u0 * a[0] + u1 * a[1])
-        usum = u0 + u1
+            uabs[1], uabs[0] = math.cos(t), math.sin(t)
     else:
         norm2 = 0.0
         for i in range(n):
             gi = -a[i] if a[i] < 0.0 else 0.0
             norm2 += gi * gi
-        flow = 0.0
-        usum = 0.0
         if norm2 > 0.0:
             nrm = math.sqrt(norm2)
             for i in range(n):
-                gi = -a[i] if a[i] < 0.0 else 0.0
-                ui = gi / nrm
-                flow += dl * ui * a[i]
-                usum += ui
+                uabs[i] = (-a[i] if a[i] < 0.0 else 0.0) / nrm
         else:
             im = 0
             for i in range(1, n):
                 if a[i] < a[im]:
                     im = i
-            flow = dl * a[im]
-            usum = 1.0
+            uabs[im] = 1.0
+    flow = 0.0
+    usum = 0.0
+    for i in range(n):
+        flow += dl * uabs[i] * a[i]
+        usum += uabs[i]
     N = n * sig2 + dl * usum
     tau = dl * dl / N
     em1 = math.expm1(-lam * tau)
-    return c * tau + em1 * J0 + (1.0 + em1) * (L + flow) / N
+    return c * tau + em1 * J0 + (1.0 + em1) * (L + flow) / N, N
+
+
+@njit(cache=True)
+def _node_increment(k, ext, nbr, free_flat, n, sig2, lam, dl, cost, exact, a, sgn, d, uabs):
+    """BJ − J at free node k of the field ``ext`` (used by the sweeps)."""
+    J0 = ext[free_flat[k]]
+    s = 0.0
+    for j in range(2 * n):
+        d[j] = ext[nbr[k, j]] - J0
+        s += d[j]
+    inc, _ = _node_update(d, s, J0, n, sig2, lam, dl, cost[k], exact, a, sgn, uabs)
+    return inc
+
+
+@njit(cache=True)
+def _improve_all(base_ext, u_ext, nbr, free_flat, n, sig2, lam, dl, cost, exact, deviation,
+                 u_out, adv_out, N_out, inc_out):
+    """The control rule and BJ − J at every free node of J = base + U (difference form).
+
+    In the deviation formulation the diffusion sum is that of U alone (see ``hjb.py``).
+    """
+    m = free_flat.size
+    a = np.empty(n)
+    sgn = np.empty(n)
+    uabs = np.empty(n)
+    d = np.empty(2 * n)
+    for k in range(m):
+        x = free_flat[k]
+        b0 = base_ext[x]
+        v0 = u_ext[x]
+        s = 0.0
+        sd = 0.0
+        for j in range(2 * n):
+            q = nbr[k, j]
+            du = u_ext[q] - v0
+            d[j] = (base_ext[q] - b0) + du
+            s += du
+            sd += d[j]
+        inc, N = _node_update(d, s if deviation else sd, b0 + v0, n, sig2, lam, dl, cost[k],
+                              exact, a, sgn, uabs)
+        for i in range(n):
+            u_out[k, i] = sgn[i] * uabs[i]
+            if sgn[i] > 0:
+                adv_out[k, 2 * i] = 0.0
+                adv_out[k, 2 * i + 1] = dl * uabs[i]
+            else:
+                adv_out[k, 2 * i] = dl * uabs[i]
+                adv_out[k, 2 * i + 1] = 0.0
+        N_out[k] = N
+        inc_out[k] = inc
+
+
+def improve_all(base_ext, u_ext, st, sigma, lam, spacing, cost, exact: bool, deviation: bool):
+    """numba fast path of ``_Problem.step`` (all nodes): returns ``(u, adv, N, inc)``."""
+    m, n = st.m, st.ndim
+    u = np.empty((m, n))
+    adv = np.empty((m, 2 * n))
+    N = np.empty(m)
+    inc = np.empty(m)
+    c = np.broadcast_to(np.asarray(cost, float), (m,))
+    _improve_all(base_ext, u_ext, st.nbr, st.free_flat, n, float(sigma) ** 2, float(lam),
+                 float(spacing), np.ascontiguousarray(c), bool(exact), bool(deviation), u, adv, N, inc)
+    return u, adv, N, inc
 
 
 @njit(cache=True)
@@ -144,12 +202,13 @@ def _sweeps(ext, order, nbr, free_flat, n, sig2, lam, dl, cost, exact, nsweeps, 
     a = np.empty(n)
     sgn = np.empty(n)
     d = np.empty(2 * n)
+    uabs = np.empty(n)
     for _ in range(nsweeps):
         for kk in range(order.size):
             k = order[kk]
             for _l in range(local):
                 inc = _node_increment(k, ext, nbr, free_flat, n, sig2, lam, dl, cost, exact, a,
-                                      sgn, d)
+                                      sgn, d, uabs)
                 ext[free_flat[k]] += inc
                 if abs(inc) < 1e-16:
                     break

@@ -141,6 +141,7 @@ class _Problem:
             self.base = np.array(world.cost, dtype=float)
             self.base.ravel()[st.free_flat] = 0.0
         ext = st.extend(self.base, world.edge_cost)
+        self.base_ext = ext
         self.dbase = st.differences(ext)
         self.base0 = ext[st.free_flat]
         self.lap_base = self.dbase.sum(axis=1)
@@ -161,6 +162,13 @@ class _Problem:
 
     def step(self, U, rows=None):
         """Apply the control rule at ``rows``: returns (u, adv, N, BJ − J) there."""
+        from . import _sweep
+
+        if rows is None and _sweep.AVAILABLE and (self.control == "paper" or self.st.ndim == 2):
+            # numba kernel, same arithmetic as control.improve (tests/test_sweep.py compares)
+            self._uext[self.st.free_flat] = U
+            return _sweep.improve_all(self.base_ext, self._uext, self.st, self.sigma, self.lam,
+                                      self.delta, self.c, self.control == "exact", self.deviation)
         d, J0, dsum = self.diffs(U)
         c = self.c
         if rows is not None:

@@ -27,11 +27,20 @@ def test_node_update_equals_vectorised_update(shape, rule, sigma):
     cost = rng.uniform(0, 0.3, st.m)
     lam = -np.log(0.9)
     _, _, _, inc = improve(st.differences(ext), ext[st.free_flat], rule, sigma, lam, 0.8, cost)
-    a, sgn, d = np.empty(w.ndim), np.empty(w.ndim), np.empty(2 * w.ndim)
+    a, sgn, d, ua = np.empty(w.ndim), np.empty(w.ndim), np.empty(2 * w.ndim), np.empty(w.ndim)
     scalar = np.array([
         _sweep._node_increment(k, ext, st.nbr, st.free_flat, w.ndim, sigma**2, lam, 0.8, cost,
-                               rule == "exact", a, sgn, d) for k in range(st.m)])
+                               rule == "exact", a, sgn, d, ua) for k in range(st.m)])
     np.testing.assert_allclose(scalar, inc, atol=1e-13, rtol=0)
+    # the all-nodes kernel of policy iteration gives the same controls, weights and increments
+    u, adv, N, inc2 = _sweep.improve_all(ext, np.zeros(st.size + 1), st, sigma, lam, 0.8, cost,
+                                         rule == "exact", False)
+    u_ref, adv_ref, N_ref, _ = improve(st.differences(ext), ext[st.free_flat], rule, sigma, lam,
+                                       0.8, cost)
+    np.testing.assert_allclose(inc2, inc, atol=1e-13, rtol=0)
+    np.testing.assert_allclose(u, u_ref, atol=1e-6 if rule == "exact" else 1e-14)
+    np.testing.assert_allclose(adv, adv_ref, atol=1e-6 if rule == "exact" else 1e-14)
+    np.testing.assert_allclose(N, N_ref, rtol=1e-6 if rule == "exact" else 1e-14)
 
 
 def test_sweeps_do_not_change_the_fixed_point():
