@@ -48,38 +48,60 @@ def _obj2(theta, dc1, dc2, L, J0, sig2, lam, dl, c):
 
 
 @njit(cache=True)
+def _obj2_d(theta, dc1, dc2, L, J0, sig2, lam, dl, c):
+    """First and second θ-derivatives of :func:`_obj2` (as in control._objective_2d)."""
+    ct = math.cos(theta)
+    st = math.sin(theta)
+    N = 2.0 * sig2 + dl * (ct + st)
+    mm = lam * dl * dl
+    h = c * dl * dl
+    E = math.exp(-mm / N)
+    qt = L + dl * (dc1 * ct + dc2 * st)
+    Np = dl * (ct - st)
+    Npp = -dl * (ct + st)
+    qp = dl * (-dc1 * st + dc2 * ct)
+    qpp = -dl * (dc1 * ct + dc2 * st)
+    N2 = N * N
+    N3 = N2 * N
+    Pp = J0 * E * mm / N2 - h / N2
+    Ppp = J0 * E * (mm * mm / (N2 * N2) - 2.0 * mm / N3) + 2.0 * h / N3
+    g1 = E * (mm / N3 - 1.0 / N2)
+    g2 = E * (mm * mm / (N3 * N2) - 4.0 * mm / (N2 * N2) + 2.0 / N3)
+    g0 = E / N
+    F1 = Pp * Np + g1 * Np * qt + g0 * qp
+    F2 = Ppp * Np * Np + Pp * Npp + g2 * Np * Np * qt + g1 * Npp * qt + 2.0 * g1 * Np * qp + g0 * qpp
+    return F1, F2
+
+
+@njit(cache=True)
 def _exact_theta(dc1, dc2, L, J0, sig2, lam, dl, c):
-    """Minimise the 2-D objective over θ ∈ [0, π/4]: scan, then golden section (scalar)."""
+    """Minimise the 2-D objective over θ ∈ [0, π/4]: a 5-point scan, then safeguarded Newton
+    steps inside the best bracket (the scalar twin of control._exact_2d)."""
     q4 = 0.25 * math.pi
     best = 0.0
     fb = _obj2(0.0, dc1, dc2, L, J0, sig2, lam, dl, c)
-    for j in range(1, 9):
-        t = q4 * j / 8.0
+    for j in range(1, 5):
+        t = q4 * j / 4.0
         f = _obj2(t, dc1, dc2, L, J0, sig2, lam, dl, c)
         if f < fb:
             fb = f
             best = t
-    lo = max(best - q4 / 8.0, 0.0)
-    hi = min(best + q4 / 8.0, q4)
-    g = (math.sqrt(5.0) - 1.0) / 2.0
-    x1 = hi - g * (hi - lo)
-    x2 = lo + g * (hi - lo)
-    f1 = _obj2(x1, dc1, dc2, L, J0, sig2, lam, dl, c)
-    f2 = _obj2(x2, dc1, dc2, L, J0, sig2, lam, dl, c)
-    for _ in range(40):
-        if f1 <= f2:
-            hi = x2
-            x2 = x1
-            f2 = f1
-            x1 = hi - g * (hi - lo)
-            f1 = _obj2(x1, dc1, dc2, L, J0, sig2, lam, dl, c)
+    lo = max(best - q4 / 4.0, 0.0)
+    hi = min(best + q4 / 4.0, q4)
+    t = best
+    for _ in range(12):
+        F1, F2 = _obj2_d(t, dc1, dc2, L, J0, sig2, lam, dl, c)
+        if F1 > 0:
+            hi = t
         else:
-            lo = x1
-            x1 = x2
-            f1 = f2
-            x2 = lo + g * (hi - lo)
-            f2 = _obj2(x2, dc1, dc2, L, J0, sig2, lam, dl, c)
-    t = 0.5 * (lo + hi)
+            lo = t
+        tn = t - F1 / F2 if F2 > 0 else -1.0
+        if not (lo <= tn <= hi):
+            tn = 0.5 * (lo + hi)
+        if abs(tn - t) < 1e-15:
+            t = tn
+            break
+        t = tn
     if _obj2(t, dc1, dc2, L, J0, sig2, lam, dl, c) <= fb:
         return t
     return best

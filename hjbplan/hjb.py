@@ -38,6 +38,10 @@ from .world import World
 __all__ = ["solve_hjb", "bellman_residual", "HJBMethod"]
 
 HJBMethod = Literal["policy", "jacobi", "gauss-seidel"]
+
+#: Upwind sweeps run between policy evaluations while σ² <= SWEEP_SIGMA2·δ (transport-dominated;
+#: above it diffusion couples everything and the linear solve does the work).
+SWEEP_SIGMA2 = 25.0
 Formulation = Literal["auto", "standard", "deviation"]
 
 
@@ -207,7 +211,7 @@ class _Problem:
         ext = self.st.extend(self.full(U), self.world.edge_cost)
         cost = self.c if np.ndim(self.c) else np.full(self.st.m, float(self.c))
         upwind_sweeps(ext, self.st, self.sigma, self.lam, self.delta, cost, self.control == "exact",
-                      nsweeps)
+                      nsweeps, local=1)
         return ext[self.st.free_flat] - self.base0
 
     def full(self, U):
@@ -323,7 +327,7 @@ def solve_hjb(
         from . import _sweep
 
         nsweeps = 0
-        if (not deviation and _sweep.AVAILABLE
+        if (sigma**2 <= SWEEP_SIGMA2 * world.spacing and _sweep.AVAILABLE
                 and (control == "paper" or world.ndim == 2)):
             nsweeps = 2
         if nsweeps:
