@@ -781,7 +781,11 @@ def write_report(results: list[dict], meta: dict, path: Path) -> str:
           "stamps). This is an estimate: value iteration at large σ often slows down further "
           "in its tail, so the extrapolated time is more likely an under- than an over-estimate. "
           "At σ² ≥ δ hjbplan iterates the deviation J − Φ and starts from Φ (Φ's solve is in the "
-          "time). *speed-up* = extrapolated VI time / fast-path time (same σ and rule).")
+          "time); below, it starts from the same warm start as the fast path (at σ = 0 an "
+          "ordered upwind pass, already the answer for the paper's rule, hence 1 sweep). The "
+          "issue measured 50,210 sweeps (98 s) to convergence at σ = 50 on a 256² map, 5× "
+          "the extrapolated count here: the extrapolation favours value iteration. "
+          "*speed-up* = extrapolated VI time / fast-path time (same σ and rule).")
         A("")
         A("| map | n | σ | rule | method | sweeps run | time run (s) | residual reached | ρ | "
           "sweeps to tol (extrap.) | time to tol (extrap., s) | speed-up of fast path |")
@@ -821,8 +825,18 @@ def write_report(results: list[dict], meta: dict, path: Path) -> str:
         A("")
         for r in fails:
             A(f"- failed: {_desc(r['spec'])}: {r['error']}")
+        budget: dict[tuple, int] = {}
         for s, why in skipped:
-            A(f"- skipped: {_desc(s)}: {why}")
+            if why.startswith("total time budget"):
+                k = (s["family"], s["n"])
+                budget[k] = budget.get(k, 0) + 1
+            else:
+                A(f"- skipped: {_desc(s)}: {why}")
+        if budget:
+            A("- skipped for the total time budget (`--budget`): "
+              + "; ".join(f"{f} {n}² ({c} cases)" for (f, n), c in budget.items())
+              + " — run them with e.g. `hjbplan bench --families room,random,longmaze "
+              "--sizes 512,1024`.")
         A("")
     A("## Baseline memory (RSS before the solve, MB)")
     A("")
@@ -902,6 +916,14 @@ def _target_map(R, n_target=1024):
         n <= n_target for n in ns) else ns[0]
 
 
+def _why_missing(meta, **match) -> str:
+    """Why a case has no result: its entry in the skipped list, else '—'."""
+    for s, why in meta.get("skipped", []):
+        if all(s.get(k) == v for k, v in match.items()):
+            return why
+    return "—"
+
+
 def _targets(R, meta) -> list[list[str]]:
     rows: list[list[str]] = []
     n = _target_map(R)
@@ -932,7 +954,9 @@ def _targets(R, meta) -> list[list[str]]:
         if rr is None:
             bad = _by(R, family="maze", n=n, solver="hjbplan-hjb", sigma=float(s), control="paper")
             rows.append([f"σ = {s:g}, paper rule ≤ pyamg's Laplace time, Bellman ≤ 1e-10",
-                         _time_or_err(bad[0]) if bad else "—", "**missed** (no result)"])
+                         _time_or_err(bad[0]) if bad else _why_missing(
+                             meta, family="maze", n=n, solver="hjbplan-hjb", sigma=float(s),
+                             control="paper"), "**missed** (no result)"])
             continue
         okb = r["bellman"] <= 1e-10
         rows.append([f"σ = {s:g}, paper rule ≤ pyamg's Laplace time, Bellman ≤ 1e-10",
@@ -944,9 +968,11 @@ def _targets(R, meta) -> list[list[str]]:
         rr = _ratio(e, p)
         if rr is None:
             bad = _by(R, family="maze", n=n, solver="hjbplan-hjb", sigma=float(s), control="exact")
+            why = _why_missing(meta, family="maze", n=n, solver="hjbplan-hjb", sigma=float(s),
+                               control="exact")
             rows.append([f"σ = {s:g}: exact rule ≤ 3× paper rule",
-                         _time_or_err(bad[0]) if bad else "—",
-                         "**missed** (no result)" if bad else "not measured"])
+                         _time_or_err(bad[0]) if bad else why,
+                         "**missed** (no result)" if bad or "failure" in why else "not measured"])
             continue
         rows.append([f"σ = {s:g}: exact rule ≤ 3× paper rule",
                      f"{e['time']:.3f} s / {p['time']:.3f} s = {rr:.2f}×; Bellman "
@@ -989,17 +1015,27 @@ def _targets(R, meta) -> list[list[str]]:
             span = f"{min(r['spec']['n'] for r in rs)}²–{max(r['spec']['n'] for r in rs)}²"
             full = span == "256²–2048²"
             rows.append([f"time ∝ cells^≤1.15, 256²–2048² ({name}, maze)",
-                         f"exponent {e:.2f} over {span}" + ("" if full else " (partial range)"),
-                         verdict(e <= 1.15, f"({e:.2f} > 1.15)")])
+                         f"exponent {e:.3f} over {span}" + ("" if full else " (partial range)"),
+                         verdict(e <= 1.15, f"({e:.3f} > 1.15)")])
     big = [r for r in _by(R, family="maze", n=4096) if r["spec"]["solver"] in (
         "hjbplan-hjb", "hjbplan-harmonic")]
     if big:
         ok = [r for r in big if "error" not in r]
         worst = max((r["peak_mb"] for r in ok), default=float("nan"))
-        allok = len(ok) == len(big) and worst <= 8192
-        rows.append(["4096² solve at any σ fits in 8 GB (maze)",
-                     f"{len(ok)}/{len(big)} solves ran; worst peak {worst:.0f} MB",
-                     verdict(allok, "(see the tables)")])
+        names = ", ".join(_desc(r["spec"]).split(" ", 2)[2] for r in ok) or "none"
+        failed = "; ".join(f"{_desc(r['spec']).split(' ', 2)[2]}: {r['error'][:40]}"
+                           for r in big if "error" in r)
+        wanted = 1 + len(SIGMAS)  # harmonic + the paper rule at every σ
+        txt = (f"ran: {names}; worst peak {worst:.0f} MB" + (f"; failed: {failed}" if failed else "")
+               + f"; {wanted - len(ok)} of the {wanted} solves (harmonic + paper rule at each σ) "
+               "without a result (see the skipped list)")
+        if ok and worst > 8192:
+            v = f"**missed** (peak {worst / 1024:.1f} GB)"
+        elif len(ok) == wanted:
+            v = "**met**"
+        else:
+            v = "**not shown**: met for the solves that ran, the others have no result"
+        rows.append(["4096² solve at any σ fits in 8 GB (maze)", txt, v])
     else:
         rows.append(["4096² solve at any σ fits in 8 GB", "—", "not measured (4096² not run)"])
     return rows
@@ -1038,6 +1074,11 @@ def _parse(argv):
                    help="run cases in this process (no subprocess, no memory isolation; for "
                    "smoke tests)")
     p.add_argument("--no-warmup", action="store_true", help="skip the warm-up solve (tests)")
+    p.add_argument("--render", type=Path, default=None, metavar="JSON",
+                   help="only re-write the report from a results JSON of an earlier run")
+    p.add_argument("--merge", type=Path, default=None, metavar="JSON",
+                   help="start from the results JSON of an earlier run: its cases are kept, not "
+                   "rerun, and the report shows both")
     p.add_argument("--case", type=str, default=None, help=argparse.SUPPRESS)
     p.add_argument("--cache", type=Path, default=None, help=argparse.SUPPRESS)
     p.add_argument("--outdir", type=Path, default=None, help=argparse.SUPPRESS)
@@ -1073,6 +1114,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(json.dumps(res))
         return 0
 
+    if args.render is not None:
+        try:
+            data = json.loads(args.render.read_text())
+            meta, results = data["meta"], data["results"]
+        except (OSError, ValueError, KeyError) as e:
+            print(f"hjbplan bench: cannot read results from {args.render}: {e}", file=sys.stderr)
+            return 2
+        meta["skipped"] = [tuple(x) for x in meta.get("skipped", [])]
+        write_report(results, meta, args.out)
+        print(f"report written to {args.out} from {args.render}")
+        return 0
     families = [f.strip() for f in args.families.split(",") if f.strip()]
     bad = [f for f in families if f not in FAMILIES]
     if bad:
@@ -1088,6 +1140,19 @@ def main(argv: Sequence[str] | None = None) -> int:
                      all_families_max=args.all_families_max, exact_max=args.exact_max)
     for c in plan.cases:
         c["rep_limit_s"] = args.rep_limit
+    previous: list[dict] = []
+    prev_meta: dict = {}
+    if args.merge is not None:
+        try:
+            data = json.loads(args.merge.read_text())
+            previous, prev_meta = data["results"], data["meta"]
+        except (OSError, ValueError, KeyError) as e:
+            print(f"hjbplan bench: cannot read results from {args.merge}: {e}", file=sys.stderr)
+            return 2
+        done = {(_key(r["spec"]), r["spec"]["n"]) for r in previous}
+        plan.cases = [c for c in plan.cases if (_key(c), c["n"]) not in done]
+        for j, c in enumerate(plan.cases):
+            c["id"] = f"m{j:04d}"
     t_start = time.perf_counter()
     deadline = t_start + args.budget
     results: list[dict] = []
@@ -1154,8 +1219,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         if r["spec"]["solver"] == "vi" and "error" not in r:
             _vi_est(r)
     cmd = "hjbplan bench " + " ".join(argv if argv is not None else sys.argv[1:])
+    if previous:
+        ran = {(_key(r["spec"]), r["spec"]["n"]) for r in results}
+        old_skips = [tuple(x) for x in prev_meta.get("skipped", [])
+                     if (_key(x[0]), x[0]["n"]) not in ran]
+        skipped = old_skips + skipped
+        results = previous + results
+        cmd = f"{prev_meta.get('command', '?')}` ({prev_meta.get('date', '?')}), then `{cmd}"
+        families = list(dict.fromkeys(list(prev_meta.get("families", [])) + families))
     meta = dict(machine=_machine(), date=_dt.datetime.now().strftime("%Y-%m-%d %H:%M"),
-                command=cmd.strip(), wall_s=time.perf_counter() - t_start,
+                command=cmd.strip(),
+                wall_s=time.perf_counter() - t_start + float(prev_meta.get("wall_s", 0.0)),
                 families=families, maze_source=_paper_maze()[1], vi_cap=args.vi_cap,
                 rep_limit_s=args.rep_limit, skipped=skipped,
                 load=(load0, os.getloadavg()), git=(git0, _git_state()))
