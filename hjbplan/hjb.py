@@ -120,6 +120,18 @@ def _initial_guess(world: World, st: Stencil, gamma: float) -> NDArray[np.float6
     return np.where(ok, -np.exp(K) * gamma ** np.where(ok, dist, 0.0), 0.0)
 
 
+def _stagnated(hist: list[float], window: int = 12) -> bool:
+    """No 10 % progress over the last ``window`` iterations (round-off floor or policy cycling).
+
+    On large maps policy iteration moves the boundaries between basins a few cells per
+    iteration, so the residual can fall slowly but steadily for dozens of iterations: that is
+    progress, not stagnation.
+    """
+    if len(hist) <= window:
+        return False
+    return min(hist[-window:]) > 0.9 * min(hist[:-window])
+
+
 def _ordered_ok(world: World) -> bool:
     """The ordered σ = 0 pass needs numba, goal costs < 0 and obstacle/edge costs >= 0."""
     from . import _sweep
@@ -333,7 +345,6 @@ def solve_hjb(
         if nsweeps:
             U = prob.sweep(U, nsweeps)
         cap = 100 if max_iter is None else int(max_iter)
-        best, since_best = np.inf, 0
         lin_cache: dict = {}
         for it in range(cap + 1):
             u, w, N, inc = prob.step(U)
@@ -344,15 +355,9 @@ def solve_hjb(
             if res <= tol:
                 status = Status.CONVERGED
                 break
-            if res < 0.5 * best:
-                best, since_best = res, 0
-            else:
-                since_best += 1
-                if res < best:
-                    best = res
-                if since_best >= 20:
-                    status = Status.STAGNATED
-                    break
+            if _stagnated(hist):
+                status = Status.STAGNATED
+                break
             if it == cap:
                 break
             # inexact (optimistic) policy evaluation: solve only as far as the outer residual needs
