@@ -352,10 +352,10 @@ def residual_restrict_agg(indptr, indices, data, x, b, agg, rc):  # pragma: no c
 
 
 @njit(cache=True)
-def prolong_agg(agg, ec, x):  # pragma: no cover - compiled
-    """x += P ec for the piecewise-constant P of ``agg``."""
+def prolong_agg(agg, ec, x, alpha):  # pragma: no cover - compiled
+    """x += alpha · P ec for the piecewise-constant P of ``agg`` (alpha: over-correction)."""
     for i in range(x.shape[0]):
-        x[i] += ec[agg[i]]
+        x[i] += alpha * ec[agg[i]]
 
 
 @njit(cache=True)

@@ -497,6 +497,14 @@ def _is_symmetric(W, nbcol) -> bool:
 
 
 # ----------------------------------------------------------------------------- cycle
+#: Scale of the coarse-grid correction. With piecewise-constant interpolation the Galerkin
+#: operator P^T A P of a 2×2 aggregate is twice as stiff as the re-discretised coarse Laplacian,
+#: so the plain correction is about half the right size (Braess's over-correction for plain
+#: aggregation). Measured on the 1020² scaled paper maze, harmonic, tol 1e-10: 55 PCG
+#: iterations with 1.0, 30 with 1.5, 28 with 1.8, 31 with 2.0.
+OVERCORRECTION = 1.8
+
+
 def _vcycle(h: Hierarchy, fine: _Level, r: NDArray[np.float64], z: NDArray[np.float64]) -> None:
     """z = M r, one V(1,1)-cycle (forward GS down, backward GS up) from z = 0."""
     levels = h.levels
@@ -515,7 +523,7 @@ def _vcycle(h: Hierarchy, fine: _Level, r: NDArray[np.float64], z: NDArray[np.fl
     for k in range(L - 2, -1, -1):
         lv = fine if k == 0 else levels[k]
         P = levels[k]
-        _K.prolong_agg(P.agg, xs[k + 1], xs[k])
+        _K.prolong_agg(P.agg, xs[k + 1], xs[k], OVERCORRECTION)
         _K.gs_backward(lv.indptr, lv.indices, lv.data, lv.invdiag, xs[k], bs[k], 1)
 
 
