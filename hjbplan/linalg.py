@@ -11,7 +11,8 @@ A is an M-matrix (weakly diagonally dominant). ``method`` chooses how to solve i
   for small and medium grids;
 * ``"amg"``: pyamg's Ruge–Stuben hierarchy as a preconditioner for CG (symmetric) or GMRES;
 * ``"multigrid"``: the project's geometric multigrid (:mod:`hjbplan.multigrid`, needs numba);
-* ``"auto"``: direct up to ``DIRECT_LIMIT`` unknowns, multigrid above when available, else amg.
+* ``"auto"``: direct up to ``DIRECT_LIMIT`` unknowns (20,000: measured, the multigrid is faster
+  above), multigrid above when numba is available, else amg.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from numpy.typing import NDArray
 __all__ = ["LinearMethod", "LinearInfo", "stencil_csr", "solve_stencil_system", "DIRECT_LIMIT"]
 
 LinearMethod = Literal["auto", "direct", "amg", "multigrid"]
-DIRECT_LIMIT = 60_000
+DIRECT_LIMIT = 20_000
 
 
 @dataclass
