@@ -15,7 +15,6 @@ the vectorised Jacobi update). Without numba, :data:`AVAILABLE` is False and cal
 
 from __future__ import annotations
 
-import heapq
 import math
 
 import numpy as np
@@ -309,39 +308,93 @@ def _local_sigma0(k, ext, known, nbr, free_flat, n, lam, dl, c, exact, a, d):
 
 
 @njit(cache=True)
+def _sift_up(hv, hk, where, i):
+    v = hv[i]
+    k = hk[i]
+    while i > 0:
+        p = (i - 1) >> 1
+        if hv[p] <= v:
+            break
+        hv[i] = hv[p]
+        hk[i] = hk[p]
+        where[hk[i]] = i
+        i = p
+    hv[i] = v
+    hk[i] = k
+    where[k] = i
+
+
+@njit(cache=True)
+def _sift_down(hv, hk, where, i, size):
+    v = hv[i]
+    k = hk[i]
+    while True:
+        c = 2 * i + 1
+        if c >= size:
+            break
+        if c + 1 < size and hv[c + 1] < hv[c]:
+            c += 1
+        if hv[c] >= v:
+            break
+        hv[i] = hv[c]
+        hk[i] = hk[c]
+        where[hk[i]] = i
+        i = c
+    hv[i] = v
+    hk[i] = k
+    where[k] = i
+
+
+@njit(cache=True)
 def _ordered_upwind(ext, known, nbr, free_flat, pos, n, lam, dl, cost, exact):
+    """Dijkstra-like pass with an indexed binary heap (decrease-key in place)."""
     m = free_flat.size
-    tent = np.full(m, np.inf)
-    done = np.zeros(m, np.bool_)
+    hv = np.empty(m)
+    hk = np.empty(m, np.int64)
+    where = np.full(m, -1, np.int64)  # heap slot of each node; -1 not queued, -2 done
+    size = 0
     a = np.empty(n)
     d = np.empty(n)
-    heap = [(0.0, np.int64(0))]
-    heap.pop()
     for k in range(m):
         for j in range(2 * n):
             if known[nbr[k, j]] and ext[nbr[k, j]] < 0.0:
-                v = _local_sigma0(k, ext, known, nbr, free_flat, n, lam, dl, cost[k], exact, a, d)
-                tent[k] = v
-                heapq.heappush(heap, (v, np.int64(k)))
+                hv[size] = _local_sigma0(k, ext, known, nbr, free_flat, n, lam, dl, cost[k], exact,
+                                         a, d)
+                hk[size] = k
+                where[k] = size
+                _sift_up(hv, hk, where, size)
+                size += 1
                 break
-    while len(heap) > 0:
-        v, k = heapq.heappop(heap)
-        if done[k] or v != tent[k]:
-            continue
-        done[k] = True
+    while size > 0:
+        v = hv[0]
+        k = hk[0]
+        where[k] = -2
+        size -= 1
+        if size > 0:
+            hv[0] = hv[size]
+            hk[0] = hk[size]
+            where[hk[0]] = 0
+            _sift_down(hv, hk, where, 0, size)
         node = free_flat[k]
         ext[node] = v
         known[node] = True
         for j in range(2 * n):
             q = pos[nbr[k, j]]
-            if q < 0 or done[q]:
+            if q < 0 or where[q] == -2:
                 continue
             vq = _local_sigma0(q, ext, known, nbr, free_flat, n, lam, dl, cost[q], exact, a, d)
-            if vq < tent[q]:
-                tent[q] = vq
-                heapq.heappush(heap, (vq, np.int64(q)))
+            slot = where[q]
+            if slot == -1:
+                hv[size] = vq
+                hk[size] = q
+                where[q] = size
+                _sift_up(hv, hk, where, size)
+                size += 1
+            elif vq < hv[slot]:
+                hv[slot] = vq
+                _sift_up(hv, hk, where, slot)
     for k in range(m):
-        if not done[k]:
+        if where[k] != -2:
             ext[free_flat[k]] = 0.0  # no goal reachable: circling forever is worth γ^∞ = 0
 
 

@@ -317,6 +317,7 @@ def solve_hjb(
         if phi.shape != world.shape:
             raise ValueError(f"harmonic must have the world's shape {world.shape}; got {phi.shape}")
     prob = _Problem(world, st, sigma, gamma, control, c, deviation, tol, phi)
+    ordered = False  # U comes from the exact-for-the-paper's-rule σ = 0 pass
     if initial is not None:
         init = np.asarray(initial, dtype=float)
         if init.shape != world.shape or not np.all(np.isfinite(init.ravel()[st.free_flat])):
@@ -329,6 +330,7 @@ def solve_hjb(
 
         # σ = 0 is causal: one ordered (Dijkstra-like) upwind pass, then PI verifies/corrects it
         U = ordered_upwind(world, st, prob.lam, c, control == "exact")
+        ordered = control == "paper"  # exact for the paper's rule; the exact rule still sweeps
     else:
         U = _initial_guess(world, st, gamma)
 
@@ -342,7 +344,7 @@ def solve_hjb(
         if (sigma**2 <= SWEEP_SIGMA2 * world.spacing and _sweep.AVAILABLE
                 and (control == "paper" or world.ndim == 2)):
             nsweeps = 2
-        if nsweeps:
+        if nsweeps and not ordered:
             U = prob.sweep(U, nsweeps)
         cap = 100 if max_iter is None else int(max_iter)
         lin_cache: dict = {}
