@@ -99,7 +99,7 @@ def plot_figure2(fig2: Figure2):
     n = len(fig2.panels)
     cols = 4
     rows = int(np.ceil(n / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 4.2 * rows))
+    fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 4.8 * rows))
     for ax, p in zip(np.ravel(axes), fig2.panels, strict=False):
         plot_world(ax, fig2.world)
         _draw_trajectories(ax, p.trajectories, lw=0.6)

@@ -12,8 +12,9 @@ Layout (x = column, y = row, row 0 at the bottom; ``#`` walls one cell thick, bo
 
 With γ = 0.95 it shows the paper's phases: at σ = 0 most starts of the upper area take the corridor to
 G1; from σ ≈ 0.4 the corridor is too hazardous and starts go to G2; at σ = 1 starts in the right-side
-room stay where they are (leaving through its narrow door is riskier than waiting), more so at σ = 50;
-at σ = 500 the noise makes waiting pointless and every start moves to a goal again; σ = 10⁶ ≈ harmonic.
+room stay where they are (leaving through its narrow door is riskier than waiting); at σ = 50 waiting
+spreads to the whole upper-left area (56 of 187 starts stall, against 20 at σ = 1); at σ = 500 the noise
+makes waiting pointless and every start moves to a goal again; σ = 10⁶ ≈ harmonic.
 """
 
 from __future__ import annotations
