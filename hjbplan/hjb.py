@@ -213,7 +213,7 @@ class _Problem:
         scale = half + self.delta
         return solve_stencil_system(
             st.shape, self.world.free, diag / scale, Wf / scale, st.col, rhs / scale, x0=U,
-            tol=tol, method=linear_solver, cache=cache,
+            tol=tol, method=linear_solver, cache=cache, maxiter=100,
         )
 
     def sweep(self, U, nsweeps):
@@ -363,7 +363,7 @@ def solve_hjb(
             if it == cap:
                 break
             # inexact (optimistic) policy evaluation: solve only as far as the outer residual needs
-            lin_tol = min(1e-6, max(1e-13, 1e-3 * res))
+            lin_tol = min(1e-6, max(1e-11, 1e-3 * res))
             U, _info = prob.evaluate(U, w, N, linear_solver, lin_tol, lin_cache)
             if nsweeps:
                 U = prob.sweep(U, nsweeps)
