@@ -70,3 +70,15 @@ def test_ordered_upwind_is_the_sigma_zero_fixed_point_for_the_papers_rule():
     refe = solve_hjb(w, sigma=0.0, gamma=0.9, control="exact", method="gauss-seidel", tol=1e-14)
     assert np.max(np.abs(Je - refe.value[w.free])) < 1e-3
     assert solve_hjb(w, sigma=0.0, gamma=0.9).iterations == 0
+
+
+@pytest.mark.parametrize("sigma", [0.0, 0.5, 5.0])
+def test_numpy_path_without_numba_gives_the_same_solution(monkeypatch, sigma):
+    from tests.conftest import wall_world
+
+    w = wall_world((20, 18))
+    fast = {c: solve_hjb(w, sigma=sigma, gamma=0.9, control=c, tol=1e-12).value for c in ("paper", "exact")}
+    monkeypatch.setattr(_sweep, "AVAILABLE", False)
+    for c in ("paper", "exact"):
+        slow = solve_hjb(World(w.obstacle, w.goal), sigma=sigma, gamma=0.9, control=c, tol=1e-12)
+        assert np.max(np.abs(slow.value - fast[c])) < 1e-10
