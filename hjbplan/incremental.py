@@ -202,11 +202,11 @@ class IncrementalPlanner:
         return self
 
     # ------------------------------------------------------------------ solving
-    def _warm_field(self, previous: Solution | None, new: World) -> NDArray[np.float64] | None:
-        if previous is None:
-            return None
-        old = previous.world
-        value = np.asarray(previous.value, dtype=float)
+    @staticmethod
+    def _warm_field(old: World, value: NDArray[np.float64], new: World) -> NDArray[np.float64] | None:
+        """The previous field on the new world: kept on cells free in both, nearest old free
+        value on newly freed cells, the new terminal costs on boundary cells."""
+        value = np.asarray(value, dtype=float)
         was_free = np.asarray(old.free)
         if not was_free.any():
             return None
@@ -234,15 +234,19 @@ class IncrementalPlanner:
         t0 = time.perf_counter()
         iters = 0
         if self.planner == "harmonic":
-            init = self._warm_field(self._solution, world)
+            prev = self._solution
+            init = None if prev is None else self._warm_field(prev.world, prev.value, world)
             sol = solve_harmonic(world, initial=init, **self.options)
             iters = sol.iterations
         else:
-            # Deviation formulation (σ² ≥ δ): Φ^δ is solved inside solve_hjb, cold. Warm-starting
-            # Φ here at the 1e-13 tolerance it needs made the whole re-solve 9x slower than cold
-            # at 1024² (benchmarks/bench_incremental.py), so it is not done.
-            phi = None
-            init = self._warm_field(self._solution, world)
+            # Deviation formulation (σ² ≥ δ): warm-start Φ^δ too, from the previous Φ = J − U
+            phi = init = None
+            prev = self._solution
+            if prev is not None:
+                init = self._warm_field(prev.world, prev.value, world)
+                if prev.deviation is not None:
+                    phi_init = self._warm_field(prev.world, prev.value - prev.deviation, world)
+                    phi = solve_harmonic(world, initial=phi_init, tol=1e-12, throw=False)
             sol = solve_hjb(world, sigma=self.sigma, gamma=self.gamma,
                             running_cost=self._running_cost, initial=init, harmonic=phi,
                             **self.options)
