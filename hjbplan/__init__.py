@@ -12,8 +12,8 @@ from .dynamics import HolonomicPoint, UnicycleCar, simulate
 from .harmonic import solve_harmonic
 from .hjb import bellman_residual, solve_hjb
 from .incremental import IncrementalPlanner
-from .maps import Goal, MapData, MapError, PointError, goal_mask, point_to_index, read_map, write_map
 from .interpolate import interpolate, interpolate_gradient, sample_field
+from .maps import Goal, MapData, MapError, PointError, goal_mask, point_to_index, read_map, write_map
 from .result import ConvergenceError, IterationInfo, Solution, Status
 from .rollout import MonteCarlo, simulate_chain, simulate_sde
 from .trajectory import Outcome, Trajectories, descend

@@ -416,7 +416,8 @@ def _problem_options(p) -> None:
                    help="goal point (metres, map frame), optional radius and terminal cost; repeat "
                         "for several goals (default: goals marked in the map file)")
     p.add_argument("--planner", choices=["hjb", "harmonic"], default="hjb")
-    p.add_argument("--sigma", type=float, default=0.0, help="noise level σ >= 0 (planner hjb; default 0: shortest paths)")
+    p.add_argument("--sigma", type=float, default=0.0,
+                   help="noise level σ >= 0 (planner hjb; default 0: shortest paths)")
     p.add_argument("--gamma", type=float, default=0.95, help="discount γ in (0, 1] (default 0.95)")
     p.add_argument("--control", choices=["paper", "exact"], default="paper")
     p.add_argument("--method", choices=["policy", "jacobi", "gauss-seidel"], default="policy")
@@ -454,7 +455,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--save", required=True, metavar="FIELD.npz")
     p.set_defaults(func=cmd_solve)
 
-    p = sub.add_parser("plot", parents=[quiet], help="draw a saved field (value, obstacles, streamlines, paths)")
+    p = sub.add_parser("plot", parents=[quiet],
+                       help="draw a saved field (value, obstacles, streamlines, paths)")
     p.add_argument("field", metavar="FIELD.npz")
     p.add_argument("--out", required=True, metavar="FIG.png")
     p.add_argument("--start", action="append", metavar="X,Y", help="draw a trajectory from here")

@@ -3,8 +3,7 @@
 import numpy as np
 import pytest
 
-from hjbplan import World, solve_hjb
-from hjbplan import _sweep
+from hjbplan import World, _sweep, solve_hjb
 from hjbplan.control import improve
 from hjbplan.stencil import build_stencil
 
@@ -54,9 +53,8 @@ def test_sweeps_do_not_change_the_fixed_point():
 
 
 def test_ordered_upwind_is_the_sigma_zero_fixed_point_for_the_papers_rule():
-    from tests.conftest import wall_world
-
     from hjbplan._sweep import ordered_upwind
+    from tests.conftest import wall_world
 
     w = wall_world((30, 25))
     st = build_stencil(w)
