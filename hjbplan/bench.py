@@ -702,6 +702,10 @@ def write_report(results: list[dict], meta: dict, path: Path) -> str:
     for row in _targets(R, meta):
         A("| " + " | ".join(row) + " |")
     A("")
+    analysis = Path(__file__).resolve().parent.parent / "benchmarks" / "analysis.md"
+    if analysis.is_file():  # the hand-written why of the misses, kept beside the runner
+        A(analysis.read_text(encoding="utf-8").rstrip("\n"))
+        A("")
     # ------------------------------------------------------------------ harmonic
     A("## Harmonic (Laplace, σ → ∞)")
     A("")
