@@ -110,9 +110,10 @@ def build_stencil(world: World) -> Stencil:
     return st
 
 
-#: Measured peak memory per grid cell of a solve (480² paper maze, 2-D; see docs/benchmarks.md),
-#: rounded up: policy iteration ~1.1 kB, the harmonic solve ~0.75 kB. Scaled by n/2 in n-D.
-BYTES_PER_CELL = {"hjb": 1200, "harmonic": 800}
+#: Peak memory per grid cell of a solve, measured on the scaled paper maze (docs/benchmarks.md:
+#: 2040², γ = 0.99, peak RSS over cells: policy iteration ~550 B, harmonic ~390 B), with ~25 %
+#: margin. Scaled by n/2 in n-D.
+BYTES_PER_CELL = {"hjb": 700, "harmonic": 500}
 
 
 def _available_bytes() -> int | None:

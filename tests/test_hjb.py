@@ -248,7 +248,7 @@ def test_a_grid_too_large_for_memory_is_refused_before_allocation(monkeypatch):
     goal = np.zeros_like(ob)
     goal[0, 0] = True
     w = World(ob, goal)
-    with pytest.raises(MemoryError, match=r"needs about 46 MiB .* only 10 MiB is available; coarsen the map"):
+    with pytest.raises(MemoryError, match=r"needs about 27 MiB .* only 10 MiB is available; coarsen the map"):
         solve_hjb(w, sigma=0.5, gamma=0.9)
     with pytest.raises(MemoryError, match="harmonic"):
         solve_harmonic(w)
