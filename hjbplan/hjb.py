@@ -151,7 +151,13 @@ class _Problem:
         self.delta = world.spacing
         if deviation:
             if phi is None:
-                phi = solve_harmonic(world, tol=1e-12, throw=False).value
+                hs = solve_harmonic(world, tol=1e-12, throw=False)
+                if not hs.residual <= 1e-9:  # U is defined against Φ: an inaccurate Φ is not ok
+                    raise ConvergenceError(
+                        f"the harmonic potential Φ needed by the large-σ formulation reached only "
+                        f"a relative residual of {hs.residual:.3g} (need 1e-9); pass "
+                        "formulation='standard' or a precomputed harmonic=Φ", hs)
+                phi = hs.value
             self.base = np.array(phi, dtype=float)
         else:
             self.base = np.array(world.cost, dtype=float)
@@ -217,7 +223,7 @@ class _Problem:
         )
 
     def sweep(self, U, nsweeps):
-        """Upwind-ordered Gauss–Seidel sweeps (standard formulation; see :mod:`hjbplan._sweep`)."""
+        """Upwind-ordered Gauss–Seidel sweeps on J = base + U (see :mod:`hjbplan._sweep`)."""
         from ._sweep import upwind_sweeps
 
         ext = self.st.extend(self.full(U), self.world.edge_cost)

@@ -259,3 +259,14 @@ def test_bellman_residual_with_running_cost(small_world):
     sol = solve_hjb(small_world, sigma=0.5, gamma=0.9, running_cost=c, tol=1e-12)
     assert bellman_residual(sol, running_cost=c) < 1e-12
     assert bellman_residual(sol) > 1e-3  # without the cost the same J is far from a fixed point
+
+
+def test_large_sigma_refuses_an_inaccurate_harmonic_potential(small_world, monkeypatch):
+    # U = J − Φ is defined against the exact Φ^δ: a Φ solve that stopped early must not pass silently
+    import hjbplan.hjb as hjb_mod
+
+    real = hjb_mod.solve_harmonic
+    monkeypatch.setattr(hjb_mod, "solve_harmonic",
+                        lambda w, **kw: real(w, method="jacobi", max_iter=2, throw=False))
+    with pytest.raises(ConvergenceError, match="harmonic potential"):
+        solve_hjb(small_world, sigma=10.0, gamma=0.9)
