@@ -484,9 +484,4 @@ def upwind_order(indptr, indices, data, n):  # pragma: no cover - compiled
 def ordered_sweep_zero(indptr, indices, data, invdiag, order, x, b):  # pragma: no cover
     """x = one Gauss–Seidel sweep in ``order`` from x = 0."""
     x[:] = 0.0
-    for t in range(order.shape[0]):
-        i = order[t]
-        s = b[i]
-        for p in range(indptr[i], indptr[i + 1]):
-            s -= data[p] * x[indices[p]]
-        x[i] += s * invdiag[i]
+    ordered_substitution(indptr, indices, data, invdiag, order, x, b)

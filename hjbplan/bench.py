@@ -861,6 +861,16 @@ def write_report(results: list[dict], meta: dict, path: Path) -> str:
     return text
 
 
+def _load_results(path: Path) -> tuple[dict, list[dict]] | None:
+    """``(meta, results)`` of a saved run, or None after saying why it cannot be read."""
+    try:
+        data = json.loads(path.read_text())
+        return data["meta"], data["results"]
+    except (OSError, ValueError, KeyError) as e:
+        print(f"hjbplan bench: cannot read results from {path}: {e}", file=sys.stderr)
+        return None
+
+
 def _desc(s: dict) -> str:
     parts = [s["family"], f"{s['n']}²", s["solver"]]
     if s.get("sigma") is not None:
@@ -1119,12 +1129,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
 
     if args.render is not None:
-        try:
-            data = json.loads(args.render.read_text())
-            meta, results = data["meta"], data["results"]
-        except (OSError, ValueError, KeyError) as e:
-            print(f"hjbplan bench: cannot read results from {args.render}: {e}", file=sys.stderr)
+        loaded = _load_results(args.render)
+        if loaded is None:
             return 2
+        meta, results = loaded
         meta["skipped"] = [tuple(x) for x in meta.get("skipped", [])]
         write_report(results, meta, args.out)
         print(f"report written to {args.out} from {args.render}")
@@ -1147,12 +1155,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     previous: list[dict] = []
     prev_meta: dict = {}
     if args.merge is not None:
-        try:
-            data = json.loads(args.merge.read_text())
-            previous, prev_meta = data["results"], data["meta"]
-        except (OSError, ValueError, KeyError) as e:
-            print(f"hjbplan bench: cannot read results from {args.merge}: {e}", file=sys.stderr)
+        loaded = _load_results(args.merge)
+        if loaded is None:
             return 2
+        prev_meta, previous = loaded
         done = {(_key(r["spec"]), r["spec"]["n"]) for r in previous}
         plan.cases = [c for c in plan.cases if (_key(c), c["n"]) not in done]
         for j, c in enumerate(plan.cases):

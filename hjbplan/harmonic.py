@@ -29,9 +29,12 @@ __all__ = ["solve_harmonic", "log_goal_measure", "HarmonicMethod"]
 HarmonicMethod = Literal["auto", "direct", "amg", "multigrid", "jacobi", "gauss-seidel"]
 
 
-def _system(world: World, st: Stencil):
-    """diag, W, rhs of the harmonic system on the free nodes."""
-    ext = st.extend(world.cost, world.edge_cost)
+def _system(world: World, st: Stencil, values=None, edge_value=None):
+    """diag, W, rhs of the harmonic system on the free nodes, with Dirichlet data ``values`` on
+    the boundary nodes (default the terminal costs C) and ``edge_value`` beyond the edge."""
+    values = world.cost if values is None else values
+    edge_value = world.edge_cost if edge_value is None else edge_value
+    ext = st.extend(values, edge_value)
     active = ~st.is_self
     diag = active.sum(axis=1).astype(float)
     W = np.where(st.col >= 0, 1.0, 0.0)
@@ -212,11 +215,7 @@ def log_goal_measure(world: World, *, max_fill: float = 2e8) -> tuple[NDArray[np
         raise ValueError(
             f"log_goal_measure needs ~{st.m * band:.3g} LU entries on this {world.shape} grid "
             f"(limit {max_fill:.3g}); use solve_harmonic's Φ instead")
-    active = ~st.is_self
-    diag = active.sum(axis=1).astype(float)
-    W = np.where(st.col >= 0, 1.0, 0.0)
-    ext_goal = np.append(world.goal.ravel(), False).astype(float)
-    rhs = np.where(active & (st.col < 0), ext_goal[st.nbr], 0.0).sum(axis=1)
+    diag, W, rhs, _ = _system(world, st, values=world.goal.astype(float), edge_value=0.0)
     A = stencil_csr(diag, W, st.col).tocsc()
     h_free = splu(A, permc_spec="NATURAL", diag_pivot_thresh=0.0).solve(rhs)
     h = np.where(world.goal, 1.0, 0.0)
