@@ -2,7 +2,7 @@
 
 A 1024 × 1024 map with random wall segments and one goal is solved once; then a 12 × 12 block
 of obstacle is added in the middle. We time (a) the planner's warm re-solve
-(:class:`hjbplan.incremental.IncrementalPlanner`, started from the previous value) and (b) a
+(:class:`hjbplan.problems.incremental.IncrementalPlanner`, started from the previous value) and (b) a
 cold solve of the changed map, for the harmonic planner and σ ∈ {0.5, 50} (γ = 0.95), and print
 the ratio warm / cold and the largest difference of the two values.
 
@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from hjbplan.incremental import IncrementalPlanner
+from hjbplan.problems.incremental import IncrementalPlanner
 from hjbplan.world import World
 
 

@@ -1,4 +1,4 @@
-"""Run the issue-5 benchmark and write docs/benchmarks.md (same options as ``hjbplan bench``).
+"""Run the issue-5 benchmark and write docs/benchmarks.md (same options as ``python -m benchmarks.bench``).
 
     python benchmarks/run.py                 # the full run (about 25 minutes on 2 cores)
     python benchmarks/run.py --quick         # 256² and 512² only, one repetition
@@ -13,7 +13,7 @@ import os
 import sys
 from pathlib import Path
 
-from hjbplan.bench import main
+from benchmarks.bench import main
 
 if __name__ == "__main__":
     argv = sys.argv[1:]

@@ -2,10 +2,10 @@
 
 import numpy as np
 
-from hjbplan.configspace import TwoLinkArm, arm_world
-from hjbplan.harmonic import solve_harmonic
-from hjbplan.hjb import solve_hjb
-from hjbplan.trajectory import descend
+from hjbplan.paths.trajectory import descend
+from hjbplan.problems.configspace import TwoLinkArm, arm_world
+from hjbplan.solvers.harmonic import solve_harmonic
+from hjbplan.solvers.hjb import solve_hjb
 
 
 def main(n: int = 48) -> dict:

@@ -2,12 +2,12 @@
 
 import numpy as np
 
-from hjbplan.boundary import mixed_harmonic, neumann
-from hjbplan.costs import obstacle_distance
-from hjbplan.harmonic import solve_harmonic
-from hjbplan.hjb import solve_hjb
-from hjbplan.interpolate import sample_field
-from hjbplan.trajectory import descend
+from hjbplan.paths.interpolate import sample_field
+from hjbplan.paths.trajectory import descend
+from hjbplan.problems.boundary import mixed_harmonic, neumann
+from hjbplan.problems.costs import obstacle_distance
+from hjbplan.solvers.harmonic import solve_harmonic
+from hjbplan.solvers.hjb import solve_hjb
 from hjbplan.world import World
 
 

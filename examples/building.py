@@ -1,9 +1,9 @@
 """A 3-D voxel building: from the ground floor up the stairwell to a room on the top floor."""
 
-from hjbplan.configspace import building_world
-from hjbplan.harmonic import solve_harmonic
-from hjbplan.hjb import solve_hjb
-from hjbplan.trajectory import descend
+from hjbplan.paths.trajectory import descend
+from hjbplan.problems.configspace import building_world
+from hjbplan.solvers.harmonic import solve_harmonic
+from hjbplan.solvers.hjb import solve_hjb
 
 
 def main(floors: int = 2) -> dict:

@@ -2,9 +2,9 @@
 
 import numpy as np
 
-from hjbplan.dynamics import HolonomicPoint, UnicycleCar, simulate
-from hjbplan.harmonic import solve_harmonic
-from hjbplan.hjb import solve_hjb
+from hjbplan.paths.dynamics import HolonomicPoint, UnicycleCar, simulate
+from hjbplan.solvers.harmonic import solve_harmonic
+from hjbplan.solvers.hjb import solve_hjb
 from hjbplan.world import World
 
 

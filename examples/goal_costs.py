@@ -2,9 +2,9 @@
 
 import numpy as np
 
-from hjbplan.costs import with_region_costs
-from hjbplan.hjb import solve_hjb
-from hjbplan.trajectory import descend
+from hjbplan.paths.trajectory import descend
+from hjbplan.problems.costs import with_region_costs
+from hjbplan.solvers.hjb import solve_hjb
 from hjbplan.world import World
 
 

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from hjbplan.incremental import IncrementalPlanner
+from hjbplan.problems.incremental import IncrementalPlanner
 from hjbplan.world import World
 
 

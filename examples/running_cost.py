@@ -2,9 +2,9 @@
 
 import numpy as np
 
-from hjbplan.costs import running_cost_from_distance
-from hjbplan.hjb import solve_hjb
-from hjbplan.trajectory import descend
+from hjbplan.paths.trajectory import descend
+from hjbplan.problems.costs import running_cost_from_distance
+from hjbplan.solvers.hjb import solve_hjb
 from hjbplan.world import World
 
 

@@ -4,22 +4,25 @@
 σ → ∞: the harmonic planner. See ``docs/architecture.md`` for the conventions.
 """
 
+from . import _compat
 from .atomic import atomic_write
-from .boundary import mixed_harmonic, neumann, with_reflecting
-from .configspace import TwoLinkArm, arm_world, building_world
-from .costs import running_cost_from_costmap, running_cost_from_distance, with_region_costs
-from .dynamics import HolonomicPoint, UnicycleCar, simulate
-from .harmonic import solve_harmonic
-from .hjb import bellman_residual, solve_hjb
-from .incremental import IncrementalPlanner
-from .interpolate import interpolate, interpolate_gradient, sample_field
 from .maps import Goal, MapData, MapError, PointError, goal_mask, point_to_index, read_map, write_map
+from .paths.dynamics import HolonomicPoint, UnicycleCar, simulate
+from .paths.interpolate import interpolate, interpolate_gradient, sample_field
+from .paths.rollout import MonteCarlo, simulate_chain, simulate_sde
+from .paths.trajectory import Outcome, Trajectories, descend
+from .problems.boundary import mixed_harmonic, neumann, with_reflecting
+from .problems.configspace import TwoLinkArm, arm_world, building_world
+from .problems.costs import running_cost_from_costmap, running_cost_from_distance, with_region_costs
+from .problems.incremental import IncrementalPlanner
 from .result import ConvergenceError, IterationInfo, Solution, Status
-from .rollout import MonteCarlo, simulate_chain, simulate_sde
-from .trajectory import Outcome, Trajectories, descend
+from .solvers.harmonic import solve_harmonic
+from .solvers.hjb import bellman_residual, solve_hjb
 from .world import World
 
 __version__ = "0.1.0"
+
+_compat.install()
 
 __all__ = [
     "World",

@@ -13,8 +13,8 @@ import numpy as np
 if TYPE_CHECKING:  # pragma: no cover
     from .experiments.convergence import RefinementStudy, SigmaSweep
     from .experiments.figure2 import Figure2
+    from .paths.trajectory import Trajectories
     from .result import Solution
-    from .trajectory import Trajectories
     from .world import World
 
 __all__ = ["plot_world", "plot_solution", "plot_figure2", "plot_convergence", "save_figure"]

@@ -6,8 +6,8 @@ import json
 import numpy as np
 import pytest
 
-from hjbplan import bench
-from hjbplan.mapgen import open_room, random_map
+from benchmarks import bench
+from hjbplan.problems.mapgen import open_room, random_map
 
 
 def test_extrapolate_sweeps_recovers_a_geometric_rate():

@@ -4,16 +4,16 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from hjbplan.boundary import (
+from hjbplan.paths.trajectory import descend
+from hjbplan.problems.boundary import (
     check_boundary,
     mixed_harmonic,
     neumann,
     reflecting_mask,
     with_reflecting,
 )
-from hjbplan.harmonic import solve_harmonic
-from hjbplan.hjb import solve_hjb
-from hjbplan.trajectory import descend
+from hjbplan.solvers.harmonic import solve_harmonic
+from hjbplan.solvers.hjb import solve_hjb
 from hjbplan.world import World
 
 

@@ -7,11 +7,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import ndimage
 
-from hjbplan.trajectory import Outcome, descend
+from hjbplan.paths.trajectory import Outcome, descend
 from hjbplan.world import World
 
-hjb = pytest.importorskip("hjbplan.hjb")
-harmonic = pytest.importorskip("hjbplan.harmonic")
+hjb = pytest.importorskip("hjbplan.solvers.hjb")
+harmonic = pytest.importorskip("hjbplan.solvers.harmonic")
 
 
 @st.composite

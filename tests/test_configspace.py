@@ -3,16 +3,16 @@
 import numpy as np
 import pytest
 
-from hjbplan.configspace import (
+from hjbplan.paths.trajectory import descend
+from hjbplan.problems.configspace import (
     TwoLinkArm,
     arm_collision,
     arm_world,
     building_world,
     segment_distance,
 )
-from hjbplan.harmonic import solve_harmonic
-from hjbplan.hjb import solve_hjb
-from hjbplan.trajectory import descend
+from hjbplan.solvers.harmonic import solve_harmonic
+from hjbplan.solvers.hjb import solve_hjb
 
 ARM = TwoLinkArm(1.0, 0.8, link_radius=0.05)
 DISCS = [(1.4, 0.8, 0.3)]

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from hjbplan.control import bellman_increment, chain_weights, exact_control, paper_control
+from hjbplan.chain.control import bellman_increment, chain_weights, exact_control, paper_control
 
 
 def naive_bellman(dvec, J0, u, sigma, gamma, delta, c=0.0):

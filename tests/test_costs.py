@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from hjbplan.costs import (
+from hjbplan.paths.trajectory import descend
+from hjbplan.problems.costs import (
     label_regions,
     obstacle_distance,
     region_costs,
@@ -12,9 +13,8 @@ from hjbplan.costs import (
     validate_running_cost,
     with_region_costs,
 )
-from hjbplan.harmonic import solve_harmonic
-from hjbplan.hjb import solve_hjb
-from hjbplan.trajectory import descend
+from hjbplan.solvers.harmonic import solve_harmonic
+from hjbplan.solvers.hjb import solve_hjb
 from hjbplan.world import World
 
 

@@ -3,16 +3,16 @@
 import numpy as np
 import pytest
 
-from hjbplan.dynamics import (
+from hjbplan.paths.dynamics import (
     CustomDynamics,
     HolonomicPoint,
     UnicycleCar,
     best_controls,
     simulate,
 )
-from hjbplan.harmonic import solve_harmonic
-from hjbplan.hjb import solve_hjb
-from hjbplan.trajectory import Outcome, descend
+from hjbplan.paths.trajectory import Outcome, descend
+from hjbplan.solvers.harmonic import solve_harmonic
+from hjbplan.solvers.hjb import solve_hjb
 from hjbplan.world import World
 
 

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from hjbplan import World, solve_harmonic
-from hjbplan.harmonic import harmonic_residual
+from hjbplan.solvers.harmonic import harmonic_residual
 
 
 def ring_world(M, func, spacing=None, hole=False):
@@ -81,8 +81,8 @@ def test_enclosed_reflecting_region_is_refused():
 
 
 def test_log_goal_measure_descends_a_long_corridor():
-    from hjbplan.harmonic import log_goal_measure
-    from hjbplan.trajectory import descend
+    from hjbplan.paths.trajectory import descend
+    from hjbplan.solvers.harmonic import log_goal_measure
 
     ob = np.zeros((3, 400), bool)
     goal = np.zeros_like(ob)

@@ -263,7 +263,7 @@ def test_bellman_residual_with_running_cost(small_world):
 
 def test_large_sigma_refuses_an_inaccurate_harmonic_potential(small_world, monkeypatch):
     # U = J − Φ is defined against the exact Φ^δ: a Φ solve that stopped early must not pass silently
-    import hjbplan.hjb as hjb_mod
+    import hjbplan.solvers.hjb as hjb_mod
 
     real = hjb_mod.solve_harmonic
     monkeypatch.setattr(hjb_mod, "solve_harmonic",

@@ -5,7 +5,7 @@ import itertools
 import numpy as np
 import pytest
 
-from hjbplan.interpolate import interpolate, interpolate_gradient, sample_field
+from hjbplan.paths.interpolate import interpolate, interpolate_gradient, sample_field
 from hjbplan.world import World
 
 

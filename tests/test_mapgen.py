@@ -5,7 +5,7 @@ from collections import deque
 import numpy as np
 import pytest
 
-from hjbplan.mapgen import connect_to_goal, long_maze, open_room, random_map, scaled
+from hjbplan.problems.mapgen import connect_to_goal, long_maze, open_room, random_map, scaled
 from hjbplan.world import World
 
 

@@ -302,7 +302,7 @@ def test_every_sample_reads_and_they_agree():
 
 
 def _load_make_samples():
-    path = Path(sample_path("office.yaml")).parent / "make_samples.py"
+    path = Path(__file__).resolve().parent.parent / "scripts" / "make_samples.py"
     spec = importlib.util.spec_from_file_location("make_samples", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)

@@ -1,4 +1,4 @@
-"""Tests for hjbplan.multigrid: the stencil-form solver against a naive sparse direct reference."""
+"""Tests for hjbplan.solvers.multigrid: the stencil-form solver against a naive sparse direct reference."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ import pytest
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from hjbplan import multigrid as mg
-from hjbplan.multigrid import LinearSolveError, solve_stencil, stencil_matrix
 from hjbplan.result import Status
+from hjbplan.solvers import multigrid as mg
+from hjbplan.solvers.multigrid import LinearSolveError, solve_stencil, stencil_matrix
 
 
 # ----------------------------------------------------------------------------- naive builders
@@ -323,7 +323,7 @@ def test_module_imports_without_numba():
     code = (
         "import sys; sys.modules['numba'] = None\n"
         "import numpy as np\n"
-        "from hjbplan import multigrid as mg\n"
+        "from hjbplan.solvers import multigrid as mg\n"
         "assert not mg.numba_available()\n"
         "nb = np.array([[-1, -1, -1, 1], [-1, -1, 0, 2], [-1, -1, 1, -1]])\n"
         "x, info = mg.solve_stencil((1, 3), np.ones((1, 3), bool), np.full(3, 2.0),"

@@ -6,9 +6,9 @@ import inspect
 import numpy as np
 import pytest
 
-import hjbplan.rollout as rollout_module
+import hjbplan.paths.rollout as rollout_module
+from hjbplan.paths.rollout import MonteCarlo, simulate_chain, simulate_sde
 from hjbplan.result import Solution, Status
-from hjbplan.rollout import MonteCarlo, simulate_chain, simulate_sde
 from hjbplan.world import World
 
 
@@ -220,7 +220,7 @@ def test_sde_small_noise_2d_travel_time():
 
 
 # --------------------------------------------------------------------------- against the solver
-hjb = pytest.importorskip("hjbplan.hjb")
+hjb = pytest.importorskip("hjbplan.solvers.hjb")
 
 
 def _walled_world():

@@ -1,10 +1,11 @@
-"""The scalar numba sweep kernel against the vectorised Bellman update of hjbplan.control."""
+"""The scalar numba sweep kernel against the vectorised Bellman update of hjbplan.chain.control."""
 
 import numpy as np
 import pytest
 
-from hjbplan import World, _sweep, solve_hjb
-from hjbplan.control import improve
+from hjbplan import World, solve_hjb
+from hjbplan.chain import _sweep
+from hjbplan.chain.control import improve
 from hjbplan.stencil import build_stencil
 
 pytestmark = pytest.mark.skipif(not _sweep.AVAILABLE, reason="numba not installed")
@@ -53,7 +54,7 @@ def test_sweeps_do_not_change_the_fixed_point():
 
 
 def test_ordered_upwind_is_the_sigma_zero_fixed_point_for_the_papers_rule():
-    from hjbplan._sweep import ordered_upwind
+    from hjbplan.chain._sweep import ordered_upwind
     from tests.conftest import wall_world
 
     w = wall_world((30, 25))

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.sparse import coo_matrix, csgraph
 
-from hjbplan.trajectory import Outcome, Trajectories, descend
+from hjbplan.paths.trajectory import Outcome, Trajectories, descend
 from hjbplan.world import World
 
 
@@ -325,8 +325,8 @@ def test_three_dimensional_descent():
 
 
 # --------------------------------------------------------------------------- solved fields
-hjb = pytest.importorskip("hjbplan.hjb")
-harmonic = pytest.importorskip("hjbplan.harmonic")
+hjb = pytest.importorskip("hjbplan.solvers.hjb")
+harmonic = pytest.importorskip("hjbplan.solvers.harmonic")
 
 
 @pytest.mark.parametrize("sigma", [0.0, 0.5])

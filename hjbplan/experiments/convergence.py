@@ -19,8 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ..harmonic import solve_harmonic
-from ..hjb import solve_hjb
+from ..solvers.harmonic import solve_harmonic
+from ..solvers.hjb import solve_hjb
 from ..world import World
 
 __all__ = [

@@ -1,7 +1,7 @@
 """Figure 2 of the paper: trajectories on ``paper-maze`` for increasing σ, and the harmonic planner.
 
 Starts are "equally spread": every ``stride``-th node in x and y (offset ``stride // 2``) that is
-free. Each panel descends the solved field with :func:`hjbplan.trajectory.descend` and counts the
+free. Each panel descends the solved field with :func:`hjbplan.paths.trajectory.descend` and counts the
 outcomes. Pure computation; drawing is :func:`hjbplan.plotting.plot_figure2`.
 """
 
@@ -12,10 +12,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ..harmonic import solve_harmonic
-from ..hjb import solve_hjb
+from ..paths.trajectory import Trajectories, descend
 from ..result import Solution
-from ..trajectory import Trajectories, descend
+from ..solvers.harmonic import solve_harmonic
+from ..solvers.hjb import solve_hjb
 from ..world import World
 from .paper_maze import goal_names, paper_maze
 

@@ -32,10 +32,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 
-from .harmonic import solve_harmonic
-from .hjb import solve_hjb
-from .result import Solution
-from .world import World
+from ..result import Solution
+from ..solvers.harmonic import solve_harmonic
+from ..solvers.hjb import solve_hjb
+from ..world import World
 
 __all__ = ["IncrementalPlanner", "SolveRecord"]
 
@@ -71,9 +71,9 @@ class IncrementalPlanner:
     sigma, gamma : float
         For ``planner="hjb"`` (required there).
     running_cost : float or array, optional
-        c(x) ≥ 0 for the optimal-control planner (see :mod:`hjbplan.costs`).
+        c(x) ≥ 0 for the optimal-control planner (see :mod:`hjbplan.problems.costs`).
     **options
-        Passed to :func:`~hjbplan.harmonic.solve_harmonic` or :func:`~hjbplan.hjb.solve_hjb`
+        Passed to :func:`~hjbplan.solvers.harmonic.solve_harmonic` or :func:`~hjbplan.solvers.hjb.solve_hjb`
         (``tol``, ``method``, ``control``, ...).
 
     Examples

@@ -10,7 +10,7 @@ A is an M-matrix (weakly diagonally dominant). ``method`` chooses how to solve i
 * ``"direct"``: sparse LU (SuperLU) with one step of iterative refinement — exact to round-off,
   for small and medium grids;
 * ``"amg"``: pyamg's Ruge–Stuben hierarchy as a preconditioner for CG (symmetric) or GMRES;
-* ``"multigrid"``: the project's aggregation multigrid on the grid (:mod:`hjbplan.multigrid`, numba);
+* ``"multigrid"``: the project's aggregation multigrid on the grid (:mod:`hjbplan.solvers.multigrid`, numba);
 * ``"auto"``: direct up to ``DIRECT_LIMIT`` unknowns (20,000: measured, the multigrid is faster
   above), multigrid above when numba is available, else amg.
 """

@@ -1,9 +1,9 @@
 """Stochastic rollouts: Monte Carlo of the controlled Markov chain (eq. 7) and of the SDE.
 
 This module deliberately shares **no code with the solvers** (it does not import
-``hjbplan.control``, ``hjbplan.stencil`` or ``hjbplan.hjb``): it re-implements the chain from its
-definition and reads only ``solution.policy``, the world's masks and costs. Agreement between its
-estimates and ``solution.value`` is therefore an independent check of the solvers.
+``hjbplan.chain.control``, ``hjbplan.stencil`` or ``hjbplan.solvers.hjb``): it re-implements
+the chain from its definition and reads only ``solution.policy``, the world's masks and costs.
+Agreement between its estimates and ``solution.value`` is therefore an independent check of the solvers.
 
 The chain (eq. 7, n dimensions). From a free node ``x`` with unit control ``u`` (axis order) the
 neighbour ``x ± e_i`` (array axis ``i``) has weight ``w(±e_i) = σ²/2 + δ·max(±u_i, 0)``; with
@@ -37,9 +37,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.special import ndtri
 
+from ..result import Solution
+from ..world import World
 from .interpolate import interpolate, interpolate_gradient
-from .result import Solution
-from .world import World
 
 __all__ = ["MonteCarlo", "simulate_chain", "simulate_sde"]
 

@@ -1,4 +1,4 @@
-"""Numba kernels for :mod:`hjbplan.multigrid` (private; imported only when numba is installed).
+"""Numba kernels for :mod:`hjbplan.solvers.multigrid` (private; imported only when numba is installed).
 
 Every matrix here is CSR with the diagonal stored inside the rows *and* separately
 (``diag``), ``indptr`` int64, ``indices`` int32, ``data`` float64. All kernels are

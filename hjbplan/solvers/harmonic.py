@@ -18,11 +18,11 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.sparse import csgraph
 
-from .control import paper_control
+from ..chain.control import paper_control
+from ..result import ConvergenceError, IterationInfo, Progress, Solution, Status
+from ..stencil import Stencil, build_stencil, check_memory
+from ..world import World
 from .linalg import solve_stencil_system, stencil_csr
-from .result import ConvergenceError, IterationInfo, Progress, Solution, Status
-from .stencil import Stencil, build_stencil, check_memory
-from .world import World
 
 __all__ = ["solve_harmonic", "log_goal_measure", "HarmonicMethod"]
 

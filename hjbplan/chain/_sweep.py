@@ -9,7 +9,7 @@ few sweeps move the basin boundaries across the whole map, which policy iteratio
 front per iteration. Policy iteration calls this between evaluations (``hjb.py``); the sweeps
 never decide convergence, the Bellman residual does.
 
-The arithmetic is the same as :mod:`hjbplan.control` in scalar form (tests compare a sweep with
+The arithmetic is the same as :mod:`hjbplan.chain.control` in scalar form (tests compare a sweep with
 the vectorised Jacobi update). Without numba, :data:`AVAILABLE` is False and callers skip sweeps.
 """
 
@@ -110,7 +110,7 @@ def _exact_theta(dc1, dc2, L, J0, sig2, lam, dl, c):
 def _node_update(d, s, J0, n, sig2, lam, dl, c, exact, a, sgn, uabs):
     """Control and BJ − J at one node from its differences ``d`` (2n) and diffusion sum ``s``.
 
-    Scalar form of :func:`hjbplan.control.improve`: writes the control magnitudes ``uabs`` (n,
+    Scalar form of :func:`hjbplan.chain.control.improve`: writes the control magnitudes ``uabs`` (n,
     towards the lower neighbour of each axis) and their signs ``sgn``; returns ``(inc, N)``.
     """
     for i in range(n):

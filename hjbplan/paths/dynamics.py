@@ -21,7 +21,7 @@ short **horizon** h (default for the car: one cell at top speed):
 corollary's bracket plus O(h²), the term that breaks the tie in favour of turning towards −∇J.
 ``horizon=0`` uses the bracket with the interpolated gradient exactly.
 
-Outcome labels are those of :mod:`hjbplan.trajectory` (:class:`~hjbplan.trajectory.Outcome`):
+Outcome labels are those of :mod:`hjbplan.paths.trajectory` (:class:`~hjbplan.paths.trajectory.Outcome`):
 ``"goal k"`` when the position enters a cell of goal component k (cells: nodes' nearest-node
 boxes, components from :meth:`World.goal_labels`), ``"obstacle"`` when it enters an obstacle cell
 or leaves the map on a non-periodic axis, ``"stalled"`` when two consecutive time windows are idle
@@ -41,10 +41,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..result import Solution
+from ..world import World
 from .interpolate import cell_corners, interpolate, interpolate_gradient
-from .result import Solution
 from .trajectory import Outcome, outcome_counts
-from .world import World
 
 __all__ = [
     "Dynamics",
@@ -499,7 +499,7 @@ def simulate(
     VehicleTrajectories
     """
     if not isinstance(dynamics, Dynamics):
-        raise TypeError(f"dynamics must be a hjbplan.dynamics.Dynamics; got {type(dynamics).__name__}")
+        raise TypeError(f"dynamics must be a hjbplan.paths.dynamics.Dynamics; got {type(dynamics).__name__}")
     world, value, policy = _field_from(source, world, None)
     if dynamics.position_dim != world.ndim:
         raise ValueError(

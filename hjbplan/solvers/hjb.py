@@ -28,12 +28,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.sparse import csgraph, csr_matrix
 
-from .control import ControlRule, improve
+from ..chain.control import ControlRule, improve
+from ..result import ConvergenceError, IterationInfo, Progress, Solution, Status
+from ..stencil import Stencil, build_stencil, check_memory
+from ..world import World
 from .harmonic import check_well_posed, solve_harmonic
 from .linalg import LinearMethod, solve_stencil_system
-from .result import ConvergenceError, IterationInfo, Progress, Solution, Status
-from .stencil import Stencil, build_stencil, check_memory
-from .world import World
 
 __all__ = ["solve_hjb", "bellman_residual", "HJBMethod"]
 
@@ -134,7 +134,7 @@ def _stagnated(hist: list[float], window: int = 12) -> bool:
 
 def _ordered_ok(world: World) -> bool:
     """The ordered σ = 0 pass needs numba, goal costs < 0 and obstacle/edge costs >= 0."""
-    from . import _sweep
+    from ..chain import _sweep
 
     if not _sweep.AVAILABLE or world.edge_cost < 0:
         return False
@@ -184,7 +184,7 @@ class _Problem:
 
     def step(self, U, rows=None):
         """Apply the control rule at ``rows``: returns (u, adv, N, BJ − J) there."""
-        from . import _sweep
+        from ..chain import _sweep
 
         if rows is None and _sweep.AVAILABLE and (self.control == "paper" or self.st.ndim == 2):
             # numba kernel, same arithmetic as control.improve (tests/test_sweep.py compares)
@@ -223,8 +223,8 @@ class _Problem:
         )
 
     def sweep(self, U, nsweeps):
-        """Upwind-ordered Gauss–Seidel sweeps on J = base + U (see :mod:`hjbplan._sweep`)."""
-        from ._sweep import upwind_sweeps
+        """Upwind-ordered Gauss–Seidel sweeps on J = base + U (see :mod:`hjbplan.chain._sweep`)."""
+        from ..chain._sweep import upwind_sweeps
 
         ext = self.st.extend(self.full(U), self.world.edge_cost)
         cost = self.c if np.ndim(self.c) else np.full(self.st.m, float(self.c))
@@ -267,7 +267,7 @@ def solve_hjb(
     control : {"paper", "exact"}
         ``"paper"``: θ = steepest-descent direction of the piecewise-linear interpolation of J
         (eq. 8 as stated); ``"exact"``: θ minimises the Bellman right-hand side (see
-        :mod:`hjbplan.control`).
+        :mod:`hjbplan.chain.control`).
     method : {"policy", "jacobi", "gauss-seidel"}
         Policy iteration (default) or the paper's value iteration (relaxation).
     tol : float
@@ -283,7 +283,7 @@ def solve_hjb(
     formulation : {"auto", "standard", "deviation"}
         Unknown J (standard) or U = J − Φ (deviation, default for σ² ≥ δ).
     linear_solver : {"auto", "direct", "amg", "multigrid"}
-        Solver of the policy-evaluation systems (see :mod:`hjbplan.linalg`).
+        Solver of the policy-evaluation systems (see :mod:`hjbplan.solvers.linalg`).
     initial : array of the world's shape, optional
         Initial guess for J on free cells (warm start).
     harmonic : Solution or array of the world's shape, optional
@@ -332,7 +332,7 @@ def solve_hjb(
     elif deviation:
         U = np.zeros(st.m)
     elif sigma == 0.0 and _ordered_ok(world):
-        from ._sweep import ordered_upwind
+        from ..chain._sweep import ordered_upwind
 
         # σ = 0 is causal: one ordered (Dijkstra-like) upwind pass, then PI verifies/corrects it
         U = ordered_upwind(world, st, prob.lam, c, control == "exact")
@@ -344,7 +344,7 @@ def solve_hjb(
     status = Status.MAX_ITERATIONS
     u = None
     if method == "policy":
-        from . import _sweep
+        from ..chain import _sweep
 
         nsweeps = 0
         if (sigma**2 <= SWEEP_SIGMA2 * world.spacing and _sweep.AVAILABLE

@@ -65,9 +65,9 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..result import Solution
+from ..world import World
 from .interpolate import _weights, cell_corners, interpolate
-from .result import Solution
-from .world import World
 
 __all__ = ["Outcome", "Trajectories", "descend"]
 

@@ -13,7 +13,7 @@ finite everywhere and scikit-fmm and hjbplan see the same domain). ``open_room``
 
 Examples
 --------
->>> from hjbplan.mapgen import open_room, random_map, long_maze, scaled
+>>> from hjbplan.problems.mapgen import open_room, random_map, long_maze, scaled
 >>> w = open_room(32)
 >>> w.shape
 (32, 32)
@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
-from .world import World
+from ..world import World
 
 __all__ = ["open_room", "random_map", "long_maze", "scaled", "connect_to_goal"]
 

@@ -60,7 +60,7 @@ from numpy.typing import ArrayLike, NDArray
 from hjbplan.result import Status
 
 try:  # numba is an optional extra
-    from hjbplan import _mg_kernels as _K
+    from hjbplan.solvers import _mg_kernels as _K
 
     _HAVE_NUMBA = True
 except ImportError:  # pragma: no cover - exercised by monkeypatching in the tests

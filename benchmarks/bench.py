@@ -1,20 +1,21 @@
 """The benchmark of issue 5: hjbplan against the tools users would pick instead, in one run.
 
-Run it with ``hjbplan bench`` or ``python benchmarks/run.py`` (same options; ``--help``). For each
-map family (the paper's maze scaled up, an open room with walls, a dense random map, a long thin
-maze; see :mod:`hjbplan.mapgen`) and size it runs, side by side:
+Run it with ``python -m benchmarks.bench`` or ``python benchmarks/run.py`` (same options; ``--help``).
+For each map
+family (the paper's maze scaled up, an open room with walls, a dense random map, a long thin
+maze; see :mod:`hjbplan.problems.mapgen`) and size it runs, side by side:
 
-* **harmonic**: :func:`hjbplan.harmonic.solve_harmonic` vs pyamg (Ruge–Stuben setup + CG-accelerated
+* **harmonic**: :func:`hjbplan.solvers.harmonic.solve_harmonic` vs pyamg (Ruge–Stuben setup + CG-accelerated
   solve, ``tol=1e-10``) vs SciPy's sparse direct ``spsolve`` (small sizes only), each on the same
   5-point Laplace system (assembled here, independently of hjbplan's stencil); relative residual
   ``‖b − AΦ‖₂/‖b‖₂`` of every answer and max difference of the values;
-* **σ = 0**: :func:`hjbplan.hjb.solve_hjb` vs scikit-fmm ``travel_time`` (obstacles masked, speed 1,
+* **σ = 0**: :func:`hjbplan.solvers.hjb.solve_hjb` vs scikit-fmm ``travel_time`` (obstacles masked, speed 1,
   ``dx = δ``, goals as the zero level set), comparing J with −γ^T;
 * **σ ∈ {0, 0.5, 1, 50, 10⁶}**: hjbplan's default (policy iteration) path for both control rules,
   and, on the smallest maze, its own value iteration (Gauss–Seidel and Jacobi: the paper's
   relaxation) capped at a sweep budget and extrapolated to the tolerance from the observed rate.
 
-Every case runs in its own subprocess (``python -m hjbplan.bench --case ...``) so that its peak
+Every case runs in its own subprocess (``python -m benchmarks.bench --case ...``) so that its peak
 memory can be read (VmHWM of ``/proc/self/status``, reset with ``/proc/self/clear_refs`` just before
 the solve; ``ru_maxrss`` where that is not possible). Each subprocess first solves a small map of
 the same kind (numba compilation and caches warm), then times the solve ``reps`` times and reports
@@ -71,7 +72,7 @@ def _paper_maze():
 
         return paper_maze(), "hjbplan.experiments.paper_maze.paper_maze()"
     except Exception:  # noqa: BLE001 - any failure means: not available yet
-        from hjbplan.mapgen import long_maze
+        from hjbplan.problems.mapgen import long_maze
 
         return (long_maze(60, 6, 0, wall_width=2),
                 "stand-in: long_maze(60, 6, 0, wall_width=2) (paper_maze not available)")
@@ -82,7 +83,7 @@ def build_world(family: str, n: int):
 
     Returns ``(world, description)``.
     """
-    from hjbplan import mapgen
+    from hjbplan.problems import mapgen
 
     if family == "maze":
         base, src = _paper_maze()
@@ -238,7 +239,7 @@ def _solve_once(spec: dict, world, state: dict) -> dict:
     solver = spec["solver"]
     out: dict[str, Any] = {}
     if solver == "hjbplan-harmonic":
-        from hjbplan.harmonic import solve_harmonic
+        from hjbplan.solvers.harmonic import solve_harmonic
 
         t = time.perf_counter()
         sol = solve_harmonic(world, tol=spec.get("tol", HARM_TOL))
@@ -282,7 +283,7 @@ def _solve_once(spec: dict, world, state: dict) -> dict:
         T[world.goal] = 0.0  # goal nodes: travel time 0 by definition (skfmm gives ~1e-6 there)
         state["T"] = T
     elif solver in ("hjbplan-hjb", "vi"):
-        from hjbplan.hjb import bellman_residual, solve_hjb
+        from hjbplan.solvers.hjb import bellman_residual, solve_hjb
 
         kw = dict(sigma=spec["sigma"], gamma=spec.get("gamma", GAMMA), control=spec["control"],
                   tol=spec.get("tol", HJB_TOL))
@@ -311,7 +312,7 @@ def _warm_up(spec: dict) -> float:
     """Solve the same case on a small map of the family: compiles numba, fills caches."""
     t = time.perf_counter()
     try:
-        from hjbplan import multigrid
+        from hjbplan.solvers import multigrid
 
         multigrid.precompile()
     except Exception:  # noqa: BLE001 - the solve below still warms what it uses
@@ -445,11 +446,12 @@ def _key(spec: dict) -> tuple:
 
 
 def _run_child(spec: dict, cache: Path, outdir: Path, timeout: float) -> dict:
-    cmd = [sys.executable, "-m", "hjbplan.bench", "--case", json.dumps(spec), "--cache",
+    cmd = [sys.executable, "-m", "benchmarks.bench", "--case", json.dumps(spec), "--cache",
            str(cache), "--outdir", str(outdir)]
     env = dict(os.environ)
     try:
-        p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
+        p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env,
+                           cwd=Path(__file__).resolve().parent.parent)
     except subprocess.TimeoutExpired:
         return {"spec": spec, "error": f"timeout after {timeout:.0f} s"}
     lines = [ln for ln in p.stdout.splitlines() if ln.startswith("{")]
@@ -839,7 +841,7 @@ def write_report(results: list[dict], meta: dict, path: Path) -> str:
         if budget:
             A("- skipped for the total time budget (`--budget`): "
               + "; ".join(f"{f} {n}² ({c} cases)" for (f, n), c in budget.items())
-              + " — run them with e.g. `hjbplan bench --families room,random,longmaze "
+              + " — run them with e.g. `python -m benchmarks.bench --families room,random,longmaze "
               "--sizes 512,1024`.")
         A("")
     A("## Baseline memory (RSS before the solve, MB)")
@@ -867,7 +869,7 @@ def _load_results(path: Path) -> tuple[dict, list[dict]] | None:
         data = json.loads(path.read_text())
         return data["meta"], data["results"]
     except (OSError, ValueError, KeyError) as e:
-        print(f"hjbplan bench: cannot read results from {path}: {e}", file=sys.stderr)
+        print(f"benchmarks.bench: cannot read results from {path}: {e}", file=sys.stderr)
         return None
 
 
@@ -1058,7 +1060,7 @@ def _targets(R, meta) -> list[list[str]]:
 # ============================================================================== main
 def _parse(argv):
     p = argparse.ArgumentParser(
-        prog="hjbplan bench",
+        prog="python -m benchmarks.bench",
         description="Benchmark hjbplan against pyamg, SciPy's direct solver, scikit-fmm and its "
         "own value iteration; writes a Markdown report (docs/benchmarks.md).")
     p.add_argument("--sizes", type=str, default=None,
@@ -1140,7 +1142,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     families = [f.strip() for f in args.families.split(",") if f.strip()]
     bad = [f for f in families if f not in FAMILIES]
     if bad:
-        print(f"hjbplan bench: unknown map family {bad[0]!r}; choose from {', '.join(FAMILIES)}",
+        print(f"benchmarks.bench: unknown map family {bad[0]!r}; choose from {', '.join(FAMILIES)}",
               file=sys.stderr)
         return 2
     sizes = _sizes(args)
@@ -1228,7 +1230,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     for r in results:
         if r["spec"]["solver"] == "vi" and "error" not in r:
             _vi_est(r)
-    cmd = "hjbplan bench " + " ".join(argv if argv is not None else sys.argv[1:])
+    cmd = "python -m benchmarks.bench " + " ".join(argv if argv is not None else sys.argv[1:])
     if previous:
         ran = {(_key(r["spec"]), r["spec"]["n"]) for r in results}
         old_skips = [tuple(x) for x in prev_meta.get("skipped", [])

@@ -34,7 +34,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .world import World
+from ..world import World
 
 __all__ = ["interpolate", "interpolate_gradient", "sample_field", "cell_corners"]
 

@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 
-from .world import World
+from ..world import World
 
 __all__ = [
     "label_regions",

@@ -98,7 +98,7 @@ def bellman_increment(
     """``(BJ)(x) − J(x)`` for fixed weights (eq. 8 in difference form), shape (m,).
 
     ``dsum`` (m,) replaces ``d.sum(axis=1)`` in the diffusion term ``σ²/2 · Σ_j d_j`` (the
-    deviation formulation passes the differences of U only, see :mod:`hjbplan.hjb`).
+    deviation formulation passes the differences of U only, see :mod:`hjbplan.solvers.hjb`).
     """
     s = d.sum(axis=1) if dsum is None else dsum
     tau = spacing * spacing / N

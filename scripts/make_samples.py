@@ -2,8 +2,8 @@
 
 Run from the repository root::
 
-    python hjbplan/data/maps/make_samples.py            # rewrites the files next to this script
-    python hjbplan/data/maps/make_samples.py OUTDIR     # writes them into OUTDIR
+    python scripts/make_samples.py            # rewrites hjbplan/data/maps/
+    python scripts/make_samples.py OUTDIR     # writes them into OUTDIR
 
 Files (one office floor plan, 128 x 88 cells at 0.05 m = 6.4 m x 4.4 m, in every format):
 
@@ -118,7 +118,8 @@ def corridor() -> MapData:
 
 
 def main(outdir: Path | None = None) -> list[Path]:
-    out = Path(__file__).resolve().parent if outdir is None else Path(outdir)
+    out = (Path(__file__).resolve().parent.parent / "hjbplan" / "data" / "maps" if outdir is None
+           else Path(outdir))
     out.mkdir(parents=True, exist_ok=True)
     ob, unk, pillar = office()
     origin = (YAML_CORNER[0] + RES / 2, YAML_CORNER[1] + RES / 2)

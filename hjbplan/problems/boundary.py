@@ -28,7 +28,7 @@ planner is not degenerate with all walls reflecting: the discount γ < 1 still p
 the goal.
 
 Trajectories on a Neumann field: the solvers keep the wall's cost C in reflecting cells (the
-stencil never reads them), so the n-linear interpolant used by :mod:`hjbplan.trajectory` still
+stencil never reads them), so the n-linear interpolant used by :mod:`hjbplan.paths.trajectory` still
 rises within the last half cell before a wall; tangential flow decides everything further out.
 Replacing the wall values by a zero-slope continuation makes descents graze wall cells and end
 as "obstacle", so it is not done.
@@ -43,12 +43,12 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .control import paper_control
+from ..chain.control import paper_control
+from ..result import Solution
+from ..solvers.harmonic import check_well_posed, solve_harmonic
+from ..stencil import build_stencil
+from ..world import World
 from .costs import label_regions
-from .harmonic import check_well_posed, solve_harmonic
-from .result import Solution
-from .stencil import build_stencil
-from .world import World
 
 __all__ = [
     "reflecting_mask",
@@ -72,7 +72,7 @@ def reflecting_mask(
     world : World
     regions : "all", sequence of int, or bool array of the grid's shape
         ``"all"``: every obstacle cell; a sequence: the obstacle regions with these labels
-        (connected components numbered by :func:`hjbplan.costs.label_regions`, or
+        (connected components numbered by :func:`hjbplan.problems.costs.label_regions`, or
         ``obstacle_labels``); a mask: those cells (must be obstacle cells).
     obstacle_labels : int array, optional
         User-given region labels of the obstacle cells (0 = none).
@@ -204,7 +204,7 @@ def mixed_harmonic(
     alpha : float in [0, 1]
         1 = pure Dirichlet (safest), 0 = pure Neumann (shortest).
     regions, edge : see :func:`with_reflecting`
-    tol, method : passed to :func:`~hjbplan.harmonic.solve_harmonic`.
+    tol, method : passed to :func:`~hjbplan.solvers.harmonic.solve_harmonic`.
 
     Returns
     -------

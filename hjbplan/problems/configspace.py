@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .world import World
+from ..world import World
 
 __all__ = [
     "TwoLinkArm",

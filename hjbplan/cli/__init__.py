@@ -1,0 +1,96 @@
+"""The ``hjbplan`` command line (also ``python -m hjbplan``).
+
+Exit codes (documented in ``hjbplan --help`` and the README):
+
+====  =====================================================================================
+0     success
+1     internal error (a bug: please report it; set HJBPLAN_DEBUG=1 for the traceback)
+2     usage: bad option or parameter value (σ < 0, γ outside (0, 1], ...)
+3     the map file is unreadable or invalid (the message names the file and the line/field), or
+      the map is too large to solve in the memory available
+4     a start or goal lies outside the map or inside an obstacle
+5     no path: the start cannot reach any goal, or the trajectory stalled / hit an obstacle
+6     the solver did not converge
+====  =====================================================================================
+
+Output files are written atomically: a failed run leaves no partial file and never overwrites a
+good one. Results go to files or stdout; progress and messages go to stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from collections.abc import Sequence
+
+from .. import __version__
+from . import experiments, field, plan
+from ._common import (  # noqa: F401 - the exit codes are part of this module's interface
+    EXIT_INTERNAL,
+    EXIT_MAP,
+    EXIT_NO_PATH,
+    EXIT_NOT_CONVERGED,
+    EXIT_OK,
+    EXIT_POINT,
+    EXIT_USAGE,
+    CLIError,
+)
+
+EPILOG = """\
+exit codes: 0 success, 2 usage, 3 unreadable, invalid or too large map, 4 start or goal outside the map
+or inside an obstacle, 5 no path (unreachable goal, or the trajectory stalled), 6 the solver did
+not converge, 1 internal error.
+
+examples:
+  hjbplan plan paper-maze --start 50,40 --planner hjb --sigma 0.5 --out path.csv --plot path.png
+  hjbplan plan hjbplan/data/maps/office.yaml --start 0.5,0.5 --goal 5.5,3.5,0.2 --out path.csv
+  hjbplan solve paper-maze --sigma 1 --save field.npz && hjbplan plot field.npz --out field.png
+  hjbplan figure2 --out out/
+  hjbplan convergence --out out/
+"""
+
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="hjbplan", formatter_class=argparse.RawDescriptionHelpFormatter, epilog=EPILOG,
+        description="Trajectory planning with value functions: shortest paths (σ = 0), stochastic "
+                    "optimal control (0 < σ < ∞) and harmonic control (σ → ∞).")
+    parser.add_argument("--version", action="version", version=f"hjbplan {__version__}")
+    parser.add_argument("--quiet", "-q", action="store_true", help="no progress or messages on stderr")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    quiet = argparse.ArgumentParser(add_help=False)
+    quiet.add_argument("--quiet", "-q", action="store_true", default=argparse.SUPPRESS,
+                       help="no progress or messages on stderr")
+
+    for module in (plan, field, experiments):
+        module.register(sub, quiet, EPILOG)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help(sys.stderr)
+        return EXIT_USAGE
+    try:
+        return int(args.func(args))
+    except CLIError as e:
+        print(f"hjbplan: error: {e}", file=sys.stderr)
+        return e.code
+    except KeyboardInterrupt:  # pragma: no cover
+        print("hjbplan: interrupted", file=sys.stderr)
+        return 130
+    except Exception as e:  # noqa: BLE001 - last line of defence: no traceback for users
+        if os.environ.get("HJBPLAN_DEBUG"):
+            raise
+        print(f"hjbplan: internal error: {type(e).__name__}: {e}\n(please report it; set "
+              "HJBPLAN_DEBUG=1 to see the traceback)", file=sys.stderr)
+        return EXIT_INTERNAL
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
