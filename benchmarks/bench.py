@@ -289,7 +289,7 @@ def _solve_once(spec: dict, world, state: dict) -> dict:
                   tol=spec.get("tol", HJB_TOL))
         stamps: list[float] = []
         if solver == "vi":
-            kw.update(method=spec["method"], max_iter=spec["cap"], throw=False,
+            kw.update(iteration=spec["method"], max_iter=spec["cap"], throw=False,
                       callback=lambda info: stamps.append(time.perf_counter()))
         t = time.perf_counter()
         sol = solve_hjb(world, **kw)

@@ -5,9 +5,9 @@
 """
 
 from . import _compat
-from .atomic import atomic_write
+from .atomic import atomic_write  # noqa: F401 - importable as in 0.1, no longer in __all__
 from .maps import Goal, MapData, MapError, PointError, goal_mask, point_to_index, read_map, write_map
-from .paths.dynamics import HolonomicPoint, UnicycleCar, simulate
+from .paths.dynamics import Dynamics, HolonomicPoint, UnicycleCar, simulate
 from .paths.interpolate import interpolate, interpolate_gradient, sample_field
 from .paths.rollout import MonteCarlo, simulate_chain, simulate_sde
 from .paths.trajectory import Outcome, Trajectories, descend
@@ -50,7 +50,6 @@ __all__ = [
     "Goal",
     "goal_mask",
     "point_to_index",
-    "atomic_write",
     "IncrementalPlanner",
     "neumann",
     "with_reflecting",
@@ -58,6 +57,7 @@ __all__ = [
     "with_region_costs",
     "running_cost_from_distance",
     "running_cost_from_costmap",
+    "Dynamics",
     "UnicycleCar",
     "HolonomicPoint",
     "simulate",

@@ -26,9 +26,6 @@ GOAL_COLOURS = ["tab:blue", "tab:green", "tab:cyan", "tab:olive", "tab:pink", "t
 
 def _plt():
     try:
-        import matplotlib
-
-        matplotlib.use("Agg", force=False)
         import matplotlib.pyplot as plt
     except ImportError as e:  # pragma: no cover - matplotlib is a core dependency
         raise ImportError("plotting needs matplotlib: pip install matplotlib") from e

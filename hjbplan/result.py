@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import enum
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -22,13 +23,17 @@ class Status(enum.Enum):
     STAGNATED = "stagnated"
 
     @property
+    def _solver_label(self) -> str:
+        return self.iteration + (f", {self.linear_solver}" if self.linear_solver else "")
+
+    @property
     def message(self) -> str:
         return {
             Status.CONVERGED: "the residual fell below the tolerance",
             Status.MAX_ITERATIONS: "the iteration limit was reached before the residual fell "
-            "below the tolerance; raise max_iter, loosen tol, or use method='policy'",
+            "below the tolerance; raise max_iter, loosen tol, or use iteration='policy'",
             Status.STAGNATED: "the residual stopped decreasing before reaching the tolerance "
-            "(round-off floor or policy cycling); loosen tol or switch control rule/method",
+            "(round-off floor or policy cycling); loosen tol or switch control rule/iteration",
         }[self]
 
 
@@ -68,13 +73,20 @@ class Solution:
         Outer iterations (sweeps for value iteration, policy evaluations for policy iteration,
         Krylov/relaxation iterations for the harmonic solve).
     residuals : tuple of float
-        Residual history, one entry per iteration (Bellman residual max|BJ − J| for the HJB
-        planner, relative linear residual for the harmonic planner).
+        Residual history, one entry per iteration: for the HJB planner the **scaled** Bellman
+        residual max|BJ − J|·N/δ that the solver stops on (:func:`hjbplan.bellman_residual`
+        gives the plain max|BJ − J|); for the harmonic planner the relative linear residual
+        ‖b − AΦ‖₂/‖b‖₂ (relaxation: the largest change of a sweep).
     status : Status
     sigma, gamma : float or None
     control : str or None
         ``"paper"`` or ``"exact"`` (None for harmonic).
-    method : str
+    iteration : str
+        The outer iteration that ran: ``"policy"``, ``"jacobi"``, ``"gauss-seidel"`` (HJB), or
+        ``"linear"`` (harmonic: one linear solve), or a label such as ``"mixed(alpha=0.5)"``.
+    linear_solver : str or None
+        The linear solver actually used (e.g. ``"direct"``, ``"cg+mg"``,
+        ``"bicgstab+upwind-gs"``), never ``"auto"``; None when no linear system was solved.
     solve_time : float
         Wall time of the solve in seconds.
     """
@@ -86,13 +98,21 @@ class Solution:
     iterations: int
     residuals: tuple[float, ...]
     status: Status
-    method: str
+    iteration: str
     solve_time: float = 0.0
     sigma: float | None = None
     gamma: float | None = None
     control: str | None = None
     deviation: NDArray[np.float64] | None = None
     tol: float | None = None
+    linear_solver: str | None = None
+
+    @property
+    def method(self) -> str:
+        """Deprecated (0.2): ``iteration`` and ``linear_solver`` say which solver ran."""
+        warnings.warn("Solution.method is deprecated; use Solution.iteration and "
+                      "Solution.linear_solver", DeprecationWarning, stacklevel=2)
+        return self.iteration
 
     @property
     def converged(self) -> bool:
@@ -113,9 +133,13 @@ class Solution:
         return np.where(self.world.free, th, np.nan)
 
     @property
+    def _solver_label(self) -> str:
+        return self.iteration + (f", {self.linear_solver}" if self.linear_solver else "")
+
+    @property
     def message(self) -> str:
         return (
-            f"{self.planner} solve ({self.method}) {self.status.value} after {self.iterations} "
+            f"{self.planner} solve ({self._solver_label}) {self.status.value} after {self.iterations} "
             f"iterations, residual {self.residual:.3g}: {self.status.message}"
         )
 

@@ -16,10 +16,12 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy import sparse
+from scipy.sparse import csgraph
 
 from .world import World
 
-__all__ = ["Stencil", "build_stencil"]
+__all__ = ["Stencil", "build_stencil", "check_well_posed"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -110,37 +112,28 @@ def build_stencil(world: World) -> Stencil:
     return st
 
 
-#: Peak memory per grid cell of a solve, measured on the scaled paper maze (docs/benchmarks.md:
-#: 2040², γ = 0.99, peak RSS over cells: policy iteration ~550 B, harmonic ~390 B), with ~25 %
-#: margin. Scaled by n/2 in n-D.
-BYTES_PER_CELL = {"hjb": 700, "harmonic": 500}
+def check_well_posed(world: World, st: Stencil) -> None:
+    """Every free region must touch an absorbing (Dirichlet) node, else the value is not unique.
 
-
-def _available_bytes() -> int | None:
-    try:
-        with open("/proc/meminfo") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    return None
-
-
-def check_memory(world: World, planner: str) -> None:
-    """Refuse, before allocating, a solve that would not fit in the memory available now.
-
-    Raises MemoryError with the estimate and what to do. Skipped where the available memory
-    cannot be read (non-Linux).
+    Regions are the connected components of the stencil graph (periodic axes and reflecting
+    walls included); a region touches an absorbing node when one of its neighbours is an
+    obstacle, a goal or the absorbing array edge.
     """
-    need = BYTES_PER_CELL[planner] * max(world.ndim, 2) / 2 * float(np.prod(world.shape))
-    have = _available_bytes()
-    if have is not None and need > have:
-        raise MemoryError(
-            f"the {world.shape} grid needs about {_human(need)} to solve ({planner}) but only "
-            f"{_human(have)} is available; coarsen the map (a larger spacing), crop it, or run on "
-            "a machine with more memory")
-
-
-def _human(n: float) -> str:
-    return f"{n / 2**30:.1f} GiB" if n >= 2**30 else f"{n / 2**20:.0f} MiB"
+    bnd = (~st.is_self & (st.col < 0)).any(axis=1)
+    if bnd.all():
+        return
+    keep = st.col >= 0
+    rows = np.broadcast_to(np.arange(st.m)[:, None], st.col.shape)[keep]
+    graph = sparse.csr_matrix((np.ones(rows.size), (rows, st.col[keep])), shape=(st.m, st.m))
+    ncomp, lab = csgraph.connected_components(graph, directed=False)
+    touching = np.zeros(ncomp, bool)
+    touching[lab[bnd]] = True
+    if not touching.all():
+        bad = int(np.flatnonzero(~touching)[0])
+        cells = np.flatnonzero(lab == bad)
+        first = tuple(int(i) for i in np.unravel_index(st.free_flat[cells[0]], world.shape))
+        raise ValueError(
+            f"a free region of {cells.size} cell(s) (first at index {first}) is enclosed by "
+            "reflecting walls only, so its value is not determined; add a goal in it, make one of "
+            "its walls absorbing, or mark it as obstacle"
+        )

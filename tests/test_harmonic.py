@@ -41,10 +41,10 @@ def test_smooth_harmonic_second_order():
 
 
 def test_methods_agree_and_residual_small(small_world):
-    ref = solve_harmonic(small_world, method="direct").value
-    for method in ("amg", "gauss-seidel", "jacobi"):
-        phi = solve_harmonic(small_world, method=method, tol=1e-13).value
-        assert np.max(np.abs(phi - ref)) < 1e-10, method
+    ref = solve_harmonic(small_world, linear_solver="direct").value
+    for kw in (dict(linear_solver="amg"), dict(iteration="gauss-seidel"), dict(iteration="jacobi")):
+        phi = solve_harmonic(small_world, tol=1e-13, **kw).value
+        assert np.max(np.abs(phi - ref)) < 1e-10, kw
     assert harmonic_residual(small_world, ref) < 1e-14
 
 
@@ -65,8 +65,8 @@ def test_relaxation_non_convergence_raises(small_world):
     from hjbplan import ConvergenceError
 
     with pytest.raises(ConvergenceError, match="did not converge"):
-        solve_harmonic(small_world, method="jacobi", max_iter=3)
-    sol = solve_harmonic(small_world, method="jacobi", max_iter=3, throw=False)
+        solve_harmonic(small_world, iteration="jacobi", max_iter=3)
+    sol = solve_harmonic(small_world, iteration="jacobi", max_iter=3, throw=False)
     assert not sol.converged and sol.iterations == 3 and len(sol.residuals) == 3
 
 

@@ -69,7 +69,7 @@ def test_value_iteration_and_policy_iteration_agree(sigma, control):
     pi = solve_hjb(w, sigma=sigma, gamma=0.95, control=control, tol=1e-13)
     assert pi.converged and bellman_residual(pi) < 1e-13
     for method in ("jacobi", "gauss-seidel"):
-        vi = solve_hjb(w, sigma=sigma, gamma=0.95, control=control, method=method, tol=1e-13)
+        vi = solve_hjb(w, sigma=sigma, gamma=0.95, control=control, iteration=method, tol=1e-13)
         assert np.max(np.abs(vi.value - pi.value)) < 1e-10, method
 
 
@@ -184,7 +184,7 @@ def test_three_dimensional_worlds_run_through_the_same_code():
     for control in ("paper", "exact"):
         for sigma in (0.0, 0.6):
             pi = solve_hjb(w, sigma=sigma, gamma=0.9, control=control, tol=1e-12)
-            vi = solve_hjb(w, sigma=sigma, gamma=0.9, control=control, method="gauss-seidel",
+            vi = solve_hjb(w, sigma=sigma, gamma=0.9, control=control, iteration="gauss-seidel",
                            tol=1e-12)
             assert np.max(np.abs(pi.value - vi.value)) < 1e-9
             assert pi.policy.shape == (6, 7, 8, 3)
@@ -207,9 +207,9 @@ def test_result_object(small_world):
 
 def test_non_convergence_raises_with_advice(small_world):
     with pytest.raises(ConvergenceError, match="did not converge.*raise max_iter") as e:
-        solve_hjb(small_world, sigma=0.5, gamma=0.9, method="jacobi", max_iter=5)
+        solve_hjb(small_world, sigma=0.5, gamma=0.9, iteration="jacobi", max_iter=5)
     assert e.value.solution.iterations == 5
-    sol = solve_hjb(small_world, sigma=0.5, gamma=0.9, method="jacobi", max_iter=5, throw=False)
+    sol = solve_hjb(small_world, sigma=0.5, gamma=0.9, iteration="jacobi", max_iter=5, throw=False)
     assert sol.status is hjbplan.Status.MAX_ITERATIONS
 
 
@@ -223,7 +223,7 @@ def test_non_convergence_raises_with_advice(small_world):
         (dict(sigma=1.0, gamma=1.5), r"gamma must lie in \(0, 1\]"),
         (dict(sigma=0.0, gamma=1.0), "use gamma < 1"),
         (dict(sigma=1.0, gamma=0.9, control="best"), "control must be"),
-        (dict(sigma=1.0, gamma=0.9, method="newton"), "method must be"),
+        (dict(sigma=1.0, gamma=0.9, iteration="newton"), "iteration must be"),
         (dict(sigma=1.0, gamma=0.9, tol=0.0), "tol must be"),
         (dict(sigma=1.0, gamma=0.9, running_cost=-1.0), "running_cost must be finite and >= 0"),
         (dict(sigma=1.0, gamma=0.9, running_cost=np.ones((2, 2))), "running_cost must be a scalar"),
@@ -241,14 +241,15 @@ def test_gamma_one_with_noise_is_allowed(small_world):
 
 
 def test_a_grid_too_large_for_memory_is_refused_before_allocation(monkeypatch):
-    import hjbplan.stencil as stencil
+    import hjbplan.memory as memory
 
-    monkeypatch.setattr(stencil, "_available_bytes", lambda: 10 * 2**20)  # 10 MiB free
+    monkeypatch.setattr(memory, "available_bytes", lambda: 10 * 2**20)  # 10 MiB free
     ob = np.zeros((200, 200), bool)
     goal = np.zeros_like(ob)
     goal[0, 0] = True
     w = World(ob, goal)
-    with pytest.raises(MemoryError, match=r"needs about 27 MiB .* only 10 MiB is available; coarsen the map"):
+    msg = r"needs about 26\.7 MiB .* only 10\.0 MiB is available; coarsen the map"
+    with pytest.raises(MemoryError, match=msg):
         solve_hjb(w, sigma=0.5, gamma=0.9)
     with pytest.raises(MemoryError, match="harmonic"):
         solve_harmonic(w)
@@ -267,6 +268,6 @@ def test_large_sigma_refuses_an_inaccurate_harmonic_potential(small_world, monke
 
     real = hjb_mod.solve_harmonic
     monkeypatch.setattr(hjb_mod, "solve_harmonic",
-                        lambda w, **kw: real(w, method="jacobi", max_iter=2, throw=False))
+                        lambda w, **kw: real(w, iteration="jacobi", max_iter=2, throw=False))
     with pytest.raises(ConvergenceError, match="harmonic potential"):
         solve_hjb(small_world, sigma=10.0, gamma=0.9)

@@ -199,8 +199,8 @@ def test_sde_gradient_and_policy_controls_agree_on_a_ramp():
     pol = np.where(w.free, 1.0, 0.0)[:, None]
     J = np.linspace(0.0, -1.0, L)          # −∇J = +x everywhere, like the policy
     sol = Solution(w, "hjb", J, pol, 0, (), Status.CONVERGED, "hand", sigma=1.0, gamma=0.9)
-    a = simulate_sde(sol, [[2.0]], 200, 1e-2, seed=7, control="policy")
-    b = simulate_sde(sol, [[2.0]], 200, 1e-2, seed=7, control="gradient")
+    a = simulate_sde(sol, [[2.0]], 200, 1e-2, seed=7, direction="policy")
+    b = simulate_sde(sol, [[2.0]], 200, 1e-2, seed=7, direction="gradient")
     np.testing.assert_allclose(a.payoff, b.payoff)
 
 

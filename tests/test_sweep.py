@@ -48,7 +48,7 @@ def test_sweeps_do_not_change_the_fixed_point():
 
     w = wall_world((16, 16))
     for control in ("paper", "exact"):
-        ref = solve_hjb(w, sigma=0.3, gamma=0.9, control=control, method="gauss-seidel", tol=1e-13)
+        ref = solve_hjb(w, sigma=0.3, gamma=0.9, control=control, iteration="gauss-seidel", tol=1e-13)
         pi = solve_hjb(w, sigma=0.3, gamma=0.9, control=control, tol=1e-13)
         assert np.max(np.abs(pi.value - ref.value)) < 1e-10
 
@@ -61,12 +61,12 @@ def test_ordered_upwind_is_the_sigma_zero_fixed_point_for_the_papers_rule():
     st = build_stencil(w)
     lam = -np.log(0.9)
     J = ordered_upwind(w, st, lam, 0.0, exact=False)
-    ref = solve_hjb(w, sigma=0.0, gamma=0.9, method="gauss-seidel", tol=1e-14).value[w.free]
+    ref = solve_hjb(w, sigma=0.0, gamma=0.9, iteration="gauss-seidel", tol=1e-14).value[w.free]
     assert np.max(np.abs(J - ref)) < 1e-13
     # the exact rule's pass is only a starting guess (its local updates are not all causal);
     # policy iteration finishes the job
     Je = ordered_upwind(w, st, lam, 0.0, exact=True)
-    refe = solve_hjb(w, sigma=0.0, gamma=0.9, control="exact", method="gauss-seidel", tol=1e-14)
+    refe = solve_hjb(w, sigma=0.0, gamma=0.9, control="exact", iteration="gauss-seidel", tol=1e-14)
     assert np.max(np.abs(Je - refe.value[w.free])) < 1e-3
     assert solve_hjb(w, sigma=0.0, gamma=0.9).iterations == 0
 

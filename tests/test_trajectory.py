@@ -89,7 +89,7 @@ def _ellipse_paths(n, method="rk2", step_frac=0.25):
     yy, xx = np.mgrid[0:n, 0:n] * sp - 1.0
     J = xx**2 + 4 * yy**2
     x0, y0 = 0.8, 0.3
-    tr = descend(J, [[x0, y0]], world=w, method=method, step=step_frac * sp, edge_value=10.0)
+    tr = descend(J, [[x0, y0]], world=w, integrator=method, step=step_frac * sp, edge_value=10.0)
     pts = tr.points[0]
     keep = pts[:, 0] > 0.25               # away from the goal, where the cell size dominates
     err = np.abs(pts[keep, 1] - y0 * (pts[keep, 0] / x0) ** 4).max()

@@ -130,10 +130,10 @@ def _solve(args, world):
         if args.sigma is None:
             raise CLIError(EXIT_USAGE, "--planner hjb needs --sigma S (the noise level, >= 0)")
         return solve_hjb(world, sigma=args.sigma, gamma=args.gamma, control=args.control,
-                         method=args.method, tol=args.tol or 1e-10, max_iter=args.max_iter,
+                         iteration=args.iteration, tol=args.tol or 1e-10, max_iter=args.max_iter,
                          callback=cb)
     except ConvergenceError as e:
-        raise CLIError(EXIT_NOT_CONVERGED, f"{e} Try --method policy, a larger --tol, or a "
+        raise CLIError(EXIT_NOT_CONVERGED, f"{e} Try --iteration policy, a larger --tol, or a "
                        "smaller map.") from None
     except MemoryError as e:
         raise CLIError(EXIT_MAP, f"map too large: {e}") from None
@@ -144,7 +144,8 @@ def _solve(args, world):
 def _params(args, sol) -> dict:
     p = {"planner": sol.planner}
     if sol.planner == "hjb":
-        p.update(sigma=sol.sigma, gamma=sol.gamma, control=sol.control, method=sol.method)
+        p.update(sigma=sol.sigma, gamma=sol.gamma, control=sol.control, iteration=sol.iteration)
+    p["linear_solver"] = sol.linear_solver
     p["tol"] = sol.tol
     return p
 
@@ -177,7 +178,10 @@ def problem_options(p) -> None:
                    help="noise level σ >= 0 (planner hjb; default 0: shortest paths)")
     p.add_argument("--gamma", type=float, default=0.95, help="discount γ in (0, 1] (default 0.95)")
     p.add_argument("--control", choices=["paper", "exact"], default="paper")
-    p.add_argument("--method", choices=["policy", "jacobi", "gauss-seidel"], default="policy")
+    p.add_argument("--iteration", "--method", dest="iteration", default="policy",
+                   choices=["policy", "jacobi", "gauss-seidel"],
+                   help="outer iteration of the hjb planner: policy iteration (default) or the paper's "
+                        "value iteration (--method is the deprecated name)")
     p.add_argument("--tol", type=float, default=None, help="solver tolerance")
     p.add_argument("--max-iter", type=int, default=None, help="iteration cap of the solver")
     p.add_argument("--unknown", choices=["obstacle", "free"], default="obstacle",

@@ -53,7 +53,9 @@ def _load_field(path: str):
                           origin=tuple(z["origin"]), cost=z["cost"], edge_cost=float(z["edge_cost"]))
             sol = Solution(world=world, planner=meta["planner"], value=z["value"], policy=z["policy"],
                            iterations=int(meta["iterations"]), residuals=tuple(z["residuals"]),
-                           status=Status.CONVERGED, method=meta.get("method", ""),
+                           status=Status.CONVERGED,
+                           iteration=meta.get("iteration", meta.get("method", "")),
+                           linear_solver=meta.get("linear_solver"),
                            sigma=meta.get("sigma"), gamma=meta.get("gamma"),
                            control=meta.get("control"))
     except (OSError, KeyError, ValueError, json.JSONDecodeError) as e:

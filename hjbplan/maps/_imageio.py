@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from .base import check_budget, human_bytes, regular_file_size
+from ..memory import human_bytes
+from .base import check_budget, regular_file_size
 from .errors import MapError
 
 __all__ = ["load_quanta", "BYTES_PER_PIXEL"]

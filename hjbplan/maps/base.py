@@ -22,6 +22,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..memory import human_bytes
 from .errors import MapError
 from .goals import Goal, GoalLike, goal_mask
 
@@ -352,14 +353,6 @@ def read_bounded(path: Path, limit: int, what: str) -> bytes:
     if len(data) > limit:  # grew while we looked
         raise MapError(path, f"is more than the {limit} bytes allowed for {what}")
     return data
-
-
-def human_bytes(n: float) -> str:
-    for unit in ("bytes", "KiB", "MiB", "GiB", "TiB", "PiB", "EiB"):
-        if n < 1024 or unit == "EiB":
-            return f"{n:.0f} {unit}" if unit == "bytes" else f"{n:.1f} {unit}"
-        n /= 1024
-    return f"{n:.1f} EiB"  # pragma: no cover
 
 
 def check_budget(

@@ -37,13 +37,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.special import ndtri
 
+from .._deprecate import renamed_keywords
 from ..result import Solution
 from ..world import World
 from .interpolate import interpolate, interpolate_gradient
 
 __all__ = ["MonteCarlo", "simulate_chain", "simulate_sde"]
 
-SDEControl = Literal["policy", "gradient"]
+SDEDirection = Literal["policy", "gradient"]
 
 _TIMEOUT = -1
 _OBSTACLE = 0
@@ -358,6 +359,7 @@ def simulate_chain(
 
 
 # --------------------------------------------------------------------------- the SDE
+@renamed_keywords(control="direction")
 def simulate_sde(
     solution: Solution,
     starts_world: ArrayLike,
@@ -367,7 +369,7 @@ def simulate_sde(
     *,
     sigma: float | None = None,
     gamma: float | None = None,
-    control: SDEControl = "policy",
+    direction: SDEDirection = "policy",
     running_cost: float | ArrayLike | None = None,
     max_time: float | None = None,
     level: float = 0.99,
@@ -387,7 +389,7 @@ def simulate_sde(
     seed : int or numpy.random.Generator
     sigma, gamma : float, optional
         Override ``solution.sigma`` / ``solution.gamma`` (required for a harmonic solution).
-    control : {"policy", "gradient"}
+    direction : {"policy", "gradient"}
         ``u`` = the n-linearly interpolated ``solution.policy`` normalised to unit length, or the
         unit vector along ``−∇J`` of the interpolated value; ``u = 0`` where it vanishes.
     running_cost : float or array of the world's shape, optional
@@ -408,8 +410,8 @@ def simulate_sde(
     dt = float(dt)
     if not (np.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be a positive time step; got {dt!r}")
-    if control not in ("policy", "gradient"):
-        raise ValueError(f"control must be 'policy' or 'gradient'; got {control!r}")
+    if direction not in ("policy", "gradient"):
+        raise ValueError(f"direction must be 'policy' or 'gradient'; got {direction!r}")
     n = world.ndim
     sp = world.spacing
     shape = np.asarray(world.shape)
@@ -439,7 +441,7 @@ def simulate_sde(
     pol = np.asarray(solution.policy, dtype=float)
 
     def drift(q):
-        if control == "policy":
+        if direction == "policy":
             v = interpolate(pol, q, fill=0.0, periodic=world.periodic)
         else:
             _, g = interpolate_gradient(value, q, fill=world.edge_cost, periodic=world.periodic)

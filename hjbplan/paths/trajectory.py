@@ -16,7 +16,7 @@ Conventions (see :mod:`hjbplan.world`)
 
 Integrator and step control
 ---------------------------
-* Unit-speed **Heun (RK2)** by default (``method="rk4"`` and ``"euler"`` are available), fixed
+* Unit-speed **Heun (RK2)** by default (``integrator="rk4"`` and ``"euler"`` are available), fixed
   step ``step`` (default ``spacing/4``, at most ``spacing``), the step direction normalised so
   that every regular step has length exactly ``step``.
 * **Sliding on valleys (Filippov).** The gradient of an n-linear interpolant jumps across cell
@@ -65,13 +65,14 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .._deprecate import renamed_keywords
 from ..result import Solution
 from ..world import World
 from .interpolate import _weights, cell_corners, interpolate
 
 __all__ = ["Outcome", "Trajectories", "descend"]
 
-DescentMethod = Literal["rk2", "rk4", "euler"]
+Integrator = Literal["rk2", "rk4", "euler"]
 DirectionSource = Literal["auto", "gradient", "policy"]
 
 
@@ -430,6 +431,7 @@ def _min_image(dx, shape, periodic):
 
 
 # --------------------------------------------------------------------------- main entry point
+@renamed_keywords(method="integrator")
 def descend(
     source: Solution | ArrayLike,
     starts: ArrayLike,
@@ -437,7 +439,7 @@ def descend(
     world: World | None = None,
     policy: ArrayLike | None = None,
     direction: DirectionSource = "auto",
-    method: DescentMethod = "rk2",
+    integrator: Integrator = "rk2",
     step: float | None = None,
     min_step: float | None = None,
     max_length: float | None = None,
@@ -465,7 +467,7 @@ def descend(
         ``"auto"``: −∇J where resolved, else the interpolated policy; ``"gradient"``: never the
         policy (flat cells end the path with ``Outcome.FLAT``); ``"policy"``: follow the
         interpolated policy everywhere.
-    method : {"rk2", "rk4", "euler"}
+    integrator : {"rk2", "rk4", "euler"}
         Integrator (unit-speed Heun, classical RK4, explicit Euler).
     step : float, optional
         Step length in metres, ``0 < step <= spacing``; default ``spacing / 4``.
@@ -528,8 +530,8 @@ def descend(
         raise ValueError(f"direction must be 'auto', 'gradient' or 'policy'; got {direction!r}")
     if direction == "policy" and policy is None:
         raise ValueError("direction='policy' needs a policy: pass a Solution or policy=...")
-    if method not in ("rk2", "rk4", "euler"):
-        raise ValueError(f"method must be 'rk2', 'rk4' or 'euler'; got {method!r}")
+    if integrator not in ("rk2", "rk4", "euler"):
+        raise ValueError(f"integrator must be 'rk2', 'rk4' or 'euler'; got {integrator!r}")
     if np.isnan(value[world.free]).any():
         raise ValueError("the field is NaN on some free node; descend a complete value function")
     sp = world.spacing
@@ -625,13 +627,13 @@ def descend(
         g = np.flatnonzero(ok0)
         if g.size:
             xg, hg, dg = xa[g], ha[g], d0[g]
-            if method == "euler":
+            if integrator == "euler":
                 xb[g] = xg + hg[:, None] * dg
             else:
                 x1 = xg + hg[:, None] * dg
                 d1, ok1, pol1, _ = field(x1)
                 d1 = np.where(ok1[:, None], d1, dg)
-                if method == "rk2":
+                if integrator == "rk2":
                     smooth = _normalise(dg + d1, dg)
                     up = pol1 & ok1
                 else:  # rk4, stages normalised to unit speed

@@ -43,10 +43,11 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .._deprecate import renamed_keywords
 from ..chain.control import paper_control
 from ..result import Solution
-from ..solvers.harmonic import check_well_posed, solve_harmonic
-from ..stencil import build_stencil
+from ..solvers.harmonic import solve_harmonic
+from ..stencil import build_stencil, check_well_posed
 from ..world import World
 from .costs import label_regions
 
@@ -185,6 +186,7 @@ def neumann(world: World, *, edge: bool = False,
     return with_reflecting(world, "all", edge=edge, planner=planner)
 
 
+@renamed_keywords(method="linear_solver")
 def mixed_harmonic(
     world: World,
     alpha: float,
@@ -192,7 +194,7 @@ def mixed_harmonic(
     regions: Literal["all"] | Sequence[int] | ArrayLike = "all",
     edge: bool | None = None,
     tol: float = 1e-12,
-    method: str = "auto",
+    linear_solver: str = "auto",
 ) -> Solution:
     """Connolly–Grupen weighted combination ``Φ_α = α Φ_D + (1 − α) Φ_N``.
 
@@ -204,12 +206,12 @@ def mixed_harmonic(
     alpha : float in [0, 1]
         1 = pure Dirichlet (safest), 0 = pure Neumann (shortest).
     regions, edge : see :func:`with_reflecting`
-    tol, method : passed to :func:`~hjbplan.solvers.harmonic.solve_harmonic`.
+    tol, linear_solver : passed to :func:`~hjbplan.solvers.harmonic.solve_harmonic`.
 
     Returns
     -------
     Solution
-        ``planner="harmonic"``, ``method="mixed(alpha=...)"``, on the **Dirichlet** world (so the
+        ``planner="harmonic"``, ``iteration="mixed(alpha=...)"``, on the **Dirichlet** world (so the
         obstacle nodes hold C and trajectories keep off walls by the α share); ``value`` Φ_α and
         ``policy`` its steepest-descent direction.
     """
@@ -218,8 +220,8 @@ def mixed_harmonic(
         raise ValueError(f"alpha must be in [0, 1] (1 = Dirichlet, 0 = Neumann); got {alpha!r}")
     dirichlet = world.replace(reflecting=None, edge_reflecting=False)
     reflect = with_reflecting(dirichlet, regions, edge=edge, planner="harmonic")
-    phi_d = solve_harmonic(dirichlet, tol=tol, method=method)
-    phi_n = solve_harmonic(reflect, tol=tol, method=method)
+    phi_d = solve_harmonic(dirichlet, tol=tol, linear_solver=linear_solver)
+    phi_n = solve_harmonic(reflect, tol=tol, linear_solver=linear_solver)
     value = a * phi_d.value + (1.0 - a) * phi_n.value
     value = np.where(dirichlet.free, value, dirichlet.cost)
     st = build_stencil(dirichlet)
@@ -227,7 +229,7 @@ def mixed_harmonic(
     policy = np.zeros(world.shape + (world.ndim,))
     policy.reshape(-1, world.ndim)[st.free_flat] = paper_control(st.differences(ext))
     return _dc_replace(
-        phi_d, value=value, policy=policy, method=f"mixed(alpha={a:g})",
+        phi_d, value=value, policy=policy, iteration=f"mixed(alpha={a:g})",
         iterations=phi_d.iterations + phi_n.iterations,
         residuals=phi_d.residuals + phi_n.residuals,
         solve_time=phi_d.solve_time + phi_n.solve_time,

@@ -16,17 +16,23 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.sparse import csgraph
 
+from .._deprecate import renamed_keywords
 from ..chain.control import paper_control
+from ..memory import check_memory
 from ..result import ConvergenceError, IterationInfo, Progress, Solution, Status
-from ..stencil import Stencil, build_stencil, check_memory
+from ..stencil import Stencil, build_stencil, check_well_posed
 from ..world import World
-from .linalg import solve_stencil_system, stencil_csr
+from .linalg import LinearMethod, solve_stencil_system, stencil_csr
 
-__all__ = ["solve_harmonic", "log_goal_measure", "HarmonicMethod"]
+__all__ = ["solve_harmonic", "log_goal_measure", "HarmonicIteration"]
 
-HarmonicMethod = Literal["auto", "direct", "amg", "multigrid", "jacobi", "gauss-seidel"]
+HarmonicIteration = Literal["linear", "jacobi", "gauss-seidel"]
+
+
+def _split_method(method: str) -> dict:
+    """The deprecated ``method=`` of 0.1 named both the relaxation and the linear solver."""
+    return {"iteration": method} if method in ("jacobi", "gauss-seidel") else {"linear_solver": method}
 
 
 def _system(world: World, st: Stencil, values=None, edge_value=None):
@@ -41,27 +47,6 @@ def _system(world: World, st: Stencil, values=None, edge_value=None):
     bnd = active & (st.col < 0)
     rhs = np.where(bnd, ext[st.nbr], 0.0).sum(axis=1)
     return diag, W, rhs, bnd
-
-
-def check_well_posed(world: World, st: Stencil) -> None:
-    """Every free region must touch an absorbing (Dirichlet) node, else Φ is not unique."""
-    bnd = (~st.is_self & (st.col < 0)).any(axis=1)
-    if bnd.all():
-        return
-    diag, W, _, _ = _system(world, st)
-    A = stencil_csr(diag, W, st.col)
-    ncomp, lab = csgraph.connected_components(A, directed=False)
-    touching = np.zeros(ncomp, bool)
-    touching[lab[bnd]] = True
-    if not touching.all():
-        bad = int(np.flatnonzero(~touching)[0])
-        cells = np.flatnonzero(lab == bad)
-        first = tuple(int(i) for i in np.unravel_index(st.free_flat[cells[0]], world.shape))
-        raise ValueError(
-            f"a free region of {cells.size} cell(s) (first at index {first}) is enclosed by "
-            "reflecting walls only, so its value is not determined; add a goal in it, make one of "
-            "its walls absorbing, or mark it as obstacle"
-        )
 
 
 def _relax(st, diag, W, rhs, x, tol, max_iter, gauss_seidel, callback):
@@ -93,11 +78,13 @@ def _relax(st, diag, W, rhs, x, tol, max_iter, gauss_seidel, callback):
     return xe[:-1], res_hist, Status.MAX_ITERATIONS
 
 
+@renamed_keywords(method=_split_method)
 def solve_harmonic(
     world: World,
     *,
     tol: float = 1e-12,
-    method: HarmonicMethod = "auto",
+    iteration: HarmonicIteration = "linear",
+    linear_solver: LinearMethod = "auto",
     max_iter: int | None = None,
     initial: NDArray[np.float64] | None = None,
     callback: Progress | None = None,
@@ -111,7 +98,12 @@ def solve_harmonic(
     tol : float
         Linear solvers: relative residual ``‖b − AΦ‖₂/‖b‖₂``. Relaxation (``"jacobi"``,
         ``"gauss-seidel"``, the paper's method): max change per sweep.
-    method : {"auto", "direct", "amg", "multigrid", "jacobi", "gauss-seidel"}
+    iteration : {"linear", "jacobi", "gauss-seidel"}
+        ``"linear"`` (default): one linear solve by ``linear_solver``; ``"jacobi"`` and
+        ``"gauss-seidel"``: the paper's relaxation (slow; for reference and teaching).
+    linear_solver : {"auto", "direct", "amg", "multigrid"}
+        Solver of the linear system (see :mod:`hjbplan.solvers.linalg`), as in
+        :func:`~hjbplan.solve_hjb`. (``method=`` is the deprecated name of both options.)
     max_iter : int, optional
         Iteration cap (relaxation sweeps or Krylov iterations).
     initial : array of the world's shape, optional
@@ -151,17 +143,21 @@ def solve_harmonic(
         if init.shape != world.shape:
             raise ValueError(f"initial must have the world's shape {world.shape}; got {init.shape}")
         x0 = np.nan_to_num(init.ravel()[st.free_flat])
-    if method in ("jacobi", "gauss-seidel"):
+    used_linear = None
+    if iteration not in ("linear", "jacobi", "gauss-seidel"):
+        raise ValueError(f"iteration must be 'linear', 'jacobi' or 'gauss-seidel'; got {iteration!r}")
+    if iteration != "linear":
         cap = max_iter if max_iter is not None else 1_000_000
-        x, hist, status = _relax(st, diag, W, rhs, x0, tol, cap, method == "gauss-seidel", callback)
+        x, hist, status = _relax(st, diag, W, rhs, x0, tol, cap, iteration == "gauss-seidel", callback)
         iters = len(hist)
     else:
         x, info = solve_stencil_system(
-            world.shape, world.free, diag, W, st.col, rhs, x0=x0, tol=tol, method=method,
+            world.shape, world.free, diag, W, st.col, rhs, x0=x0, tol=tol, method=linear_solver,
             symmetric=True, maxiter=max_iter or 500,
         )
         hist = info.residuals
         iters = info.iterations
+        used_linear = info.method
         status = Status.CONVERGED if hist[-1] <= max(tol, 1e-15) or info.method == "direct" else (
             Status.MAX_ITERATIONS)
         if callback is not None:
@@ -176,8 +172,8 @@ def solve_harmonic(
     policy.reshape(-1, world.ndim)[st.free_flat] = u
     sol = Solution(
         world=world, planner="harmonic", value=value, policy=policy, iterations=iters,
-        residuals=tuple(float(r) for r in hist), status=status, method=str(method),
-        solve_time=time.perf_counter() - t0, tol=tol,
+        residuals=tuple(float(r) for r in hist), status=status, iteration=iteration,
+        linear_solver=used_linear, solve_time=time.perf_counter() - t0, tol=tol,
     )
     if throw and status is not Status.CONVERGED:
         raise ConvergenceError(

@@ -28,16 +28,18 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.sparse import csgraph, csr_matrix
 
+from .._deprecate import renamed_keywords
 from ..chain.control import ControlRule, improve
+from ..memory import check_memory
 from ..result import ConvergenceError, IterationInfo, Progress, Solution, Status
-from ..stencil import Stencil, build_stencil, check_memory
+from ..stencil import Stencil, build_stencil, check_well_posed
 from ..world import World
-from .harmonic import check_well_posed, solve_harmonic
+from .harmonic import solve_harmonic
 from .linalg import LinearMethod, solve_stencil_system
 
-__all__ = ["solve_hjb", "bellman_residual", "HJBMethod"]
+__all__ = ["solve_hjb", "bellman_residual", "HJBIteration"]
 
-HJBMethod = Literal["policy", "jacobi", "gauss-seidel"]
+HJBIteration = Literal["policy", "jacobi", "gauss-seidel"]
 
 #: Upwind sweeps run between policy evaluations while σ² <= SWEEP_SIGMA2·δ (transport-dominated;
 #: above it diffusion couples everything and the linear solve does the work).
@@ -45,7 +47,7 @@ SWEEP_SIGMA2 = 25.0
 Formulation = Literal["auto", "standard", "deviation"]
 
 
-def _validate(world, sigma, gamma, control, method, tol, formulation):
+def _validate(world, sigma, gamma, control, iteration, tol, formulation):
     if not isinstance(world, World):
         raise TypeError(f"world must be a hjbplan.World; got {type(world).__name__}")
     try:
@@ -66,8 +68,8 @@ def _validate(world, sigma, gamma, control, method, tol, formulation):
         )
     if control not in ("paper", "exact"):
         raise ValueError(f"control must be 'paper' or 'exact'; got {control!r}")
-    if method not in ("policy", "jacobi", "gauss-seidel"):
-        raise ValueError(f"method must be 'policy', 'jacobi' or 'gauss-seidel'; got {method!r}")
+    if iteration not in ("policy", "jacobi", "gauss-seidel"):
+        raise ValueError(f"iteration must be 'policy', 'jacobi' or 'gauss-seidel'; got {iteration!r}")
     if not (np.isfinite(tol) and tol > 0):
         raise ValueError(f"tol must be a positive number; got {tol!r}")
     if formulation not in ("auto", "standard", "deviation"):
@@ -238,13 +240,14 @@ class _Problem:
         return value
 
 
+@renamed_keywords(method="iteration")
 def solve_hjb(
     world: World,
     *,
     sigma: float,
     gamma: float,
     control: ControlRule = "paper",
-    method: HJBMethod = "policy",
+    iteration: HJBIteration = "policy",
     tol: float = 1e-10,
     max_iter: int | None = None,
     running_cost: ArrayLike | None = None,
@@ -268,8 +271,9 @@ def solve_hjb(
         ``"paper"``: θ = steepest-descent direction of the piecewise-linear interpolation of J
         (eq. 8 as stated); ``"exact"``: θ minimises the Bellman right-hand side (see
         :mod:`hjbplan.chain.control`).
-    method : {"policy", "jacobi", "gauss-seidel"}
-        Policy iteration (default) or the paper's value iteration (relaxation).
+    iteration : {"policy", "jacobi", "gauss-seidel"}
+        The outer iteration: policy iteration (default) or the paper's value iteration
+        (relaxation). (``method=`` is its deprecated name.)
     tol : float
         Stop when the scaled Bellman residual ``max|BJ − J|·N/δ`` is at most ``tol`` (for
         Gauss–Seidel: the largest scaled update of a sweep). N/δ ≥ 1, so this bounds the plain
@@ -309,7 +313,7 @@ def solve_hjb(
     >>> bool(sol.value[2, 3] < sol.value[2, 0] < 0)
     True
     """
-    sigma, gamma = _validate(world, sigma, gamma, control, method, tol, formulation)
+    sigma, gamma = _validate(world, sigma, gamma, control, iteration, tol, formulation)
     t0 = time.perf_counter()
     check_memory(world, "hjb")
     st = build_stencil(world)
@@ -343,7 +347,8 @@ def solve_hjb(
     hist: list[float] = []
     status = Status.MAX_ITERATIONS
     u = None
-    if method == "policy":
+    used_linear = None
+    if iteration == "policy":
         from ..chain import _sweep
 
         nsweeps = 0
@@ -370,14 +375,15 @@ def solve_hjb(
                 break
             # inexact (optimistic) policy evaluation: solve only as far as the outer residual needs
             lin_tol = min(1e-6, max(1e-11, 1e-3 * res))
-            U, _info = prob.evaluate(U, w, N, linear_solver, lin_tol, lin_cache)
+            U, lin_info = prob.evaluate(U, w, N, linear_solver, lin_tol, lin_cache)
+            used_linear = lin_info.method
             if nsweeps:
                 U = prob.sweep(U, nsweeps)
         iters = len(hist) - 1
     else:
         cap = 1_000_000 if max_iter is None else int(max_iter)
         groups = None
-        if method == "gauss-seidel":
+        if iteration == "gauss-seidel":
             idx = np.unravel_index(st.free_flat, st.shape)
             colour = (np.sum(idx, axis=0) % 2).astype(bool)
             groups = [np.flatnonzero(~colour), np.flatnonzero(colour)]
@@ -394,7 +400,7 @@ def solve_hjb(
                     res = max(res, prob.residual(N, inc))
             hist.append(res)
             if callback is not None:
-                callback(IterationInfo(it, res, tol, cap, method))
+                callback(IterationInfo(it, res, tol, cap, iteration))
             if res <= tol:
                 status = Status.CONVERGED
                 break
@@ -409,12 +415,13 @@ def solve_hjb(
         dev.ravel()[st.free_flat] = U
     sol = Solution(
         world=world, planner="hjb", value=prob.full(U), policy=policy, iterations=iters,
-        residuals=tuple(hist), status=status, method=method, solve_time=time.perf_counter() - t0,
-        sigma=sigma, gamma=gamma, control=control, deviation=dev, tol=tol,
+        residuals=tuple(hist), status=status, iteration=iteration, linear_solver=used_linear,
+        solve_time=time.perf_counter() - t0, sigma=sigma, gamma=gamma, control=control,
+        deviation=dev, tol=tol,
     )
     if throw and status is not Status.CONVERGED:
         raise ConvergenceError(
-            f"solve_hjb(sigma={sigma:g}, gamma={gamma:g}, control={control!r}, method={method!r}) "
+            f"solve_hjb(sigma={sigma:g}, gamma={gamma:g}, control={control!r}, iteration={iteration!r}) "
             f"did not converge: Bellman residual {sol.residual:.3g} > tol {tol:.3g} after "
             f"{iters} iterations ({status.message}).", sol)
     return sol

@@ -5,7 +5,8 @@ stencil's ``col`` (m, 2n) (−1: not an unknown, its contribution is in the righ
 
     (A x)_i = diag_i x_i − Σ_j W[i, j] · x[col[i, j]]
 
-A is an M-matrix (weakly diagonally dominant). ``method`` chooses how to solve it:
+A is an M-matrix (weakly diagonally dominant). ``method`` (the public keyword is ``linear_solver``)
+chooses how to solve it:
 
 * ``"direct"``: sparse LU (SuperLU) with one step of iterative refinement — exact to round-off,
   for small and medium grids;
@@ -33,7 +34,8 @@ DIRECT_LIMIT = 20_000
 
 @dataclass
 class LinearInfo:
-    """What a linear solve reports: the method used, iterations and relative residuals."""
+    """What a linear solve reports: the solver actually used (e.g. ``"direct"``, ``"cg+mg"``,
+    ``"pyamg-rs+gmres"``; never ``"auto"``), iterations and relative residuals."""
 
     method: str
     iterations: int = 0
@@ -103,7 +105,7 @@ def solve_stencil_system(
         )
         if cache is not None:
             cache["hierarchy"] = info.hierarchy
-        return x, LinearInfo("multigrid", int(info.iterations), list(info.residuals),
+        return x, LinearInfo(str(info.method), int(info.iterations), list(info.residuals),
                              bool(info.converged))
     A = stencil_csr(diag, W, col)
     if method == "direct":
@@ -121,5 +123,6 @@ def solve_stencil_system(
         rel = _relres(A, x, rhs)
         nb = float(np.linalg.norm(rhs)) or 1.0
         hist = [r / nb for r in res] or [rel]
-        return x, LinearInfo("amg", max(len(res) - 1, 1), hist, rel <= 10 * tol)
+        return x, LinearInfo("pyamg-rs+" + ("cg" if symmetric else "gmres"), max(len(res) - 1, 1), hist,
+                             rel <= 10 * tol)
     raise ValueError(f"linear_solver must be 'auto', 'direct', 'amg' or 'multigrid'; got {method!r}")
