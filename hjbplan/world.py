@@ -225,6 +225,24 @@ class World:
             raise ValueError(f"points must have a last axis of length {self.ndim}; got shape {p.shape}")
         return ((p - np.asarray(self.origin)) / self.spacing)[..., ::-1]
 
+    def nearest_node(self, points: ArrayLike) -> NDArray[np.int64]:
+        """World points ``(..., n)`` to the index (axis order) of the nearest node: the one rule of
+        the package for "which cell is this point in" (``floor(i + 0.5)``: a point half-way
+        between two nodes belongs to the upper one). Points off the grid give indices outside
+        ``[0, shape)``; test them with :meth:`on_grid` (periodic callers wrap them themselves).
+
+        >>> import numpy as np
+        >>> w = World(np.zeros((3, 4), bool), np.eye(3, 4, dtype=bool), spacing=0.5)
+        >>> w.nearest_node([[0.74, 0.25], [0.75, 0.0]]).tolist()
+        [[1, 1], [0, 2]]
+        """
+        return np.floor(self.to_index(points) + 0.5).astype(np.int64)
+
+    def on_grid(self, index: ArrayLike) -> NDArray[np.bool_]:
+        """Whether node indices ``(..., n)`` (axis order) lie on the grid."""
+        i = np.asarray(index)
+        return np.all((i >= 0) & (i < np.asarray(self.shape)), axis=-1)
+
     def to_world(self, index: ArrayLike) -> NDArray[np.float64]:
         """Node indices ``(..., n)`` in axis order (fractional allowed) to world points ``(x, y, ...)``."""
         i = np.asarray(index, dtype=float)
