@@ -70,7 +70,7 @@ def test_value_iteration_and_policy_iteration_agree(sigma, control):
     assert pi.converged and bellman_residual(pi) < 1e-13
     for method in ("jacobi", "gauss-seidel"):
         vi = solve_hjb(w, sigma=sigma, gamma=0.95, control=control, iteration=method, tol=1e-13)
-        assert np.max(np.abs(vi.value - pi.value)) < 1e-10, method
+        assert np.max(np.abs(vi.value - pi.value)) < 1e-12, method   # measured ≤ 2.0e-13
 
 
 @pytest.mark.parametrize("sigma", [0.0, 0.5, 1.0, 5.0])
@@ -79,9 +79,9 @@ def test_exact_rule_never_worse_than_paper_rule(sigma):
         w = wall_world(shape)
         paper = solve_hjb(w, sigma=sigma, gamma=0.9, control="paper").value
         exact = solve_hjb(w, sigma=sigma, gamma=0.9, control="exact").value
-        assert np.all(exact <= paper + 1e-12)
+        assert np.all(exact <= paper + 1e-14)                          # measured ≤ 1.1e-16
     if sigma == 0.0:
-        assert np.max(paper - exact) > 1e-6  # the rules differ: the test can fail
+        assert np.max(paper - exact) > 1e-5  # the rules differ (3.2e-5 here): the test can fail
 
 
 def test_policy_iteration_is_fast_on_a_maze():
@@ -94,34 +94,69 @@ def test_policy_iteration_is_fast_on_a_maze():
 def test_linear_solvers_agree():
     w = wall_world((20, 20))
     for sigma in (0.5, 5.0):
-        ref = solve_hjb(w, sigma=sigma, gamma=0.95, linear_solver="direct").value
-        amg = solve_hjb(w, sigma=sigma, gamma=0.95, linear_solver="amg").value
-        assert np.max(np.abs(amg - ref)) < 1e-9
+        ref = solve_hjb(w, sigma=sigma, gamma=0.95, linear_solver="direct", tol=1e-13).value
+        amg = solve_hjb(w, sigma=sigma, gamma=0.95, linear_solver="amg", tol=1e-13).value
+        assert np.max(np.abs(amg - ref)) < 5e-13                           # measured ≤ 6.9e-14
 
 
 # ---------------------------------------------------------------- Theorem 3.2
+def dense_harmonic(w):
+    """Φ^δ by a dense solve written out here: each free node is the mean of its 4 neighbours, the
+    terminal cost on obstacle/goal nodes and ``edge_cost`` beyond the array edge (2-D, no periodic
+    axes, no reflecting walls)."""
+    free, C = w.free, np.asarray(w.cost, float)
+    idx = -np.ones(w.shape, int)
+    idx[free] = np.arange(int(free.sum()))
+    A = 4.0 * np.eye(int(free.sum()))
+    b = np.zeros(len(A))
+    for (i, j) in np.argwhere(free):
+        for a, c in ((i + 1, j), (i - 1, j), (i, j + 1), (i, j - 1)):
+            if not (0 <= a < w.shape[0] and 0 <= c < w.shape[1]):
+                b[idx[i, j]] += w.edge_cost
+            elif free[a, c]:
+                A[idx[i, j], idx[a, c]] -= 1.0
+            else:
+                b[idx[i, j]] += C[a, c]
+    phi = C.copy()
+    phi[free] = np.linalg.solve(A, b)
+    return phi
+
+
+def test_deviation_equals_an_independent_subtraction_at_moderate_sigma():
+    # U = J − Φ from the deviation formulation against J from the standard formulation minus Φ from
+    # a dense solve: at σ ≤ 300 the subtraction still resolves U (|U| ≥ 3e-5) to ~1e-15
+    w = wall_world((20, 20))
+    phi = dense_harmonic(w)
+    assert np.max(np.abs(solve_harmonic(w).value - phi)) < 1e-14          # measured 1.2e-15
+    for s in (30.0, 100.0, 300.0):
+        U = solve_hjb(w, sigma=s, gamma=0.95, formulation="deviation").deviation
+        J = solve_hjb(w, sigma=s, gamma=0.95, formulation="standard", tol=1e-10).value
+        assert np.max(np.abs(U)) > 1e-5
+        assert np.max(np.abs((J - phi) - U)) < 1e-14, s                   # measured ≤ 2.9e-15
+
+
 def test_theorem_3_2_deviation_falls_like_sigma_minus_two():
     w = wall_world((20, 20))
-    phi = solve_harmonic(w).value
     sigmas = np.logspace(2, 8, 7)
-    dev = []
-    for s in sigmas:
-        sol = solve_hjb(w, sigma=s, gamma=0.95)
-        np.testing.assert_allclose(sol.value - phi, sol.deviation, atol=1e-15)
-        dev.append(np.max(np.abs(sol.deviation)))
+    dev = np.array([np.max(np.abs(solve_hjb(w, sigma=s, gamma=0.95).deviation)) for s in sigmas])
     slope = -np.polyfit(np.log(sigmas), np.log(dev), 1)[0]
-    assert abs(slope - 2.0) < 0.05
-    # resolved, not rounding noise: σ²·max|J − Φ| settles to a constant to many digits
-    const = np.array(dev) * sigmas**2
-    assert abs(const[-1] / const[-3] - 1) < 1e-6
-    assert dev[-1] < 1e-12  # and it is far below what J − Φ by subtraction could resolve
+    assert abs(slope - 2.0) < 1e-5                                         # measured 3.9e-7
+    # resolved, not rounding noise: σ²·max|U| = C·(1 + a·σ⁻² + ...). The O(σ⁻²) correction itself
+    # is resolved up to σ = 10⁵ (a ≈ 0.0827 here, the same at every σ to < 1%), and from σ = 10⁶ on
+    # the constant agrees with σ = 10⁸ to round-off, although U there is ~1e-16, below what J − Φ by
+    # subtraction could hold at all
+    const = dev * sigmas**2
+    a = (const[:4] / const[-1] - 1) * sigmas[:4] ** 2
+    assert np.ptp(a) < 0.01 * a.mean() and 0.08 < a.mean() < 0.085, a
+    assert np.all(np.abs(const[4:] / const[-1] - 1) < 3e-13), const       # measured ≤ 8.1e-14
+    assert dev[-1] < 3e-16
 
 
 def test_large_sigma_standard_and_deviation_formulations_agree():
     w = wall_world()
     a = solve_hjb(w, sigma=3.0, gamma=0.95, formulation="standard", tol=1e-13).value
     b = solve_hjb(w, sigma=3.0, gamma=0.95, formulation="deviation", tol=1e-13).value
-    assert np.max(np.abs(a - b)) < 1e-11
+    assert np.max(np.abs(a - b)) < 1e-14                                  # measured 6.7e-16
 
 
 # ---------------------------------------------------------------- invariants
@@ -146,7 +181,7 @@ def test_adding_obstacles_never_lowers_the_value(sigma, control):
         ob[tuple(extra.T)] = True
         w2 = World(ob, w.goal)
         J1 = solve_hjb(w2, sigma=sigma, gamma=0.9, control=control).value
-        assert np.all(J1[w2.free] >= J0[w2.free] - 1e-10)
+        assert np.all(J1[w2.free] >= J0[w2.free] - 1e-12)
 
 
 @pytest.mark.parametrize("sigma", [0.0, 0.5, 50.0])
@@ -158,10 +193,10 @@ def test_mirror_symmetric_map_gives_mirror_symmetric_values(sigma):
     goal[1, 6:8] = True
     w = World(ob, goal)
     for control in ("paper", "exact"):
-        J = solve_hjb(w, sigma=sigma, gamma=0.9, control=control).value
-        assert np.max(np.abs(J - J[:, ::-1])) < 1e-10
+        J = solve_hjb(w, sigma=sigma, gamma=0.9, control=control, tol=1e-13).value
+        assert np.max(np.abs(J - J[:, ::-1])) < 1e-13                      # measured ≤ 3.1e-14
     phi = solve_harmonic(w).value
-    assert np.max(np.abs(phi - phi[:, ::-1])) < 1e-12
+    assert np.max(np.abs(phi - phi[:, ::-1])) < 1e-14                      # measured 1.1e-16
 
 
 def test_three_dimensional_worlds_run_through_the_same_code():
@@ -172,9 +207,9 @@ def test_three_dimensional_worlds_run_through_the_same_code():
     for sigma in (0.0,):
         J2 = solve_hjb(w2, sigma=sigma, gamma=0.9, tol=1e-14).value
         J3 = solve_hjb(w3, sigma=sigma, gamma=0.9, tol=1e-14).value
-        assert np.max(np.abs(J3 - J2[None])) < 1e-12
+        assert np.max(np.abs(J3 - J2[None])) < 1e-14                      # measured 2.2e-16
     np.testing.assert_allclose(solve_harmonic(w3).value, solve_harmonic(w2).value[None] * np.ones((4, 1, 1)),
-                               atol=1e-12)
+                               atol=1e-14, rtol=0)                         # measured 5.6e-16
     # a genuinely 3-D box: policy and value iteration agree for both rules
     ob = np.zeros((6, 7, 8), bool)
     ob[3, 1:6, 2:7] = True
@@ -183,10 +218,10 @@ def test_three_dimensional_worlds_run_through_the_same_code():
     w = World(ob, goal)
     for control in ("paper", "exact"):
         for sigma in (0.0, 0.6):
-            pi = solve_hjb(w, sigma=sigma, gamma=0.9, control=control, tol=1e-12)
+            pi = solve_hjb(w, sigma=sigma, gamma=0.9, control=control, tol=1e-13)
             vi = solve_hjb(w, sigma=sigma, gamma=0.9, control=control, iteration="gauss-seidel",
-                           tol=1e-12)
-            assert np.max(np.abs(pi.value - vi.value)) < 1e-9
+                           tol=1e-13)
+            assert np.max(np.abs(pi.value - vi.value)) < 1e-12               # measured ≤ 2.5e-13
             assert pi.policy.shape == (6, 7, 8, 3)
 
 
@@ -238,6 +273,12 @@ def test_gamma_one_with_noise_is_allowed(small_world):
     sol = solve_hjb(small_world, sigma=1.0, gamma=1.0)
     # undiscounted: J = P(obstacle) − P(goal) ∈ (−1, 1), and the harmonic limit still holds
     assert sol.converged and np.all(np.abs(sol.value[small_world.free]) < 1)
+    assert bellman_residual(sol) < 1e-10
+    phi = dense_harmonic(small_world)
+    const = [s**2 * np.max(np.abs(solve_hjb(small_world, sigma=s, gamma=1.0).value - phi))
+             for s in (1e3, 1e4)]
+    # J_σ → Φ like σ⁻²: σ²·max|J − Φ| ≈ 2.00637 at both σ (agreeing to 1.1e-7, the O(σ⁻²) term)
+    assert 2.0 < const[0] < 2.01 and abs(const[1] / const[0] - 1) < 2e-7, const
 
 
 def test_a_grid_too_large_for_memory_is_refused_before_allocation(monkeypatch):
