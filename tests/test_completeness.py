@@ -2,16 +2,13 @@
 4-connected to a goal reaches a goal by descent (section IV), on random maps."""
 
 import numpy as np
-import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import ndimage
 
 from hjbplan.paths.trajectory import Outcome, descend
+from hjbplan.solvers import harmonic, hjb
 from hjbplan.world import World
-
-hjb = pytest.importorskip("hjbplan.solvers.hjb")
-harmonic = pytest.importorskip("hjbplan.solvers.harmonic")
 
 
 @st.composite

@@ -100,7 +100,12 @@ def test_car_reaches_a_goal_on_an_open_map_from_every_heading(field):
                        for th in np.linspace(-np.pi, np.pi, 4, endpoint=False)])
     tr = simulate(UnicycleCar(speed=(0.2, 1.0), max_turn_rate=1.5), sol, starts)
     assert tr.labels == ("goal 1",) * len(starts)
-    # headings actually turn: the start facing away from the goal ends facing roughly towards it
+    # headings actually turn: every start, those facing away from the goal included, ends facing
+    # roughly towards it (cos of the angle to the bearing start → goal centre ≥ 0.8 measured)
+    bearing = np.arctan2(19.0 - starts[:, 1], 19.0 - starts[:, 0])
+    end_heading = np.array([s[-1, 2] for s in tr.states])
+    assert np.any(np.cos(starts[:, 2] - bearing) < -0.9)        # some start faces away ...
+    assert np.all(np.cos(end_heading - bearing) > 0.75), np.cos(end_heading - bearing)
     assert np.all(tr.time > 0)
 
 

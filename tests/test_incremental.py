@@ -27,10 +27,15 @@ rect = st.tuples(st.integers(0, N - 1), st.integers(0, N - 1), st.integers(1, 3)
 op = st.tuples(st.sampled_from(OPS), rect, st.floats(-3.0, -0.5))
 
 
-def _apply(p, name, r, cost):
+def _rect(r):
     i, j, h, w = r
     m = np.zeros((N, N), bool)
     m[i : i + h, j : j + w] = True
+    return m
+
+
+def _apply(p, name, r, cost):
+    m = _rect(r)
     if name == "add_obstacle":
         p.add_obstacle(m)
     elif name == "remove_obstacle":
@@ -61,17 +66,16 @@ def test_any_update_sequence_equals_a_cold_solve(cfg, ops):
     p.solve()
     for name, r, cost in ops:
         before = p.world
-        try:
-            _apply(p, name, r, cost)
-        except ValueError:
+        if name in ("remove_goal", "add_obstacle") and not (p.world.goal & ~_rect(r)).any():
+            # the one invalid update these ops can make: no goal left (every other is valid)
+            with pytest.raises(ValueError, match=r"^the world has no goal cell; mark at least one goal"):
+                _apply(p, name, r, cost)
             assert p.world is before          # an invalid update leaves the planner unchanged
             continue
+        _apply(p, name, r, cost)
         if np.random.default_rng(len(p.history)).random() < 0.5:
             p.solve()                          # sometimes several updates between solves
-    try:
-        warm = p.solution
-    except ValueError:
-        return                                 # e.g. a free region left without a goal
+    warm = p.solution
     w = p.world
     if cfg["planner"] == "harmonic":
         cold = solve_harmonic(w)

@@ -9,6 +9,7 @@ import pytest
 import hjbplan.paths.rollout as rollout_module
 from hjbplan.paths.rollout import MonteCarlo, simulate_chain, simulate_sde
 from hjbplan.result import Solution, Status
+from hjbplan.solvers import hjb
 from hjbplan.world import World
 
 
@@ -220,7 +221,6 @@ def test_sde_small_noise_2d_travel_time():
 
 
 # --------------------------------------------------------------------------- against the solver
-hjb = pytest.importorskip("hjbplan.solvers.hjb")
 
 
 def _walled_world():

@@ -5,6 +5,7 @@ import pytest
 from scipy.sparse import coo_matrix, csgraph
 
 from hjbplan.paths.trajectory import Outcome, Trajectories, descend
+from hjbplan.solvers import harmonic, hjb
 from hjbplan.world import World
 
 
@@ -325,8 +326,6 @@ def test_three_dimensional_descent():
 
 
 # --------------------------------------------------------------------------- solved fields
-hjb = pytest.importorskip("hjbplan.solvers.hjb")
-harmonic = pytest.importorskip("hjbplan.solvers.harmonic")
 
 
 @pytest.mark.parametrize("sigma", [0.0, 0.5])
