@@ -49,7 +49,7 @@ from ..result import Solution
 from ..solvers.harmonic import solve_harmonic
 from ..stencil import build_stencil, check_well_posed
 from ..world import World
-from .costs import label_regions
+from .regions import label_regions
 
 __all__ = [
     "reflecting_mask",

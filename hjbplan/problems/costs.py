@@ -29,6 +29,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 
 from ..world import World
+from .regions import label_regions  # re-exported here: its old home
 
 __all__ = [
     "label_regions",
@@ -41,37 +42,6 @@ __all__ = [
 ]
 
 CostSpec = float | Sequence[float] | Mapping[int, float] | ArrayLike
-
-
-def label_regions(mask: ArrayLike) -> tuple[NDArray[np.int32], int]:
-    """Connected components of a boolean mask (face connectivity, periodic axes ignored).
-
-    Parameters
-    ----------
-    mask : array_like of bool, any shape
-
-    Returns
-    -------
-    labels : int32 ndarray, the mask's shape
-        0 off the mask, ``1..k`` on it, numbered in raster (C) order of each component's first cell.
-    k : int
-        Number of components.
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> m = np.array([[1, 0, 1], [1, 0, 0]], bool)
-    >>> label_regions(m)[0]
-    array([[1, 0, 2],
-           [1, 0, 0]], dtype=int32)
-    """
-    m = np.asarray(mask)
-    if m.dtype != np.bool_:
-        if m.dtype.kind not in "biuf" or (m.size and not np.all((m == 0) | (m == 1))):
-            raise ValueError("mask must be a boolean array (True = in a region)")
-        m = m.astype(bool)
-    labels, k = ndimage.label(m)
-    return labels.astype(np.int32), int(k)
 
 
 def _check_labels(name: str, labels: ArrayLike | None, mask: NDArray[np.bool_]) -> NDArray[np.int64]:
