@@ -79,10 +79,10 @@ def test_any_update_sequence_equals_a_cold_solve(cfg, ops):
     w = p.world
     if cfg["planner"] == "harmonic":
         cold = solve_harmonic(w)
-        atol = 1e-10
+        atol = 1e-14                           # measured 0 (the same direct solve)
     else:
         cold = solve_hjb(w, sigma=cfg["sigma"], gamma=cfg["gamma"])
-        atol = 1e-8
+        atol = 2e-10                           # 2 × the solve's tol; measured ≤ 5.0e-11
     np.testing.assert_allclose(warm.value, cold.value, atol=atol, rtol=0)
     assert all(rec.warm for rec in p.history[1:])
 
