@@ -75,6 +75,7 @@ def test_main_rejects_an_unknown_family(tmp_path, capsys):
 
 
 def test_smoke_run_writes_the_table_and_values_agree(tmp_path):
+    pytest.importorskip("skfmm", reason="the run compares with scikit-fmm (the [bench] extra)")
     out = tmp_path / "bench.md"
     js = tmp_path / "bench.json"
     rc = bench.main([
