@@ -29,20 +29,65 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 
-__all__ = ["World"]
+from ._validate import quote
+
+__all__ = ["World", "as_mask", "cell_index", "MAX_ABS_COST", "SPACING_RANGE"]
 
 
-def _as_mask(name: str, a: ArrayLike) -> NDArray[np.bool_]:
+MAX_ABS_COST = 1e100
+"""Largest terminal or running cost magnitude a World accepts. Costs are relative (the paper uses
+±1) and the solvers' tolerances are absolute, so costs far from 1 lose precision long before
+this; beyond it, sums and squares in the solvers would overflow to inf/NaN."""
+
+SPACING_RANGE = (1e-100, 1e100)
+"""Grid steps δ a World accepts: δ² and σ²/δ² must stay finite and non-zero in double precision."""
+
+
+def as_mask(name: str, a: ArrayLike) -> NDArray[np.bool_]:
+    """The one mask validator: a boolean (or 0/1 numeric) array of at least one axis, as a fresh
+    C-ordered bool array; ValueError naming ``name``, the first bad index and value otherwise.
+
+    >>> as_mask("obstacle", [[0, 1]]).tolist()
+    [[False, True]]
+    """
     arr = np.asarray(a)
     if arr.dtype != np.bool_:
         if arr.dtype.kind not in "biuf":
-            raise ValueError(f"{name} must be a boolean array (True = {name} cell); got dtype {arr.dtype}")
-        if arr.size and not np.all((arr == 0) | (arr == 1)):
-            raise ValueError(f"{name} must be a boolean mask; it holds values other than 0 and 1")
-        arr = arr.astype(bool)
+            raise ValueError(f"{name} must be a boolean array (True = {name} cell); got dtype "
+                             f"{quote(arr.dtype)}")
+        with np.errstate(invalid="ignore"):
+            ok = (arr == 0) | (arr == 1)
+        if arr.size and not ok.all():
+            bad = tuple(int(i) for i in np.argwhere(~ok)[0])
+            raise ValueError(f"{name} must be a boolean mask of 0/1 values; it holds "
+                             f"{quote(arr[bad].item())} at index {bad}")
+        arr = arr != 0
     if arr.ndim < 1:
         raise ValueError(f"{name} must be an array with at least one axis; got a scalar")
     return np.array(arr, dtype=bool, order="C", copy=True)
+
+
+def cell_index(frac: ArrayLike, shape: tuple[int, ...]) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+    """The one rule for "which node's cell holds this point", on fractional indices ``(..., n)``.
+
+    A node's cell spans ``[i - 1/2, i + 1/2]``; a point half-way between two nodes belongs to the
+    upper one (``floor(i + 1/2)``, as :meth:`World.nearest_node`), and **both outer faces belong
+    to the map** (``i = n - 1/2`` is in the last cell, like ``i = -1/2`` in the first).
+
+    Returns ``(index, inside)``: the node (clipped onto the grid) and whether the point lies on
+    the map's cells at all.
+
+    >>> idx, inside = cell_index([[-0.5, 3.5], [0.49, 3.51]], (4, 4))
+    >>> idx.tolist(), inside.tolist()
+    ([[0, 3], [0, 3]], [True, False])
+    """
+    f = np.asarray(frac, dtype=float)
+    n = np.asarray(shape)
+    inside = np.all((f >= -0.5) & (f <= n - 0.5), axis=-1)
+    with np.errstate(invalid="ignore"):
+        idx = np.floor(np.nan_to_num(f, nan=-1.0, posinf=-1.0, neginf=-1.0) + 0.5)
+    idx = np.clip(idx, 0, n - 1).astype(np.int64)
+    return idx, inside
 
 
 @dataclass(frozen=True, eq=False)
@@ -102,8 +147,8 @@ class World:
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
-        obstacle = _as_mask("obstacle", self.obstacle)
-        goal = _as_mask("goal", self.goal)
+        obstacle = as_mask("obstacle", self.obstacle)
+        goal = as_mask("goal", self.goal)
         if obstacle.shape != goal.shape:
             raise ValueError(
                 f"obstacle and goal masks must have the same shape; got {obstacle.shape} and "
@@ -124,17 +169,26 @@ class World:
             raise ValueError(
                 "the world has no goal cell; mark at least one goal (a planner needs somewhere to go)"
             )
-        spacing = float(self.spacing)
-        if not np.isfinite(spacing) or spacing <= 0:
-            raise ValueError(f"spacing must be a finite positive number; got {self.spacing!r}")
+        try:
+            spacing = float(self.spacing)
+        except (TypeError, ValueError, OverflowError):
+            spacing = float("nan")
+        lo, hi = SPACING_RANGE
+        if not (lo <= spacing <= hi):
+            raise ValueError(f"spacing must be a number in [{lo:g}, {hi:g}] (the grid step δ in world "
+                             f"units); got {quote(self.spacing)}; rescale the units (metres, km, ...)")
         n = obstacle.ndim
         origin = (0.0,) * n if self.origin is None else tuple(float(v) for v in self.origin)
         if len(origin) != n or not all(np.isfinite(origin)):
             raise ValueError(f"origin must be {n} finite numbers (x, y, ...); got {self.origin!r}")
         for name in ("obstacle_cost", "goal_cost", "edge_cost"):
-            v = float(getattr(self, name))
-            if not np.isfinite(v):
-                raise ValueError(f"{name} must be finite; got {v!r}")
+            try:
+                v = float(getattr(self, name))
+            except (TypeError, ValueError, OverflowError):
+                v = float("nan")
+            if not abs(v) <= MAX_ABS_COST:
+                raise ValueError(f"{name} must be a finite number of magnitude <= {MAX_ABS_COST:g}; got "
+                                 f"{quote(getattr(self, name))} (costs are relative: the paper uses ±1)")
             set_(self, name, v)
         periodic = self.periodic
         if isinstance(periodic, bool | np.bool_):
@@ -149,18 +203,21 @@ class World:
             cost = np.array(self.cost, dtype=float)
             if cost.shape != obstacle.shape:
                 raise ValueError(f"cost must have the grid's shape {obstacle.shape}; got {cost.shape}")
-            bad = ~np.isfinite(cost) & (obstacle | goal)
+            with np.errstate(invalid="ignore"):
+                bad = ~(np.abs(cost) <= MAX_ABS_COST) & (obstacle | goal)
             if bad.any():
                 first = tuple(int(i) for i in np.argwhere(bad)[0])
                 raise ValueError(
-                    f"terminal cost is NaN or infinite on {int(bad.sum())} boundary cell(s) (first "
-                    f"at index {first}); give a finite cost on every obstacle and goal cell"
+                    f"terminal cost is NaN, infinite or larger than {MAX_ABS_COST:g} in magnitude on "
+                    f"{int(bad.sum())} boundary cell(s) (first at index {first}: "
+                    f"{quote(float(cost[first]))}); give a finite cost of moderate size (the paper "
+                    "uses ±1) on every obstacle and goal cell"
                 )
             cost = np.where(obstacle | goal, cost, 0.0)
         if self.reflecting is None:
             reflecting = np.zeros_like(obstacle)
         else:
-            reflecting = _as_mask("reflecting", self.reflecting)
+            reflecting = as_mask("reflecting", self.reflecting)
             if reflecting.shape != obstacle.shape:
                 raise ValueError(
                     f"reflecting must have the grid's shape {obstacle.shape}; got {reflecting.shape}"
@@ -243,6 +300,59 @@ class World:
         i = np.asarray(index)
         return np.all((i >= 0) & (i < np.asarray(self.shape)), axis=-1)
 
+    def locate(self, points: ArrayLike) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+        """World points ``(..., n)`` to ``(index, inside)`` by :func:`cell_index`: the node whose cell
+        holds each point (outer faces included) and whether the point lies on the map at all.
+        Use it to place starts and goals given by a user.
+
+        >>> import numpy as np
+        >>> w = World(np.zeros((3, 4), bool), np.eye(3, 4, dtype=bool))
+        >>> idx, inside = w.locate([[3.5, 2.5], [3.6, 0.0]])   # the top-right outer corner, and off
+        >>> idx.tolist(), inside.tolist()
+        ([[2, 3], [0, 3]], [True, False])
+        """
+        return cell_index(self.to_index(points), self.shape)
+
+    def check_running_cost(self, running_cost: ArrayLike | float | None) -> NDArray[np.float64]:
+        """The one running-cost validator: c(x) as an array of the world's shape, 0 on boundary cells.
+
+        ``None`` gives zeros; a scalar is broadcast. Raises ``ValueError`` (saying what to fix) for a
+        wrong shape, or NaN, infinite, negative (eq. 2 needs c >= 0) or huge (> ``MAX_ABS_COST``)
+        values on free cells. Every solver and the Monte Carlo checks call it.
+
+        >>> import numpy as np
+        >>> w = World(np.zeros((1, 3), bool), np.array([[0, 0, 1]], bool))
+        >>> w.check_running_cost(2.0).tolist()
+        [[2.0, 2.0, 0.0]]
+        """
+        if running_cost is None:
+            return np.zeros(self.shape)
+        try:
+            c = np.asarray(running_cost, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"running cost must be numbers; got {quote(running_cost)}") from None
+        if c.ndim == 0:
+            c = np.full(self.shape, float(c))
+        if c.shape != self.shape:
+            raise ValueError(
+                f"running cost must be a scalar or have the grid's shape {self.shape}; got {c.shape}")
+        free = self.free
+        with np.errstate(invalid="ignore"):
+            bad = ~(np.abs(c) <= MAX_ABS_COST) & free
+        if bad.any():
+            first = tuple(int(i) for i in np.argwhere(bad)[0])
+            raise ValueError(
+                f"running cost is NaN, infinite or larger than {MAX_ABS_COST:g} on {int(bad.sum())} free "
+                f"cell(s) (first at {first}: {quote(float(c[first]))}); mark impassable cells as "
+                "obstacles instead of giving them a huge cost")
+        neg = (c < 0) & free
+        if neg.any():
+            first = tuple(int(i) for i in np.argwhere(neg)[0])
+            raise ValueError(
+                f"running cost must be >= 0 (c(x) >= 0 in eq. 2); {int(neg.sum())} free cell(s) are "
+                f"negative (first at {first}, value {quote(float(c[first]))}); shift or clip the costmap")
+        return np.where(free, c, 0.0)
+
     def to_world(self, index: ArrayLike) -> NDArray[np.float64]:
         """Node indices ``(..., n)`` in axis order (fractional allowed) to world points ``(x, y, ...)``."""
         i = np.asarray(index, dtype=float)
@@ -267,24 +377,35 @@ class World:
         return (x0 - h, x0 + (nx - 1) * self.spacing + h, y0 - h, y0 + (ny - 1) * self.spacing + h)
 
     def replace(self, **changes: Any) -> World:
-        """A copy with some fields changed (validated again). ``cost`` is kept unless given."""
+        """A copy with some fields changed (validated again).
+
+        Per-cell terminal costs are kept on cells that stay boundary cells of the same kind, unless
+        ``cost`` is given, or that kind's default is changed: ``replace(obstacle_cost=5)`` puts 5 on
+        every obstacle cell (and ``goal_cost`` likewise on every goal cell).
+
+        >>> import numpy as np
+        >>> w = World(np.array([[1, 0, 0]], bool), np.array([[0, 0, 1]], bool))
+        >>> float(w.replace(obstacle_cost=5).cost[0, 0])
+        5.0
+        """
         kw = dict(
             obstacle=self.obstacle, goal=self.goal, spacing=self.spacing, origin=self.origin,
             cost=None, obstacle_cost=self.obstacle_cost, goal_cost=self.goal_cost,
             edge_cost=self.edge_cost, periodic=self.periodic, reflecting=self.reflecting,
             edge_reflecting=self.edge_reflecting,
         )
+        unknown = set(changes) - set(kw)
+        if unknown:
+            raise TypeError(f"World.replace got unknown field(s) {sorted(unknown)}; it takes {sorted(kw)}")
         kw.update(changes)
         if "cost" not in changes:
-            # keep per-cell costs where the boundary cell stays a boundary cell of the same kind
-            ob, go = np.asarray(kw["obstacle"], bool), np.asarray(kw["goal"], bool)
+            ob, go = as_mask("obstacle", kw["obstacle"]), as_mask("goal", kw["goal"])
             if ob.shape == self.shape:
-                c = np.where(ob, kw["obstacle_cost"], np.where(go, kw["goal_cost"], 0.0))
-                keep_o = ob & self.obstacle
-                keep_g = go & self.goal
-                c = np.where(keep_o | keep_g, self.cost, c)
-                kw["cost"] = c
+                c = np.where(ob, float(kw["obstacle_cost"]), np.where(go, float(kw["goal_cost"]), 0.0))
+                keep_o = ob & self.obstacle if "obstacle_cost" not in changes else np.zeros_like(ob)
+                keep_g = go & self.goal if "goal_cost" not in changes else np.zeros_like(go)
+                kw["cost"] = np.where(keep_o | keep_g, self.cost, c)
         if kw["reflecting"] is not None and "obstacle" in changes and "reflecting" not in changes:
-            kw["reflecting"] = np.asarray(kw["reflecting"]) & np.asarray(kw["obstacle"], bool)
+            kw["reflecting"] = np.asarray(kw["reflecting"]) & as_mask("obstacle", kw["obstacle"])
         obstacle, goal = kw.pop("obstacle"), kw.pop("goal")
         return World(obstacle, goal, **kw)

@@ -42,7 +42,7 @@ def test_nan_cost_on_boundary():
     ob[2, 2] = True
     cost = np.zeros(ob.shape)
     cost[2, 2] = np.nan
-    with pytest.raises(ValueError, match="NaN or infinite"):
+    with pytest.raises(ValueError, match="NaN, infinite"):
         World(ob, goal, cost=cost)
     cost[2, 2] = 1.0
     cost[3, 3] = np.nan  # free cells are ignored

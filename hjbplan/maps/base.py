@@ -22,7 +22,8 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..memory import human_bytes
+from ..memory import ENV_CAP, human_bytes, memory_budget
+from ..world import as_mask
 from .errors import MapError
 from .goals import Goal, GoalLike, goal_mask
 
@@ -97,15 +98,13 @@ class MapData:
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
-        ob = np.asarray(self.obstacle)
+        ob = as_mask("obstacle", self.obstacle)
         if ob.ndim != 2:
             raise ValueError(
                 f"obstacle must be a 2-D array (rows = y, columns = x); got {ob.ndim}-D"
             )
         if 0 in ob.shape:
             raise ValueError(f"the map is empty (shape {ob.shape}); it needs at least one cell")
-        if ob.dtype != np.bool_:
-            raise ValueError(f"obstacle must be a boolean array; got dtype {ob.dtype}")
         set_(self, "obstacle", _readonly(ob))
         res = float(self.resolution)
         if not (math.isfinite(res) and res > 0):
@@ -120,9 +119,9 @@ class MapData:
             )
         set_(self, "origin", origin)
         if self.unknown is not None:
-            un = np.asarray(self.unknown)
-            if un.shape != ob.shape or un.dtype != np.bool_:
-                raise ValueError(f"unknown must be a boolean array of shape {ob.shape}")
+            un = as_mask("unknown", self.unknown)
+            if un.shape != ob.shape:
+                raise ValueError(f"unknown must be a boolean array of shape {ob.shape}; got {un.shape}")
             set_(self, "unknown", _readonly(un))
         if self.goal_labels is not None:
             gl = np.asarray(self.goal_labels)
@@ -365,17 +364,27 @@ def check_budget(
     line: int | None = None,
     field: str | None = None,
 ) -> None:
-    """Refuse a ``height × width`` map that would need more than ``max_bytes`` to load."""
+    """Refuse a ``height × width`` map that would need more than the budget to load (before any
+    cell is decoded): ``max_bytes``, or less where :func:`hjbplan.memory.memory_budget` (free
+    memory, ``ulimit -v``, the cgroup limit, ``HJBPLAN_MAX_BYTES``) is smaller."""
     need = int(height) * int(width) * int(bytes_per_cell)
-    if need > max_bytes:
+    limit = effective_budget(max_bytes)
+    if need > limit:
         raise MapError(
             path,
             f"a {height} x {width} map needs about {human_bytes(need)} of memory to load "
-            f"({bytes_per_cell} bytes per cell), more than the budget of {human_bytes(max_bytes)}; "
-            "crop or downsample the map, or raise max_bytes",
+            f"({bytes_per_cell} bytes per cell), more than the budget of {human_bytes(limit)} "
+            f"(max_bytes, free memory, ulimit -v, cgroup limit or {ENV_CAP}); crop or downsample "
+            "the map, or raise the limit",
             line=line,
             field=field,
         )
+
+
+def effective_budget(max_bytes: int) -> int:
+    """``max_bytes`` lowered to what the process may still allocate (:func:`memory_budget`)."""
+    have = memory_budget()
+    return int(max_bytes) if have is None else min(int(max_bytes), have)
 
 
 def apply_unknown(

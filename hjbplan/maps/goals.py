@@ -11,15 +11,25 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
+from .._validate import quote
+from ..world import cell_index
 from .errors import PointError
 
-if TYPE_CHECKING:  # pragma: no cover
-    from .base import MapData
+
+class MapData(Protocol):
+    """What placing points needs of a map (:class:`hjbplan.maps.MapData` has it); a protocol, so
+    that this module does not import ``base`` (which imports it)."""
+
+    obstacle: NDArray[np.bool_]
+    unknown: NDArray[np.bool_] | None
+    resolution: float
+    origin: tuple[float, float]
+    source: str | None
 
 __all__ = ["Goal", "GoalLike", "as_goal", "point_to_index", "goal_mask"]
 
@@ -62,12 +72,12 @@ def as_goal(g: GoalLike, *, name: str = "goal") -> Goal:
             vals = tuple(g)
         except TypeError:
             raise PointError(
-                f"{name} must be (x, y), (x, y, radius) or (x, y, radius, cost); got {g!r}"
+                f"{name} must be (x, y), (x, y, radius) or (x, y, radius, cost); got {quote(g)}"
             ) from None
         if not 2 <= len(vals) <= 4:
             raise PointError(
                 f"{name} must be (x, y), (x, y, radius) or (x, y, radius, cost); got {len(vals)} "
-                f"numbers: {g!r}"
+                f"numbers: {quote(g)}"
             )
         vals = vals + (0.0, None)[len(vals) - 2 :]
         label = None
@@ -75,7 +85,7 @@ def as_goal(g: GoalLike, *, name: str = "goal") -> Goal:
         x, y, r = (float(v) for v in vals[:3])
         cost = None if vals[3] is None else float(vals[3])
     except (TypeError, ValueError):
-        raise PointError(f"{name} must hold numbers; got {g!r}") from None
+        raise PointError(f"{name} must hold numbers; got {quote(g)}") from None
     if not (math.isfinite(x) and math.isfinite(y)):
         raise PointError(
             f"{name} position must be two finite numbers; got ({x}, {y})", point=(x, y)
@@ -87,7 +97,7 @@ def as_goal(g: GoalLike, *, name: str = "goal") -> Goal:
     if cost is not None and not math.isfinite(cost):
         raise PointError(f"{name} cost must be a finite number; got {cost}", point=(x, y))
     if label is not None and (isinstance(label, bool) or int(label) != label or label < 1):
-        raise PointError(f"{name} label must be an integer >= 1; got {label!r}", point=(x, y))
+        raise PointError(f"{name} label must be an integer >= 1; got {quote(label)}", point=(x, y))
     return Goal(x, y, r, cost, None if label is None else int(label))
 
 
@@ -135,8 +145,10 @@ def point_to_index(
     x0, y0 = map_.origin
     ny, nx = map_.obstacle.shape
     tx, ty = (x - x0) / res, (y - y0) / res
-    # cells span [i - 1/2, i + 1/2] in index units; the outer faces belong to the map
-    if not (-0.5 <= tx <= nx - 0.5 and -0.5 <= ty <= ny - 0.5):
+    # the package's one rule (hjbplan.world.cell_index): the outer faces belong to the map
+    (row, col), inside = cell_index((ty, tx), (ny, nx))
+    row, col = int(row), int(col)
+    if not inside:
         left, right = x0 - 0.5 * res, x0 + (nx - 0.5) * res
         bottom, top = y0 - 0.5 * res, y0 + (ny - 0.5) * res
         raise PointError(
@@ -146,8 +158,6 @@ def point_to_index(
             point=(x, y),
             reason="outside",
         )
-    col = min(int(math.floor(tx + 0.5)), nx - 1)
-    row = min(int(math.floor(ty + 0.5)), ny - 1)
     if require_free and map_.obstacle[row, col]:
         what = (
             "an unknown cell (read as an obstacle)"

@@ -41,6 +41,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from .._validate import quote
 from ..atomic import atomic_write
 from ._imageio import load_quanta
 from .base import (
@@ -86,6 +87,31 @@ class Nav2Params:
     mode: Nav2Mode
 
 
+_MAX_ALIASES = 16
+
+
+class _TooManyAliases(Exception):
+    pass
+
+
+def _bounded_loader():
+    import yaml
+
+    class BoundedLoader(yaml.SafeLoader):
+        """SafeLoader that counts alias uses and stops past :data:`_MAX_ALIASES`."""
+
+        aliases = 0
+
+        def compose_node(self, parent, index):
+            if self.check_event(yaml.events.AliasEvent):
+                self.aliases += 1
+                if self.aliases > _MAX_ALIASES:
+                    raise _TooManyAliases
+            return super().compose_node(parent, index)
+
+    return BoundedLoader
+
+
 def _line_of(doc_text: str, key: str) -> int | None:
     for i, line in enumerate(doc_text.splitlines(), start=1):
         if line.lstrip().startswith(f"{key}:") or line.lstrip().startswith(f"{key} :"):
@@ -99,13 +125,13 @@ def _number(path: Path, text: str, doc: dict, key: str, hint: str) -> float:
     v = doc[key]
     line = _line_of(text, key)
     if isinstance(v, bool) or not isinstance(v, int | float | str):
-        raise MapError(path, f"'{key}' must be a number; got {v!r}", field=key, line=line)
+        raise MapError(path, f"'{key}' must be a number; got {quote(v)}", field=key, line=line)
     try:
         f = float(v)
     except (ValueError, OverflowError):
-        raise MapError(path, f"'{key}' must be a number; got {v!r}", field=key, line=line) from None
+        raise MapError(path, f"'{key}' must be a number; got {quote(v)}", field=key, line=line) from None
     if not math.isfinite(f):
-        raise MapError(path, f"'{key}' must be a finite number; got {v!r}", field=key, line=line)
+        raise MapError(path, f"'{key}' must be a finite number; got {quote(v)}", field=key, line=line)
     return f
 
 
@@ -127,17 +153,22 @@ def read_nav2_yaml(path: str | os.PathLike[str]) -> Nav2Params:
     except UnicodeDecodeError as e:
         raise MapError(path, f"is not UTF-8 text (byte {e.start}); is this a map YAML?") from None
     try:
-        # the pure-Python SafeLoader: no object construction, recursion guarded by Python
-        doc = yaml.load(text, Loader=yaml.SafeLoader)  # noqa: S506
+        # the pure-Python SafeLoader (no object construction, recursion guarded by Python) with
+        # alias use bounded: a "billion laughs" document is refused before anything expands it
+        doc = yaml.load(text, Loader=_bounded_loader())  # noqa: S506
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         line = mark.line + 1 if mark is not None else None
         problem = getattr(e, "problem", None) or str(e).splitlines()[0]
         raise MapError(path, f"is not valid YAML ({problem}); fix the syntax", line=line) from None
+    except _TooManyAliases:
+        raise MapError(
+            path, f"uses YAML aliases (*name) more than {_MAX_ALIASES} times; a map YAML needs none: "
+            "write the values out") from None
     except RecursionError:
         raise MapError(path, "nests too deeply to be a map YAML; is this the right file?") from None
     except Exception as e:  # noqa: BLE001 - e.g. a ValueError from a malformed timestamp/int
-        raise MapError(path, f"is not a valid map YAML ({type(e).__name__}: {e})") from None
+        raise MapError(path, f"is not a valid map YAML ({type(e).__name__}: {str(e)[:80]})") from None
     if not isinstance(doc, dict):
         raise MapError(
             path,
@@ -153,7 +184,7 @@ def read_nav2_yaml(path: str | os.PathLike[str]) -> Nav2Params:
     if not isinstance(img, str) or not img.strip():
         raise MapError(
             path,
-            f"'image' must name the image file (e.g. map.pgm); got {img!r}",
+            f"'image' must name the image file (e.g. map.pgm); got {quote(img)}",
             field="image",
             line=_line_of(text, "image"),
         )
@@ -166,7 +197,7 @@ def read_nav2_yaml(path: str | os.PathLike[str]) -> Nav2Params:
     if resolution <= 0:
         raise MapError(
             path,
-            f"'resolution' must be > 0 (metres per cell); got {doc['resolution']!r}",
+            f"'resolution' must be > 0 (metres per cell); got {quote(doc['resolution'])}",
             field="resolution",
             line=_line_of(text, "resolution"),
         )
@@ -184,7 +215,7 @@ def read_nav2_yaml(path: str | os.PathLike[str]) -> Nav2Params:
         raise MapError(
             path,
             "'origin' must be a list of 3 numbers [x, y, yaw]"
-            + (f", not {n}" if n is not None else f"; got {org!r}"),
+            + (f", not {n}" if n is not None else f"; got {quote(org)}"),
             field="origin",
             line=oline,
         )
@@ -194,11 +225,11 @@ def read_nav2_yaml(path: str | os.PathLike[str]) -> Nav2Params:
         origin = tuple(float(v) for v in org)
     except (TypeError, ValueError, OverflowError):
         raise MapError(
-            path, f"'origin' must hold numbers [x, y, yaw]; got {org!r}", field="origin", line=oline
+            path, f"'origin' must hold numbers [x, y, yaw]; got {quote(org)}", field="origin", line=oline
         ) from None
     if not all(math.isfinite(v) for v in origin):
         raise MapError(
-            path, f"'origin' must hold finite numbers; got {org!r}", field="origin", line=oline
+            path, f"'origin' must hold finite numbers; got {quote(org)}", field="origin", line=oline
         )
     occ_t = _number(path, text, doc, "occupied_thresh", "0.65")
     free_t = _number(path, text, doc, "free_thresh", "0.196")
@@ -215,7 +246,7 @@ def read_nav2_yaml(path: str | os.PathLike[str]) -> Nav2Params:
     else:
         raise MapError(
             path,
-            f"'negate' must be 0, 1, true or false; got {neg!r}",
+            f"'negate' must be 0, 1, true or false; got {quote(neg)}",
             field="negate",
             line=_line_of(text, "negate"),
         )
@@ -223,7 +254,7 @@ def read_nav2_yaml(path: str | os.PathLike[str]) -> Nav2Params:
     if mode not in _MODES:
         raise MapError(
             path,
-            f"'mode' must be one of trinary, scale, raw; got {mode!r}",
+            f"'mode' must be one of trinary, scale, raw; got {quote(mode)}",
             field="mode",
             line=_line_of(text, "mode"),
         )
@@ -421,7 +452,7 @@ def write_nav2(
         raise ValueError(f"a Nav2 map is written to a .yaml file; got {str(path)!r}")
     for name, v in (("occupied_thresh", occupied_thresh), ("free_thresh", free_thresh)):
         if not (math.isfinite(v) and 0.0 <= v <= 1.0):
-            raise ValueError(f"{name} must be in [0, 1]; got {v!r}")
+            raise ValueError(f"{name} must be in [0, 1]; got {quote(v)}")
     if not free_thresh < occupied_thresh:
         raise ValueError("free_thresh must be smaller than occupied_thresh")
     img_path = path.with_suffix(".pgm") if image is None else Path(os.fspath(image))

@@ -22,6 +22,7 @@ is checked against the memory budget before its data is read.
 
 from __future__ import annotations
 
+import ast
 import io
 import math
 import os
@@ -33,12 +34,16 @@ from typing import IO, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from .._validate import quote
 from ..atomic import atomic_write
+from ..memory import ENV_CAP, human_bytes
+from ..world import as_mask
 from .base import (
     DEFAULT_MAX_BYTES,
     MapData,
     apply_unknown,
     check_options,
+    effective_budget,
     override,
     regular_file_size,
 )
@@ -50,21 +55,54 @@ _MAX_MEMBERS = 1024
 _KINDS = "biuf"
 
 
+_MAGIC = b"\x93NUMPY"
+_MAX_HEADER = 64 * 1024  # NumPy writes a few hundred bytes; refuse a lying length unread
+
+
 def _read_header(fh: IO[bytes], path: Path, field: str) -> tuple[tuple[int, ...], bool, np.dtype]:
-    fmt = np.lib.format
+    """Parse a ``.npy`` header of format 1.0, 2.0 or 3.0 (NEP 1) without NumPy private functions:
+    magic, version, little-endian header length (2 bytes in 1.0, 4 in 2.0/3.0), then a Python
+    literal dict ``{'descr', 'fortran_order', 'shape'}`` (latin-1 in 1.0/2.0, UTF-8 in 3.0)."""
+
+    def bad(problem: str) -> MapError:
+        return MapError(path, f"is not a valid .npy array ({problem})", field=field)
+
+    head = fh.read(8)
+    if len(head) < 8 or head[:6] != _MAGIC:
+        raise bad("no .npy magic number; write it with numpy.save")
+    major, minor = head[6], head[7]
+    if (major, minor) not in ((1, 0), (2, 0), (3, 0)):
+        raise bad(f"format version {major}.{minor}; this reader knows 1.0, 2.0 and 3.0")
+    nlen = 2 if major == 1 else 4
+    raw_len = fh.read(nlen)
+    if len(raw_len) != nlen:
+        raise bad("truncated header")
+    hlen = int.from_bytes(raw_len, "little")
+    if hlen > _MAX_HEADER:
+        raise bad(f"a header of {hlen} bytes; NumPy writes a few hundred")
+    raw = fh.read(hlen)
+    if len(raw) != hlen:
+        raise bad(f"truncated header: {len(raw)} of {hlen} bytes")
     try:
-        version = fmt.read_magic(fh)
-        if version == (1, 0):
-            shape, fortran, dtype = fmt.read_array_header_1_0(fh)
-        elif version == (2, 0):
-            shape, fortran, dtype = fmt.read_array_header_2_0(fh)
-        else:
-            shape, fortran, dtype = fmt._read_array_header(fh, version)  # noqa: SLF001 (v3.0)
-    except Exception as e:  # noqa: BLE001 - numpy raises ValueError/SyntaxError/... on junk
-        raise MapError(
-            path, f"is not a valid .npy array ({type(e).__name__}: {e})", field=field
-        ) from None
-    return tuple(int(s) for s in shape), bool(fortran), dtype
+        text = raw.decode("utf-8" if major == 3 else "latin-1")
+        d = ast.literal_eval(text)
+    except (UnicodeDecodeError, ValueError, SyntaxError, MemoryError, RecursionError, TypeError):
+        raise bad("the header is not a Python literal dict") from None
+    if not isinstance(d, dict) or set(d) != {"descr", "fortran_order", "shape"}:
+        raise bad(f"the header must hold exactly descr, fortran_order and shape; got {quote(d)}")
+    descr, fortran, shape = d["descr"], d["fortran_order"], d["shape"]
+    if not isinstance(fortran, bool):
+        raise bad(f"fortran_order must be True or False; got {quote(fortran)}")
+    if not (isinstance(shape, tuple) and len(shape) <= 32
+            and all(isinstance(n, int) and not isinstance(n, bool) for n in shape)):
+        raise bad(f"shape must be a tuple of integers; got {quote(shape)}")
+    if not isinstance(descr, str) or len(descr) > 16:
+        raise MapError(path, f"'{field}' has dtype {quote(descr)}; give booleans or numbers", field=field)
+    try:
+        dtype = np.dtype(descr)
+    except (TypeError, ValueError):
+        raise bad(f"unknown dtype {quote(descr)}") from None
+    return tuple(shape), fortran, dtype
 
 
 def _read_array(
@@ -89,11 +127,13 @@ def _read_array(
             path, f"'{field}' must hold at most {max_size} values; got shape {shape}", field=field
         )
     need = count * (dtype.itemsize + 3)
-    if need > max_bytes:
+    limit = effective_budget(max_bytes)
+    if need > limit:
         raise MapError(
             path,
-            f"'{field}' of shape {shape} needs about {need / 2**30:.1f} GiB to load, more than the "
-            f"budget of {max_bytes / 2**30:.1f} GiB; crop or downsample it, or raise max_bytes",
+            f"'{field}' of shape {shape} needs about {human_bytes(need)} to load, more than the "
+            f"budget of {human_bytes(limit)} (max_bytes, free memory, ulimit -v, cgroup limit or "
+            f"{ENV_CAP}); crop or downsample it, or raise the limit",
             field=field,
         )
     nbytes = count * dtype.itemsize
@@ -107,18 +147,10 @@ def _read_array(
 
 
 def _mask(path: Path, a: NDArray, field: str) -> NDArray[np.bool_]:
-    if a.dtype == np.bool_:
-        return np.ascontiguousarray(a)
-    with np.errstate(invalid="ignore"):
-        ok = (a == 0) | (a == 1)
-    if not ok.all():
-        bad = tuple(int(i) for i in np.argwhere(~ok)[0])
-        raise MapError(
-            path,
-            f"'{field}' must be a mask of booleans or 0/1; it holds {a[bad]!r} at index {bad}",
-            field=field,
-        )
-    return np.ascontiguousarray(a != 0)
+    try:
+        return as_mask(f"'{field}'", a)
+    except ValueError as e:
+        raise MapError(path, str(e), field=field) from None
 
 
 def _check_2d(path: Path, a: NDArray, field: str) -> None:

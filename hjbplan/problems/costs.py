@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 
-from ..world import World
+from ..world import World, as_mask
 
 __all__ = [
     "label_regions",
@@ -65,12 +65,7 @@ def label_regions(mask: ArrayLike) -> tuple[NDArray[np.int32], int]:
     array([[1, 0, 2],
            [1, 0, 0]], dtype=int32)
     """
-    m = np.asarray(mask)
-    if m.dtype != np.bool_:
-        if m.dtype.kind not in "biuf" or (m.size and not np.all((m == 0) | (m == 1))):
-            raise ValueError("mask must be a boolean array (True = in a region)")
-        m = m.astype(bool)
-    labels, k = ndimage.label(m)
+    labels, k = ndimage.label(as_mask("mask", mask))
     return labels.astype(np.int32), int(k)
 
 
@@ -209,34 +204,11 @@ def with_region_costs(
 def validate_running_cost(world: World, running_cost: ArrayLike | float | None) -> NDArray[np.float64]:
     """A running cost c(x) as a validated array of the world's shape (0 on boundary cells).
 
-    Raises ``ValueError`` (saying what to fix) for a wrong shape, NaN/inf or negative values on
-    free cells. ``None`` gives zeros.
+    The same check as :meth:`hjbplan.world.World.check_running_cost` (the one validator): raises
+    ``ValueError`` for a wrong shape, NaN/inf, huge or negative values on free cells. ``None`` gives
+    zeros.
     """
-    if running_cost is None:
-        return np.zeros(world.shape)
-    c = np.asarray(running_cost, dtype=float)
-    if c.ndim == 0:
-        c = np.full(world.shape, float(c))
-    if c.shape != world.shape:
-        raise ValueError(
-            f"running cost must be a scalar or have the grid's shape {world.shape}; got {c.shape}"
-        )
-    free = world.free
-    bad = ~np.isfinite(c) & free
-    if bad.any():
-        first = tuple(int(i) for i in np.argwhere(bad)[0])
-        raise ValueError(
-            f"running cost is NaN or infinite on {int(bad.sum())} free cell(s) (first at {first}); "
-            "mark impassable cells as obstacles instead of giving them an infinite cost"
-        )
-    neg = (c < 0) & free
-    if neg.any():
-        first = tuple(int(i) for i in np.argwhere(neg)[0])
-        raise ValueError(
-            f"running cost must be >= 0 (c(x) >= 0 in eq. 2); {int(neg.sum())} free cell(s) are "
-            f"negative (first at {first}, value {c[first]:g}); shift or clip the costmap"
-        )
-    return np.where(free, c, 0.0)
+    return world.check_running_cost(running_cost)
 
 
 def running_cost_from_costmap(
