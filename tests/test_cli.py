@@ -72,9 +72,9 @@ def assert_failure(r, code, *needles):
 def test_exit_2_usage(tmp_path):
     out = tmp_path / "p.csv"
     assert_failure(run("plan", "paper-maze", "--start", "50,40", "--sigma", "-1", "--out", out),
-                   2, "sigma must be >= 0")
+                   2, "--sigma: must be >= 0")
     assert_failure(run("plan", "paper-maze", "--start", "50,40", "--gamma", "1.5", "--out", out),
-                   2, "gamma must lie in (0, 1]")
+                   2, "--gamma: must be in (0, 1]")
     assert_failure(run("plan", "paper-maze", "--start", "fifty", "--out", out), 2, "--start must be")
     assert_failure(run("plan", "paper-maze", "--out", out), 2)
     assert not out.exists()

@@ -1,26 +1,33 @@
 """The ``hjbplan`` command line (also ``python -m hjbplan``).
 
-Exit codes (documented in ``hjbplan --help`` and the README):
+Exit codes (documented in ``hjbplan --help`` and the README; the mapping from errors to codes is
+the one table :func:`hjbplan.cli._common.error_table`):
 
 ====  =====================================================================================
 0     success
 1     internal error (a bug: please report it; set HJBPLAN_DEBUG=1 for the traceback)
-2     usage: bad option or parameter value (σ < 0, γ outside (0, 1], ...)
+2     usage: a bad option or parameter value (σ < 0, γ outside (0, 1], --tol <= 0, ...), or an
+      output that cannot be written (missing or read-only folder, a folder, a pipe or device, the
+      same file twice, an input of the run, an unknown figure suffix) — found before any solve
 3     the map file is unreadable or invalid (the message names the file and the line/field), or
-      the map is too large to solve in the memory available
+      the map is too large for the memory budget (free memory, ulimit -v, cgroup, HJBPLAN_MAX_BYTES)
 4     a start or goal lies outside the map or inside an obstacle
 5     no path: the start cannot reach any goal, or the trajectory stalled / hit an obstacle
 6     the solver did not converge
+130   interrupted (Ctrl-C); 143 terminated (SIGTERM)
 ====  =====================================================================================
 
-Output files are written atomically: a failed run leaves no partial file and never overwrites a
-good one. Results go to files or stdout; progress and messages go to stderr.
+Outputs are written as a set: every output path is checked before the solve, each file is staged
+unnamed, and all are renamed into place together at the end, so a failed or interrupted run leaves
+no partial or hidden file and never replaces a good one. Results go to files or stdout; progress
+and messages go to stderr.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 from collections.abc import Sequence
 
@@ -35,12 +42,15 @@ from ._common import (  # noqa: F401 - the exit codes are part of this module's 
     EXIT_POINT,
     EXIT_USAGE,
     CLIError,
+    exit_for,
+    join_negative_points,
 )
 
 EPILOG = """\
-exit codes: 0 success, 2 usage, 3 unreadable, invalid or too large map, 4 start or goal outside the map
-or inside an obstacle, 5 no path (unreachable goal, or the trajectory stalled), 6 the solver did
-not converge, 1 internal error.
+exit codes: 0 success, 2 usage (bad option value, or an output that cannot be written: checked
+before solving), 3 unreadable, invalid or too large map, 4 start or goal outside the map or inside
+an obstacle, 5 no path (unreachable goal, or the trajectory stalled), 6 the solver did not
+converge, 130/143 interrupted/terminated, 1 internal error (a bug).
 
 examples:
   hjbplan plan paper-maze --start 50,40 --planner hjb --sigma 0.5 --out path.csv --plot path.png
@@ -69,8 +79,16 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(BaseException):
+    """SIGTERM, turned into an exception so that staged outputs are dropped on the way out."""
+
+
+def _on_sigterm(signum, frame):  # pragma: no cover - exercised through a subprocess
+    raise Terminated
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
+    argv = join_negative_points(list(sys.argv[1:] if argv is None else argv))
     # the command line draws to files only; the library never picks a matplotlib backend
     os.environ.setdefault("MPLBACKEND", "Agg")
     parser = build_parser()
@@ -78,20 +96,34 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command is None:
         parser.print_help(sys.stderr)
         return EXIT_USAGE
+    old = None
+    if hasattr(signal, "SIGTERM"):
+        try:
+            old = signal.signal(signal.SIGTERM, _on_sigterm)
+        except ValueError:  # pragma: no cover - not in the main thread
+            old = None
     try:
         return int(args.func(args))
-    except CLIError as e:
-        print(f"hjbplan: error: {e}", file=sys.stderr)
-        return e.code
     except KeyboardInterrupt:  # pragma: no cover
         print("hjbplan: interrupted", file=sys.stderr)
         return 130
-    except Exception as e:  # noqa: BLE001 - last line of defence: no traceback for users
+    except Terminated:  # pragma: no cover - exercised through a subprocess
+        print("hjbplan: terminated", file=sys.stderr)
+        return 143
+    except Exception as e:  # noqa: BLE001 - the one error table, then the last line of defence
+        known = exit_for(e)
+        if known is not None:
+            code, message = known
+            print(f"hjbplan: error: {message}", file=sys.stderr)
+            return code
         if os.environ.get("HJBPLAN_DEBUG"):
             raise
-        print(f"hjbplan: internal error: {type(e).__name__}: {e}\n(please report it; set "
+        print(f"hjbplan: internal error: {type(e).__name__}: {str(e)[:200]}\n(please report it; set "
               "HJBPLAN_DEBUG=1 to see the traceback)", file=sys.stderr)
         return EXIT_INTERNAL
+    finally:
+        if old is not None:
+            signal.signal(signal.SIGTERM, old)
 
 
 if __name__ == "__main__":  # pragma: no cover

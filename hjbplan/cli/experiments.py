@@ -10,24 +10,37 @@ import numpy as np
 from ._common import (
     EXIT_OK,
     _info,
-    _write_json,
+    _json_bytes,
+    check_out_folder,
+    count,
+    discount,
+    figure_bytes,
+    outputs,
 )
+
+
+def _write_folder(args, out: Path, files: dict[str, object]) -> None:
+    """The experiment's files, created in ``out`` (made if missing) and committed together."""
+    out.mkdir(parents=True, exist_ok=True)
+    with outputs(args, [(str(out / n), "--out", "data") for n in files]) as outs:
+        for n, data in files.items():
+            path = str(out / n)
+            outs.write(path, figure_bytes(data, path) if n.endswith(".png") else _json_bytes(data))
+        outs.commit()
 
 
 def cmd_figure2(args) -> int:
     from ..experiments.figure2 import figure2
-    from ..plotting import plot_figure2, save_figure
+    from ..plotting import plot_figure2
 
+    out = check_out_folder(args.out)  # before the experiment runs
     t0 = time.perf_counter()
     fig2 = figure2(gamma=args.gamma, control=args.control, stride=args.stride)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     table = fig2.table()
     doc = {"map": "paper-maze", "gamma": fig2.gamma, "control": args.control,
            "starts": int(len(fig2.starts)), "goal_names": {str(k): v for k, v in fig2.goal_names.items()},
            "panels": table}
-    save_figure(plot_figure2(fig2), out / "figure2.png")
-    _write_json(str(out / "figure2.json"), doc)
+    _write_folder(args, out, {"figure2.png": plot_figure2(fig2), "figure2.json": doc})
     keys = list(table[0]["counts"])
     print(f"{'panel':>12} " + " ".join(f"{k:>10}" for k in keys))
     for p, row in zip(fig2.panels, table, strict=True):
@@ -40,15 +53,14 @@ def cmd_figure2(args) -> int:
 def cmd_convergence(args) -> int:
     from ..experiments.convergence import refinement_study, sigma_sweep
     from ..experiments.paper_maze import paper_maze
-    from ..plotting import plot_convergence, save_figure
+    from ..plotting import plot_convergence
 
+    out = check_out_folder(args.out)  # before the experiment runs
     t0 = time.perf_counter()
     sigmas = np.logspace(2, 8, 13)
     sweep = sigma_sweep(paper_maze(), sigmas, gamma=args.gamma, control=args.control)
     Ms = (16, 32) if args.quick else (16, 32, 64, 128)
     study = refinement_study(Ms, gamma=args.gamma, control=args.control)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     print(f"Theorem 3.2 on paper-maze (γ = {args.gamma:g}, control = {args.control})")
     print(f"{'sigma':>10} {'max|J-Phi|':>14} {'H1 distance':>14} {'sigma^2*max':>14}")
     for s, m, h, c in zip(sweep.sigmas, sweep.max_dev, sweep.h1_dev, sweep.constant, strict=True):
@@ -75,8 +87,7 @@ def cmd_convergence(args) -> int:
                         "successive_l2": study.successive.tolist(),
                         "slope_sigma_h1": study.slope_sigma_h1.tolist()},
     }
-    save_figure(plot_convergence(sweep, study), out / "convergence.png")
-    _write_json(str(out / "convergence.json"), doc)
+    _write_folder(args, out, {"convergence.png": plot_convergence(sweep, study), "convergence.json": doc})
     _info(args, f"wrote {out / 'convergence.png'} and {out / 'convergence.json'} in "
                 f"{time.perf_counter() - t0:.1f} s")
     return EXIT_OK
@@ -88,10 +99,11 @@ def register(sub, quiet, epilog: str) -> None:
                                  ("convergence", cmd_convergence, "Theorems 3.1 and 3.2 as experiments")):
         p = sub.add_parser(name, parents=[quiet], help=helptext)
         p.add_argument("--out", default="out", metavar="DIR", help="output folder (default out/)")
-        p.add_argument("--gamma", type=float, default=0.95)
+        p.add_argument("--gamma", type=discount, default=0.95, help="discount γ in (0, 1] (default 0.95)")
         p.add_argument("--control", choices=["paper", "exact"], default="paper")
         if name == "figure2":
-            p.add_argument("--stride", type=int, default=4, help="start spacing in cells (default 4)")
+            p.add_argument("--stride", type=count(1, 30), default=4,
+                           help="start spacing in cells, 1..30 on the 60-cell maze (default 4)")
         else:
             p.add_argument("--quick", action="store_true", help="fewer refinement levels")
         p.set_defaults(func=func)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
@@ -13,104 +12,94 @@ from ._common import (
     CLIError,
     _check_start,
     _info,
+    _inputs,
+    _json_bytes,
     _jsonable,
     _load_problem,
+    _nav_path,
     _params,
     _point,
     _reaches_goal,
     _solve,
-    _write_json,
-    _write_text,
+    figure_bytes,
+    outputs,
     problem_options,
 )
-
-
-def _nav_path(points, frame: str = "map") -> dict:
-    """A ``nav_msgs/Path``-shaped dict: poses with positions and yaw quaternions along the path."""
-    poses = []
-    for i, (x, y) in enumerate(points):
-        j = min(i + 1, len(points) - 1)
-        k = j - 1 if j == i else i
-        dx, dy = points[j][0] - points[k][0], points[j][1] - points[k][1]
-        yaw = math.atan2(dy, dx) if (dx or dy) else 0.0
-        poses.append({
-            "header": {"frame_id": frame, "stamp": {"sec": 0, "nanosec": 0}},
-            "pose": {"position": {"x": float(x), "y": float(y), "z": 0.0},
-                     "orientation": {"x": 0.0, "y": 0.0, "z": math.sin(yaw / 2),
-                                     "w": math.cos(yaw / 2)}},
-        })
-    return {"header": {"frame_id": frame, "stamp": {"sec": 0, "nanosec": 0}}, "poses": poses}
 
 
 def cmd_plan(args) -> int:
     from ..paths.trajectory import descend
 
     start = _point(args.start, "--start")
-    world, _m, name = _load_problem(args)
+    world, m, name = _load_problem(args)
     idx = _check_start(world, start)
-    summary = {"map": name, "start": list(start)}
-    if not _reaches_goal(world, idx):
-        msg = f"no path: the start {start} cannot reach any goal (it is walled off)"
-        summary.update(outcome="unreachable", message=msg)
-        if args.json:
-            _write_json(args.json, summary)
-        raise CLIError(EXIT_NO_PATH, msg)
-    t0 = time.perf_counter()
-    sol = _solve(args, world)
-    solve_time = time.perf_counter() - t0
-    tr = descend(sol, np.asarray([start], float))
-    field = "value"
-    if sol.planner == "harmonic" and tr.labels[0] == "flat":
-        # Φ is flat to round-off here (long corridor): descend −log of the goals' harmonic
-        # measure instead, the same harmonic control with relative precision
-        from ..solvers.harmonic import log_goal_measure
+    specs = [(args.out, "--out", "data"), (args.json, "--json", "data"),
+             (args.nav_path, "--nav-path", "data"), (args.plot, "--plot", "figure")]
+    with outputs(args, specs, _inputs(args, m)) as outs:  # every output checked before the solve
+        summary = {"map": name, "start": list(start)}
+        if not _reaches_goal(world, idx):
+            msg = f"no path: the start {start} cannot reach any goal (it is walled off)"
+            summary.update(outcome="unreachable", message=msg)
+            _commit_summary_only(outs, args, summary)
+            raise CLIError(EXIT_NO_PATH, msg)
+        t0 = time.perf_counter()
+        sol = _solve(args, world)
+        solve_time = time.perf_counter() - t0
+        tr = descend(sol, np.asarray([start], float))
+        field = "value"
+        if sol.planner == "harmonic" and tr.labels[0] == "flat":
+            # Φ is flat to round-off here (long corridor): descend −log of the goals' harmonic
+            # measure instead, the same harmonic control with relative precision
+            from ..solvers.harmonic import log_goal_measure
 
-        try:
-            psi, top = log_goal_measure(world)
-        except ValueError:
-            pass
-        else:
-            tr = descend(psi, np.asarray([start], float), world=world, edge_value=top)
-            field = "log_goal_measure"
-    pts = tr.points[0]
-    label = tr.labels[0]
-    value_at_start = float(sol.value[_check_start(world, start)]) if field != "value" else float(
-        tr.values[0][0])
-    summary.update(
-        _params(args, sol), outcome=label, length=float(tr.length[0]),
-        value_at_start=value_at_start, iterations=sol.iterations,
-        residual=_jsonable(float(sol.residual)), solve_time=round(solve_time, 6),
-        points=int(len(pts)), descended=field,
-    )
-    if not tr.reached[0]:
-        why = {"stalled": "the trajectory stalled at a local minimum of the value function "
-                          "(waiting is safer than moving at this noise level; try a smaller --sigma "
-                          "or --planner harmonic)",
-               "obstacle": "the trajectory ran into an obstacle",
-               "flat": "the value function is flat here to machine precision",
-               "max_length": "the trajectory exceeded the length limit"}.get(label, label)
-        summary["message"] = f"no path: {why}"
-        if args.json:
-            _write_json(args.json, summary)
-        raise CLIError(EXIT_NO_PATH, summary["message"])
-    lines = ["x,y"] + [f"{float(x)!r},{float(y)!r}" for x, y in pts]
-    outputs = []
-    if args.plot:
-        from ..plotting import plot_solution, save_figure
+            try:
+                psi, top = log_goal_measure(world)
+            except ValueError:
+                pass
+            else:
+                tr = descend(psi, np.asarray([start], float), world=world, edge_value=top)
+                field = "log_goal_measure"
+        pts = tr.points[0]
+        label = tr.labels[0]
+        value_at_start = float(sol.value[idx]) if field != "value" else float(tr.values[0][0])
+        summary.update(
+            _params(args, sol), outcome=label, length=float(tr.length[0]),
+            value_at_start=value_at_start, iterations=sol.iterations,
+            residual=_jsonable(float(sol.residual)), solve_time=round(solve_time, 6),
+            points=int(len(pts)), descended=field,
+        )
+        if not tr.reached[0]:
+            why = {"stalled": "the trajectory stalled at a local minimum of the value function "
+                              "(waiting is safer than moving at this noise level; try a smaller "
+                              "--sigma or --planner harmonic)",
+                   "obstacle": "the trajectory ran into an obstacle",
+                   "flat": "the value function is flat here to machine precision",
+                   "max_length": "the trajectory exceeded the length limit"}.get(label, label)
+            summary["message"] = f"no path: {why}"
+            _commit_summary_only(outs, args, summary)
+            raise CLIError(EXIT_NO_PATH, summary["message"])
+        lines = ["x,y"] + [f"{float(x)!r},{float(y)!r}" for x, y in pts]
+        if args.plot:
+            from ..plotting import plot_solution
 
-        save_figure(plot_solution(sol, tr), args.plot)
-        outputs.append(args.plot)
-    if args.nav_path:
-        _write_json(args.nav_path, _nav_path(pts))
-        outputs.append(args.nav_path)
-    if args.json:
-        _write_json(args.json, summary)
-        outputs.append(args.json)
-    _write_text(args.out, "\n".join(lines) + "\n")
-    outputs.append(args.out)
+            outs.write(args.plot, figure_bytes(plot_solution(sol, tr), args.plot))
+        if args.nav_path:
+            outs.write(args.nav_path, _json_bytes(_nav_path(pts)))
+        if args.json:
+            outs.write(args.json, _json_bytes(summary))
+        outs.write(args.out, ("\n".join(lines) + "\n").encode())
+        outs.commit()  # all files renamed into place together
+    written = [p for p in (args.plot, args.nav_path, args.json, args.out) if p]
     _info(args, f"{label}: path of {tr.length[0]:.3f} m, value at start {value_at_start:.6g}, "
-                f"{sol.iterations} iterations in {solve_time:.2f} s -> {', '.join(outputs)}")
+                f"{sol.iterations} iterations in {solve_time:.2f} s -> {', '.join(written)}")
     return EXIT_OK
+
+
+def _commit_summary_only(outs, args, summary) -> None:
+    """A run without a path writes its --json summary (the outcome) and leaves the rest untouched."""
+    if args.json:
+        outs.write(args.json, _json_bytes(summary))
+        outs.commit()
 
 
 def register(sub, quiet, epilog: str) -> None:
@@ -121,7 +110,10 @@ def register(sub, quiet, epilog: str) -> None:
     problem_options(p)
     p.add_argument("--start", required=True, metavar="X,Y", help="start point in metres (map frame)")
     p.add_argument("--out", required=True, metavar="PATH.csv", help="path as CSV x,y in metres")
-    p.add_argument("--json", metavar="SUMMARY.json", help="summary of the run")
+    p.add_argument("--json", metavar="SUMMARY.json",
+                   help="summary of the run (also written when no path is found; the other outputs "
+                        "are then left untouched)")
     p.add_argument("--nav-path", metavar="PATH.json", help="the path as a nav_msgs/Path-shaped JSON")
-    p.add_argument("--plot", metavar="FIG.png", help="picture of the value, field and path")
+    p.add_argument("--plot", metavar="FIG.png",
+                   help="picture of the value, field and path (.png, .pdf, .svg, ...: by suffix)")
     p.set_defaults(func=cmd_plan)

@@ -113,9 +113,11 @@ def _read_array(
     *,
     ndim: int | None = None,
     max_size: int | None = None,
+    unicode: bool = False,
 ) -> NDArray:
     shape, fortran, dtype = _read_header(fh, path, field)
-    if dtype.hasobject or dtype.kind not in _KINDS or dtype.fields is not None or dtype.subdtype:
+    kinds = _KINDS + ("U" if unicode else "")
+    if dtype.hasobject or dtype.kind not in kinds or dtype.fields is not None or dtype.subdtype:
         raise MapError(path, f"'{field}' has dtype {dtype}; give booleans or numbers", field=field)
     if any(n < 0 for n in shape):
         raise MapError(path, f"'{field}' has a negative dimension in shape {shape}", field=field)
@@ -203,54 +205,9 @@ def read_npz(
     check_options(unknown, max_bytes, resolution, origin)
     path = Path(os.fspath(path))
     regular_file_size(path)
-    arrays: dict[str, NDArray] = {}
-    try:
-        with zipfile.ZipFile(path) as zf:
-            infos = zf.infolist()
-            if len(infos) > _MAX_MEMBERS:
-                raise MapError(path, f"holds {len(infos)} arrays; a map .npz holds a handful")
-            names = {i.filename: i for i in infos}
-            if "obstacle.npy" not in names:
-                keys = sorted(n.removesuffix(".npy") for n in names)[:10]
-                raise MapError(
-                    path,
-                    f"has no 'obstacle' array (keys: {keys}); save the obstacle "
-                    "mask as np.savez(path, obstacle=mask, ...)",
-                    field="obstacle",
-                )
-            extra = sorted(
-                n.removesuffix(".npy")
-                for n in names
-                if n
-                not in {
-                    f"{k}.npy"
-                    for k in ("obstacle", "goal", "unknown", "resolution", "origin", "starts")
-                }
-            )
-            budget = max_bytes
-            for key, ndim, max_size in (
-                ("obstacle", 2, None),
-                ("goal", 2, None),
-                ("unknown", 2, None),
-                ("resolution", None, 1),
-                ("origin", None, 2),
-                ("starts", 2, 2 * 100_000),
-            ):
-                info = names.get(f"{key}.npy")
-                if info is None:
-                    continue
-                with zf.open(info) as fh:
-                    arrays[key] = _read_array(fh, path, key, budget, ndim=ndim, max_size=max_size)
-                budget -= arrays[key].nbytes
-    except MapError:
-        raise
-    except zipfile.BadZipFile:
-        raise MapError(path, "is not a valid .npz (zip) file; write it with numpy.savez") from None
-    except Exception as e:  # noqa: BLE001 - zlib.error, EOFError, NotImplementedError, ...
-        raise MapError(
-            path,
-            f"cannot be read as .npz ({type(e).__name__}: {e}); the file is corrupt or truncated",
-        ) from None
+    keys = {"obstacle": (2, None), "goal": (2, None), "unknown": (2, None),
+            "resolution": (None, 1), "origin": (None, 2), "starts": (2, 2 * 100_000)}
+    arrays, extra = _read_members(path, keys, ("obstacle",), max_bytes, ())
     ob_raw = arrays["obstacle"]
     _check_2d(path, ob_raw, "obstacle")
     occupied = _mask(path, ob_raw, "obstacle")
@@ -342,8 +299,69 @@ def read_npz(
         goal_labels=labels,
         starts=starts,
         source=str(path),
-        meta=dict(format="npz", extra_keys=tuple(extra)),
+        meta=dict(format="npz", extra_keys=extra),
     )
+
+
+def read_npz_arrays(
+    path: str | os.PathLike[str],
+    keys: dict[str, tuple[int | None, int | None]],
+    *,
+    required: Sequence[str] = (),
+    allow_unicode: Sequence[str] = (),
+    max_bytes: int = DEFAULT_MAX_BYTES,
+) -> dict[str, NDArray]:
+    """Named arrays of any ``.npz`` with the map reader's guards: a regular file, at most 1024
+    members, every header checked (dtype, dimensions, size) against the memory budget before its
+    data is decompressed, nothing unpickled. Used for saved fields (``hjbplan plot``).
+
+    ``keys``: name -> (required number of dimensions or None, largest size or None). Raises
+    :class:`MapError` for anything else (missing required key, truncated or corrupt data).
+    """
+    path = Path(os.fspath(path))
+    return _read_members(path, keys, tuple(required), max_bytes, tuple(allow_unicode))[0]
+
+
+def _read_members(path: Path, keys, required, max_bytes, allow_unicode):
+    regular_file_size(path)
+    arrays: dict[str, NDArray] = {}
+    try:
+        with zipfile.ZipFile(path) as zf:
+            infos = zf.infolist()
+            if len(infos) > _MAX_MEMBERS:
+                raise MapError(path, f"holds {len(infos)} arrays; a map .npz holds a handful")
+            names = {i.filename: i for i in infos}
+            for key in required:
+                if f"{key}.npy" not in names:
+                    have = sorted(n.removesuffix(".npy") for n in names)[:10]
+                    raise MapError(
+                        path,
+                        f"has no {key!r} array (keys: {quote(have)}); save it as "
+                        f"np.savez(path, {key}=..., ...)",
+                        field=key,
+                    )
+            extra = tuple(sorted(n.removesuffix(".npy") for n in names
+                                 if n.removesuffix(".npy") not in keys))
+            budget = effective_budget(max_bytes)
+            for key, (ndim, max_size) in keys.items():
+                info = names.get(f"{key}.npy")
+                if info is None:
+                    continue
+                with zf.open(info) as fh:
+                    arrays[key] = _read_array(fh, path, key, budget, ndim=ndim, max_size=max_size,
+                                              unicode=key in allow_unicode)
+                budget -= arrays[key].nbytes
+    except MapError:
+        raise
+    except zipfile.BadZipFile:
+        raise MapError(path, "is not a valid .npz (zip) file; write it with numpy.savez") from None
+    except Exception as e:  # noqa: BLE001 - zlib.error, EOFError, NotImplementedError, ...
+        raise MapError(
+            path,
+            f"cannot be read as .npz ({type(e).__name__}: {str(e)[:80]}); the file is corrupt or "
+            "truncated",
+        ) from None
+    return arrays, extra
 
 
 def write_npy(path: str | os.PathLike[str], map_: MapData) -> None:
