@@ -13,6 +13,8 @@ import re
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from .._validate import quote
 
 EXIT_OK, EXIT_INTERNAL, EXIT_USAGE, EXIT_MAP, EXIT_POINT, EXIT_NO_PATH, EXIT_NOT_CONVERGED = range(7)
@@ -88,7 +90,8 @@ def _load_problem(args):
     except (MapError, PointError):
         raise
     except ValueError as e:
-        raise CLIError(EXIT_USAGE, f"{e} (give goals with --goal X,Y[,R[,COST]])") from None
+        hint = " (give goals with --goal X,Y[,R[,COST]])" if "marks no goal" in str(e) else ""
+        raise CLIError(EXIT_USAGE, f"{e}{hint}") from None
     return world, m, name
 
 
@@ -112,6 +115,15 @@ def _check_start(world, start) -> tuple[int, ...]:
         raise CLIError(EXIT_POINT, f"start {tuple(start)} lies inside an obstacle (cell {idx[::-1]} "
                        "as column,row); move it to free space")
     return idx
+
+
+def _on_nodes(world, start) -> np.ndarray:
+    """A start accepted by :func:`_check_start`, as the point the path starts from: a point on the
+    map's outer faces (up to half a cell beyond the outermost nodes, on any side alike) is moved
+    onto the outermost node line, where the value function is defined."""
+    lo = world.to_world(np.zeros(world.ndim))
+    hi = world.to_world(np.asarray(world.shape) - 1)
+    return np.clip(np.asarray(start, float), lo, hi)
 
 
 def _reaches_goal(world, idx) -> bool:

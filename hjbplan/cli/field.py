@@ -17,6 +17,7 @@ from ._common import (
     _inputs,
     _jsonable,
     _load_problem,
+    _on_nodes,
     _params,
     _point,
     _solve,
@@ -104,7 +105,7 @@ def cmd_plot(args) -> int:
         sol = _load_field(args.field)
         for s in starts:
             _check_start(sol.world, s)
-        tr = descend(sol, np.asarray(starts, float)) if starts else None
+        tr = descend(sol, _on_nodes(sol.world, starts)) if starts else None
         fig = plot_solution(sol, tr, streamlines=not args.no_streamlines)
         outs.write(args.out, figure_bytes(fig, args.out))
         outs.commit()

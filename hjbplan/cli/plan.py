@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import time
 
-import numpy as np
-
 from ._common import (
     EXIT_NO_PATH,
     EXIT_OK,
@@ -17,6 +15,7 @@ from ._common import (
     _jsonable,
     _load_problem,
     _nav_path,
+    _on_nodes,
     _params,
     _point,
     _reaches_goal,
@@ -45,7 +44,7 @@ def cmd_plan(args) -> int:
         t0 = time.perf_counter()
         sol = _solve(args, world)
         solve_time = time.perf_counter() - t0
-        tr = descend(sol, np.asarray([start], float))
+        tr = descend(sol, _on_nodes(world, [start]))
         field = "value"
         if sol.planner == "harmonic" and tr.labels[0] == "flat":
             # Φ is flat to round-off here (long corridor): descend −log of the goals' harmonic
@@ -57,7 +56,7 @@ def cmd_plan(args) -> int:
             except ValueError:
                 pass
             else:
-                tr = descend(psi, np.asarray([start], float), world=world, edge_value=top)
+                tr = descend(psi, _on_nodes(world, [start]), world=world, edge_value=top)
                 field = "log_goal_measure"
         pts = tr.points[0]
         label = tr.labels[0]
