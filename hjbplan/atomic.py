@@ -18,9 +18,10 @@ Rules, checked by :meth:`OutputSet.add`:
 
 Staging uses ``O_TMPFILE`` where the file system has it (Linux): the temporary has no name until
 the commit, so a process killed even with SIGKILL leaves nothing behind. Elsewhere it is a hidden
-``.<name>.<random>.tmp`` beside the destination, removed on any exception (the CLI turns SIGTERM
-into one). The commit blocks SIGINT/SIGTERM while it renames, so a set is never half committed
-by them; SIGKILL during the commit (a few system calls) is the only way to see a mixed set.
+``.<name>.<random>.tmp`` beside the destination, removed on any exception and by
+:func:`discard_all`. The commit blocks SIGINT/SIGTERM while it renames, so a set is never half committed
+by them (the CLI's SIGTERM handler runs :func:`discard_all` and exits); SIGKILL during the
+commit (a few system calls) is the only way to see a mixed set.
 Readers see either the old file or the complete new one.
 """
 
@@ -33,12 +34,15 @@ import os
 import secrets
 import signal
 import stat
+import weakref
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Literal
 
-__all__ = ["atomic_write", "OutputSet", "OutputError"]
+__all__ = ["atomic_write", "OutputSet", "OutputError", "discard_all"]
+
+_LIVE: weakref.WeakSet = weakref.WeakSet()  # sets with staged outputs, for discard_all()
 
 _FLAGS = (
     os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_BINARY", 0)
@@ -176,6 +180,7 @@ class OutputSet:
         self._staged: dict[str, _Staged] = {}
         self._order: list[str] = []
         self._ids: dict[tuple[int, int] | str, str] = {}
+        _LIVE.add(self)
 
     def add(self, path: str | os.PathLike[str], what: str = "output") -> Path:
         """Check one destination now and reserve its temporary file; returns the resolved path."""
@@ -258,6 +263,12 @@ class OutputSet:
 
     def __exit__(self, *exc) -> None:
         self.discard()
+
+
+def discard_all() -> None:
+    """Drop every uncommitted output of the process (a signal handler's last act before exiting)."""
+    for outs in list(_LIVE):
+        outs.discard()
 
 
 @contextlib.contextmanager

@@ -403,20 +403,31 @@ def test_signals_leave_no_temporary_and_no_mixed_set(tmp_path, sig):
     import signal
     import time
 
-    outs = [tmp_path / n for n in ("p.csv", "s.json", "f.png")]
+    ob = np.zeros((300, 300), bool)  # a solve of several CPU seconds
+    ob[75, 10:290] = ob[225, 10:290] = True
+    goal = np.zeros_like(ob)
+    goal[295, 295] = True
+    work = tmp_path / "out"
+    work.mkdir()
+    np.savez(tmp_path / "m.npz", obstacle=ob, goal=goal)
+    outs = [work / n for n in ("p.csv", "s.json", "f.png")]
     for p in outs:
         p.write_text("old")
-    args = [sys.executable, "-m", "hjbplan", "plan", "paper-maze", "--start", "20,40", "--sigma", "0.5",
-            "--iteration", "jacobi", "--max-iter", "200000", "--tol", "1e-9", "--out", outs[0],
-            "--json", outs[1], "--plot", outs[2], "-q"]
-    for delay in (0.3, 2.5):
-        proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    args = [sys.executable, "-m", "hjbplan", "plan", tmp_path / "m.npz", "--start", "5,5", "--sigma",
+            "0.5", "--gamma", "0.999", "--out", outs[0], "--json", outs[1], "--plot", outs[2], "-q"]
+    for delay in (1.0, 4.0):
+        proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         time.sleep(delay)
         proc.send_signal(getattr(signal, f"SIG{sig}"))
-        _, err = proc.communicate(timeout=60)
-        names = sorted(p.name for p in tmp_path.iterdir())
-        assert names == sorted(p.name for p in outs), (names, err)
+        _, err = proc.communicate(timeout=120)
+        names = sorted(p.name for p in work.iterdir())
+        assert names == sorted(p.name for p in outs), (names, err)  # no hidden temporary
         states = {p.read_bytes() == b"old" for p in outs}
         assert len(states) == 1, "a mixed set of old and new outputs"
-        if sig == "TERM" and proc.returncode not in (-signal.SIGTERM,):
-            assert proc.returncode in (143, 0, 6), err  # 143 once the handler is installed
+        if sig == "TERM":
+            # before the handler is installed (imports) the default action kills the process
+            assert proc.returncode in (-signal.SIGTERM, 143, 0), (proc.returncode, err)
+            if proc.returncode == 143:
+                assert "terminated" in err and states == {True}
+            if delay > 3:  # the handler is installed by then; the solve takes longer than this
+                assert proc.returncode == 143 or (proc.returncode == 0 and states == {False}), err

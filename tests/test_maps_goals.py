@@ -133,7 +133,8 @@ def test_mapdata_validation():
     with pytest.raises(ValueError, match=r"boolean mask of 0/1 values; it holds 2 at index \(0, 1\)"):
         MapData(np.array([[0, 2, 0], [0, 0, 0]]))
     # the one mask rule (hjbplan.world.as_mask): a 0/1 array reads as the same mask as in World
-    assert MapData(np.array([[0, 1, 0], [0, 0, 0]])).obstacle.tolist() == [[False, True, False]] + [[False] * 3]
+    ob = MapData(np.array([[0, 1, 0], [0, 0, 0]])).obstacle
+    assert ob.tolist() == [[False, True, False], [False] * 3]
     bad = np.zeros((2, 3), np.int32)
     bad[0, 0] = 1
     with pytest.raises(ValueError, match="obstacle cells"):

@@ -79,12 +79,17 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-class Terminated(BaseException):
-    """SIGTERM, turned into an exception so that staged outputs are dropped on the way out."""
-
-
 def _on_sigterm(signum, frame):  # pragma: no cover - exercised through a subprocess
-    raise Terminated
+    """SIGTERM: drop the staged outputs and exit 143 at once. Not an exception: one raised inside a
+    numba kernel would surface as an unrelated SystemError. A commit in progress blocks SIGTERM,
+    so it finishes first and the set stays whole."""
+    from ..atomic import discard_all
+
+    discard_all()
+    try:
+        os.write(2, b"hjbplan: terminated\n")
+    finally:
+        os._exit(143)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -107,9 +112,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:  # pragma: no cover
         print("hjbplan: interrupted", file=sys.stderr)
         return 130
-    except Terminated:  # pragma: no cover - exercised through a subprocess
-        print("hjbplan: terminated", file=sys.stderr)
-        return 143
     except Exception as e:  # noqa: BLE001 - the one error table, then the last line of defence
         known = exit_for(e)
         if known is not None:
