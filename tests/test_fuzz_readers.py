@@ -15,7 +15,16 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from hjbplan.maps import MapData, MapError, read_image, read_movingai, read_nav2, read_npy, read_npz, read_text
+from hjbplan.maps import (
+    MapData,
+    MapError,
+    read_image,
+    read_movingai,
+    read_nav2,
+    read_npy,
+    read_npz,
+    read_text,
+)
 
 EXAMPLES = int(os.environ.get("HJBPLAN_FUZZ_EXAMPLES", "2000"))
 FUZZ = settings(max_examples=EXAMPLES, derandomize=True, deadline=None, database=None,
@@ -63,12 +72,6 @@ text_files = grids("#@.?SG123456789").flatmap(lambda rows: st.sampled_from([
     lambda head: (head + "\n".join(rows) + "\n").encode()))
 
 
-@FUZZ
-@given(mutated(text_files))
-def test_fuzz_text(data):
-    p = DIR / "t.txt"
-    p.write_bytes(data)
-    check(read_text, p)
 
 
 movingai_files = grids(".@TGSWO").flatmap(lambda rows: st.sampled_from(["octile", "grid", ""]).map(
@@ -76,12 +79,6 @@ movingai_files = grids(".@TGSWO").flatmap(lambda rows: st.sampled_from(["octile"
                   + "\n".join(rows) + "\n").encode()))
 
 
-@FUZZ
-@given(mutated(movingai_files))
-def test_fuzz_movingai(data):
-    p = DIR / "m.map"
-    p.write_bytes(data)
-    check(read_movingai, p)
 
 
 # ---------------------------------------------------------------------- images and Nav2
@@ -105,12 +102,6 @@ image_files = st.tuples(small_arrays, st.sampled_from([("PNG", "L"), ("PNG", "RG
     lambda t: _image_bytes(t[0], *t[1]))
 
 
-@FUZZ
-@given(mutated(image_files))
-def test_fuzz_image(data):
-    p = DIR / "i.png"
-    p.write_bytes(data)
-    check(read_image, p)
 
 
 yaml_values = st.sampled_from(["0.05", "-1", "nan", "1e400", "[1, 2]", "'x'", "true", "{a: 1}", "*a",
@@ -148,12 +139,6 @@ def _npy_bytes(arr, dtype) -> bytes:
 npy_files = st.tuples(small_arrays, dtypes).map(lambda t: _npy_bytes(t[0], t[1]))
 
 
-@FUZZ
-@given(mutated(npy_files))
-def test_fuzz_npy(data):
-    p = DIR / "a.npy"
-    p.write_bytes(data)
-    check(read_npy, p)
 
 
 def _npz_bytes(arr, keys, dtype) -> bytes:
@@ -171,12 +156,23 @@ npz_files = st.tuples(small_arrays, st.sets(st.sampled_from(
     st.sampled_from(["?", "u1", "f8"])).map(lambda t: _npz_bytes(t[0], sorted(t[1]), t[2]))
 
 
-@FUZZ
-@given(mutated(npz_files))
-def test_fuzz_npz(data):
-    p = DIR / "a.npz"
-    p.write_bytes(data)
-    check(read_npz, p)
+ONE_FILE = {"text": (read_text, "t.txt", text_files), "movingai": (read_movingai, "m.map", movingai_files),
+            "image": (read_image, "i.png", image_files), "npy": (read_npy, "a.npy", npy_files),
+            "npz": (read_npz, "a.npz", npz_files)}
+
+
+@pytest.mark.parametrize("fmt", sorted(ONE_FILE))
+def test_fuzz_one_file_readers(fmt):
+    reader, name, files = ONE_FILE[fmt]
+
+    @FUZZ
+    @given(mutated(files))
+    def run(data):
+        p = DIR / name
+        p.write_bytes(data)
+        check(reader, p)
+
+    run()
 
 
 def test_fuzz_settings_are_derandomized_and_large_enough():

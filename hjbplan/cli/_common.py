@@ -354,7 +354,7 @@ def error_table():
 def _os_message(e: OSError) -> str:
     text = str(e)
     if e.filename is not None and text.startswith("[Errno"):
-        text = f"cannot write {quote(str(e.filename))}: {e.strerror}"
+        text = f"{quote(str(e.filename))}: {e.strerror}"
     return text
 
 
