@@ -212,7 +212,8 @@ def test_output_set_commits_all_or_nothing(tmp_path):
         outs.write(a, b"new a")
         outs.write(b, b"new b")
         outs.commit()
-    assert a.read_text() == "new a" and b.read_text() == "new b" and sorted(os.listdir(tmp_path)) == ["a", "b"]
+    assert a.read_text() == "new a" and b.read_text() == "new b"
+    assert sorted(os.listdir(tmp_path)) == ["a", "b"]
     with OutputSet(inputs=[a]) as outs, pytest.raises(OutputError, match="is an input"):
         outs.add(a)
     with OutputSet() as outs, pytest.raises(OutputError, match="same file"):
