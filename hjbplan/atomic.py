@@ -122,7 +122,7 @@ class _Staged:
 def _open_temp(dest: Path, what: str) -> tuple[int, Path | None]:
     folder = dest.parent
     tmpfile = getattr(os, "O_TMPFILE", 0)
-    if tmpfile:
+    if tmpfile and os.path.isdir("/proc/self/fd"):  # naming it at the commit goes through /proc
         try:
             return os.open(folder, tmpfile | os.O_WRONLY | getattr(os, "O_CLOEXEC", 0), 0o666), None
         except OSError as e:
@@ -230,7 +230,7 @@ class OutputSet:
     def _place(self, s: _Staged) -> None:
         try:
             os.fchmod(s.fd, stat.S_IMODE(os.stat(s.dest).st_mode))
-        except FileNotFoundError:
+        except (FileNotFoundError, AttributeError):  # a new file; no fchmod (Windows)
             pass
         if s.tmp is None:  # name the O_TMPFILE: straight onto a new file, via a hidden name else
             try:

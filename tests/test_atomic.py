@@ -73,3 +73,38 @@ def test_bad_destination(tmp_path):
     with pytest.raises(ValueError, match="mode"):
         with atomic_write(tmp_path / "a", "a"):  # type: ignore[arg-type]
             pass
+
+
+@pytest.mark.parametrize("tmpfile", [True, False])
+def test_both_staging_paths_commit_or_leave_nothing(tmp_path, monkeypatch, tmpfile):
+    """O_TMPFILE (Linux) and the named hidden temporary (elsewhere) behave the same."""
+    from hjbplan.atomic import OutputSet
+
+    if not tmpfile:
+        monkeypatch.delattr(os, "O_TMPFILE", raising=False)
+    p = tmp_path / "a.txt"
+    p.write_text("old")
+    with OutputSet() as outs:
+        outs.add(p)
+        outs.write(p, b"half")
+    assert p.read_text() == "old" and os.listdir(tmp_path) == ["a.txt"]
+    with atomic_write(p) as f:
+        f.write("new")
+    assert p.read_text() == "new" and os.listdir(tmp_path) == ["a.txt"]
+
+
+def test_symlink_written_through_and_special_files_refused(tmp_path):
+    from hjbplan.atomic import OutputError
+
+    target = tmp_path / "t.txt"
+    link = tmp_path / "l.txt"
+    link.symlink_to(target)  # dangling: writing creates the target
+    with atomic_write(link) as f:
+        f.write("x")
+    assert link.is_symlink() and target.read_text() == "x"
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    with pytest.raises(OutputError, match="not a regular file"):
+        with atomic_write(fifo):
+            pass
+    assert stat.S_ISFIFO(os.lstat(fifo).st_mode)
