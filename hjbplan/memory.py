@@ -152,9 +152,9 @@ def check_memory(world, planner: str) -> None:
     if have is not None and need > have:
         raise MemoryError(
             f"the {world.shape} grid needs about {human_bytes(need)} to solve ({planner}) but only "
-            f"{human_bytes(have)} is available (free memory, ulimit -v, cgroup limit or "
-            f"{ENV_CAP}); coarsen the map (a larger spacing), crop it, or run on a machine with "
-            "more memory")
+            f"{human_bytes(have)} is available; coarsen the map (a larger spacing), crop it, or run "
+            "on a machine with more memory (the budget is the least of free memory, ulimit -v, the "
+            f"cgroup limit and {ENV_CAP})")
 
 
 def human_bytes(n: float) -> str:
