@@ -431,3 +431,24 @@ def test_signals_leave_no_temporary_and_no_mixed_set(tmp_path, sig):
                 assert "terminated" in err and states == {True}
             if delay > 3:  # the handler is installed by then; the solve takes longer than this
                 assert proc.returncode == 143 or (proc.returncode == 0 and states == {False}), err
+
+
+def test_lying_png_header_and_a_nav2_image_that_is_a_secret_text(tmp_path, capsys, no_solve):
+    """A PNG whose header claims 60000² pixels over a few bytes of data, and a Nav2 YAML whose image
+    is some other (text) file: both exit 3 quickly, and the text's content never reaches stderr."""
+    import struct as _s
+
+    ihdr = _s.pack(">IIBBBBB", 60000, 60000, 8, 0, 0, 0, 0)
+    chunk = _s.pack(">I", len(ihdr)) + b"IHDR" + ihdr + _s.pack(">I", zlib.crc32(b"IHDR" + ihdr))
+    liar = tmp_path / "liar.png"
+    liar.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk)
+    secret = tmp_path / "secret.txt"
+    secret.write_text("root:x:0:0:TOP-SECRET-LINE\n")
+    y = tmp_path / "m.yaml"
+    y.write_text(f"image: {secret}\nresolution: 0.1\norigin: [0, 0, 0]\nnegate: 0\n"
+                 "occupied_thresh: 0.65\nfree_thresh: 0.2\n")
+    before = snapshot(tmp_path)
+    for m in (liar, y):
+        code, err = cli(capsys, "plan", m, "--start", "1,1", "--goal", "2,2", "--out", tmp_path / "p.csv")
+        assert code == 3 and m.name in err and "TOP-SECRET" not in err, err
+    assert snapshot(tmp_path) == before
