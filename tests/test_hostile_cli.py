@@ -282,12 +282,13 @@ def test_plot_refuses_broken_field_files(tmp_path, capsys):
     with np.load(tmp_path / "f.npz") as z:
         arrays = {k: z[k] for k in z.files}
     for name, change in (("nometa.npz", {"meta": None}), ("badmeta.npz", {"meta": np.asarray("[1]")}),
-                         ("shape.npz", {"value": np.zeros(3)}), ("obj.npz", {"meta": np.asarray(3)})):
+                         ("shape.npz", {"value": np.zeros(3)}), ("obj.npz", {"meta": np.asarray(3)}),
+                         ("nan.npz", {"value": np.full_like(arrays["value"], np.nan)})):
         a = {k: v for k, v in {**arrays, **change}.items() if v is not None}
         np.savez(tmp_path / name, **a)
     for name, data in cases.items():
         (tmp_path / name).write_bytes(data)
-    for name in [*cases, "nometa.npz", "badmeta.npz", "shape.npz", "obj.npz"]:
+    for name in [*cases, "nometa.npz", "badmeta.npz", "shape.npz", "obj.npz", "nan.npz"]:
         before = snapshot(tmp_path)
         code, err = cli(capsys, "plot", tmp_path / name, "--out", tmp_path / "x.png")
         assert code == 3 and name in err and "not a 'hjbplan solve --save' file" in err, (name, err)
