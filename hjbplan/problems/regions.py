@@ -12,6 +12,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 
+from ..world import as_mask
+
 __all__ = ["label_regions"]
 
 
@@ -37,10 +39,5 @@ def label_regions(mask: ArrayLike) -> tuple[NDArray[np.int32], int]:
     array([[1, 0, 2],
            [1, 0, 0]], dtype=int32)
     """
-    m = np.asarray(mask)
-    if m.dtype != np.bool_:
-        if m.dtype.kind not in "biuf" or (m.size and not np.all((m == 0) | (m == 1))):
-            raise ValueError("mask must be a boolean array (True = in a region)")
-        m = m.astype(bool)
-    labels, k = ndimage.label(m)
+    labels, k = ndimage.label(as_mask("mask", mask))
     return labels.astype(np.int32), int(k)
