@@ -179,7 +179,7 @@ class Viewer:
         labels = [sigma_label(s) for s in SIGMA_LADDER]
         self.planner = RadioButtonGroup(labels=["σ family", "harmonic"], active=0, name="planner")
         self.sigma = Slider(start=0, end=len(SIGMA_LADDER) - 1, step=1, value=0, title="σ (log scale)",
-                            name="sigma", format=CustomJSTickFormatter(args={"labels": labels},
+                            name="sigma", css_classes=["hjb-sigma"], format=CustomJSTickFormatter(args={"labels": labels},
                                                                         code="return labels[tick]"))
         self.gamma = Slider(start=0.5, end=1.0, step=0.01, value=0.95, title="γ", name="gamma")
         self.control = RadioButtonGroup(labels=["paper", "exact"], active=0, name="control")
@@ -222,6 +222,7 @@ class Viewer:
                           row(csv_b, json_b, png_b), Div(text="load a map (its image too for .yaml)"),
                           self.upload, self.ladder, width=340)
         self.doc.add_root(row(controls, p))
+        self.doc.add_root(self.download)      # not in the layout: a root, so that it reaches the page
         self.doc.title = f"hjbplan view {self.map_name}"
 
     # ------------------------------------------------------------------ requests and results
@@ -277,7 +278,8 @@ class Viewer:
         label = p.label
         if label.startswith("goal ") and self.goal_names:
             label += f" ({self.goal_names.get(int(label.split()[1]), '')})"
-        return (head + f'<br>outcome: <b><span data-testid="outcome">{escape(label)}</span></b>'
+        return (head + f'<br>start: <span data-testid="start">{p.start[0]!r},{p.start[1]!r}</span>'
+                f'<br>outcome: <b><span data-testid="outcome">{escape(label)}</span></b>'
                 f'<br>length: <span data-testid="length">{p.length:.4f}</span> m'
                 f'<br>value at start: <span data-testid="value">{p.value_at_start:.6g}</span>'
                 + (f"<br>{escape(p.message)}" if p.message else ""))
