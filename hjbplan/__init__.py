@@ -24,6 +24,15 @@ __version__ = "0.1.0"
 
 _compat.install()
 
+
+def __getattr__(name: str):
+    # hjbplan.view: the interactive viewer, imported on first use (Bokeh is the optional extra)
+    if name == "view":
+        from .viewer import view
+
+        return view
+    raise AttributeError(f"module 'hjbplan' has no attribute {name!r}")
+
 __all__ = [
     "World",
     "solve_harmonic",
@@ -64,5 +73,6 @@ __all__ = [
     "TwoLinkArm",
     "arm_world",
     "building_world",
+    "view",
     "__version__",
 ]
