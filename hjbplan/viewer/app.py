@@ -178,9 +178,9 @@ class Viewer:
 
         labels = [sigma_label(s) for s in SIGMA_LADDER]
         self.planner = RadioButtonGroup(labels=["σ family", "harmonic"], active=0, name="planner")
+        sigma_fmt = CustomJSTickFormatter(args={"labels": labels}, code="return labels[tick]")
         self.sigma = Slider(start=0, end=len(SIGMA_LADDER) - 1, step=1, value=0, title="σ (log scale)",
-                            name="sigma", css_classes=["hjb-sigma"], format=CustomJSTickFormatter(args={"labels": labels},
-                                                                        code="return labels[tick]"))
+                            name="sigma", css_classes=["hjb-sigma"], format=sigma_fmt)
         self.gamma = Slider(start=0.5, end=1.0, step=0.01, value=0.95, title="γ", name="gamma")
         self.control = RadioButtonGroup(labels=["paper", "exact"], active=0, name="control")
         self.mode = RadioButtonGroup(labels=["set start", "add goal", "remove goal"], active=0,
