@@ -110,9 +110,25 @@ class Viewer:
         self.queue = SolveQueue(world, self._from_worker, on_busy=self._busy_from_worker,
                                 flow=True, precompute=precompute)
         self._build(flow)
+        self._query_sigma()
         doc.on_session_destroyed(lambda _ctx: self.queue.close())
         doc.add_periodic_callback(self._ladder_status, 500)
         self.replan()
+
+    def _query_sigma(self):
+        """``?sigma=S`` in the page's URL sets the first σ (nearest slider stop; ``inf`` allowed)."""
+        ctx = getattr(self.doc, "session_context", None)
+        req = getattr(ctx, "request", None) if ctx is not None else None
+        raw = (getattr(req, "arguments", None) or {}).get("sigma") if req is not None else None
+        try:
+            s = float(raw[0].decode()) if raw else None
+        except (ValueError, UnicodeDecodeError):
+            s = None
+        if s is not None and s >= 0:
+            from .session import _pos
+
+            here = [abs(_pos(t) - _pos(s)) for t in SIGMA_LADDER]
+            self.sigma.value = int(np.argmin(here))
 
     # ------------------------------------------------------------------ map state
     def _grid(self, world, obstacle, spacing, origin):
@@ -164,8 +180,8 @@ class Viewer:
                 color_mapper=self.cmap)
         self.mask_src = ColumnDataSource({"image": [_rgba(self.obstacle, self.goal)]})
         p.image_rgba(image="image", x=x0, y=y0, dw=x1 - x0, dh=y1 - y0, source=self.mask_src)
-        self.flow_src = ColumnDataSource({"xs": [], "ys": []})
-        self.flow_r = p.multi_line("xs", "ys", source=self.flow_src, line_color="white",
+        self.flow_src = ColumnDataSource({"x": np.zeros(0, np.float32), "y": np.zeros(0, np.float32)})
+        self.flow_r = p.line("x", "y", source=self.flow_src, line_color="white",
                                    line_width=0.7, line_alpha=0.8, visible=flow)
         self.path_src = ColumnDataSource({"x": [], "y": []})
         self.path_r = p.line("x", "y", source=self.path_src, line_width=3, line_color="black")
@@ -246,13 +262,20 @@ class Viewer:
     def _show(self, r: Result):
         if r.seq != self.seq:
             return                          # a newer request is on its way
+        e = r.entry
+        if r.flow_only:
+            if self.current is not None and e is self.current.entry:
+                self.flow_src.data = {"x": e.flow_x, "y": e.flow_y}
+                self.status.text = self._status_html(r)
+            return
         self.current = r
         self.busy.text = ""
-        e = r.entry
         if e is not None:
             self.img_src.data = {"image": [e.image]}
             self.cmap.update(low=e.low, high=e.high)
-            self.flow_src.data = {"xs": e.flow_xs, "ys": e.flow_ys}
+            none = np.zeros(0, np.float32)
+            self.flow_src.data = {"x": none if e.flow_x is None else e.flow_x,
+                                  "y": none if e.flow_y is None else e.flow_y}
         path = r.path
         if path is not None:
             self.path_src.data = {"x": path.points[:, 0], "y": path.points[:, 1]}
@@ -269,6 +292,9 @@ class Viewer:
         head = (f'<span data-testid="sigma" style="display:none">{escape(sigma_label(r.params.sigma))}'
                 f'</span><span data-testid="seq" style="display:none">{r.seq}</span>{what}')
         if r.entry is not None:
+            flow = "pending" if r.entry.flow_x is None else str(len(r.entry.flow_x))
+            head += f'<span data-testid="flow" style="display:none">{flow}</span>'
+        if r.entry is not None:
             s = r.entry.solution
             head += (f"<br>{s.iterations} iterations, {r.entry.solve_time:.2f} s"
                      f"{' (cached)' if r.cached else ''}")
@@ -278,7 +304,8 @@ class Viewer:
         label = p.label
         if label.startswith("goal ") and self.goal_names:
             label += f" ({self.goal_names.get(int(label.split()[1]), '')})"
-        return (head + f'<br>start: <span data-testid="start">{p.start[0]!r},{p.start[1]!r}</span>'
+        return (head + f'<br>start: ({p.start[0]:.2f}, {p.start[1]:.2f}) m<span data-testid="start" '
+                f'style="display:none">{p.start[0]!r},{p.start[1]!r}</span>'
                 f'<br>outcome: <b><span data-testid="outcome">{escape(label)}</span></b>'
                 f'<br>length: <span data-testid="length">{p.length:.4f}</span> m'
                 f'<br>value at start: <span data-testid="value">{p.value_at_start:.6g}</span>'
@@ -432,7 +459,7 @@ class Viewer:
             if hasattr(g, "dw"):
                 g.update(x=x0, y=y0, dw=x1 - x0, dh=y1 - y0)
         self.img_src.data = {"image": [nanimg]}
-        self.flow_src.data = {"xs": [], "ys": []}
+        self.flow_src.data = {"x": np.zeros(0, np.float32), "y": np.zeros(0, np.float32)}
         self.mask_src.data = {"image": [_rgba(self.obstacle, self.goal)]}
         self.fig.x_range.update(start=x0, end=x1)
         self.fig.y_range.update(start=y0, end=y1)

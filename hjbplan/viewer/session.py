@@ -65,8 +65,9 @@ class Entry:
     image: NDArray[np.float32]
     low: float
     high: float
-    flow_xs: list = field(default_factory=list)
-    flow_ys: list = field(default_factory=list)
+    flow_x: NDArray[np.float32] | None = None      # None until traced
+    flow_y: NDArray[np.float32] | None = None
+    paths: dict = field(default_factory=dict)    # start -> (PlannedPath or None, error or None)
 
     @property
     def nbytes(self) -> int:
@@ -87,15 +88,17 @@ class Result:
     cached: bool
     seq: int
     generation: int
+    flow_only: bool = False     # a second delivery: the flow lines traced after the picture
 
 
 class _Superseded(Exception):
     """Raised inside a solver's callback to abandon a solve nobody wants any more."""
 
 
-def flow_lines(solution, density: float = 1.2) -> tuple[list, list]:
-    """Streamlines of the solution's policy (−∇J directions) as Bokeh ``multi_line`` lists of x and
-    y arrays in metres; traced by matplotlib's ``streamplot`` on an off-screen figure."""
+def flow_lines(solution, density: float = 1.2) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """Streamlines of the solution's policy (−∇J directions) as one x and one y array in metres,
+    segments separated by NaN (one Bokeh ``line``, sent as binary); traced by matplotlib's
+    ``streamplot`` on an off-screen figure."""
     from matplotlib.figure import Figure
 
     w = solution.world
@@ -105,11 +108,11 @@ def flow_lines(solution, density: float = 1.2) -> tuple[list, list]:
     uy = np.where(w.free, solution.policy[..., 0], 0.0)
     ax = Figure().add_subplot()
     sp = ax.streamplot(x, y, ux, uy, density=density)
-    xs, ys = [], []
+    parts = []
     for seg in sp.lines.get_segments():
-        xs.append(seg[:, 0].tolist())
-        ys.append(seg[:, 1].tolist())
-    return xs, ys
+        parts += [seg, np.full((1, 2), np.nan)]
+    xy = np.concatenate(parts).astype(np.float32) if parts else np.zeros((0, 2), np.float32)
+    return xy[:, 0].copy(), xy[:, 1].copy()
 
 
 def solve(world, params: Params, callback=None):
@@ -275,16 +278,30 @@ class SolveQueue:
             entry = self._entry(params, gen, world, for_seq=seq)
             path, error = None, None
             if start is not None:
-                path, error = self._path(entry.solution, start)
+                if start not in entry.paths:
+                    entry.paths[start] = self._path(entry.solution, start)
+                path, error = entry.paths[start]
         except _Superseded:
             return
         except Exception as e:  # noqa: BLE001 - shown in the page, as the CLI would print it
             entry, path, error = None, None, error_message(e)
+        if self._stale(gen):
+            return
+        self.on_result(Result(params, start, entry, path, error, cached, seq, gen))
+        if entry is not None and self.flow and entry.flow_x is None:
+            self._trace(entry)          # after the picture: the flow lines follow (~0.3 s on 256²)
+            if not self._stale(gen):
+                self.on_result(Result(params, start, entry, path, error, cached, seq, gen, True))
+        self.on_busy(None)
+
+    def _stale(self, gen: int) -> bool:
         with self._cv:
-            stale = (self._wanted is not None) or gen != self.generation
-        if not stale:
-            self.on_result(Result(params, start, entry, path, error, cached, seq, gen))
-            self.on_busy(None)
+            return (self._wanted is not None) or gen != self.generation
+
+    @staticmethod
+    def _trace(entry: Entry) -> None:
+        if entry.solution.world.ndim == 2:
+            entry.flow_x, entry.flow_y = flow_lines(entry.solution)
 
     @staticmethod
     def _path(solution, start):
@@ -324,8 +341,8 @@ class SolveQueue:
         if not high > low:
             high = low + 1e-12
         entry = Entry(sol, dt, img, low, high)
-        if self.flow and world.ndim == 2:
-            entry.flow_xs, entry.flow_ys = flow_lines(sol)
+        if self.flow and for_seq is None:
+            self._trace(entry)
         with self._cv:
             if gen != self.generation:
                 raise _Superseded
