@@ -62,7 +62,9 @@ def test_newest_request_wins_and_superseded_solves_are_abandoned(maze):
 
 
 def test_cache_serves_a_shown_sigma_again_without_solving(maze):
-    q, c = _queue(maze, precompute=False)
+    c = Collect()
+    busy = []
+    q = SolveQueue(maze, c, on_busy=busy.append, flow=False, precompute=False)
     try:
         p = Params("hjb", 1.0, 0.95, "exact")
         q.request(p, (10.0, 40.0))
@@ -75,6 +77,8 @@ def test_cache_serves_a_shown_sigma_again_without_solving(maze):
         first, _h, again = c.results
         assert not first.cached and again.cached and again.entry is first.entry
         assert Params("hjb", math.inf, 0.5, "paper").key == ("harmonic",)   # σ = ∞ is the harmonic limit
+        # the progress indicator: on for each solve, off after each result; not on for a cached one
+        assert busy == [p.describe(), None, "harmonic (σ = ∞)", None, None]
     finally:
         q.close()
 

@@ -285,7 +285,7 @@ class Viewer:
         self.start_src.data = {"x": [] if r.start is None else [r.start[0]],
                                "y": [] if r.start is None else [r.start[1]]}
         self.status.text = self._status_html(r)
-        self.error.text = "" if r.error is None else f'<span data-testid="error">{escape(r.error)}</span>'
+        self.error.text = "" if r.error is None else f'<span data-testid="error" style="color:#b00020">{escape(r.error)}</span>'
 
     def _status_html(self, r: Result) -> str:
         what = escape(r.params.describe())
@@ -315,7 +315,8 @@ class Viewer:
         keys = set(self.queue.cached_keys())
         p = self.params()
         n = sum(Params("hjb", s, p.gamma, p.control).key in keys for s in SIGMA_LADDER)
-        self.ladder.text = f"σ ladder: {n}/{len(SIGMA_LADDER)} solved"
+        self.ladder.text = (f"σ ladder: {n}/{len(SIGMA_LADDER)} solved" if self.queue.precompute
+                            else "σ ladder: off")
 
     # ------------------------------------------------------------------ clicks
     def _tap(self, event):
@@ -333,12 +334,12 @@ class Viewer:
 
         i = np.floor((np.array(point)[::-1] - np.array(self.origin)[::-1]) / self.spacing + 0.5).astype(int)
         if np.any(i < 0) or np.any(i >= np.array(self.obstacle.shape)):
-            self.error.text = '<span data-testid="error">that point is off the map</span>'
+            self.error.text = '<span data-testid="error" style="color:#b00020">that point is off the map</span>'
             return
         goal = self.goal.copy()
         if add:
             if self.obstacle[tuple(i)]:
-                self.error.text = '<span data-testid="error">a goal cannot lie in an obstacle</span>'
+                self.error.text = '<span data-testid="error" style="color:#b00020">a goal cannot lie in an obstacle</span>'
                 return
             yy, xx = np.indices(goal.shape)
             r = 1.5                                     # a goal disc of 1.5 cells
@@ -349,7 +350,7 @@ class Viewer:
             labels, _ = ndimage.label(goal)
             k = labels[tuple(i)]
             if k == 0:
-                self.error.text = '<span data-testid="error">no goal here: click on a goal</span>'
+                self.error.text = '<span data-testid="error" style="color:#b00020">no goal here: click on a goal</span>'
                 return
             goal &= labels != k
         self.error.text = ""
@@ -375,13 +376,13 @@ class Viewer:
     def _export(self, kind: str):
         r = self.current
         if r is None or r.entry is None:
-            self.error.text = '<span data-testid="error">nothing solved yet</span>'
+            self.error.text = '<span data-testid="error" style="color:#b00020">nothing solved yet</span>'
             return
         if kind == "png":
             self._send("hjbplan-view.png", "image/png", self._png(r))
             return
         if r.path is None:
-            self.error.text = '<span data-testid="error">no path: click on the map to set a start</span>'
+            self.error.text = '<span data-testid="error" style="color:#b00020">no path: click on the map to set a start</span>'
             return
         if kind == "csv":
             self._send("path.csv", "text/csv", path_csv(r.path.points).encode())
@@ -413,7 +414,7 @@ class Viewer:
         if not values or len(values) != len(names):
             return
         msg = self._load_upload(names, values)
-        self.error.text = "" if msg is None else f'<span data-testid="error">{escape(msg)}</span>'
+        self.error.text = "" if msg is None else f'<span data-testid="error" style="color:#b00020">{escape(msg)}</span>'
 
     def _load_upload(self, names, values) -> str | None:
         """Read the uploaded files with the CLI's reader; the CLI's message on failure."""
