@@ -285,7 +285,7 @@ class Viewer:
         self.start_src.data = {"x": [] if r.start is None else [r.start[0]],
                                "y": [] if r.start is None else [r.start[1]]}
         self.status.text = self._status_html(r)
-        self.error.text = "" if r.error is None else f'<span data-testid="error" style="color:#b00020">{escape(r.error)}</span>'
+        self._say(r.error)
 
     def _status_html(self, r: Result) -> str:
         what = escape(r.params.describe())
@@ -318,13 +318,18 @@ class Viewer:
         self.ladder.text = (f"σ ladder: {n}/{len(SIGMA_LADDER)} solved" if self.queue.precompute
                             else "σ ladder: off")
 
+    def _say(self, msg: str | None) -> None:
+        """Show an error in the page (None clears it)."""
+        self.error.text = "" if msg is None else (
+            f'<span data-testid="error" style="color:#b00020">{escape(msg)}</span>')
+
     # ------------------------------------------------------------------ clicks
     def _tap(self, event):
         x, y = float(event.x), float(event.y)
         mode = self.mode.active
         if mode == 0:
             self.start = (x, y)
-            self.error.text = ""
+            self._say(None)
             self.replan()
             return
         self._edit_goal((x, y), add=(mode == 1))
@@ -334,12 +339,12 @@ class Viewer:
 
         i = np.floor((np.array(point)[::-1] - np.array(self.origin)[::-1]) / self.spacing + 0.5).astype(int)
         if np.any(i < 0) or np.any(i >= np.array(self.obstacle.shape)):
-            self.error.text = '<span data-testid="error" style="color:#b00020">that point is off the map</span>'
+            self._say("that point is off the map")
             return
         goal = self.goal.copy()
         if add:
             if self.obstacle[tuple(i)]:
-                self.error.text = '<span data-testid="error" style="color:#b00020">a goal cannot lie in an obstacle</span>'
+                self._say("a goal cannot lie in an obstacle")
                 return
             yy, xx = np.indices(goal.shape)
             r = 1.5                                     # a goal disc of 1.5 cells
@@ -350,10 +355,10 @@ class Viewer:
             labels, _ = ndimage.label(goal)
             k = labels[tuple(i)]
             if k == 0:
-                self.error.text = '<span data-testid="error" style="color:#b00020">no goal here: click on a goal</span>'
+                self._say("no goal here: click on a goal")
                 return
             goal &= labels != k
-        self.error.text = ""
+        self._say(None)
         self.goal = goal
         if not goal.any():
             self.world = None
@@ -376,13 +381,13 @@ class Viewer:
     def _export(self, kind: str):
         r = self.current
         if r is None or r.entry is None:
-            self.error.text = '<span data-testid="error" style="color:#b00020">nothing solved yet</span>'
+            self._say("nothing solved yet")
             return
         if kind == "png":
             self._send("hjbplan-view.png", "image/png", self._png(r))
             return
         if r.path is None:
-            self.error.text = '<span data-testid="error" style="color:#b00020">no path: click on the map to set a start</span>'
+            self._say("no path: click on the map to set a start")
             return
         if kind == "csv":
             self._send("path.csv", "text/csv", path_csv(r.path.points).encode())
@@ -414,7 +419,7 @@ class Viewer:
         if not values or len(values) != len(names):
             return
         msg = self._load_upload(names, values)
-        self.error.text = "" if msg is None else f'<span data-testid="error" style="color:#b00020">{escape(msg)}</span>'
+        self._say(msg)
 
     def _load_upload(self, names, values) -> str | None:
         """Read the uploaded files with the CLI's reader; the CLI's message on failure."""
