@@ -126,10 +126,33 @@ def run(repeat: int) -> tuple[dict, dict]:
     finally:
         srv.terminate()
         srv.wait(timeout=10)
-    return {s: cold[s] for s in SIGMAS}, cached
+    return {s: cold[s] for s in SIGMAS}, cached, tmp / "maze256.npz"
 
 
-def report(cold: dict, cached: dict, repeat: int, load: str) -> str:
+def breakdown(path: Path) -> dict:
+    """Server-side parts of a cold update, timed in this process (best of 2): solve, descent, flow."""
+    from hjbplan.viewer.app import load_source
+    from hjbplan.viewer.export import plan_path
+    from hjbplan.viewer.session import Params, flow_lines, solve
+
+    world = load_source(str(path))[0]
+    out = {}
+    for s in SIGMAS:
+        best = [math.inf] * 3
+        for _ in range(2):
+            t0 = time.perf_counter()
+            sol = solve(world, Params("hjb", s))
+            t1 = time.perf_counter()
+            plan_path(sol, (96.0, 180.0))
+            t2 = time.perf_counter()
+            flow_lines(sol)
+            t3 = time.perf_counter()
+            best = [min(a, b) for a, b in zip(best, (t1 - t0, t2 - t1, t3 - t2), strict=True)]
+        out[s] = best
+    return out
+
+
+def report(cold: dict, cached: dict, repeat: int, load: str, parts: dict) -> str:
     import bokeh
 
     from hjbplan.viewer.session import sigma_label
@@ -140,6 +163,12 @@ def report(cold: dict, cached: dict, repeat: int, load: str) -> str:
         (c, cf), h = cold[s], cached[s][1]
         rows.append(f"| {sigma_label(s)} | {c:.0f} | {cf:.0f} | {h:.0f} | {'met' if c <= 1000 else 'missed'} "
                     f"| {'met' if h <= 100 else 'missed'} |")
+    rows += ["", "Server-side parts of a cold update on the same map, timed in the benchmark's process "
+             "(best of 2): the rest of the cold time is the page's round trip, transfer and drawing.", "",
+             "| σ | solve [ms] | descent [ms] | flow lines [ms] |", "|---|---:|---:|---:|"]
+    for s in SIGMAS:
+        a, b, c = parts[s]
+        rows.append(f"| {sigma_label(s)} | {a * 1e3:.0f} | {b * 1e3:.0f} | {c * 1e3:.0f} |")
     head = f"""# Viewer latency (issue 12)
 
 `python benchmarks/bench_viewer.py --repeat {repeat}` on {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}:
@@ -164,8 +193,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=None, help="the Markdown table's file (docs/benchmarks_viewer.md)")
     args = ap.parse_args(argv)
     load = " ".join(f"{x:.2f}" for x in os.getloadavg())
-    cold, cached = run(args.repeat)
-    text = report(cold, cached, args.repeat, load)
+    cold, cached, mapfile = run(args.repeat)
+    text = report(cold, cached, args.repeat, load, breakdown(mapfile))
     print(text)
     if args.out:
         Path(args.out).write_text(text)
