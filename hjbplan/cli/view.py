@@ -9,8 +9,8 @@ from ._common import EXIT_MAP, EXIT_OK, EXIT_POINT, EXIT_USAGE, CLIError
 
 def cmd_view(args) -> int:
     try:
-        from ..viewer import serve
         from ..viewer import _bokeh as need_bokeh
+        from ..viewer import serve
 
         need_bokeh()
     except ImportError as e:

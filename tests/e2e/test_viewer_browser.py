@@ -116,3 +116,20 @@ def test_export_matches_hjbplan_plan(page, tmp_path):
     assert summary == ref
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
     assert ROOT.exists()
+
+
+def test_websocket_from_a_foreign_origin_is_refused(maze_server):
+    import http.client
+    from urllib.parse import urlsplit
+
+    u = urlsplit(maze_server.url)
+    codes = {}
+    for origin in ("http://evil.example", f"http://127.0.0.1:{u.port}"):
+        conn = http.client.HTTPConnection(u.hostname, u.port, timeout=10)
+        conn.request("GET", "/ws", headers={"Origin": origin, "Connection": "Upgrade", "Upgrade": "websocket",
+                                            "Sec-WebSocket-Version": "13",
+                                            "Sec-WebSocket-Key": "dGhlIHNhbXBsZSBub25jZQ=="})
+        codes[origin] = conn.getresponse().status
+        conn.close()
+    assert codes["http://evil.example"] == 403
+    assert codes[f"http://127.0.0.1:{u.port}"] != 403
