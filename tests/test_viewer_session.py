@@ -9,6 +9,7 @@ import math
 import subprocess
 import sys
 import threading
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -184,3 +185,50 @@ def test_view_command_reports_a_bad_map_before_serving(tmp_path, capsys):
     assert main(["view", str(tmp_path / "missing.map"), "--no-browser"]) == 3
     assert "missing.map" in capsys.readouterr().err
     assert main(["view", "paper-maze", "--no-browser", "--port", "70000"]) == 2
+
+
+def _b64(path):
+    return base64.b64encode(path.read_bytes()).decode()
+
+
+def test_upload_yaml_with_its_image_and_refuse_other_paths(tmp_path):
+    pytest.importorskip("bokeh")
+    from bokeh.document import Document
+
+    from hjbplan.maps import read_map, sample_path
+    from hjbplan.viewer.app import Viewer
+
+    yaml_file, pgm = Path(sample_path("office.yaml")), Path(sample_path("office.pgm"))
+    v = Viewer(Document(), "paper-maze", precompute=False)
+    try:
+        assert v._load_upload([pgm.name, yaml_file.name], [_b64(pgm), _b64(yaml_file)]) is None
+        ref = read_map(yaml_file)
+        np.testing.assert_array_equal(v.obstacle, ref.obstacle)
+        assert v.spacing == ref.resolution and v.origin == tuple(ref.origin)
+        assert v.map_name == "office.yaml"
+        msg = v._load_upload([yaml_file.name], [_b64(yaml_file)])          # the image is missing
+        assert msg.startswith("hjbplan: error: map file 'office.yaml': its image 'office.pgm'")
+        (tmp_path / "x.yaml").write_text("image: /etc/hostname\nresolution: 1\norigin: [0, 0, 0]\n")
+        msg = v._load_upload(["x.yaml"], [_b64(tmp_path / "x.yaml")])
+        assert "was not uploaded with it" in msg
+        scen = Path(sample_path("office.map.scen"))
+        assert "cannot be loaded from the page" in v._load_upload([scen.name], [_b64(scen)])
+    finally:
+        v.queue.close()
+
+
+def test_view_returns_a_bokeh_application_for_jupyter():
+    pytest.importorskip("bokeh")
+    from bokeh.application import Application
+
+    import hjbplan
+
+    app = hjbplan.view(paper_maze(), precompute=False)
+    assert isinstance(app, Application)
+    doc = app.create_document()
+    try:
+        names = {m.name for m in doc.roots[0].references() if m.name}
+        assert {"map", "sigma", "gamma", "planner", "control", "mode", "upload"} <= names
+    finally:
+        for cb in doc.session_destroyed_callbacks:      # what the server does: stops the worker
+            cb(None)

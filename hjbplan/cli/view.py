@@ -50,7 +50,9 @@ def register(sub, quiet, epilog: str) -> None:
                                    "unless --no-browser. Needs pip install \"hjbplan[viewer]\".")
     p.add_argument("map", metavar="MAP", help="map file (any format `hjbplan plan` reads) or 'paper-maze'")
     p.add_argument("--host", default="127.0.0.1",
-                   help="address to bind (default 127.0.0.1: this machine only)")
+                   help="address to bind (default 127.0.0.1: this machine only); pages are accepted from "
+                        "HOST:PORT only, so for 0.0.0.0 add --allow-websocket-origin NAME:PORT for the name "
+                        "the browsers use")
     p.add_argument("--port", type=int, default=5006, help="port (default 5006; 0: any free port)")
     p.add_argument("--no-browser", action="store_true", help="do not open a browser")
     p.add_argument("--allow-websocket-origin", action="append", metavar="HOST[:PORT]",

@@ -437,6 +437,10 @@ class Viewer:
                     fh.write(b)
                 files[safe] = os.path.join(tmp, safe)
             main = next((f for f in files if f.lower().endswith((".yaml", ".yml"))), next(iter(files)))
+            if not main.lower().endswith(UPLOAD_SUFFIXES):
+                # e.g. a .scen names another file by path: the page never makes the server read one
+                return (f"hjbplan: error: map file {main!r}: cannot be loaded from the page; upload one "
+                        f"of {', '.join(UPLOAD_SUFFIXES)} (a .yaml with its image)")
             if main.lower().endswith((".yaml", ".yml")):
                 bad = _yaml_image_outside(files[main], files)
                 if bad:
