@@ -45,9 +45,9 @@ def register(sub, quiet, epilog: str) -> None:
 
     p = sub.add_parser("view", parents=[quiet], help="interactive planner in the browser (viewer extra)",
                        formatter_class=argparse.RawDescriptionHelpFormatter, epilog=epilog,
-                       description="Serve the interactive viewer: click a start, move σ, watch the value, "
-                                   "the flow and the path change. Prints the URL; opens a browser "
-                                   "unless --no-browser. Needs pip install \"hjbplan[viewer]\".")
+                       description="Serve the interactive viewer: click a start, move σ, watch the value,\n"
+                                   "the flow and the path change. Prints the URL; opens a browser unless\n"
+                                   "--no-browser. Needs pip install \"hjbplan[viewer]\".")
     p.add_argument("map", metavar="MAP", help="map file (any format `hjbplan plan` reads) or 'paper-maze'")
     p.add_argument("--host", default="127.0.0.1",
                    help="address to bind (default 127.0.0.1: this machine only); pages are accepted from "
