@@ -84,7 +84,11 @@ def plan_path(solution, start) -> PlannedPath:
     from ..paths.trajectory import descend
 
     world = solution.world
-    s = np.asarray([start], float)
+    # a start on the map's outer faces (up to half a cell beyond the outermost nodes) starts on the
+    # outermost node line, where the value function is defined (as ``hjbplan plan`` does on main)
+    lo = world.to_world(np.zeros(world.ndim))
+    hi = world.to_world(np.asarray(world.shape) - 1)
+    s = np.clip(np.asarray([start], float), lo, hi)
     tr = descend(solution, s)
     field = "value"
     if solution.planner == "harmonic" and tr.labels[0] == "flat":
