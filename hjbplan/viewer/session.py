@@ -227,8 +227,8 @@ class SolveQueue:
     _busy = False
 
     def _next_ladder(self) -> Params | None:
-        if not self.precompute or self.world is None:
-            return None
+        if not self.precompute or self.world is None or self._seq == 0:
+            return None                      # the ladder grows around the σ asked for first
         if sum(e.nbytes for e in self._cache.values()) >= self.cache_bytes:
             return None
         b = self._base
