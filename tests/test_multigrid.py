@@ -8,41 +8,43 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from hjbplan.result import Status
+from hjbplan.solvers import linalg
 from hjbplan.solvers import multigrid as mg
-from hjbplan.solvers.multigrid import LinearSolveError, solve_stencil, stencil_matrix
+from hjbplan.solvers.linalg import LinearSolveError, stencil_csr
+from hjbplan.solvers.multigrid import solve_stencil
 
 
 # ----------------------------------------------------------------------------- naive builders
 def naive_stencil(free: np.ndarray, periodic=()) -> tuple[np.ndarray, np.ndarray]:
-    """nbcol (m, 2n) by plain loops, and the C-order coordinates of the unknowns."""
+    """col (m, 2n) by plain loops, and the C-order coordinates of the unknowns."""
     shape = free.shape
     nd = len(shape)
     index = -np.ones(shape, dtype=np.int64)
     coords = [c for c in np.ndindex(shape) if free[c]]
     for k, c in enumerate(coords):
         index[c] = k
-    nbcol = -np.ones((len(coords), 2 * nd), dtype=np.int64)
+    col = -np.ones((len(coords), 2 * nd), dtype=np.int64)
     for k, c in enumerate(coords):
         for ax in range(nd):
-            for s, col in ((-1, 2 * ax), (1, 2 * ax + 1)):
+            for s, d in ((-1, 2 * ax), (1, 2 * ax + 1)):
                 q = list(c)
                 q[ax] += s
                 if ax in periodic:
                     q[ax] %= shape[ax]
                 elif not 0 <= q[ax] < shape[ax]:
                     continue
-                nbcol[k, col] = index[tuple(q)]
-    return nbcol, np.array(coords)
+                col[k, d] = index[tuple(q)]
+    return col, np.array(coords)
 
 
-def naive_csr(diag, W, nbcol) -> sp.csr_matrix:
+def naive_csr(diag, W, col) -> sp.csr_matrix:
     """Reference A with a plain loop over rows and neighbours."""
     m = len(diag)
     A = sp.lil_matrix((m, m))
     for i in range(m):
         A[i, i] += diag[i]
         for d in range(W.shape[1]):
-            j = nbcol[i, d]
+            j = col[i, d]
             if j >= 0:
                 A[i, j] -= W[i, d]
     return A.tocsr()
@@ -68,21 +70,21 @@ def thin_wall_mask(shape, rng, n_walls=None) -> np.ndarray:
 
 def laplace_system(free, periodic=(), rng=None):
     """The harmonic planner's system: W = 1, diag = 2n, Dirichlet data C = ±1 in the rhs."""
-    nbcol, _ = naive_stencil(free, periodic)
-    m, k = nbcol.shape
+    col, _ = naive_stencil(free, periodic)
+    m, k = col.shape
     W = np.ones((m, k))
     diag = np.full(m, float(k))
     rng = rng or np.random.default_rng(0)
     C = rng.choice([-1.0, 1.0], size=(m, k))
-    rhs = np.where(nbcol < 0, W * C, 0.0).sum(1)
-    return diag, W, nbcol, rhs
+    rhs = np.where(col < 0, W * C, 0.0).sum(1)
+    return diag, W, col, rhs
 
 
 def hjb_system(free, sigma, periodic=(), rng=None, gamma=0.95, delta=1.0):
     """A policy-evaluation system of the paper's chain (eq. 7) for a random unit control field."""
     rng = rng or np.random.default_rng(1)
-    nbcol, _ = naive_stencil(free, periodic)
-    m, k = nbcol.shape
+    col, _ = naive_stencil(free, periodic)
+    m, k = col.shape
     nd = k // 2
     u = rng.normal(size=(m, nd))
     u /= np.linalg.norm(u, axis=1, keepdims=True)
@@ -93,14 +95,14 @@ def hjb_system(free, sigma, periodic=(), rng=None, gamma=0.95, delta=1.0):
     N = W.sum(1)
     diag = N * (1 + np.expm1(-np.log(gamma) * delta**2 / N))
     C = rng.choice([-1.0, 1.0], size=(m, k))
-    rhs = np.where(nbcol < 0, W * C, 0.0).sum(1)
-    return diag, W, nbcol, rhs
+    rhs = np.where(col < 0, W * C, 0.0).sum(1)
+    return diag, W, col, rhs
 
 
-def check_against_direct(shape, free, diag, W, nbcol, rhs, tol=1e-10, **kw):
-    A = naive_csr(diag, W, nbcol)
+def check_against_direct(shape, free, diag, W, col, rhs, tol=1e-10, **kw):
+    A = naive_csr(diag, W, col)
     ref = spla.spsolve(A.tocsc(), rhs)
-    x, info = solve_stencil(shape, free, diag, W, nbcol, rhs, tol=tol, **kw)
+    x, info = solve_stencil(shape, free, diag, W, col, rhs, tol=tol, **kw)
     rel = np.linalg.norm(rhs - A @ x) / np.linalg.norm(rhs)
     assert info.converged
     assert rel <= tol * 1.01
@@ -114,16 +116,16 @@ def check_against_direct(shape, free, diag, W, nbcol, rhs, tol=1e-10, **kw):
 def test_stencil_matrix_matches_naive_loop():
     rng = np.random.default_rng(3)
     free = thin_wall_mask((9, 11), rng)
-    diag, W, nbcol, _ = hjb_system(free, 0.7, periodic=(1,), rng=rng)
-    A = stencil_matrix(free.shape, free, diag, W, nbcol)
+    diag, W, col, _ = hjb_system(free, 0.7, periodic=(1,), rng=rng)
+    A = stencil_csr(diag, W, col)
     assert sp.isspmatrix_csr(A)
-    assert abs(A - naive_csr(diag, W, nbcol)).max() == 0.0
+    assert abs(A - naive_csr(diag, W, col)).max() == 0.0
 
 
 def test_stencil_matrix_is_m_matrix_symmetric_for_laplace():
     free = thin_wall_mask((12, 12), np.random.default_rng(4))
-    diag, W, nbcol, _ = laplace_system(free)
-    A = stencil_matrix(free.shape, free, diag, W, nbcol)
+    diag, W, col, _ = laplace_system(free)
+    A = stencil_csr(diag, W, col)
     assert abs(A - A.T).max() == 0.0
     off = A - sp.diags(A.diagonal())
     assert off.max() <= 0.0
@@ -134,8 +136,8 @@ def test_stencil_matrix_is_m_matrix_symmetric_for_laplace():
 def test_laplace_thin_walls_2d(seed):
     rng = np.random.default_rng(seed)
     free = thin_wall_mask((96, 128), rng, n_walls=20)
-    diag, W, nbcol, rhs = laplace_system(free, rng=rng)
-    x, info = check_against_direct(free.shape, free, diag, W, nbcol, rhs)
+    diag, W, col, rhs = laplace_system(free, rng=rng)
+    x, info = check_against_direct(free.shape, free, diag, W, col, rhs)
     if mg.numba_available():
         assert info.method == "cg+mg"
         assert info.hierarchy.n_levels >= 3
@@ -145,26 +147,26 @@ def test_laplace_thin_walls_2d(seed):
 def test_maximum_principle_and_exact_constant():
     """With C = 1 on every boundary node the harmonic solution is exactly 1."""
     free = thin_wall_mask((64, 64), np.random.default_rng(5))
-    diag, W, nbcol, _ = laplace_system(free)
-    rhs = np.where(nbcol < 0, W, 0.0).sum(1)
-    x, info = solve_stencil(free.shape, free, diag, W, nbcol, rhs, tol=1e-12)
+    diag, W, col, _ = laplace_system(free)
+    rhs = np.where(col < 0, W, 0.0).sum(1)
+    x, info = solve_stencil(free.shape, free, diag, W, col, rhs, tol=1e-12)
     assert np.max(np.abs(x - 1.0)) < 1e-9
 
 
 def test_periodic_axes_2d():
     rng = np.random.default_rng(6)
     free = thin_wall_mask((48, 33), rng)  # odd periodic length: wrap couples equal parities
-    diag, W, nbcol, rhs = laplace_system(free, periodic=(1,), rng=rng)
-    assert (nbcol[:, 3] >= 0).any() and np.any(nbcol[:, 2] > np.arange(len(diag)))  # wraps
-    x, info = check_against_direct(free.shape, free, diag, W, nbcol, rhs)
+    diag, W, col, rhs = laplace_system(free, periodic=(1,), rng=rng)
+    assert (col[:, 3] >= 0).any() and np.any(col[:, 2] > np.arange(len(diag)))  # wraps
+    x, info = check_against_direct(free.shape, free, diag, W, col, rhs)
     assert info.convergence_factor < 0.3
 
 
 def test_one_dimensional():
     free = np.ones(300, bool)
     free[[50, 51, 170]] = False
-    diag, W, nbcol, rhs = laplace_system(free)
-    check_against_direct(free.shape, free, diag, W, nbcol, rhs)
+    diag, W, col, rhs = laplace_system(free)
+    check_against_direct(free.shape, free, diag, W, col, rhs)
     d, Wh, nb, r = hjb_system(free, 0.5)
     check_against_direct(free.shape, free, d, Wh, nb, r)
 
@@ -172,8 +174,8 @@ def test_one_dimensional():
 def test_three_dimensional_periodic():
     rng = np.random.default_rng(7)
     free = thin_wall_mask((14, 13, 12), rng, n_walls=4)
-    diag, W, nbcol, rhs = laplace_system(free, periodic=(2,), rng=rng)
-    x, info = check_against_direct(free.shape, free, diag, W, nbcol, rhs)
+    diag, W, col, rhs = laplace_system(free, periodic=(2,), rng=rng)
+    x, info = check_against_direct(free.shape, free, diag, W, col, rhs)
     assert info.convergence_factor < 0.3
     d, Wh, nb, r = hjb_system(free, 1.0, periodic=(2,), rng=rng)
     check_against_direct(free.shape, free, d, Wh, nb, r, symmetric=False)
@@ -184,9 +186,9 @@ def test_three_dimensional_periodic():
 def test_hjb_policy_systems(sigma):
     rng = np.random.default_rng(8)
     free = thin_wall_mask((64, 80), rng, n_walls=12)
-    diag, W, nbcol, rhs = hjb_system(free, sigma, rng=rng)
+    diag, W, col, rhs = hjb_system(free, sigma, rng=rng)
     diag, W = diag * 3.0, W * 3.0  # rows may be scaled by the caller
-    x, info = check_against_direct(free.shape, free, diag, W, nbcol, rhs)
+    x, info = check_against_direct(free.shape, free, diag, W, col, rhs)
     if sigma > 0:
         assert info.method in ("bicgstab+mg", "pyamg-rs+gmres")
     elif mg.numba_available():  # random controls make cycles: the upwind-ordered GS path
@@ -199,15 +201,15 @@ def test_hjb_policy_systems(sigma):
 def test_upwind_dag_is_one_substitution():
     """Pure upwind advection along a field without cycles: one ordered sweep is exact."""
     free = thin_wall_mask((40, 40), np.random.default_rng(9))
-    nbcol, coords = naive_stencil(free)
-    m = len(nbcol)
+    col, coords = naive_stencil(free)
+    m = len(col)
     W = np.zeros((m, 4))
     # flow towards the corner (0, 0): weight on the -e0 and -e1 neighbours only
     W[:, 0] = 0.6
     W[:, 2] = 0.8
     diag = W.sum(1) * 1.02
-    rhs = np.where(nbcol < 0, W, 0.0).sum(1)
-    x, info = check_against_direct(free.shape, free, diag, W, nbcol, rhs, tol=1e-12)
+    rhs = np.where(col < 0, W, 0.0).sum(1)
+    x, info = check_against_direct(free.shape, free, diag, W, col, rhs, tol=1e-12)
     if mg.numba_available():
         assert info.method == "ordered-substitution"
         assert info.iterations == 1
@@ -218,12 +220,12 @@ def test_upwind_dag_is_one_substitution():
 def test_hierarchy_reuse_for_a_changed_operator(reuse):
     rng = np.random.default_rng(10)
     free = thin_wall_mask((64, 64), rng)
-    diag, W, nbcol, rhs = hjb_system(free, 1.0, rng=rng)
-    x1, info1 = solve_stencil(free.shape, free, diag, W, nbcol, rhs)
+    diag, W, col, rhs = hjb_system(free, 1.0, rng=rng)
+    x1, info1 = solve_stencil(free.shape, free, diag, W, col, rhs)
     d2, W2, _, rhs2 = hjb_system(free, 1.1, rng=np.random.default_rng(11))
-    x2, info2 = solve_stencil(free.shape, free, d2, W2, nbcol, rhs2, x0=x1,
+    x2, info2 = solve_stencil(free.shape, free, d2, W2, col, rhs2, initial=x1,
                               hierarchy=info1.hierarchy, reuse=reuse)
-    A2 = naive_csr(d2, W2, nbcol)
+    A2 = naive_csr(d2, W2, col)
     assert np.linalg.norm(rhs2 - A2 @ x2) <= 1.01e-10 * np.linalg.norm(rhs2)
     if reuse == "all" and mg.numba_available():
         assert info2.hierarchy is info1.hierarchy
@@ -231,8 +233,8 @@ def test_hierarchy_reuse_for_a_changed_operator(reuse):
 
 def test_hierarchy_from_another_problem_is_refused():
     free = np.ones((20, 20), bool)
-    diag, W, nbcol, rhs = laplace_system(free)
-    _, info = solve_stencil(free.shape, free, diag, W, nbcol, rhs)
+    diag, W, col, rhs = laplace_system(free)
+    _, info = solve_stencil(free.shape, free, diag, W, col, rhs)
     free2 = free.copy()
     free2[3, 3] = False
     d2, W2, nb2, r2 = laplace_system(free2)
@@ -243,26 +245,26 @@ def test_hierarchy_from_another_problem_is_refused():
 # ----------------------------------------------------------------------------- failure modes
 def test_non_convergence_is_reported():
     free = thin_wall_mask((64, 64), np.random.default_rng(12))
-    diag, W, nbcol, rhs = laplace_system(free)
-    x, info = solve_stencil(free.shape, free, diag, W, nbcol, rhs, tol=1e-14, maxiter=2,
+    diag, W, col, rhs = laplace_system(free)
+    x, info = solve_stencil(free.shape, free, diag, W, col, rhs, tol=1e-14, max_iter=2,
                             throw=False)
     assert info.status is Status.MAX_ITERATIONS
     assert not info.converged
-    assert "maxiter" in info.message
+    assert "max_iter" in info.message
     assert info.residual > 1e-14
     with pytest.raises(LinearSolveError, match="did not reach") as err:
-        solve_stencil(free.shape, free, diag, W, nbcol, rhs, tol=1e-14, maxiter=2)
+        solve_stencil(free.shape, free, diag, W, col, rhs, tol=1e-14, max_iter=2)
     assert err.value.info.iterations == 2
 
 
 def test_singular_operator_is_a_clear_error():
     """A region closed by reflecting walls with no Dirichlet node and no absorption."""
     free = np.ones((40, 40), bool)
-    nbcol, _ = naive_stencil(free)
-    W = np.where(nbcol >= 0, 1.0, 0.0)
+    col, _ = naive_stencil(free)
+    W = np.where(col >= 0, 1.0, 0.0)
     diag = W.sum(1)  # reflecting everywhere: rows sum to zero
     with pytest.raises((ValueError, LinearSolveError)):
-        solve_stencil(free.shape, free, diag, W, nbcol, np.ones(len(diag)) * 0 + 1.0)
+        solve_stencil(free.shape, free, diag, W, col, np.ones(len(diag)) * 0 + 1.0)
 
 
 @pytest.mark.parametrize(
@@ -270,10 +272,10 @@ def test_singular_operator_is_a_clear_error():
     [
         (lambda d, W, nb, r: (-d, W, nb, r), "diag must be"),
         (lambda d, W, nb, r: (d, -W, nb, r), "W must be"),
-        (lambda d, W, nb, r: (d, W, nb + 10**6, r), "nbcol entries"),
+        (lambda d, W, nb, r: (d, W, nb + 10**6, r), "col entries"),
         (lambda d, W, nb, r: (d, W, nb.astype(float), r), "integer"),
         (lambda d, W, nb, r: (d[:-1], W, nb, r), "diag must have shape"),
-        (lambda d, W, nb, r: (d, W[:, :2], nb, r), "W and nbcol"),
+        (lambda d, W, nb, r: (d, W[:, :2], nb, r), "W and col"),
         (lambda d, W, nb, r: (d, W, nb, r[:-1]), "rhs must have shape"),
     ],
 )
@@ -302,11 +304,11 @@ def test_zero_rhs_gives_zero():
 
 # ----------------------------------------------------------------------------- without numba
 def test_fallback_without_numba(monkeypatch):
-    monkeypatch.setattr(mg, "_HAVE_NUMBA", False)
+    monkeypatch.setattr(linalg, "_HAVE_NUMBA", False)
     rng = np.random.default_rng(13)
     free = thin_wall_mask((40, 48), rng)
-    diag, W, nbcol, rhs = laplace_system(free, rng=rng)
-    x, info = check_against_direct(free.shape, free, diag, W, nbcol, rhs)
+    diag, W, col, rhs = laplace_system(free, rng=rng)
+    x, info = check_against_direct(free.shape, free, diag, W, col, rhs)
     assert info.backend == "pyamg"
     assert "numba is not installed" in info.message
     d, Wh, nb, r = hjb_system(free, 0.5, rng=rng)

@@ -485,3 +485,179 @@ def ordered_sweep_zero(indptr, indices, data, invdiag, order, x, b):  # pragma: 
     """x = one Gauss–Seidel sweep in ``order`` from x = 0."""
     x[:] = 0.0
     ordered_substitution(indptr, indices, data, invdiag, order, x, b)
+
+
+# --------------------------------------------------------------------------- matrix-free fine level
+# The finest operator is applied straight from the stencil form (diag, W, col): no CSR copy of
+# it is ever stored. ``W`` and ``col`` are (m, 2n); a -1 in ``col`` is not an unknown.
+@njit(cache=True)
+def stencil_residual_norm(diag, W, col, x, b, r):  # pragma: no cover - compiled
+    """r = b - A x; return ||r||^2."""
+    m, k = W.shape
+    acc = 0.0
+    for i in range(m):
+        s = b[i] - diag[i] * x[i]
+        for d in range(k):
+            j = col[i, d]
+            if j >= 0:
+                s += W[i, d] * x[j]
+        r[i] = s
+        acc += s * s
+    return acc
+
+
+@njit(cache=True)
+def stencil_matvec_dot(diag, W, col, x, y):  # pragma: no cover - compiled
+    """y = A x; return x . y."""
+    m, k = W.shape
+    acc = 0.0
+    for i in range(m):
+        s = diag[i] * x[i]
+        for d in range(k):
+            j = col[i, d]
+            if j >= 0:
+                s -= W[i, d] * x[j]
+        y[i] = s
+        acc += s * x[i]
+    return acc
+
+
+@njit(cache=True)
+def stencil_gs_forward_zero(diag, W, col, x, b):  # pragma: no cover - compiled
+    """x = one forward Gauss–Seidel sweep from x = 0."""
+    m, k = W.shape
+    for i in range(m):
+        s = b[i]
+        for d in range(k):
+            j = col[i, d]
+            if 0 <= j < i:
+                s += W[i, d] * x[j]
+        x[i] = s / diag[i]
+
+
+@njit(cache=True)
+def stencil_gs_backward(diag, W, col, x, b):  # pragma: no cover - compiled
+    """One backward Gauss–Seidel sweep on x (in place)."""
+    m, k = W.shape
+    for t in range(m):
+        i = m - 1 - t
+        s = b[i]
+        for d in range(k):
+            j = col[i, d]
+            if j >= 0:
+                s += W[i, d] * x[j]
+        x[i] = s / diag[i]
+
+
+@njit(cache=True)
+def stencil_residual_restrict(diag, W, col, x, b, agg, rc):  # pragma: no cover - compiled
+    """rc = P^T (b - A x) for the piecewise-constant P of ``agg``."""
+    m, k = W.shape
+    rc[:] = 0.0
+    for i in range(m):
+        s = b[i] - diag[i] * x[i]
+        for d in range(k):
+            j = col[i, d]
+            if j >= 0:
+                s += W[i, d] * x[j]
+        rc[agg[i]] += s
+
+
+@njit(cache=True)
+def stencil_to_coarse_csr(diag, W, col, agg, nc):  # pragma: no cover - compiled
+    """A_c = P^T A P of a stencil-form A (see galerkin_aggregate); returns (cip, cj, cx, cdiag)."""
+    m, k = W.shape
+    start = np.zeros(nc + 1, np.int64)
+    for i in range(m):
+        start[agg[i] + 1] += 1
+    for c in range(nc):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    members = np.empty(m, np.int32)
+    for i in range(m):
+        members[fill[agg[i]]] = i
+        fill[agg[i]] += 1
+    cap = m * (k + 1)
+    cip = np.zeros(nc + 1, np.int64)
+    cj = np.empty(cap, np.int32)
+    cx = np.empty(cap, np.float64)
+    cdiag = np.zeros(nc, np.float64)
+    marker = np.full(nc, -1, np.int64)
+    pos = 0
+    for c in range(nc):
+        row0 = pos
+        marker[c] = pos
+        cj[pos] = c
+        cx[pos] = 0.0
+        pos += 1
+        for t in range(start[c], start[c + 1]):
+            i = members[t]
+            cx[row0] += diag[i]
+            for d in range(k):
+                j = col[i, d]
+                if j < 0 or W[i, d] == 0.0:
+                    continue
+                J = agg[j]
+                q = marker[J]
+                if q < row0:
+                    marker[J] = pos
+                    cj[pos] = J
+                    cx[pos] = -W[i, d]
+                    pos += 1
+                else:
+                    cx[q] -= W[i, d]
+        cip[c + 1] = pos
+        cdiag[c] = cx[row0]
+    return cip, cj[:pos].copy(), cx[:pos].copy(), cdiag
+
+
+@njit(cache=True)
+def stencil_box_aggregate(W, col, coords, cshape):  # pragma: no cover - compiled
+    """box_aggregate for a stencil-form operator (links with nonzero weight either way)."""
+    n, nd = coords.shape
+    k = W.shape[1]
+    box = np.empty(n, np.int64)
+    for i in range(n):
+        b = 0
+        for a in range(nd):
+            b = b * cshape[a] + coords[i, a] // 2
+        box[i] = b
+    parent = np.arange(n).astype(np.int32)
+    for i in range(n):
+        for d in range(k):
+            j = col[i, d]
+            if j >= 0 and W[i, d] != 0.0 and box[j] == box[i]:
+                ri = _find(parent, i)
+                rj = _find(parent, j)
+                if ri != rj:
+                    if ri < rj:
+                        parent[rj] = ri
+                    else:
+                        parent[ri] = rj
+    cid = np.full(n, -1, np.int32)
+    agg = np.empty(n, np.int32)
+    ccoords = np.empty((n, nd), np.int32)
+    nc = 0
+    for i in range(n):
+        r = _find(parent, i)
+        if cid[r] < 0:
+            cid[r] = nc
+            for a in range(nd):
+                ccoords[nc, a] = coords[i, a] // 2
+            nc += 1
+        agg[i] = cid[r]
+    return agg, nc, ccoords[:nc].copy()
+
+
+@njit(cache=True)
+def axpy(x, alpha, y):  # pragma: no cover - compiled
+    """x += alpha y."""
+    for i in range(x.shape[0]):
+        x[i] += alpha * y[i]
+
+
+@njit(cache=True)
+def copy_cast(src, dst):  # pragma: no cover - compiled
+    """dst[:] = src (with a cast between float64 and float32)."""
+    for i in range(src.shape[0]):
+        dst[i] = src[i]

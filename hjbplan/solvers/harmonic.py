@@ -152,8 +152,9 @@ def solve_harmonic(
         iters = len(hist)
     else:
         x, info = solve_stencil_system(
-            world.shape, world.free, diag, W, st.col, rhs, x0=x0, tol=tol, method=linear_solver,
-            symmetric=True, maxiter=max_iter or 500,
+            world.shape, world.free, diag, W, st.col, rhs, initial=x0, tol=tol,
+            linear_solver=linear_solver,
+            symmetric=True, max_iter=max_iter or 500,
         )
         hist = info.residuals
         iters = info.iterations

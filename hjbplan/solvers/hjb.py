@@ -220,8 +220,8 @@ class _Problem:
         rhs = self.c * self.delta**2 * (1.0 + e1) - N * e1 * self.base0 + flow
         scale = half + self.delta
         return solve_stencil_system(
-            st.shape, self.world.free, diag / scale, Wf / scale, st.col, rhs / scale, x0=U,
-            tol=tol, method=linear_solver, cache=cache, maxiter=100,
+            st.shape, self.world.free, diag / scale, Wf / scale, st.col, rhs / scale, initial=U,
+            tol=tol, linear_solver=linear_solver, cache=cache, max_iter=100,
         )
 
     def sweep(self, U, nsweeps):

@@ -1,0 +1,345 @@
+"""NumPy twins of the numba kernels in :mod:`hjbplan.solvers._mg_kernels` (the reference).
+
+One function per kernel, same name, same arguments, same results (``tests/test_mg_kernels.py``
+compares every pair). Used instead of the numba kernels when numba is not installed (through
+:func:`hjbplan.solvers.linalg.kernels`): the whole-array ones (validation, symmetry tests, CSR
+assembly, products, vector updates, aggregation, Galerkin products) are vectorised; the
+inherently sequential ones (Gauss–Seidel sweeps, topological orders) are written as plain loops
+or triangular solves — correct, but slow on large grids, which is why the solve itself falls
+back to pyamg without numba.
+
+CSR conventions as in the kernels: ``indptr`` int64, ``indices`` int32, the diagonal stored
+inside the rows and separately (``invdiag``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse import csgraph
+from scipy.sparse.linalg import spsolve_triangular
+
+__all__: list[str] = []  # private module
+
+
+def _csr(indptr, indices, data, n=None):
+    n = indptr.shape[0] - 1 if n is None else n
+    return sp.csr_matrix((data, indices, indptr), shape=(n, n))
+
+
+def _rows(indptr):
+    n = indptr.shape[0] - 1
+    return np.repeat(np.arange(n), np.diff(indptr))
+
+
+# --------------------------------------------------------------------------- stencil -> CSR
+def stencil_is_symmetric(W, col, rtol):
+    m, k = W.shape
+    for d in range(k):
+        j = col[:, d]
+        ok = j >= 0
+        a = W[ok, d]
+        b = W[j[ok], d ^ 1]
+        if np.any(np.abs(a - b) > rtol * np.maximum(np.abs(a), np.abs(b))):
+            return False
+    return True
+
+
+def stencil_has_two_cycle(W, col):
+    for d in range(W.shape[1]):
+        j = col[:, d]
+        ok = (j >= 0) & (W[:, d] != 0.0)
+        if np.any(W[j[ok], d ^ 1] != 0.0):
+            return True
+    return False
+
+
+def stencil_to_csr(diag, W, col):
+    m, k = W.shape
+    keep = (col >= 0) & (W != 0.0)
+    counts = 1 + keep.sum(axis=1)
+    indptr = np.zeros(m + 1, np.int64)
+    np.cumsum(counts, out=indptr[1:])
+    # each row: the diagonal first, then the kept neighbours in column order
+    idx = np.concatenate([np.arange(m)[:, None], np.where(keep, col, -1)], axis=1)
+    val = np.concatenate([diag[:, None], -W], axis=1)
+    sel = np.concatenate([np.ones((m, 1), bool), keep], axis=1)
+    return indptr, idx[sel].astype(np.int32), val[sel].astype(np.float64)
+
+
+def stencil_two_way_fraction(W, col):
+    tot = two = 0
+    for d in range(W.shape[1]):
+        j = col[:, d]
+        ok = (j >= 0) & (W[:, d] != 0.0)
+        tot += int(ok.sum())
+        two += int(np.count_nonzero(W[j[ok], d ^ 1] != 0.0))
+    return two / tot if tot > 0 else 1.0
+
+
+def validate_stencil(diag, W, col):
+    """0 if valid, else the code of the first failing check (1 diag, 2 W, 3 col range, 4 self)."""
+    m = diag.shape[0]
+    bad = (~((diag > 0.0) & np.isfinite(diag)) | ~np.all((W >= 0.0) & np.isfinite(W), axis=1)
+           | np.any((col < -1) | (col >= m), axis=1) | np.any(col == np.arange(m)[:, None], axis=1))
+    rows = np.flatnonzero(bad)
+    if rows.size == 0:
+        return 0
+    i = rows[0]  # the kernel stops at the first bad row: diag, then column by column
+    if not (diag[i] > 0.0) or not np.isfinite(diag[i]):
+        return 1
+    for c in range(W.shape[1]):
+        w, j = W[i, c], col[i, c]
+        if not (w >= 0.0) or not np.isfinite(w):
+            return 2
+        if j < -1 or j >= m:
+            return 3
+        if j == i:
+            return 4
+    return 0  # pragma: no cover - unreachable
+
+
+# --------------------------------------------------------------------------- products
+def matvec(indptr, indices, data, x, y):
+    y[:] = _csr(indptr, indices, data) @ x
+
+
+def residual(indptr, indices, data, x, b, r):
+    r[:] = b - _csr(indptr, indices, data) @ x
+
+
+def matvec_dot(indptr, indices, data, x, y):
+    y[:] = _csr(indptr, indices, data) @ x
+    return float(np.dot(x, y))
+
+
+def extract_diag(indptr, indices, data):
+    n = indptr.shape[0] - 1
+    rows = _rows(indptr)
+    on = indices == rows
+    return np.bincount(rows[on], weights=data[on], minlength=n).astype(np.float64)
+
+
+# --------------------------------------------------------------------------- vector ops
+def dot(a, b):
+    return float(np.dot(a, b))
+
+
+def axpy2_norm(x, r, p, q, alpha):
+    x += alpha * p
+    r -= alpha * q
+    return float(np.dot(r, r))
+
+
+def xpby(z, beta, p):
+    p *= beta
+    p += z
+
+
+def bicg_p(r, beta, omega, v, p):
+    p[:] = r + beta * (p - omega * v)
+
+
+def axpy_to_norm(r, alpha, v, s):
+    s[:] = r - alpha * v
+    return float(np.dot(s, s))
+
+
+def bicg_update(x, alpha, phat, omega, shat, s, t, r):
+    x += alpha * phat + omega * shat
+    r[:] = s - omega * t
+    return float(np.dot(r, r))
+
+
+def axpy(x, alpha, y):
+    x += alpha * y
+
+
+# --------------------------------------------------------------------------- smoothers
+def _split(indptr, indices, data, invdiag):
+    """(D + L, U) of a CSR matrix with D = 1/invdiag (the kernels' update x += s·invdiag)."""
+    A = _csr(indptr, indices, data).tocoo()
+    n = A.shape[0]
+    Dm = sp.diags(1.0 / invdiag)
+    off = A.row != A.col
+    Aoff = sp.csr_matrix((A.data[off], (A.row[off], A.col[off])), shape=(n, n))
+    Ad = sp.csr_matrix((A.data[~off], (A.row[~off], A.col[~off])), shape=(n, n))
+    return Aoff, Ad, Dm
+
+
+def gs_forward(indptr, indices, data, invdiag, x, b, sweeps):
+    Aoff, Ad, Dm = _split(indptr, indices, data, invdiag)
+    L = sp.tril(Aoff, -1, format="csr")
+    U = sp.triu(Aoff, 1, format="csr")
+    for _ in range(sweeps):
+        # x_i += (b_i − Σ_{j<i} a_ij x_j^new − a_ii x_i − Σ_{j>i} a_ij x_j) · invdiag_i
+        rhs = b - U @ x - Ad @ x + Dm @ x
+        x[:] = spsolve_triangular((Dm + L).tocsr(), rhs, lower=True)
+
+
+def gs_backward(indptr, indices, data, invdiag, x, b, sweeps):
+    Aoff, Ad, Dm = _split(indptr, indices, data, invdiag)
+    L = sp.tril(Aoff, -1, format="csr")
+    U = sp.triu(Aoff, 1, format="csr")
+    for _ in range(sweeps):
+        rhs = b - L @ x - Ad @ x + Dm @ x
+        x[:] = spsolve_triangular((Dm + U).tocsr(), rhs, lower=False)
+
+
+def gs_forward_zero(indptr, indices, data, invdiag, x, b):
+    Aoff, _, Dm = _split(indptr, indices, data, invdiag)
+    L = sp.tril(Aoff, -1, format="csr")
+    x[:] = spsolve_triangular((Dm + L).tocsr(), b, lower=True)
+
+
+def ordered_substitution(indptr, indices, data, invdiag, order, x, b):
+    for i in order:
+        lo, hi = indptr[i], indptr[i + 1]
+        s = b[i] - np.dot(data[lo:hi], x[indices[lo:hi]])
+        x[i] += s * invdiag[i]
+
+
+def ordered_sweep_zero(indptr, indices, data, invdiag, order, x, b):
+    x[:] = 0.0
+    ordered_substitution(indptr, indices, data, invdiag, order, x, b)
+
+
+def _kahn(n, edges_from, edges_to, release_cycles):
+    """Kahn's order; row i depends on j for each edge (j -> i), repeated edges counted."""
+    indeg = np.bincount(edges_to, minlength=n)
+    o = np.argsort(edges_from, kind="stable")
+    ptr = np.zeros(n + 1, np.int64)
+    np.cumsum(np.bincount(edges_from, minlength=n), out=ptr[1:])
+    dep = edges_to[o]
+    order: list[int] = [int(i) for i in np.flatnonzero(indeg == 0)]
+    placed = np.zeros(n, bool)
+    placed[order] = True
+    head, nxt = 0, 0
+    while head < len(order) or (release_cycles and len(order) < n):
+        if head == len(order):  # a cycle: release the lowest unplaced node
+            while placed[nxt]:
+                nxt += 1
+            order.append(nxt)
+            placed[nxt] = True
+        j = order[head]
+        head += 1
+        for i in dep[ptr[j]:ptr[j + 1]]:
+            indeg[i] -= 1
+            if indeg[i] == 0 and not placed[i]:
+                order.append(int(i))
+                placed[i] = True
+    return np.array(order, np.int32)
+
+
+def topological_order(indptr, indices, data, n):
+    rows = _rows(indptr)
+    dep = (indices != rows) & (data != 0.0)
+    order = _kahn(n, indices[dep].astype(np.int64), rows[dep], False)
+    out = np.empty(n, np.int32)
+    out[: order.size] = order
+    return out, order.size
+
+
+def upwind_order(indptr, indices, data, n):
+    rows = _rows(indptr)
+    A = sp.csr_matrix((np.abs(data), indices.copy(), indptr.copy()), shape=(n, n))
+    A.sum_duplicates()
+    live = (indices != rows) & (data != 0.0)
+    a = np.abs(data)
+    # |a_ji| summed over the stored entries of row j in column i (duplicates included)
+    b = np.asarray(A[indices.astype(np.int64), rows]).ravel()
+    keep = live & ((a > b) | ((a == b) & (rows > indices)))
+    return _kahn(n, indices[keep].astype(np.int64), rows[keep], True)
+
+
+# --------------------------------------------------------------------------- setup
+def box_aggregate(indptr, indices, data, coords, cshape):
+    n, nd = coords.shape
+    box = np.zeros(n, np.int64)
+    for a in range(nd):
+        box = box * cshape[a] + coords[:, a] // 2
+    rows = _rows(indptr)
+    link = (indices != rows) & (data != 0.0) & (box[indices] == box[rows])
+    G = sp.csr_matrix((np.ones(int(link.sum())), (rows[link], indices[link])), shape=(n, n))
+    _, lab = csgraph.connected_components(G, directed=True, connection="weak")
+    # number the pieces by their first node, as the kernel's union–find does
+    _, first = np.unique(lab, return_index=True)
+    rank = np.empty(first.size, np.int32)
+    rank[np.argsort(np.argsort(first))] = np.arange(first.size, dtype=np.int32)
+    agg = rank[lab].astype(np.int32)
+    nc = int(first.size)
+    ccoords = (coords[np.sort(first)] // 2).astype(np.int32)
+    return agg, nc, ccoords
+
+
+def galerkin_aggregate(indptr, indices, data, agg, nc):
+    n = indptr.shape[0] - 1
+    P = sp.csr_matrix((np.ones(n), (np.arange(n), agg)), shape=(n, nc))
+    Ac = (P.T @ _csr(indptr, indices, data) @ P).tocsr()
+    Ac.sum_duplicates()
+    Ac.sort_indices()
+    return (Ac.indptr.astype(np.int64), Ac.indices.astype(np.int32), Ac.data.astype(np.float64),
+            Ac.diagonal().astype(np.float64))
+
+
+def residual_restrict_agg(indptr, indices, data, x, b, agg, rc):
+    r = b - _csr(indptr, indices, data) @ x
+    rc[:] = np.bincount(agg, weights=r, minlength=rc.shape[0])
+
+
+def prolong_agg(agg, ec, x, alpha):
+    x += alpha * ec[agg]
+
+
+def _find(parent, i):
+    while parent[i] != i:
+        parent[i] = parent[parent[i]]
+        i = parent[i]
+    return i
+
+
+# --------------------------------------------------------------------------- matrix-free fine level
+def _stencil_matrix(diag, W, col):
+    indptr, indices, data = stencil_to_csr(diag, W, col)
+    return _csr(indptr, indices, data)
+
+
+def stencil_residual_norm(diag, W, col, x, b, r):
+    r[:] = b - _stencil_matrix(diag, W, col) @ x
+    return float(np.dot(r, r))
+
+
+def stencil_matvec_dot(diag, W, col, x, y):
+    y[:] = _stencil_matrix(diag, W, col) @ x
+    return float(np.dot(x, y))
+
+
+def stencil_gs_forward_zero(diag, W, col, x, b):
+    indptr, indices, data = stencil_to_csr(diag, W, col)
+    gs_forward_zero(indptr, indices, data, 1.0 / diag, x, b)
+
+
+def stencil_gs_backward(diag, W, col, x, b):
+    indptr, indices, data = stencil_to_csr(diag, W, col)
+    gs_backward(indptr, indices, data, 1.0 / diag, x, b, 1)
+
+
+def stencil_residual_restrict(diag, W, col, x, b, agg, rc):
+    r = b - _stencil_matrix(diag, W, col) @ x
+    rc[:] = np.bincount(agg, weights=r, minlength=rc.shape[0])
+
+
+def stencil_to_coarse_csr(diag, W, col, agg, nc):
+    indptr, indices, data = stencil_to_csr(diag, W, col)
+    return galerkin_aggregate(indptr, indices, data, agg, nc)
+
+
+def stencil_box_aggregate(W, col, coords, cshape):
+    m = W.shape[0]
+    indptr, indices, data = stencil_to_csr(np.ones(m), W, col)
+    # a link counts when it carries weight in either direction, as in the kernel
+    return box_aggregate(indptr, indices, data, coords, cshape)
+
+
+def copy_cast(src, dst):
+    dst[:] = src

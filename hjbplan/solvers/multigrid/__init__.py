@@ -1,0 +1,46 @@
+"""Fast solver for the planners' linear systems in stencil form (the numba backend of
+:mod:`hjbplan.solvers.linalg`, which defines the stencil form and the result type).
+
+Algorithm
+---------
+* **σ = 0 shortcut.** When no link carries weight in both directions the dependency graph may be
+  acyclic (pure upwind advection); a Kahn topological order is tried and, if it covers every
+  unknown, one Gauss–Seidel sweep in that order is an exact forward substitution.
+* **Advection-dominated operators** (most weighted links one-way, σ ≈ 0 with cycles): BiCGStab
+  preconditioned by one Gauss–Seidel sweep in an approximate upwind order (Kahn's order after
+  dropping the weaker direction of each two-way link); falls through to multigrid if it stalls.
+* **Multigrid** (:mod:`.hierarchy`). Aggregation on geometric boxes: level ℓ+1 groups the nodes
+  of level ℓ by the 2×…×2 box of their (halved) grid coordinates, **split into connected
+  pieces** of the matrix graph, so an aggregate never straddles a thin wall (which is what makes
+  plain geometric multigrid fail on mazes). Interpolation is piecewise constant on the
+  aggregates and the coarse operators are Galerkin, ``A_c = Pᵀ A P``. The finest operator is
+  applied matrix-free from the stencil form (no CSR copy); the coarse levels are stored in
+  float32 (the cycle is only a preconditioner; every outer residual is float64).
+* **Cycle** (:mod:`.cycle`). Forward Gauss–Seidel down, backward up, and a **K-cycle** on the
+  coarse levels (two Krylov-accelerated coarse visits per level), which keeps the iteration
+  count flat with grid size; the coarsest level (≤ 1500 unknowns) is solved by sparse LU.
+* **Krylov.** Flexible CG for symmetric operators, right-preconditioned BiCGStab otherwise.
+* **Reuse.** The aggregates depend only on which links carry weight, so policy iteration keeps
+  them (``hierarchy=``, ``reuse="values"``) and recomputes only the Galerkin products.
+
+Without numba the solve falls back to pyamg (:func:`hjbplan.solvers.linalg.solve_amg`) and says
+so in ``info.message``; without pyamg too, to a sparse direct solve.
+"""
+
+from ..linalg import LinearInfo, LinearSolveError, numba_available, stencil_csr
+from .hierarchy import Hierarchy
+from .solve import precompile, setup_hierarchy, solve_stencil
+
+#: Deprecated name of :class:`~hjbplan.solvers.linalg.LinearInfo` (one result type now).
+SolveInfo = LinearInfo
+
+__all__ = [
+    "Hierarchy",
+    "LinearInfo",
+    "LinearSolveError",
+    "solve_stencil",
+    "setup_hierarchy",
+    "stencil_csr",
+    "numba_available",
+    "precompile",
+]

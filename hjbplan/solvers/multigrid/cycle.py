@@ -1,0 +1,219 @@
+"""The cycle and the outer Krylov iterations of the multigrid solver.
+
+Level numbering: 0 is the stencil-form operator (matrix-free), ``h.levels[ℓ-1]`` is level ℓ,
+the last level is solved by sparse LU. ``h.aggs[ℓ]`` maps level ℓ to level ℓ+1.
+
+**K-cycle** (Notay & Vassilevski 2008; the cycle of AGMG). Plain aggregation with piecewise
+constant interpolation is a weak coarse space: a V-cycle needs ~30 iterations to 1e-10 on the
+1020² maze and the count grows with size. The K-cycle solves each coarse problem (level ≥ 1)
+with two steps of a Krylov method preconditioned by the cycle of the next level (GCR(2); for
+symmetric operators the CG form of Notay), so each coarse correction is optimally scaled and
+the iteration count stays flat with size, at the cost of two coarse visits per level (with 2ⁿ
+coarsening the work stays bounded by ~2× a V-cycle in 2-D). The second step is skipped when the
+first already reduced the coarse residual 4× (``_KCYCLE_T``).
+
+The outer iteration is flexible CG (the K-cycle is a nonlinear preconditioner: the
+Polak–Ribière-like orthogonalisation against the previous direction keeps CG convergent) for
+symmetric operators and right-preconditioned BiCGStab otherwise.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hjbplan.result import Status
+
+from .. import linalg
+
+__all__: list[str] = []
+
+_KCYCLE_T = 0.25
+
+
+# ----------------------------------------------------------------------------- level operations
+def _smooth_down(K, h, lvl, fine, x, b):
+    if lvl == 0:
+        diag, W, col = fine
+        K.stencil_gs_forward_zero(diag, W, col, x, b)
+    else:
+        lv = h.levels[lvl - 1]
+        K.gs_forward_zero(lv.indptr, lv.indices, lv.data, lv.invdiag, x, b)
+
+
+def _smooth_up(K, h, lvl, fine, x, b):
+    if lvl == 0:
+        diag, W, col = fine
+        K.stencil_gs_backward(diag, W, col, x, b)
+    else:
+        lv = h.levels[lvl - 1]
+        K.gs_backward(lv.indptr, lv.indices, lv.data, lv.invdiag, x, b, 1)
+
+
+def _restrict(K, h, lvl, fine, x, b, bc):
+    agg = h.aggs[lvl]
+    if lvl == 0:
+        diag, W, col = fine
+        K.stencil_residual_restrict(diag, W, col, x, b, agg, bc)
+    else:
+        lv = h.levels[lvl - 1]
+        K.residual_restrict_agg(lv.indptr, lv.indices, lv.data, x, b, agg, bc)
+
+
+def _coarse_solve(K, h, lvl, b, x):
+    """x ≈ A_lvl⁻¹ b on a coarse level (lvl ≥ 1): LU on the last level, else the K-cycle."""
+    L = len(h.levels)
+    if lvl == L:
+        x[:] = h.coarse_lu.solve(b.astype(np.float64))
+        return
+    lv = h.levels[lvl - 1]
+    c1, v1 = lv.vec("c1"), lv.vec("v1")
+    two_grid(K, h, lvl, None, b, c1)
+    K.matvec(lv.indptr, lv.indices, lv.data, c1, v1)
+    bb = K.dot(b, b)
+    if h.symmetric:
+        rho1 = K.dot(c1, v1)
+        alpha1 = K.dot(c1, b) / rho1 if rho1 > 0 else 0.0
+    else:
+        rho1 = K.dot(v1, v1)
+        alpha1 = K.dot(v1, b) / rho1 if rho1 > 0 else 0.0
+    rt = lv.vec("rt")
+    rt[:] = b
+    K.axpy(rt, -alpha1, v1)
+    if not K.dot(rt, rt) > _KCYCLE_T**2 * bb:
+        x[:] = c1
+        x *= alpha1
+        return
+    c2, v2 = lv.vec("c2"), lv.vec("v2")
+    two_grid(K, h, lvl, None, rt, c2)
+    K.matvec(lv.indptr, lv.indices, lv.data, c2, v2)
+    if h.symmetric:
+        gamma = K.dot(c2, v1)
+        beta = K.dot(c2, v2)
+        a2 = K.dot(c2, rt)
+        rho2 = beta - gamma * gamma / rho1
+        if not rho2 > 0:
+            x[:] = c1
+            x *= alpha1
+            return
+        x[:] = c1
+        x *= alpha1 - gamma * a2 / (rho1 * rho2)
+        K.axpy(x, a2 / rho2, c2)
+    else:
+        gamma = K.dot(v1, v2) / rho1
+        K.axpy(v2, -gamma, v1)
+        K.axpy(c2, -gamma, c1)
+        rho2 = K.dot(v2, v2)
+        alpha2 = K.dot(v2, rt) / rho2 if rho2 > 0 else 0.0
+        x[:] = c1
+        x *= alpha1
+        K.axpy(x, alpha2, c2)
+
+
+def two_grid(K, h, lvl, fine, b, x):
+    """x = one cycle on level ``lvl`` applied to ``b`` from x = 0 (x overwritten)."""
+    nxt = h.levels[lvl]
+    bc, xc = nxt.vec("b"), nxt.vec("x")
+    _smooth_down(K, h, lvl, fine, x, b)
+    _restrict(K, h, lvl, fine, x, b, bc)
+    _coarse_solve(K, h, lvl + 1, bc, xc)
+    K.prolong_agg(h.aggs[lvl], xc, x, 1.0)
+    _smooth_up(K, h, lvl, fine, x, b)
+
+
+def precondition(K, h, fine, r, z):
+    """z = M r: one K-cycle on the finest level (z overwritten)."""
+    if not h.levels:
+        z[:] = h.coarse_lu.solve(r)
+        return
+    two_grid(K, h, 0, fine, r, z)
+
+
+# ----------------------------------------------------------------------------- Krylov
+# The vector updates are fused kernels working in place: no temporaries inside the iteration.
+def fcg(K, h, fine, b, x, tol, max_iter, bnorm, res):
+    """Flexible preconditioned CG (truncated to one previous direction) on the stencil operator."""
+    diag, W, col = fine
+    r = np.empty_like(b)
+    res.append(np.sqrt(K.stencil_residual_norm(diag, W, col, x, b, r)) / bnorm)
+    if res[-1] <= tol:
+        return Status.CONVERGED, 0
+    z = np.empty_like(b)
+    q = np.empty_like(b)
+    precondition(K, h, fine, r, z)
+    p = z.copy()
+    it = 0
+    while it < max_iter:
+        it += 1
+        pq = K.stencil_matvec_dot(diag, W, col, p, q)
+        rz = K.dot(r, p)
+        if not pq > 0:
+            return Status.STAGNATED, it
+        alpha = rz / pq
+        res.append(np.sqrt(K.axpy2_norm(x, r, p, q, alpha)) / bnorm)
+        if res[-1] <= tol:
+            res[-1] = np.sqrt(K.stencil_residual_norm(diag, W, col, x, b, r)) / bnorm  # no drift
+            if res[-1] <= tol:
+                return Status.CONVERGED, it
+        precondition(K, h, fine, r, z)
+        beta = -K.dot(z, q) / pq  # A-orthogonal to the previous direction
+        K.xpby(z, beta, p)
+    return Status.MAX_ITERATIONS, it
+
+
+def bicgstab(K, precond, fine, b, x, tol, max_iter, bnorm, res):
+    """Right-preconditioned BiCGStab (restarted on breakdown) on the stencil operator."""
+    diag, W, col = fine
+    r = np.empty_like(b)
+    res.append(np.sqrt(K.stencil_residual_norm(diag, W, col, x, b, r)) / bnorm)
+    if res[-1] <= tol:
+        return Status.CONVERGED, 0
+    rhat = r.copy()
+    p = np.zeros_like(b)
+    v = np.zeros_like(b)
+    s = np.empty_like(b)
+    phat = np.empty_like(b)
+    shat = np.empty_like(b)
+    t = np.empty_like(b)
+    rho = alpha = omega = 1.0
+    it = 0
+    restarts = 0
+    while it < max_iter:
+        it += 1
+        rho_new = K.dot(rhat, r)
+        if rho_new == 0.0 or omega == 0.0:
+            if restarts > 5:
+                return Status.STAGNATED, it
+            restarts += 1
+            rhat[:] = r
+            p[:] = 0.0
+            v[:] = 0.0
+            rho = alpha = omega = 1.0
+            rho_new = K.dot(rhat, r)
+        beta = (rho_new / rho) * (alpha / omega)
+        K.bicg_p(r, beta, omega, v, p)
+        precond(p, phat)
+        K.stencil_matvec_dot(diag, W, col, phat, v)
+        rv = K.dot(rhat, v)
+        if rv == 0.0:
+            return Status.STAGNATED, it
+        alpha = rho_new / rv
+        snorm = np.sqrt(K.axpy_to_norm(r, alpha, v, s)) / bnorm
+        if snorm <= tol:
+            K.axpy(x, alpha, phat)
+            res.append(snorm)
+        else:
+            precond(s, shat)
+            K.stencil_matvec_dot(diag, W, col, shat, t)
+            tt = K.dot(t, t)
+            omega = K.dot(t, s) / tt if tt > 0 else 0.0
+            res.append(np.sqrt(K.bicg_update(x, alpha, phat, omega, shat, s, t, r)) / bnorm)
+        rho = rho_new
+        if res[-1] <= tol:
+            res[-1] = np.sqrt(K.stencil_residual_norm(diag, W, col, x, b, r)) / bnorm
+            if res[-1] <= tol:
+                return Status.CONVERGED, it
+    return Status.MAX_ITERATIONS, it
+
+
+def kernels():
+    return linalg.kernels()

@@ -1,0 +1,192 @@
+"""The multigrid hierarchy: connectivity-split box aggregates and Galerkin coarse operators.
+
+Level 0 is the stencil-form operator itself (``diag``, ``W``, ``col``), applied matrix-free: the
+hierarchy stores no copy of it. Levels 1.. are CSR matrices in the preconditioner's precision
+(float32 by default: the cycle is only a preconditioner, the outer Krylov residuals stay in
+float64); the coarsest (≤ ``COARSE_SIZE`` unknowns) is factorised by sparse LU in float64.
+
+The aggregates depend only on the sparsity pattern of the operator (which links carry weight),
+not on its values, so a hierarchy is rebuilt from the same aggregates when only the weights
+change (policy iteration): :func:`build` with ``aggs=``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from numpy.typing import NDArray
+
+from .. import linalg
+
+__all__ = ["Hierarchy", "build", "COARSE_SIZE"]
+
+COARSE_SIZE = 1500  # solve directly below this many unknowns
+_MAX_LEVELS = 40
+
+
+@dataclass(frozen=True, eq=False)
+class Level:
+    """One coarse level: CSR (diagonal inside the rows and in ``invdiag``) and work vectors."""
+
+    indptr: NDArray[np.int64]
+    indices: NDArray[np.int32]
+    data: NDArray[np.floating]
+    invdiag: NDArray[np.floating]
+    work: dict = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        return int(self.indptr.shape[0] - 1)
+
+    def vec(self, name: str) -> NDArray[np.floating]:
+        """A work vector of this level (allocated once, reused by every cycle)."""
+        v = self.work.get(name)
+        if v is None:
+            v = self.work[name] = np.zeros(self.n, self.data.dtype)
+        return v
+
+    @property
+    def nbytes(self) -> int:
+        arrs = [self.indptr, self.indices, self.data, self.invdiag, *self.work.values()]
+        return int(sum(a.nbytes for a in arrs))
+
+
+@dataclass(frozen=True, eq=False)
+class Hierarchy:
+    """A multigrid hierarchy for one free-node pattern; reusable across solves.
+
+    Pass ``info.hierarchy`` back into :func:`~hjbplan.solvers.multigrid.solve_stencil`
+    (``hierarchy=``) when the operator changed only in its weights (policy iteration): with
+    ``reuse="all"`` the coarse levels are kept as they are (no setup; the fine level is always
+    the new operator), with ``reuse="values"`` the aggregates are kept and the Galerkin
+    operators recomputed from the new weights.
+
+    Attributes
+    ----------
+    shape : tuple of int
+        Grid shape it was built for.
+    m : int
+        Number of unknowns (free nodes).
+    backend : {"numba", "pyamg"}
+        Which implementation built it.
+    setup_time : float
+        Seconds spent building it (s).
+    aggs : tuple of int32 ndarray
+        ``aggs[ℓ][i]``: the node of level ℓ+1 that node ``i`` of level ℓ belongs to.
+    levels : tuple of Level
+        Levels 1.. (level 0 is the operator itself, never stored).
+    dtype : numpy dtype
+        Precision of the coarse levels (float32: a preconditioner only).
+    """
+
+    shape: tuple[int, ...]
+    m: int
+    backend: str
+    setup_time: float
+    aggs: tuple[NDArray[np.int32], ...] = ()
+    levels: tuple[Level, ...] = ()
+    coarse_lu: Any = None
+    pyamg_solver: Any = None
+    symmetric: bool = True
+    dtype: Any = np.float32
+
+    @property
+    def n_levels(self) -> int:
+        """Number of levels, the finest included."""
+        if self.backend == "pyamg":
+            return len(self.pyamg_solver.levels)
+        return len(self.levels) + 1
+
+    @property
+    def level_sizes(self) -> tuple[int, ...]:
+        """Unknowns per level, finest first."""
+        if self.backend == "pyamg":
+            return tuple(int(lv.A.shape[0]) for lv in self.pyamg_solver.levels)
+        return (self.m,) + tuple(lv.n for lv in self.levels)
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes held by the hierarchy's arrays (coarse LU factors not counted)."""
+        return int(sum(lv.nbytes for lv in self.levels) + sum(a.nbytes for a in self.aggs))
+
+
+def _level(indptr, indices, data, diag, dtype) -> Level:
+    with np.errstate(divide="ignore"):
+        inv = np.where(diag != 0, 1.0 / np.where(diag != 0, diag, 1.0), 0.0)
+    return Level(indptr, indices, np.ascontiguousarray(data, dtype=dtype),
+                 np.ascontiguousarray(inv, dtype=dtype))
+
+
+def _coarse_factor(lv: Level):
+    A = sp.csr_matrix((lv.data.astype(np.float64), lv.indices, lv.indptr), shape=(lv.n, lv.n)).tocsc()
+    try:
+        return spla.splu(A)
+    except RuntimeError as e:  # exactly singular
+        raise ValueError(
+            "the operator is singular: some connected group of free nodes touches no boundary "
+            "node and has no absorption (e.g. a region closed by reflecting walls); give it a "
+            f"Dirichlet node or absorption ({e})"
+        ) from None
+
+
+def _fine_lu(diag, W, col):
+    A = linalg.stencil_csr(diag, W, col).tocsc()
+    try:
+        return spla.splu(A)
+    except RuntimeError as e:
+        raise ValueError(f"the operator is singular; give every region a Dirichlet node ({e})") from None
+
+
+def build(shape, free, diag, W, col, symmetric: bool, aggs=None, coarse_size: int = COARSE_SIZE,
+          dtype=np.float32) -> Hierarchy:
+    """Build the hierarchy of a stencil-form operator (numba kernels).
+
+    ``aggs``: the aggregates of an earlier hierarchy on the same pattern (only the Galerkin
+    products are recomputed); otherwise new aggregates are formed from the grid coordinates.
+    """
+    K = linalg.kernels()
+    t0 = time.perf_counter()
+    m = diag.shape[0]
+    if m <= coarse_size:
+        return Hierarchy(shape=tuple(shape), m=m, backend="numba", setup_time=time.perf_counter() - t0,
+                         coarse_lu=_fine_lu(diag, W, col), symmetric=symmetric, dtype=dtype)
+    if aggs is None:
+        coords = np.ascontiguousarray(
+            np.array(np.unravel_index(np.flatnonzero(free), shape), dtype=np.int32).T)
+        cshape = (np.array(shape, np.int64) + 1) // 2
+        agg, nc, coords = K.stencil_box_aggregate(W, col, coords, cshape)
+    else:
+        agg = aggs[0]
+        nc = int(agg.max()) + 1 if agg.size else 0
+    cp, cj, cx, cd = K.stencil_to_coarse_csr(diag, W, col, agg, nc)
+    new_aggs = [agg]
+    levels = [_level(cp, cj, cx, cd, dtype)]
+    # the coarse levels aggregate in float64 values (pattern only), stored in `dtype`
+    cur = (cp, cj, cx)
+    for k in range(1, _MAX_LEVELS):
+        n = cur[0].shape[0] - 1
+        if n <= coarse_size:
+            break
+        if aggs is not None:
+            if k >= len(aggs):
+                break
+            agg = aggs[k]
+            nc = int(agg.max()) + 1 if agg.size else 0
+        else:
+            cshape = (cshape + 1) // 2
+            agg, nc, coords = K.box_aggregate(cur[0], cur[1], cur[2], coords, cshape)
+            if nc > 0.9 * n and n <= 40 * coarse_size:
+                break  # coarsening stalled; the direct solve is still cheap here
+        cp, cj, cx, cd = K.galerkin_aggregate(cur[0], cur[1], cur[2], agg, nc)
+        new_aggs.append(agg)
+        levels.append(_level(cp, cj, cx, cd, dtype))
+        cur = (cp, cj, cx)
+    lu = _coarse_factor(Level(cur[0], cur[1], cur[2].astype(np.float64), levels[-1].invdiag))
+    return Hierarchy(shape=tuple(shape), m=m, backend="numba", setup_time=time.perf_counter() - t0,
+                     aggs=tuple(new_aggs), levels=tuple(levels), coarse_lu=lu, symmetric=symmetric,
+                     dtype=dtype)

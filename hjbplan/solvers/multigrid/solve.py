@@ -1,0 +1,271 @@
+"""The entry point of the multigrid solver: :func:`solve_stencil`, :func:`setup_hierarchy`,
+:func:`precompile` (see the package docstring for the algorithm)."""
+
+from __future__ import annotations
+
+import time
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from hjbplan.result import Status
+
+from .. import linalg
+from ..linalg import LinearInfo, LinearSolveError, as_vector, failure_message, validate_stencil
+from . import cycle, hierarchy
+from .hierarchy import Hierarchy
+
+__all__ = ["solve_stencil", "setup_hierarchy", "precompile"]
+
+
+def _is_symmetric(W, col) -> bool:
+    return bool(linalg.kernels().stencil_is_symmetric(W, col, 1e-12))
+
+
+def setup_hierarchy(shape, free, diag, W, col, *, symmetric: bool | None = None) -> Hierarchy:
+    """Build the multigrid hierarchy for a stencil-form operator without solving.
+
+    Same arguments as :func:`solve_stencil`; returns the object it would put in
+    ``info.hierarchy``. Raises ImportError without numba (the pyamg fallback keeps its own).
+    """
+    shape, free, diag, W, col = validate_stencil(shape, free, diag, W, col)
+    if not linalg.numba_available():
+        raise ImportError("the multigrid hierarchy needs numba: install the 'fast' extra "
+                          "(pip install 'hjbplan[fast]')")
+    sym = _is_symmetric(W, col) if symmetric is None else bool(symmetric)
+    return hierarchy.build(shape, free, diag, W, col, sym)
+
+
+def solve_stencil(
+    shape: tuple[int, ...],
+    free: ArrayLike,
+    diag: ArrayLike,
+    W: ArrayLike,
+    col: ArrayLike,
+    rhs: ArrayLike,
+    *,
+    initial: ArrayLike | None = None,
+    tol: float = 1e-10,
+    max_iter: int = 200,
+    symmetric: bool | None = None,
+    hierarchy: Hierarchy | None = None,
+    reuse: Literal["all", "values"] = "all",
+    throw: bool = True,
+    check: bool = True,
+) -> tuple[NDArray[np.float64], LinearInfo]:
+    """Solve ``A x = rhs`` for a stencil-form M-matrix (see :mod:`hjbplan.solvers.linalg`).
+
+    Parameters
+    ----------
+    shape : tuple of int
+        Grid shape (n axes, C order).
+    free : bool ndarray, shape ``shape``
+        The unknowns are ``np.flatnonzero(free)`` in that order; ``m`` of them.
+    diag : float ndarray, shape (m,)
+        Diagonal, > 0.
+    W : float ndarray, shape (m, 2n)
+        Neighbour weights >= 0; column ``2*ax`` is ``node - e_ax``, ``2*ax + 1`` is ``node + e_ax``.
+    col : int ndarray, shape (m, 2n)
+        Unknown index of each neighbour, -1 when it is not an unknown (boundary; already in rhs).
+    rhs : float ndarray, shape (m,)
+        Right-hand side.
+    initial : float ndarray, shape (m,), optional
+        Initial guess (a warm start in policy iteration). Default 0.
+    tol : float
+        Target relative residual ``||rhs − A x||₂ / ||rhs||₂`` (float64, whatever the
+        preconditioner's precision).
+    max_iter : int
+        Maximum outer (Krylov) iterations.
+    symmetric : bool, optional
+        Whether ``A`` is symmetric (CG) or not (BiCGStab). Detected from ``W`` when omitted.
+    hierarchy : Hierarchy, optional
+        ``info.hierarchy`` of an earlier solve on the same free pattern, to skip setup.
+    reuse : {"all", "values"}
+        With ``hierarchy``: keep its coarse levels as they are (``"all"``, no setup; the fine
+        level always uses the new operator) or recompute them on its aggregates (``"values"``).
+    throw : bool
+        Raise :class:`~hjbplan.solvers.linalg.LinearSolveError` when the tolerance is not
+        reached (default); with ``False`` return the last iterate and report it in ``info.status``.
+    check : bool
+        Validate the inputs (one pass over each array). Callers that built the stencil
+        themselves may pass ``False``.
+
+    Returns
+    -------
+    x : float ndarray, shape (m,)
+        Solution on the free nodes.
+    info : LinearInfo
+        Iterations, residual history, status, timings and the reusable hierarchy.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> free = np.ones((1, 3), bool)
+    >>> col = np.array([[-1, -1, -1, 1], [-1, -1, 0, 2], [-1, -1, 1, -1]])
+    >>> x, info = solve_stencil((1, 3), free, np.full(3, 2.0), np.ones((3, 4)), col,
+    ...                         np.array([1.0, 0.0, 1.0]))
+    >>> np.round(x, 12)
+    array([1., 1., 1.])
+    >>> info.converged
+    True
+    """
+    t0 = time.perf_counter()
+    shape, free, diag, W, col = validate_stencil(shape, free, diag, W, col, check)
+    m = diag.shape[0]
+    b = as_vector("rhs", rhs, m)
+    x = np.zeros(m) if initial is None else as_vector("initial", initial, m).copy()
+    if not (isinstance(tol, (int, float)) and tol > 0):
+        raise ValueError(f"tol must be a number > 0, got {repr(tol)[:80]}")
+    if not (isinstance(max_iter, (int, np.integer)) and max_iter >= 1):
+        raise ValueError(f"max_iter must be an integer >= 1, got {repr(max_iter)[:80]}")
+    max_iter = int(max_iter)
+    if reuse not in ("all", "values"):
+        raise ValueError(f"reuse must be 'all' or 'values', got {repr(reuse)[:80]}")
+    if hierarchy is not None and (not isinstance(hierarchy, Hierarchy) or hierarchy.m != m
+                                  or hierarchy.shape != shape):
+        raise ValueError(
+            "hierarchy was built for another problem (different shape or free nodes); "
+            "pass hierarchy=None to build a new one"
+        )
+    bnorm = float(np.linalg.norm(b))
+
+    def finish(x, status, iterations, res, method, backend, h, t_setup, t_solve, message=""):
+        msg = message or failure_message(status, res[-1], tol, iterations)
+        info = LinearInfo(method, iterations, tuple(float(v) for v in res), status, backend, h,
+                          t_setup, t_solve, float(tol), msg)
+        if throw and status is not Status.CONVERGED:
+            raise LinearSolveError(f"solve_stencil: {msg}", info, x)
+        return x, info
+
+    if m == 0 or bnorm == 0.0:
+        return finish(np.zeros(m), Status.CONVERGED, 0, [0.0], "trivial", "none", hierarchy,
+                      time.perf_counter() - t0, 0.0)
+    symmetric = _is_symmetric(W, col) if symmetric is None else bool(symmetric)
+
+    if not linalg.numba_available():
+        x, info = linalg.solve_amg(linalg.stencil_csr(diag, W, col), b, initial=x, tol=tol,
+                                   max_iter=max_iter, symmetric=symmetric,
+                                   hierarchy=getattr(hierarchy, "pyamg_solver", None),
+                                   why="numba is not installed")
+        h = None
+        if info.backend == "pyamg":
+            h = Hierarchy(shape=shape, m=m, backend="pyamg", setup_time=info.setup_time,
+                          pyamg_solver=info.hierarchy, symmetric=symmetric)
+        return finish(x, info.status, info.iterations, list(info.residuals), info.method,
+                      info.backend, h, time.perf_counter() - t0 - info.solve_time, info.solve_time,
+                      info.message)
+
+    K = linalg.kernels()
+    fine = (diag, W, col)
+    if not symmetric:
+        out = _advection_paths(K, fine, b, x, initial, tol, max_iter, bnorm)
+        if out is not None:
+            x1, status, it, res, method, t1 = out
+            if status is Status.CONVERGED:
+                return finish(x1, status, it, res, method, "numba", hierarchy, t1 - t0,
+                              time.perf_counter() - t1)
+
+    if hierarchy is not None and hierarchy.backend == "numba" and reuse == "all":
+        h = hierarchy
+    else:
+        aggs = hierarchy.aggs if (hierarchy is not None and hierarchy.backend == "numba") else None
+        h = hierarchy_build(shape, free, diag, W, col, symmetric, aggs)
+    if h.symmetric != symmetric:
+        h = Hierarchy(**{**h.__dict__, "symmetric": symmetric})
+    t1 = time.perf_counter()
+    res: list[float] = []
+    if symmetric:
+        status, it = cycle.fcg(K, h, fine, b, x, tol, max_iter, bnorm, res)
+        method = "cg+mg"
+    else:
+        status, it = cycle.bicgstab(K, lambda r, z: cycle.precondition(K, h, fine, r, z), fine, b,
+                                    x, tol, max_iter, bnorm, res)
+        method = "bicgstab+mg"
+    return finish(x, status, it, res, method, "numba", h, t1 - t0, time.perf_counter() - t1)
+
+
+def hierarchy_build(shape, free, diag, W, col, symmetric, aggs=None) -> Hierarchy:
+    return hierarchy.build(shape, free, diag, W, col, symmetric, aggs=aggs)
+
+
+def _advection_paths(K, fine, b, x, initial, tol, max_iter, bnorm):
+    """σ ≈ 0: an exact ordered substitution (acyclic links) or BiCGStab + upwind-ordered GS.
+
+    Returns ``(x, status, iterations, residuals, method, t_start)`` or None when neither applies.
+    """
+    diag, W, col = fine
+    m = diag.shape[0]
+    two_cycle = K.stencil_has_two_cycle(W, col)
+    if two_cycle and K.stencil_two_way_fraction(W, col) >= 0.5:
+        return None
+    indptr, indices, data = K.stencil_to_csr(diag, W, col)
+    invdiag = 1.0 / diag
+    t1 = time.perf_counter()
+    r = np.empty(m)
+    if not two_cycle:
+        order, count = K.topological_order(indptr, indices, data, m)
+        if count == m:
+            xs = x.copy()
+            res = [np.sqrt(K.stencil_residual_norm(diag, W, col, xs, b, r)) / bnorm]
+            for it in range(1, min(max_iter, 5) + 1):
+                K.ordered_substitution(indptr, indices, data, invdiag, order, xs, b)
+                res.append(np.sqrt(K.stencil_residual_norm(diag, W, col, xs, b, r)) / bnorm)
+                if res[-1] <= tol:
+                    return xs, Status.CONVERGED, it, res, "ordered-substitution", t1
+    if K.stencil_two_way_fraction(W, col) >= 0.5:
+        return None
+    order = K.upwind_order(indptr, indices, data, m)
+
+    def sweep(r, z):
+        K.ordered_sweep_zero(indptr, indices, data, invdiag, order, z, r)
+
+    xs = x.copy()
+    res: list[float] = []
+    status, it = cycle.bicgstab(K, sweep, fine, b, xs, tol, max_iter, bnorm, res)
+    return xs, status, it, res, "bicgstab+upwind-gs", t1
+
+
+def precompile() -> float:
+    """Compile (or load from numba's cache) every kernel on a tiny problem; return seconds.
+
+    Benchmarks call this first so that compile time is reported separately from solve time.
+    Returns 0.0 when numba is not installed.
+    """
+    if not linalg.numba_available():
+        return 0.0
+    t0 = time.perf_counter()
+    shape = (40, 40)
+    free = np.ones(shape, bool)
+    free[20, 1:30] = False
+    col = _grid_col(shape, free)
+    m = col.shape[0]
+    W = np.where(col >= 0, 1.0, 0.0)
+    b = np.where(col < 0, 1.0, 0.0).sum(1)
+    diag = np.full(m, 4.0)
+    solve_stencil(shape, free, diag, W, col, b, symmetric=True, throw=False)
+    solve_stencil(shape, free, diag * 1.1, W, col, b, symmetric=False, throw=False)
+    Wup = W.copy()
+    Wup[:, 1::2] = 0.0
+    solve_stencil(shape, free, diag, Wup, col, b, symmetric=False, throw=False)
+    Wup[:5, 1] = 1.0
+    solve_stencil(shape, free, diag, Wup, col, b, symmetric=False, throw=False)
+    return time.perf_counter() - t0
+
+
+def _grid_col(shape, free) -> NDArray[np.int64]:
+    """The ``col`` array of the 2n-point stencil on ``free`` (used by :func:`precompile`)."""
+    free_flat = np.flatnonzero(free)
+    m = free_flat.size
+    nd = len(shape)
+    idx = np.full(int(np.prod(shape)), -1, np.int64)
+    idx[free_flat] = np.arange(m)
+    coords = np.array(np.unravel_index(free_flat, shape)).T
+    col = np.full((m, 2 * nd), -1, np.int64)
+    for ax in range(nd):
+        for s, c_ in ((-1, 2 * ax), (1, 2 * ax + 1)):
+            c = coords.copy()
+            c[:, ax] += s
+            ok = (c[:, ax] >= 0) & (c[:, ax] < shape[ax])
+            col[np.flatnonzero(ok), c_] = idx[np.ravel_multi_index(tuple(c[ok].T), shape)]
+    return col
