@@ -17,12 +17,12 @@ _I32 = np.int32
 
 # --------------------------------------------------------------------------- stencil -> CSR
 @njit(cache=True)
-def stencil_is_symmetric(W, nbcol, rtol):  # pragma: no cover - compiled
-    """True when W[i, d] == W[nbcol[i, d], d ^ 1] (relative tolerance rtol) for all links."""
+def stencil_is_symmetric(W, col, rtol):  # pragma: no cover - compiled
+    """True when W[i, d] == W[col[i, d], d ^ 1] (relative tolerance rtol) for all links."""
     m, k = W.shape
     for i in range(m):
         for d in range(k):
-            j = nbcol[i, d]
+            j = col[i, d]
             if j < 0:
                 continue
             a = W[i, d]
@@ -33,26 +33,26 @@ def stencil_is_symmetric(W, nbcol, rtol):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def stencil_has_two_cycle(W, nbcol):  # pragma: no cover - compiled
+def stencil_has_two_cycle(W, col):  # pragma: no cover - compiled
     """True when some link carries weight in both directions (so the graph is not a DAG)."""
     m, k = W.shape
     for i in range(m):
         for d in range(k):
-            j = nbcol[i, d]
+            j = col[i, d]
             if j >= 0 and W[i, d] != 0.0 and W[j, d ^ 1] != 0.0:
                 return True
     return False
 
 
 @njit(cache=True)
-def stencil_to_csr(diag, W, nbcol):  # pragma: no cover - compiled
+def stencil_to_csr(diag, W, col):  # pragma: no cover - compiled
     """CSR of A = diag - sum W x[nb]; zero weights and boundary (-1) links dropped."""
     m, k = W.shape
     indptr = np.zeros(m + 1, np.int64)
     for i in range(m):
         c = 1
         for d in range(k):
-            if nbcol[i, d] >= 0 and W[i, d] != 0.0:
+            if col[i, d] >= 0 and W[i, d] != 0.0:
                 c += 1
         indptr[i + 1] = indptr[i] + c
     nnz = indptr[m]
@@ -64,7 +64,7 @@ def stencil_to_csr(diag, W, nbcol):  # pragma: no cover - compiled
         data[p] = diag[i]
         p += 1
         for d in range(k):
-            j = nbcol[i, d]
+            j = col[i, d]
             if j >= 0 and W[i, d] != 0.0:
                 indices[p] = j
                 data[p] = -W[i, d]
@@ -81,16 +81,6 @@ def matvec(indptr, indices, data, x, y):  # pragma: no cover - compiled
         for p in range(indptr[i], indptr[i + 1]):
             s += data[p] * x[indices[p]]
         y[i] = s
-
-
-@njit(cache=True)
-def residual(indptr, indices, data, x, b, r):  # pragma: no cover - compiled
-    n = indptr.shape[0] - 1
-    for i in range(n):
-        s = b[i]
-        for p in range(indptr[i], indptr[i + 1]):
-            s -= data[p] * x[indices[p]]
-        r[i] = s
 
 
 # --------------------------------------------------------------------------- vector ops
@@ -152,15 +142,6 @@ def bicg_update(x, alpha, phat, omega, shat, s, t, r):  # pragma: no cover - com
 
 
 # --------------------------------------------------------------------------- smoothers
-@njit(cache=True)
-def gs_forward(indptr, indices, data, invdiag, x, b, sweeps):  # pragma: no cover
-    n = indptr.shape[0] - 1
-    for _ in range(sweeps):
-        for i in range(n):
-            s = b[i]
-            for p in range(indptr[i], indptr[i + 1]):
-                s -= data[p] * x[indices[p]]
-            x[i] += s * invdiag[i]
 
 
 @njit(cache=True)
@@ -359,22 +340,8 @@ def prolong_agg(agg, ec, x, alpha):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def matvec_dot(indptr, indices, data, x, y):  # pragma: no cover - compiled
-    """y = A x; return x . y."""
-    n = indptr.shape[0] - 1
-    acc = 0.0
-    for i in range(n):
-        s = 0.0
-        for p in range(indptr[i], indptr[i + 1]):
-            s += data[p] * x[indices[p]]
-        y[i] = s
-        acc += s * x[i]
-    return acc
-
-
-@njit(cache=True)
-def validate_stencil(diag, W, nbcol):  # pragma: no cover - compiled
-    """0 if valid, else a code: 1 diag, 2 W, 3 nbcol range, 4 nbcol self-link."""
+def validate_stencil(diag, W, col):  # pragma: no cover - compiled
+    """0 if valid, else a code: 1 diag, 2 W, 3 col range, 4 col self-link."""
     m, k = W.shape
     for i in range(m):
         d = diag[i]
@@ -384,7 +351,7 @@ def validate_stencil(diag, W, nbcol):  # pragma: no cover - compiled
             w = W[i, c]
             if not (w >= 0.0) or not np.isfinite(w):
                 return 2
-            j = nbcol[i, c]
+            j = col[i, c]
             if j < -1 or j >= m:
                 return 3
             if j == i:
@@ -393,25 +360,14 @@ def validate_stencil(diag, W, nbcol):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def extract_diag(indptr, indices, data):  # pragma: no cover - compiled
-    n = indptr.shape[0] - 1
-    d = np.zeros(n, np.float64)
-    for i in range(n):
-        for p in range(indptr[i], indptr[i + 1]):
-            if indices[p] == i:
-                d[i] += data[p]
-    return d
-
-
-@njit(cache=True)
-def stencil_two_way_fraction(W, nbcol):  # pragma: no cover - compiled
+def stencil_two_way_fraction(W, col):  # pragma: no cover - compiled
     """Fraction of weighted links whose reverse link also carries weight (1 = pure diffusion)."""
     m, k = W.shape
     tot = 0
     two = 0
     for i in range(m):
         for d in range(k):
-            j = nbcol[i, d]
+            j = col[i, d]
             if j >= 0 and W[i, d] != 0.0:
                 tot += 1
                 if W[j, d ^ 1] != 0.0:
@@ -654,10 +610,3 @@ def axpy(x, alpha, y):  # pragma: no cover - compiled
     """x += alpha y."""
     for i in range(x.shape[0]):
         x[i] += alpha * y[i]
-
-
-@njit(cache=True)
-def copy_cast(src, dst):  # pragma: no cover - compiled
-    """dst[:] = src (with a cast between float64 and float32)."""
-    for i in range(src.shape[0]):
-        dst[i] = src[i]

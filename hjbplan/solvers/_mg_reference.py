@@ -104,22 +104,6 @@ def matvec(indptr, indices, data, x, y):
     y[:] = _csr(indptr, indices, data) @ x
 
 
-def residual(indptr, indices, data, x, b, r):
-    r[:] = b - _csr(indptr, indices, data) @ x
-
-
-def matvec_dot(indptr, indices, data, x, y):
-    y[:] = _csr(indptr, indices, data) @ x
-    return float(np.dot(x, y))
-
-
-def extract_diag(indptr, indices, data):
-    n = indptr.shape[0] - 1
-    rows = _rows(indptr)
-    on = indices == rows
-    return np.bincount(rows[on], weights=data[on], minlength=n).astype(np.float64)
-
-
 # --------------------------------------------------------------------------- vector ops
 def dot(a, b):
     return float(np.dot(a, b))
@@ -165,16 +149,6 @@ def _split(indptr, indices, data, invdiag):
     Aoff = sp.csr_matrix((A.data[off], (A.row[off], A.col[off])), shape=(n, n))
     Ad = sp.csr_matrix((A.data[~off], (A.row[~off], A.col[~off])), shape=(n, n))
     return Aoff, Ad, Dm
-
-
-def gs_forward(indptr, indices, data, invdiag, x, b, sweeps):
-    Aoff, Ad, Dm = _split(indptr, indices, data, invdiag)
-    L = sp.tril(Aoff, -1, format="csr")
-    U = sp.triu(Aoff, 1, format="csr")
-    for _ in range(sweeps):
-        # x_i += (b_i − Σ_{j<i} a_ij x_j^new − a_ii x_i − Σ_{j>i} a_ij x_j) · invdiag_i
-        rhs = b - U @ x - Ad @ x + Dm @ x
-        x[:] = spsolve_triangular((Dm + L).tocsr(), rhs, lower=True)
 
 
 def gs_backward(indptr, indices, data, invdiag, x, b, sweeps):
@@ -339,7 +313,3 @@ def stencil_box_aggregate(W, col, coords, cshape):
     indptr, indices, data = stencil_to_csr(np.ones(m), W, col)
     # a link counts when it carries weight in either direction, as in the kernel
     return box_aggregate(indptr, indices, data, coords, cshape)
-
-
-def copy_cast(src, dst):
-    dst[:] = src

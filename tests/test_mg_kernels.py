@@ -1,0 +1,242 @@
+"""Every numba kernel of hjbplan.solvers._mg_kernels against its NumPy twin in _mg_reference.
+
+The twins are the reference (and what runs without numba); each pair is called on the same
+inputs — a random thin-walled grid, a symmetric and a nonsymmetric stencil, a periodic axis — and
+must agree: integer results exactly, floating results to round-off.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from hjbplan.solvers import _mg_reference as R
+
+K = pytest.importorskip("hjbplan.solvers._mg_kernels", reason="numba (the 'fast' extra) not installed")
+
+
+def _col(free, periodic=()):
+    shape = free.shape
+    idx = -np.ones(shape, np.int64)
+    idx[free] = np.arange(int(free.sum()))
+    pts = np.argwhere(free)
+    col = -np.ones((len(pts), 2 * free.ndim), np.int64)
+    for ax in range(free.ndim):
+        for s, d in ((-1, 2 * ax), (1, 2 * ax + 1)):
+            q = pts.copy()
+            q[:, ax] += s
+            if ax in periodic:
+                q[:, ax] %= shape[ax]
+            ok = (q[:, ax] >= 0) & (q[:, ax] < shape[ax])
+            col[ok, d] = idx[tuple(q[ok].T)]
+    return col
+
+
+def _problem(kind, seed=0, shape=(23, 31), periodic=()):
+    rng = np.random.default_rng(seed)
+    free = rng.random(shape) > 0.15
+    free[shape[0] // 2, 2:-3] = False  # a thin wall
+    col = _col(free, periodic)
+    m = col.shape[0]
+    if kind == "sym":
+        W = np.where(col >= 0, 1.0, 0.0)
+        diag = np.full(m, float(col.shape[1]))
+    elif kind == "upwind":  # one-way links: a DAG
+        W = np.zeros(col.shape)
+        W[:, 0::2] = rng.random((m, col.shape[1] // 2)) + 0.1
+        diag = W.sum(1) * 1.05 + 0.01
+    else:
+        W = rng.random(col.shape) * (rng.random(col.shape) > 0.2)
+        diag = W.sum(1) * 1.1 + 0.05
+    W = np.where(col >= 0, W, 0.0)
+    coords = np.argwhere(free).astype(np.int32)
+    return free, diag, W, col, coords, rng
+
+
+def _csr_args(diag, W, col):
+    return K.stencil_to_csr(diag, W, col)
+
+
+def _same_csr(a, b, n):
+    A = sp.csr_matrix((a[2], a[1], a[0]), shape=(n, n))
+    B = sp.csr_matrix((b[2], b[1], b[0]), shape=(n, n))
+    assert abs(A - B).max() <= 1e-13 * max(1.0, abs(A).max())
+
+
+KINDS = ["sym", "nonsym", "upwind"]
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_stencil_predicates_and_csr(kind):
+    free, diag, W, col, _, _ = _problem(kind, periodic=(1,))
+    assert K.stencil_is_symmetric(W, col, 1e-12) == R.stencil_is_symmetric(W, col, 1e-12)
+    assert K.stencil_has_two_cycle(W, col) == R.stencil_has_two_cycle(W, col)
+    assert K.stencil_two_way_fraction(W, col) == pytest.approx(R.stencil_two_way_fraction(W, col))
+    a, b = K.stencil_to_csr(diag, W, col), R.stencil_to_csr(diag, W, col)
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x, y)  # the same arrays: diagonal first, zeros dropped
+    assert K.validate_stencil(diag, W, col) == R.validate_stencil(diag, W, col) == 0
+    if kind == "sym":
+        assert K.stencil_is_symmetric(W, col, 1e-12) and not K.stencil_has_two_cycle(W * 0, col)
+    if kind == "upwind":
+        assert not K.stencil_has_two_cycle(W, col) and K.stencil_two_way_fraction(W, col) == 0.0
+
+
+@pytest.mark.parametrize("code, mutate", [
+    (1, lambda d, W, c: d.__setitem__(5, -1.0)),
+    (1, lambda d, W, c: d.__setitem__(0, np.nan)),
+    (2, lambda d, W, c: W.__setitem__((7, 1), -0.5)),
+    (2, lambda d, W, c: W.__setitem__((3, 0), np.inf)),
+    (3, lambda d, W, c: c.__setitem__((4, 2), 10**6)),
+    (3, lambda d, W, c: c.__setitem__((4, 2), -2)),
+    (4, lambda d, W, c: c.__setitem__((6, 0), 6)),
+])
+def test_validate_codes_agree(code, mutate):
+    _, diag, W, col, _, _ = _problem("nonsym", 1)
+    mutate(diag, W, col)
+    assert K.validate_stencil(diag, W, col) == R.validate_stencil(diag, W, col) == code
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_products_and_vector_ops(kind):
+    _, diag, W, col, _, rng = _problem(kind, 2)
+    m = diag.size
+    x, b, p, q, v = (rng.normal(size=m) for _ in range(5))
+    ip, ix, dt = _csr_args(diag, W, col)
+    out = {}
+    for M in (K, R):
+        y, r = np.empty(m), np.empty(m)
+        M.matvec(ip, ix, dt, x, y)
+        n2 = M.stencil_residual_norm(diag, W, col, x, b, r)
+        y2 = np.empty(m)
+        xd = M.stencil_matvec_dot(diag, W, col, x, y2)
+        out[M] = (y, r, n2, y2, xd, M.dot(x, b))
+    for a, c in zip(out[K], out[R], strict=True):
+        np.testing.assert_allclose(a, c, rtol=1e-13, atol=1e-12)
+    np.testing.assert_allclose(out[K][0], out[K][3], rtol=1e-14, atol=1e-13)  # CSR = stencil
+    # the fused vector updates, on copies
+    for name, args, outs in [
+        ("axpy2_norm", (x, b, p, q, 0.3), (0, 1)),
+        ("xpby", (p, -0.7, q), (2,)),
+        ("bicg_p", (x, 0.4, 0.9, v, p), (4,)),
+        ("axpy_to_norm", (x, 0.6, v, q), (3,)),
+        ("bicg_update", (x, 0.2, p, 0.5, q, v, b, np.zeros(m)), (0, 7)),
+        ("axpy", (x, -1.3, p), (0,)),
+    ]:
+        ka = [a.copy() if isinstance(a, np.ndarray) else a for a in args]
+        ra = [a.copy() if isinstance(a, np.ndarray) else a for a in args]
+        kv, rv = getattr(K, name)(*ka), getattr(R, name)(*ra)
+        if kv is not None or rv is not None:
+            assert kv == pytest.approx(rv, rel=1e-12)
+        for i in outs:
+            np.testing.assert_allclose(ka[i], ra[i], rtol=1e-13, atol=1e-13)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_smoothers(kind, dtype):
+    _, diag, W, col, _, rng = _problem(kind, 3)
+    m = diag.size
+    ip, ix, dt = _csr_args(diag, W, col)
+    dt = dt.astype(dtype)
+    inv = (1.0 / diag).astype(dtype)
+    b = rng.normal(size=m).astype(dtype)
+    x0 = rng.normal(size=m).astype(dtype)
+    tol = 1e-12 if dtype == np.float64 else 2e-5
+    res = {}
+    for M in (K, R):
+        xf = np.empty(m, dtype)
+        M.gs_forward_zero(ip, ix, dt, inv, xf, b)
+        xb = x0.copy()
+        M.gs_backward(ip, ix, dt, inv, xb, b, 2)
+        s0 = np.empty(m)
+        M.stencil_gs_forward_zero(diag, W, col, s0, b.astype(np.float64))
+        s1 = x0.astype(np.float64)
+        M.stencil_gs_backward(diag, W, col, s1, b.astype(np.float64))
+        res[M] = (xf, xb, s0, s1)
+    for a, c in zip(res[K], res[R], strict=True):
+        np.testing.assert_allclose(a, c, rtol=tol, atol=tol * np.abs(c).max())
+    # the stencil sweeps are the CSR sweeps (float64)
+    np.testing.assert_allclose(res[R][2], res[R][0], rtol=tol, atol=tol * np.abs(res[R][0]).max())
+
+
+@pytest.mark.parametrize("kind", ["nonsym", "upwind"])
+def test_orders_and_ordered_sweeps(kind):
+    _, diag, W, col, _, rng = _problem(kind, 4)
+    m = diag.size
+    ip, ix, dt = _csr_args(diag, W, col)
+    ok, ck = K.topological_order(ip, ix, dt, m)
+    orr, cr = R.topological_order(ip, ix, dt, m)
+    assert ck == cr
+    np.testing.assert_array_equal(ok[:ck], orr[:cr])
+    if kind == "upwind":
+        assert ck == m  # a DAG: every node ordered
+    uk, ur = K.upwind_order(ip, ix, dt, m), R.upwind_order(ip, ix, dt, m)
+    np.testing.assert_array_equal(uk, ur)
+    assert np.array_equal(np.sort(uk), np.arange(m))  # a permutation
+    b = rng.normal(size=m)
+    inv = 1.0 / diag
+    xk, xr = np.empty(m), np.empty(m)
+    K.ordered_sweep_zero(ip, ix, dt, inv, uk, xk, b)
+    R.ordered_sweep_zero(ip, ix, dt, inv, ur, xr, b)
+    np.testing.assert_allclose(xk, xr, rtol=1e-13, atol=1e-13)
+    x1, x2 = rng.normal(size=m), None
+    x2 = x1.copy()
+    K.ordered_substitution(ip, ix, dt, inv, uk, x1, b)
+    R.ordered_substitution(ip, ix, dt, inv, ur, x2, b)
+    np.testing.assert_allclose(x1, x2, rtol=1e-13, atol=1e-13)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_aggregation_galerkin_transfer(kind):
+    free, diag, W, col, coords, rng = _problem(kind, 5, periodic=(0,))
+    m = diag.size
+    cshape = (np.array(free.shape, np.int64) + 1) // 2
+    ak, nk, ck = K.stencil_box_aggregate(W, col, coords, cshape)
+    ar, nr, cr = R.stencil_box_aggregate(W, col, coords, cshape)
+    assert nk == nr
+    np.testing.assert_array_equal(ak, ar)
+    np.testing.assert_array_equal(ck, cr)
+    ip, ix, dt = _csr_args(diag, W, col)
+    a2, n2, c2 = K.box_aggregate(ip, ix, dt, coords, cshape)
+    np.testing.assert_array_equal(a2, ak)  # the CSR and stencil forms aggregate alike
+    b2 = R.box_aggregate(ip, ix, dt, coords, cshape)
+    np.testing.assert_array_equal(b2[0], a2)
+    # aggregates never straddle a box: all members share the halved coordinates
+    assert np.all(ck[ak] == coords // 2)
+    gk = K.stencil_to_coarse_csr(diag, W, col, ak, nk)
+    gr = R.stencil_to_coarse_csr(diag, W, col, ar, nr)
+    _same_csr(gk, gr, nk)
+    np.testing.assert_allclose(gk[3], gr[3], rtol=1e-13)
+    hk = K.galerkin_aggregate(ip, ix, dt, ak, nk)
+    _same_csr(hk, gk, nk)
+    # independent: P^T A P with P the aggregate indicator, written out here
+    P = sp.csr_matrix((np.ones(m), (np.arange(m), ak)), shape=(m, nk))
+    A = sp.csr_matrix((dt, ix, ip), shape=(m, m))
+    ref = (P.T @ A @ P).toarray()
+    np.testing.assert_allclose(sp.csr_matrix((gk[2], gk[1], gk[0]), shape=(nk, nk)).toarray(), ref,
+                               rtol=1e-13, atol=1e-13)
+    x, b, ec = rng.normal(size=m), rng.normal(size=m), rng.normal(size=nk)
+    out = {}
+    for M in (K, R):
+        rc1, rc2 = np.empty(nk), np.empty(nk)
+        M.residual_restrict_agg(ip, ix, dt, x, b, ak, rc1)
+        M.stencil_residual_restrict(diag, W, col, x, b, ak, rc2)
+        xp = x.copy()
+        M.prolong_agg(ak, ec, xp, 1.5)
+        out[M] = (rc1, rc2, xp)
+    for a, c in zip(out[K], out[R], strict=True):
+        np.testing.assert_allclose(a, c, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(out[R][0], P.T @ (b - A @ x), rtol=1e-12, atol=1e-12)
+
+
+def test_every_kernel_has_a_twin():
+    import inspect
+
+    numba_names = {n for n, f in vars(K).items() if hasattr(f, "py_func") and not n.startswith("_")}
+    twins = {n for n, f in vars(R).items() if inspect.isfunction(f) and f.__module__ == R.__name__}
+    assert numba_names and numba_names <= twins, sorted(numba_names - twins)
+    for n in numba_names:  # same arguments
+        assert (inspect.signature(getattr(K, n).py_func).parameters.keys()
+                == inspect.signature(getattr(R, n)).parameters.keys()), n
