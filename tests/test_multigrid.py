@@ -336,3 +336,55 @@ def test_module_imports_without_numba():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "ok"
+
+
+# ----------------------------------------------------------------------------- cycle quality
+# pyamg style: the quality of the cycle is asserted as a convergence factor per iteration (the
+# geometric-mean residual reduction), and its growth with grid size, never as wall time.
+def _factor(free, system, rng, **kw):
+    d, W, col, r = system(free, rng=rng, **kw)
+    x, info = solve_stencil(free.shape, free, d, W, col, r, tol=1e-10)
+    A = naive_csr(d, W, col) if free.size <= 64 * 64 else stencil_csr(d, W, col)
+    assert np.linalg.norm(r - A @ x) <= 1.01e-10 * np.linalg.norm(r)
+    return info
+
+
+@pytest.mark.skipif(not mg.numba_available(), reason="the multigrid cycle needs numba")
+@pytest.mark.parametrize("maps, bound", [("walls", 0.2), ("maze", 0.095)])
+def test_laplace_convergence_factor_is_flat_with_size(maps, bound):
+    from hjbplan.problems.mapgen import long_maze
+
+    facs = []
+    for n in (96, 384):
+        rng = np.random.default_rng(0)
+        free = (thin_wall_mask((n, n), rng, n_walls=n // 4) if maps == "walls"
+                else long_maze(n, 3, seed=1).free)
+        info = _factor(free, laplace_system, rng)
+        assert info.method == "cg+mg" and info.hierarchy.n_levels >= 3
+        facs.append(info.convergence_factor)
+    assert max(facs) <= bound  # measured 0.180 / 0.172 (walls), 0.079 / 0.083 (maze)
+    assert facs[1] <= facs[0] + 0.02  # 16x the unknowns, the same factor
+
+
+@pytest.mark.skipif(not mg.numba_available(), reason="the multigrid cycle needs numba")
+@pytest.mark.parametrize("sigma, bound", [(0.5, 0.25), (1.0, 0.07), (50.0, 0.025)])
+def test_policy_system_convergence_factor(sigma, bound):
+    from hjbplan.problems.mapgen import long_maze
+
+    rng = np.random.default_rng(0)
+    free = long_maze(256, 3, seed=1).free
+    info = _factor(free, lambda f, rng: hjb_system(f, sigma, rng=rng, gamma=0.99), rng)
+    assert info.method == "bicgstab+mg"
+    assert info.convergence_factor <= bound  # measured 0.215, 0.051, 0.016
+
+
+@pytest.mark.skipif(not mg.numba_available(), reason="the multigrid cycle needs numba")
+def test_hierarchy_is_float32_and_holds_no_copy_of_the_fine_operator():
+    free = thin_wall_mask((128, 128), np.random.default_rng(1))
+    d, W, col, r = laplace_system(free)
+    _, info = solve_stencil(free.shape, free, d, W, col, r)
+    h = info.hierarchy
+    assert all(lv.data.dtype == np.float32 for lv in h.levels)
+    assert h.level_sizes[0] == d.size and h.level_sizes[1] < d.size / 3
+    # the coarse levels and aggregates only: far less than one CSR copy of A (12 B/nonzero)
+    assert h.nbytes < 0.8 * (d.size * 5 * 12)

@@ -10,7 +10,8 @@ with two steps of a Krylov method preconditioned by the cycle of the next level 
 symmetric operators the CG form of Notay), so each coarse correction is optimally scaled and
 the iteration count stays flat with size, at the cost of two coarse visits per level (with 2ⁿ
 coarsening the work stays bounded by ~2× a V-cycle in 2-D). The second step is skipped when the
-first already reduced the coarse residual 4× (``_KCYCLE_T``).
+first already reduced the coarse residual 4× (``_KCYCLE_T``); below ``KCYCLE_LEVELS`` the
+levels get a plain over-corrected cycle.
 
 The outer iteration is flexible CG (the K-cycle is a nonlinear preconditioner: the
 Polak–Ribière-like orthogonalisation against the previous direction keeps CG convergent) for
@@ -28,6 +29,12 @@ from .. import linalg
 __all__: list[str] = []
 
 _KCYCLE_T = 0.25
+#: Coarse levels solved by the two-step Krylov (K-cycle); deeper levels get one plain cycle with
+#: Braess's over-correction (they hold < 1/16 of the unknowns; Krylov there only multiplies the
+#: number of visits). Measured on the 1020² maze, harmonic, tol 1e-10: 15 iterations with K on
+#: levels 1–2, 15 with K on every level, 19 on level 1 only, 31 with none.
+KCYCLE_LEVELS = 2
+OVERCORRECTION = 1.8
 
 
 # ----------------------------------------------------------------------------- level operations
@@ -64,6 +71,10 @@ def _coarse_solve(K, h, lvl, b, x):
     L = len(h.levels)
     if lvl == L:
         x[:] = h.coarse_lu.solve(b.astype(np.float64))
+        return
+    if lvl > KCYCLE_LEVELS:
+        two_grid(K, h, lvl, None, b, x)
+        x *= OVERCORRECTION
         return
     lv = h.levels[lvl - 1]
     c1, v1 = lv.vec("c1"), lv.vec("v1")
