@@ -533,12 +533,24 @@ def stencil_to_coarse_csr(diag, W, col, agg, nc):  # pragma: no cover - compiled
     for i in range(m):
         members[fill[agg[i]]] = i
         fill[agg[i]] += 1
-    cap = m * (k + 1)
+    # first pass: the exact number of coarse entries (no m·(2n+1) worst-case buffers)
+    marker = np.full(nc, -1, np.int64)
+    cap = 0
+    for c in range(nc):
+        marker[c] = c
+        cap += 1
+        for t in range(start[c], start[c + 1]):
+            i = members[t]
+            for d in range(k):
+                j = col[i, d]
+                if j >= 0 and W[i, d] != 0.0 and marker[agg[j]] != c:
+                    marker[agg[j]] = c
+                    cap += 1
     cip = np.zeros(nc + 1, np.int64)
     cj = np.empty(cap, np.int32)
     cx = np.empty(cap, np.float64)
     cdiag = np.zeros(nc, np.float64)
-    marker = np.full(nc, -1, np.int64)
+    marker[:] = -1
     pos = 0
     for c in range(nc):
         row0 = pos
@@ -564,7 +576,7 @@ def stencil_to_coarse_csr(diag, W, col, agg, nc):  # pragma: no cover - compiled
                     cx[q] -= W[i, d]
         cip[c + 1] = pos
         cdiag[c] = cx[row0]
-    return cip, cj[:pos].copy(), cx[:pos].copy(), cdiag
+    return cip, cj, cx, cdiag
 
 
 @njit(cache=True)
