@@ -57,6 +57,14 @@ FAMILY_TEXT = {
     "longmaze": "long thin perfect maze, corridors 3 cells, walls 1 (`long_maze(n, 3, 0)`)",
 }
 SIGMAS = (0.0, 0.5, 1.0, 50.0, 1e6)
+# the targets of issue 9 (ratios measured side by side in one run)
+HARMONIC_VS_PYAMG = 0.25  # harmonic setup+solve over pyamg Ruge–Stuben setup+solve
+SIGMA_VS_HARMONIC = 3.0  # every σ > 0, paper rule, over our own harmonic solve
+SIGMA0_VS_FMM = 1.0  # σ = 0 over scikit-fmm travel_time
+EXACT_VS_PAPER = 1.5  # exact rule over the paper rule, every σ
+MAX_EXPONENT = 1.1  # time ∝ cells^e, 256² to 2040²
+BIG_SECONDS = 60.0  # 2040², every σ > 0
+INCREMENTAL_RATIO = 0.2  # warm re-solve over a cold solve after a 12 × 12 block is added
 GAMMA = 0.99
 HJB_TOL = 1e-10
 HARM_TOL = 1e-10
@@ -282,6 +290,14 @@ def _solve_once(spec: dict, world, state: dict) -> dict:
         T = np.ma.filled(T, np.nan)
         T[world.goal] = 0.0  # goal nodes: travel time 0 by definition (skfmm gives ~1e-6 there)
         state["T"] = T
+    elif solver == "incremental":
+        from benchmarks.bench_incremental import run as run_incremental
+
+        t = time.perf_counter()
+        out["incremental"] = run_incremental(int(spec["n"]), 1)
+        out["time"] = time.perf_counter() - t
+        out["iterations"] = 1
+        state["value"] = np.array(world.cost, dtype=float)
     elif solver in ("hjbplan-hjb", "vi"):
         from hjbplan.solvers.hjb import bellman_residual, solve_hjb
 
@@ -437,6 +453,9 @@ def make_plan(families: Sequence[str], sizes: Sequence[int], *, reps: int, vi_ca
                     for m in ("gauss-seidel", "jacobi"):
                         plan.add(group="vi", solver="vi", sigma=float(s), control=c, method=m,
                                  cap=vi_cap, family=f, n=n, reps=1)
+    if maze and ns:  # warm vs cold re-solve after a local edit (benchmarks/bench_incremental.py)
+        plan.add(group="incremental", solver="incremental", family="maze", n=min(1024, ns[-1]),
+                 reps=1)
     return plan
 
 
@@ -957,27 +976,31 @@ def _targets(R, meta) -> list[list[str]]:
     rat = _ratio(h, pa)
     if rat is not None:
         okres = h.get("relres", 1) <= 1e-10
-        rows.append([f"harmonic ≤ 1/5 of pyamg setup+solve, rel. res. ≤ 1e-10 ({where})",
+        rows.append([f"harmonic ≤ 0.25× pyamg setup+solve, rel. res. ≤ 1e-10 ({where})",
                      f"hjbplan {h['time']:.3f} s vs pyamg {pa['time']:.3f} s = {rat:.2f}× "
-                     f"(target ≤ 0.20); rel. res. {h['relres']:.2g}",
-                     verdict(rat <= 0.2 and okres,
-                             f"(by {rat / 0.2:.1f}×)" if rat > 0.2 else "(residual)")])
+                     f"(target ≤ {HARMONIC_VS_PYAMG}); rel. res. {h['relres']:.2g}",
+                     verdict(rat <= HARMONIC_VS_PYAMG and okres,
+                             f"(by {rat / HARMONIC_VS_PYAMG:.1f}×)" if rat > HARMONIC_VS_PYAMG
+                             else "(residual)")])
     else:
-        rows.append([f"harmonic ≤ 1/5 of pyamg ({where})", _time_or_err(h), "not measured"])
+        rows.append([f"harmonic ≤ 0.25× pyamg ({where})", _time_or_err(h), "not measured"])
     for s in SIGMAS:
+        if s == 0.0:
+            continue  # σ = 0 is measured against scikit-fmm below
         r = _one(R, family="maze", n=n, solver="hjbplan-hjb", sigma=float(s), control="paper")
-        rr = _ratio(r, pa)
+        rr = _ratio(r, h)
+        label = f"σ = {s:g}, paper rule ≤ {SIGMA_VS_HARMONIC:g}× our harmonic, Bellman ≤ 1e-10"
         if rr is None:
             bad = _by(R, family="maze", n=n, solver="hjbplan-hjb", sigma=float(s), control="paper")
-            rows.append([f"σ = {s:g}, paper rule ≤ pyamg's Laplace time, Bellman ≤ 1e-10",
-                         _time_or_err(bad[0]) if bad else _why_missing(
+            rows.append([label, _time_or_err(bad[0]) if bad else _why_missing(
                              meta, family="maze", n=n, solver="hjbplan-hjb", sigma=float(s),
                              control="paper"), "**missed** (no result)"])
             continue
         okb = r["bellman"] <= 1e-10
-        rows.append([f"σ = {s:g}, paper rule ≤ pyamg's Laplace time, Bellman ≤ 1e-10",
-                     f"{r['time']:.3f} s = {rr:.2f}× pyamg; Bellman {r['bellman']:.2g}",
-                     verdict(rr <= 1.0 and okb, f"(by {rr:.1f}×)" if rr > 1 else "(residual)")])
+        rows.append([label, f"{r['time']:.3f} s = {rr:.2f}× harmonic; Bellman {r['bellman']:.2g}",
+                     verdict(rr <= SIGMA_VS_HARMONIC and okb,
+                             f"(by {rr / SIGMA_VS_HARMONIC:.1f}×)" if rr > SIGMA_VS_HARMONIC
+                             else "(residual)")])
     for s in SIGMAS:
         p = _one(R, family="maze", n=n, solver="hjbplan-hjb", sigma=float(s), control="paper")
         e = _one(R, family="maze", n=n, solver="hjbplan-hjb", sigma=float(s), control="exact")
@@ -986,21 +1009,23 @@ def _targets(R, meta) -> list[list[str]]:
             bad = _by(R, family="maze", n=n, solver="hjbplan-hjb", sigma=float(s), control="exact")
             why = _why_missing(meta, family="maze", n=n, solver="hjbplan-hjb", sigma=float(s),
                                control="exact")
-            rows.append([f"σ = {s:g}: exact rule ≤ 3× paper rule",
+            rows.append([f"σ = {s:g}: exact rule ≤ {EXACT_VS_PAPER:g}× paper rule",
                          _time_or_err(bad[0]) if bad else why,
                          "**missed** (no result)" if bad or "failure" in why else "not measured"])
             continue
-        rows.append([f"σ = {s:g}: exact rule ≤ 3× paper rule",
+        rows.append([f"σ = {s:g}: exact rule ≤ {EXACT_VS_PAPER:g}× paper rule",
                      f"{e['time']:.3f} s / {p['time']:.3f} s = {rr:.2f}×; Bellman "
-                     f"{e['bellman']:.2g}", verdict(rr <= 3.0 and e["bellman"] <= 1e-10,
-                                                     f"(by {rr / 3:.1f}×)" if rr > 3 else
-                                                     "(residual)")])
+                     f"{e['bellman']:.2g}",
+                     verdict(rr <= EXACT_VS_PAPER and e["bellman"] <= 1e-10,
+                             f"(by {rr / EXACT_VS_PAPER:.1f}×)" if rr > EXACT_VS_PAPER
+                             else "(residual)")])
     fm = _one(R, family="maze", n=n, solver="skfmm")
     z = _one(R, family="maze", n=n, solver="hjbplan-hjb", sigma=0.0, control="paper")
     rr = _ratio(z, fm)
-    rows.append(["σ = 0 ≤ 2× scikit-fmm", f"{z['time']:.3f} s vs {fm['time']:.3f} s = {rr:.2f}×"
-                 if rr is not None else "—",
-                 verdict(None if rr is None else rr <= 2.0, f"(by {(rr or 0) / 2:.1f}×)")])
+    rows.append([f"σ = 0 ≤ {SIGMA0_VS_FMM:g}× scikit-fmm",
+                 f"{z['time']:.3f} s vs {fm['time']:.3f} s = {rr:.2f}×" if rr is not None else "—",
+                 verdict(None if rr is None else rr <= SIGMA0_VS_FMM,
+                         f"(by {(rr or 0) / SIGMA0_VS_FMM:.1f}×)")])
     vi = [r for r in _by(R, solver="vi", sigma=50.0) if "error" not in r]
     if vi:
         best = []
@@ -1030,9 +1055,35 @@ def _targets(R, meta) -> list[list[str]]:
             e = fit_exponent([r["cells"] for r in rs], [r["time"] for r in rs])
             span = f"{min(r['spec']['n'] for r in rs)}²–{max(r['spec']['n'] for r in rs)}²"
             full = span == "256²–2048²"
-            rows.append([f"time ∝ cells^≤1.15, 256²–2048² ({name}, maze)",
+            rows.append([f"time ∝ cells^≤{MAX_EXPONENT:g}, 256²–2040² ({name}, maze)",
                          f"exponent {e:.3f} over {span}" + ("" if full else " (partial range)"),
-                         verdict(e <= 1.15, f"({e:.3f} > 1.15)")])
+                         verdict(e <= MAX_EXPONENT, f"({e:.3f} > {MAX_EXPONENT:g})")])
+    big2 = [r for r in _by(R, family="maze", n=2048, solver="hjbplan-hjb", control="paper")
+            if r["spec"].get("sigma") in SIGMAS[1:]]
+    if big2:
+        worst = max((r.get("time", math.inf) if "error" not in r else math.inf) for r in big2)
+        rows.append([f"2040²: every σ > 0 (paper rule) in ≤ {BIG_SECONDS:g} s",
+                     "; ".join(f"σ = {r['spec']['sigma']:g}: {_time_or_err(r)}" for r in big2),
+                     verdict(worst <= BIG_SECONDS and len(big2) == len(SIGMAS) - 1,
+                             f"(worst {worst:.0f} s)")])
+    inc = _one(R, solver="incremental")
+    if inc is not None and "error" not in inc:
+        parts, ok = [], True
+        for row in inc["incremental"]:
+            if "error" in row:
+                parts.append(f"{row['case']}: {row['error'][:60]}")
+                ok = False
+                continue
+            parts.append(f"{row['case']}: {row['warm_s']:.2f} / {row['cold_s']:.2f} s = "
+                         f"{row['ratio']:.2f}× (max|warm − cold| {row['max_diff']:.1e})")
+            ok = ok and row["ratio"] <= INCREMENTAL_RATIO
+        rows.append([f"incremental ({inc['spec']['n']}², 12 × 12 block added): warm ≤ "
+                     f"{INCREMENTAL_RATIO:g}× cold", "; ".join(parts), verdict(ok)])
+    else:
+        bad = _by(R, solver="incremental")
+        rows.append([f"incremental: warm ≤ {INCREMENTAL_RATIO:g}× cold",
+                     _time_or_err(bad[0]) if bad else "—",
+                     "**missed** (no result)" if bad else "not measured"])
     big = [r for r in _by(R, family="maze", n=4096) if r["spec"]["solver"] in (
         "hjbplan-hjb", "hjbplan-harmonic")]
     if big:
@@ -1042,7 +1093,9 @@ def _targets(R, meta) -> list[list[str]]:
         failed = "; ".join(f"{_desc(r['spec']).split(' ', 2)[2]}: {r['error'][:40]}"
                            for r in big if "error" in r)
         wanted = 1 + len(SIGMAS)  # harmonic + the paper rule at every σ
-        txt = (f"ran: {names}; worst peak {worst:.0f} MB" + (f"; failed: {failed}" if failed else "")
+        per_cell = max((r["peak_mb"] * 2**20 / r["cells"] for r in ok), default=float("nan"))
+        txt = (f"ran: {names}; worst peak {worst:.0f} MB ({per_cell:.0f} B per cell)"
+               + (f"; failed: {failed}" if failed else "")
                + f"; {wanted - len(ok)} of the {wanted} solves (harmonic + paper rule at each σ) "
                "without a result (see the skipped list)")
         if ok and worst > 8192:
