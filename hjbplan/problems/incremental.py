@@ -9,14 +9,16 @@ from the previous value instead of from scratch:
 * cells that became free (a removed obstacle or goal) start from the value of the nearest
   previously free cell (their old boundary cost C would be a poor guess);
 * the harmonic planner passes that field as ``solve_harmonic(initial=...)``; the optimal-control
-  planner as ``solve_hjb(initial=...)`` (in the deviation formulation, σ² ≥ δ, Φ^δ itself is
-  re-solved cold inside ``solve_hjb``: warm-starting it at 1e-13 was measured slower).
+  planner as ``solve_hjb(initial=...)``; in the deviation formulation (σ² ≥ δ) the harmonic
+  potential Φ^δ is re-solved too, warm-started from the previous Φ = J − U, and handed to
+  ``solve_hjb(harmonic=...)``.
 
 The result is the same fixed point as a cold solve of the final map, to the solver's tolerance
 (the warm start changes the iterations, not the equations; ``tests/test_incremental.py`` checks
 this property over random update sequences). What a warm start saves depends on the solver: for
 policy iteration it saves policy-improvement rounds, for Krylov/multigrid solves only Krylov
-iterations — the multigrid setup is repeated on every solve (see ``benchmarks/bench_incremental.py``).
+iterations — the multigrid hierarchy is rebuilt on every solve, because the solvers keep it only
+within one call (see ``benchmarks/bench_incremental.py``; measured warm/cold 0.65–1.0).
 
 Updates are validated at once (a cell cannot be goal and obstacle; the world must keep a goal);
 an invalid update raises ``ValueError`` and leaves the planner unchanged.
