@@ -88,9 +88,10 @@ def test_stencil_predicates_and_csr(kind):
     (1, lambda d, W, c: d.__setitem__(0, np.nan)),
     (2, lambda d, W, c: W.__setitem__((7, 1), -0.5)),
     (2, lambda d, W, c: W.__setitem__((3, 0), np.inf)),
-    (3, lambda d, W, c: c.__setitem__((4, 2), 10**6)),
-    (3, lambda d, W, c: c.__setitem__((4, 2), -2)),
+    (3, lambda d, W, c: c.__setitem__((4, 3), 10**6)),
+    (3, lambda d, W, c: c.__setitem__((4, 3), -2)),
     (4, lambda d, W, c: c.__setitem__((6, 0), 6)),
+    (5, lambda d, W, c: c.__setitem__((4, 2), 40)),
 ])
 def test_validate_codes_agree(code, mutate):
     _, diag, W, col, _, _ = _problem("nonsym", 1)
@@ -220,15 +221,18 @@ def test_aggregation_galerkin_transfer(kind):
     x, b, ec = rng.normal(size=m), rng.normal(size=m), rng.normal(size=nk)
     out = {}
     for M in (K, R):
-        rc1, rc2 = np.empty(nk), np.empty(nk)
+        rc1, rc2, rc3, xf = np.empty(nk), np.empty(nk), np.empty(nk), np.empty(m)
         M.residual_restrict_agg(ip, ix, dt, x, b, ak, rc1)
         M.stencil_residual_restrict(diag, W, col, x, b, ak, rc2)
+        M.stencil_gs_forward_restrict(diag, W, col, xf, b, ak, rc3)
         xp = x.copy()
         M.prolong_agg(ak, ec, xp, 1.5)
-        out[M] = (rc1, rc2, xp)
+        out[M] = (rc1, rc2, xp, rc3, xf)
     for a, c in zip(out[K], out[R], strict=True):
         np.testing.assert_allclose(a, c, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(out[R][0], P.T @ (b - A @ x), rtol=1e-12, atol=1e-12)
+    # the fused sweep + restriction: the residual of its own sweep, restricted
+    np.testing.assert_allclose(out[K][3], P.T @ (b - A @ out[K][4]), rtol=1e-12, atol=1e-12)
 
 
 def test_every_kernel_has_a_twin():

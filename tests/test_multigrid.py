@@ -290,7 +290,7 @@ def test_bad_input_gives_clear_errors(mutate, match):
 def test_self_link_is_refused():
     free = np.ones((4, 4), bool)
     d, W, nb, r = laplace_system(free)
-    nb[5, 0] = 5
+    nb[5, 1] = 5  # the +e0 neighbour (a later row): the first bad row is 5
     with pytest.raises(ValueError, match="fold self-links"):
         solve_stencil(free.shape, free, d, W, nb, r)
 

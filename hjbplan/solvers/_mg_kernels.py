@@ -341,7 +341,8 @@ def prolong_agg(agg, ec, x, alpha):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def validate_stencil(diag, W, col):  # pragma: no cover - compiled
-    """0 if valid, else a code: 1 diag, 2 W, 3 col range, 4 col self-link."""
+    """0 if valid, else a code: 1 diag, 2 W, 3 col range, 4 col self-link, 5 not a grid stencil
+    (a neighbour ``j = col[i, c]`` whose opposite neighbour ``col[j, c ^ 1]`` is not ``i``)."""
     m, k = W.shape
     for i in range(m):
         d = diag[i]
@@ -356,6 +357,8 @@ def validate_stencil(diag, W, col):  # pragma: no cover - compiled
                 return 3
             if j == i:
                 return 4
+            if j >= 0 and col[j, c ^ 1] != i:
+                return 5
     return 0
 
 
@@ -503,6 +506,31 @@ def stencil_gs_backward(diag, W, col, x, b):  # pragma: no cover - compiled
             if j >= 0:
                 s += W[i, d] * x[j]
         x[i] = s / diag[i]
+
+
+@njit(cache=True)
+def stencil_gs_forward_restrict(diag, W, col, x, b, agg, rc):  # pragma: no cover - compiled
+    """x = one forward Gauss–Seidel sweep from x = 0 and rc = P^T (b - A x), in one pass.
+
+    After the sweep the residual of row j is the part of its sum over later rows,
+    r_j = Σ_{col[j, d] > j} W[j, d] x[col[j, d]]; each x_i is added to the earlier neighbours'
+    aggregates as soon as it is final. Needs the grid-stencil pattern col[col[i, d], d ^ 1] == i
+    (:func:`validate_stencil` code 5).
+    """
+    m, k = W.shape
+    rc[:] = 0.0
+    for i in range(m):
+        s = b[i]
+        for d in range(k):
+            j = col[i, d]
+            if 0 <= j < i:
+                s += W[i, d] * x[j]
+        xi = s / diag[i]
+        x[i] = xi
+        for d in range(k):
+            j = col[i, d]
+            if 0 <= j < i:
+                rc[agg[j]] += W[j, d ^ 1] * xi
 
 
 @njit(cache=True)

@@ -80,8 +80,12 @@ def stencil_two_way_fraction(W, col):
 def validate_stencil(diag, W, col):
     """0 if valid, else the code of the first failing check (1 diag, 2 W, 3 col range, 4 self)."""
     m = diag.shape[0]
+    inrange = (col >= 0) & (col < m)
+    back = np.stack([col[np.where(inrange[:, c], col[:, c], 0), c ^ 1] for c in range(col.shape[1])],
+                    axis=1)
     bad = (~((diag > 0.0) & np.isfinite(diag)) | ~np.all((W >= 0.0) & np.isfinite(W), axis=1)
-           | np.any((col < -1) | (col >= m), axis=1) | np.any(col == np.arange(m)[:, None], axis=1))
+           | np.any((col < -1) | (col >= m), axis=1) | np.any(col == np.arange(m)[:, None], axis=1)
+           | np.any(inrange & (back != np.arange(m)[:, None]), axis=1))
     rows = np.flatnonzero(bad)
     if rows.size == 0:
         return 0
@@ -96,6 +100,8 @@ def validate_stencil(diag, W, col):
             return 3
         if j == i:
             return 4
+        if j >= 0 and col[j, c ^ 1] != i:
+            return 5
     return 0  # pragma: no cover - unreachable
 
 
@@ -296,6 +302,11 @@ def stencil_gs_forward_zero(diag, W, col, x, b):
 def stencil_gs_backward(diag, W, col, x, b):
     indptr, indices, data = stencil_to_csr(diag, W, col)
     gs_backward(indptr, indices, data, 1.0 / diag, x, b, 1)
+
+
+def stencil_gs_forward_restrict(diag, W, col, x, b, agg, rc):
+    stencil_gs_forward_zero(diag, W, col, x, b)
+    stencil_residual_restrict(diag, W, col, x, b, agg, rc)
 
 
 def stencil_residual_restrict(diag, W, col, x, b, agg, rc):

@@ -205,6 +205,8 @@ _INVALID = {
     3: "col entries must lie in -1..{m_1} (-1 = not an unknown)",
     4: "col points a row at itself; fold self-links (reflecting walls) into diag and give "
     "col = -1, W = 0 there",
+    5: "col is not a grid stencil: a neighbour j = col[i, c] must have col[j, c ^ 1] == i "
+    "(column 2·ax is node − e_ax, 2·ax + 1 is node + e_ax)",
 }
 
 

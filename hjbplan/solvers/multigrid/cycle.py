@@ -124,8 +124,12 @@ def two_grid(K, h, lvl, fine, b, x):
     """x = one cycle on level ``lvl`` applied to ``b`` from x = 0 (x overwritten)."""
     nxt = h.levels[lvl]
     bc, xc = nxt.vec("b"), nxt.vec("x")
-    _smooth_down(K, h, lvl, fine, x, b)
-    _restrict(K, h, lvl, fine, x, b, bc)
+    if lvl == 0:  # the fine sweep and the restriction of its residual in one pass
+        diag, W, col = fine
+        K.stencil_gs_forward_restrict(diag, W, col, x, b, h.aggs[0], bc)
+    else:
+        _smooth_down(K, h, lvl, fine, x, b)
+        _restrict(K, h, lvl, fine, x, b, bc)
     _coarse_solve(K, h, lvl + 1, bc, xc)
     K.prolong_agg(h.aggs[lvl], xc, x, 1.0)
     _smooth_up(K, h, lvl, fine, x, b)
