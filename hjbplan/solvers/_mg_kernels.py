@@ -183,46 +183,69 @@ def ordered_substitution(indptr, indices, data, invdiag, order, x, b):  # pragma
 
 
 @njit(cache=True)
-def topological_order(indptr, indices, data, n):  # pragma: no cover - compiled
-    """Kahn order of the dependency graph (row i depends on j when a_ij != 0, j != i).
+def _kahn(indptr, indices, keep, n, release):  # pragma: no cover - compiled
+    """Kahn order of the links ``keep`` (row i depends on column j of a kept entry).
 
-    Returns (order, count); count < n when the graph has a cycle (order[:count] is valid).
+    With ``release`` a node left on a cycle is appended (the lowest unplaced one) and the order
+    goes on; without, the order stops there. Returns (order, count).
     """
     indeg = np.zeros(n, np.int32)
     cnt = np.zeros(n + 1, np.int64)
     for i in range(n):
         for p in range(indptr[i], indptr[i + 1]):
-            j = indices[p]
-            if j != i and data[p] != 0.0:
+            if keep[p]:
                 indeg[i] += 1
-                cnt[j + 1] += 1
+                cnt[indices[p] + 1] += 1
     for j in range(n):
         cnt[j + 1] += cnt[j]
     dep = np.empty(cnt[n], np.int32)  # dep[cnt[j]:cnt[j+1]] = rows depending on j
     fill = cnt[:-1].copy()
     for i in range(n):
         for p in range(indptr[i], indptr[i + 1]):
-            j = indices[p]
-            if j != i and data[p] != 0.0:
+            if keep[p]:
+                j = indices[p]
                 dep[fill[j]] = i
                 fill[j] += 1
     order = np.empty(n, np.int32)
+    placed = np.zeros(n, np.bool_)
     head = 0
     tail = 0
     for i in range(n):
         if indeg[i] == 0:
             order[tail] = i
+            placed[i] = True
             tail += 1
-    while head < tail:
+    nxt = 0
+    while head < tail or (release and tail < n):
+        if head == tail:  # a cycle: release the lowest unplaced node
+            while placed[nxt]:
+                nxt += 1
+            order[tail] = nxt
+            placed[nxt] = True
+            tail += 1
         j = order[head]
         head += 1
         for q in range(cnt[j], cnt[j + 1]):
             i = dep[q]
             indeg[i] -= 1
-            if indeg[i] == 0:
+            if indeg[i] == 0 and not placed[i]:
                 order[tail] = i
+                placed[i] = True
                 tail += 1
     return order, tail
+
+
+@njit(cache=True)
+def topological_order(indptr, indices, data, n):  # pragma: no cover - compiled
+    """Kahn order of the dependency graph (row i depends on j when a_ij != 0, j != i).
+
+    Returns (order, count); count < n when the graph has a cycle (order[:count] is valid).
+    """
+    keep = np.zeros(indptr[n], np.bool_)
+    for i in range(n):
+        for p in range(indptr[i], indptr[i + 1]):
+            keep[p] = indices[p] != i and data[p] != 0.0
+    return _kahn(indptr, indices, keep, n, False)
 
 
 # --------------------------------------------------------------------------- setup
@@ -235,12 +258,8 @@ def _find(parent, i):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def box_aggregate(indptr, indices, data, coords, cshape):  # pragma: no cover - compiled
-    """Aggregate nodes by the 2^n box of their coordinates, split into connected pieces.
-
-    coords: (n, ndim) int32 box coordinates of this level; cshape: coarse box-grid shape.
-    Returns (agg, nc, ccoords).
-    """
+def _boxes(coords, cshape):  # pragma: no cover - compiled
+    """Flat index of the 2^n box of each node (coordinates halved)."""
     n, nd = coords.shape
     box = np.empty(n, np.int64)
     for i in range(n):
@@ -248,18 +267,24 @@ def box_aggregate(indptr, indices, data, coords, cshape):  # pragma: no cover - 
         for a in range(nd):
             b = b * cshape[a] + coords[i, a] // 2
         box[i] = b
-    parent = np.arange(n).astype(np.int32)
-    for i in range(n):
-        for p in range(indptr[i], indptr[i + 1]):
-            j = indices[p]
-            if j != i and data[p] != 0.0 and box[j] == box[i]:
-                ri = _find(parent, i)
-                rj = _find(parent, j)
-                if ri != rj:
-                    if ri < rj:
-                        parent[rj] = ri
-                    else:
-                        parent[ri] = rj
+    return box
+
+
+@njit(cache=True)
+def _union(parent, i, j):  # pragma: no cover - compiled
+    ri = _find(parent, i)
+    rj = _find(parent, j)
+    if ri != rj:
+        if ri < rj:
+            parent[rj] = ri
+        else:
+            parent[ri] = rj
+
+
+@njit(cache=True)
+def _number_pieces(parent, coords):  # pragma: no cover - compiled
+    """Aggregates numbered by their first node; returns (agg, nc, coarse coordinates)."""
+    n, nd = coords.shape
     cid = np.full(n, -1, np.int32)
     agg = np.empty(n, np.int32)
     ccoords = np.empty((n, nd), np.int32)
@@ -273,6 +298,24 @@ def box_aggregate(indptr, indices, data, coords, cshape):  # pragma: no cover - 
             nc += 1
         agg[i] = cid[r]
     return agg, nc, ccoords[:nc].copy()
+
+
+@njit(cache=True)
+def box_aggregate(indptr, indices, data, coords, cshape):  # pragma: no cover - compiled
+    """Aggregate nodes by the 2^n box of their coordinates, split into connected pieces.
+
+    coords: (n, ndim) int32 box coordinates of this level; cshape: coarse box-grid shape.
+    Returns (agg, nc, ccoords).
+    """
+    n = coords.shape[0]
+    box = _boxes(coords, cshape)
+    parent = np.arange(n).astype(np.int32)
+    for i in range(n):
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            if j != i and data[p] != 0.0 and box[j] == box[i]:
+                _union(parent, i, j)
+    return _number_pieces(parent, coords)
 
 
 @njit(cache=True)
@@ -384,8 +427,6 @@ def upwind_order(indptr, indices, data, n):  # pragma: no cover - compiled
     direction of every two-way link; nodes left on longer cycles are appended in index order.
     """
     keep = np.zeros(indptr[n], np.bool_)
-    indeg = np.zeros(n, np.int32)
-    cnt = np.zeros(n + 1, np.int64)
     for i in range(n):
         for p in range(indptr[i], indptr[i + 1]):
             j = indices[p]
@@ -398,45 +439,7 @@ def upwind_order(indptr, indices, data, n):  # pragma: no cover - compiled
                     b += abs(data[q])
             if a > b or (a == b and i > j):
                 keep[p] = True
-                indeg[i] += 1
-                cnt[j + 1] += 1
-    for j in range(n):
-        cnt[j + 1] += cnt[j]
-    dep = np.empty(cnt[n], np.int32)
-    fill = cnt[:-1].copy()
-    for i in range(n):
-        for p in range(indptr[i], indptr[i + 1]):
-            if keep[p]:
-                j = indices[p]
-                dep[fill[j]] = i
-                fill[j] += 1
-    order = np.empty(n, np.int32)
-    placed = np.zeros(n, np.bool_)
-    head = 0
-    tail = 0
-    for i in range(n):
-        if indeg[i] == 0:
-            order[tail] = i
-            placed[i] = True
-            tail += 1
-    nxt = 0
-    while tail < n or head < tail:
-        if head == tail:  # a cycle: release the lowest unplaced node
-            while placed[nxt]:
-                nxt += 1
-            order[tail] = nxt
-            placed[nxt] = True
-            tail += 1
-        j = order[head]
-        head += 1
-        for q in range(cnt[j], cnt[j + 1]):
-            i = dep[q]
-            indeg[i] -= 1
-            if indeg[i] == 0 and not placed[i]:
-                order[tail] = i
-                placed[i] = True
-                tail += 1
-    return order
+    return _kahn(indptr, indices, keep, n, True)[0]
 
 
 @njit(cache=True)
@@ -610,39 +613,16 @@ def stencil_to_coarse_csr(diag, W, col, agg, nc):  # pragma: no cover - compiled
 @njit(cache=True)
 def stencil_box_aggregate(W, col, coords, cshape):  # pragma: no cover - compiled
     """box_aggregate for a stencil-form operator (links with nonzero weight either way)."""
-    n, nd = coords.shape
+    n = coords.shape[0]
     k = W.shape[1]
-    box = np.empty(n, np.int64)
-    for i in range(n):
-        b = 0
-        for a in range(nd):
-            b = b * cshape[a] + coords[i, a] // 2
-        box[i] = b
+    box = _boxes(coords, cshape)
     parent = np.arange(n).astype(np.int32)
     for i in range(n):
         for d in range(k):
             j = col[i, d]
             if j >= 0 and W[i, d] != 0.0 and box[j] == box[i]:
-                ri = _find(parent, i)
-                rj = _find(parent, j)
-                if ri != rj:
-                    if ri < rj:
-                        parent[rj] = ri
-                    else:
-                        parent[ri] = rj
-    cid = np.full(n, -1, np.int32)
-    agg = np.empty(n, np.int32)
-    ccoords = np.empty((n, nd), np.int32)
-    nc = 0
-    for i in range(n):
-        r = _find(parent, i)
-        if cid[r] < 0:
-            cid[r] = nc
-            for a in range(nd):
-                ccoords[nc, a] = coords[i, a] // 2
-            nc += 1
-        agg[i] = cid[r]
-    return agg, nc, ccoords[:nc].copy()
+                _union(parent, i, j)
+    return _number_pieces(parent, coords)
 
 
 @njit(cache=True)

@@ -145,11 +145,17 @@ def precondition(K, h, fine, r, z):
 
 # ----------------------------------------------------------------------------- Krylov
 # The vector updates are fused kernels working in place: no temporaries inside the iteration.
+def _true_residual(K, fine, x, b, r, bnorm) -> float:
+    """r = b − A x in float64; return ||r|| / ||b|| (recomputed, so no recurrence drift)."""
+    diag, W, col = fine
+    return float(np.sqrt(K.stencil_residual_norm(diag, W, col, x, b, r)) / bnorm)
+
+
 def fcg(K, h, fine, b, x, tol, max_iter, bnorm, res):
     """Flexible preconditioned CG (truncated to one previous direction) on the stencil operator."""
     diag, W, col = fine
     r = np.empty_like(b)
-    res.append(np.sqrt(K.stencil_residual_norm(diag, W, col, x, b, r)) / bnorm)
+    res.append(_true_residual(K, fine, x, b, r, bnorm))
     if res[-1] <= tol:
         return Status.CONVERGED, 0
     z = np.empty_like(b)
@@ -166,7 +172,7 @@ def fcg(K, h, fine, b, x, tol, max_iter, bnorm, res):
         alpha = rz / pq
         res.append(np.sqrt(K.axpy2_norm(x, r, p, q, alpha)) / bnorm)
         if res[-1] <= tol:
-            res[-1] = np.sqrt(K.stencil_residual_norm(diag, W, col, x, b, r)) / bnorm  # no drift
+            res[-1] = _true_residual(K, fine, x, b, r, bnorm)
             if res[-1] <= tol:
                 return Status.CONVERGED, it
         precondition(K, h, fine, r, z)
@@ -179,7 +185,7 @@ def bicgstab(K, precond, fine, b, x, tol, max_iter, bnorm, res):
     """Right-preconditioned BiCGStab (restarted on breakdown) on the stencil operator."""
     diag, W, col = fine
     r = np.empty_like(b)
-    res.append(np.sqrt(K.stencil_residual_norm(diag, W, col, x, b, r)) / bnorm)
+    res.append(_true_residual(K, fine, x, b, r, bnorm))
     if res[-1] <= tol:
         return Status.CONVERGED, 0
     rhat = r.copy()
@@ -224,7 +230,7 @@ def bicgstab(K, precond, fine, b, x, tol, max_iter, bnorm, res):
             res.append(np.sqrt(K.bicg_update(x, alpha, phat, omega, shat, s, t, r)) / bnorm)
         rho = rho_new
         if res[-1] <= tol:
-            res[-1] = np.sqrt(K.stencil_residual_norm(diag, W, col, x, b, r)) / bnorm
+            res[-1] = _true_residual(K, fine, x, b, r, bnorm)
             if res[-1] <= tol:
                 return Status.CONVERGED, it
     return Status.MAX_ITERATIONS, it
