@@ -1,4 +1,5 @@
-"""Numba kernels for :mod:`hjbplan.solvers.multigrid` (private; imported only when numba is installed).
+"""Numba kernels for :mod:`hjbplan.solvers.multigrid` (private; imported only when numba is installed;
+the σ ≈ 0 ordering kernels live in :mod:`._mg_order_kernels` and are re-exported here).
 
 Every matrix here is CSR with the diagonal stored inside the rows *and* separately
 (``diag``), ``indptr`` int64, ``indices`` int32, ``data`` float64. All kernels are
@@ -9,6 +10,13 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
+
+from hjbplan.solvers._mg_order_kernels import (  # noqa: F401 - the σ ≈ 0 kernels, one namespace
+    ordered_substitution,
+    ordered_sweep_zero,
+    topological_order,
+    upwind_order,
+)
 
 __all__: list[str] = []  # private module
 
@@ -171,83 +179,6 @@ def gs_forward_zero(indptr, indices, data, invdiag, x, b):  # pragma: no cover
         x[i] = s * invdiag[i]
 
 
-@njit(cache=True)
-def ordered_substitution(indptr, indices, data, invdiag, order, x, b):  # pragma: no cover
-    """One Gauss–Seidel sweep in the given order (exact when the order is topological)."""
-    for t in range(order.shape[0]):
-        i = order[t]
-        s = b[i]
-        for p in range(indptr[i], indptr[i + 1]):
-            s -= data[p] * x[indices[p]]
-        x[i] += s * invdiag[i]
-
-
-@njit(cache=True)
-def _kahn(indptr, indices, keep, n, release):  # pragma: no cover - compiled
-    """Kahn order of the links ``keep`` (row i depends on column j of a kept entry).
-
-    With ``release`` a node left on a cycle is appended (the lowest unplaced one) and the order
-    goes on; without, the order stops there. Returns (order, count).
-    """
-    indeg = np.zeros(n, np.int32)
-    cnt = np.zeros(n + 1, np.int64)
-    for i in range(n):
-        for p in range(indptr[i], indptr[i + 1]):
-            if keep[p]:
-                indeg[i] += 1
-                cnt[indices[p] + 1] += 1
-    for j in range(n):
-        cnt[j + 1] += cnt[j]
-    dep = np.empty(cnt[n], np.int32)  # dep[cnt[j]:cnt[j+1]] = rows depending on j
-    fill = cnt[:-1].copy()
-    for i in range(n):
-        for p in range(indptr[i], indptr[i + 1]):
-            if keep[p]:
-                j = indices[p]
-                dep[fill[j]] = i
-                fill[j] += 1
-    order = np.empty(n, np.int32)
-    placed = np.zeros(n, np.bool_)
-    head = 0
-    tail = 0
-    for i in range(n):
-        if indeg[i] == 0:
-            order[tail] = i
-            placed[i] = True
-            tail += 1
-    nxt = 0
-    while head < tail or (release and tail < n):
-        if head == tail:  # a cycle: release the lowest unplaced node
-            while placed[nxt]:
-                nxt += 1
-            order[tail] = nxt
-            placed[nxt] = True
-            tail += 1
-        j = order[head]
-        head += 1
-        for q in range(cnt[j], cnt[j + 1]):
-            i = dep[q]
-            indeg[i] -= 1
-            if indeg[i] == 0 and not placed[i]:
-                order[tail] = i
-                placed[i] = True
-                tail += 1
-    return order, tail
-
-
-@njit(cache=True)
-def topological_order(indptr, indices, data, n):  # pragma: no cover - compiled
-    """Kahn order of the dependency graph (row i depends on j when a_ij != 0, j != i).
-
-    Returns (order, count); count < n when the graph has a cycle (order[:count] is valid).
-    """
-    keep = np.zeros(indptr[n], np.bool_)
-    for i in range(n):
-        for p in range(indptr[i], indptr[i + 1]):
-            keep[p] = indices[p] != i and data[p] != 0.0
-    return _kahn(indptr, indices, keep, n, False)
-
-
 # --------------------------------------------------------------------------- setup
 @njit(cache=True)
 def _find(parent, i):  # pragma: no cover - compiled
@@ -319,12 +250,9 @@ def box_aggregate(indptr, indices, data, coords, cshape):  # pragma: no cover - 
 
 
 @njit(cache=True)
-def galerkin_aggregate(indptr, indices, data, agg, nc):  # pragma: no cover - compiled
-    """A_c = P^T A P for the piecewise-constant P of ``agg`` (entries summed per aggregate pair).
-
-    Returns (cip, cj, cx, cdiag); the coarse diagonal is also stored inside the rows.
-    """
-    n = indptr.shape[0] - 1
+def _members(agg, nc):  # pragma: no cover - compiled
+    """The nodes of each aggregate: members[start[c]:start[c + 1]] (in node order)."""
+    n = agg.shape[0]
     start = np.zeros(nc + 1, np.int64)
     for i in range(n):
         start[agg[i] + 1] += 1
@@ -335,6 +263,17 @@ def galerkin_aggregate(indptr, indices, data, agg, nc):  # pragma: no cover - co
     for i in range(n):
         members[fill[agg[i]]] = i
         fill[agg[i]] += 1
+    return start, members
+
+
+@njit(cache=True)
+def galerkin_aggregate(indptr, indices, data, agg, nc):  # pragma: no cover - compiled
+    """A_c = P^T A P for the piecewise-constant P of ``agg`` (entries summed per aggregate pair).
+
+    Returns (cip, cj, cx, cdiag); the coarse diagonal is also stored inside the rows.
+    """
+    n = indptr.shape[0] - 1
+    start, members = _members(agg, nc)
     cap = indptr[n]
     cip = np.zeros(nc + 1, np.int64)
     cj = np.empty(cap, np.int32)
@@ -419,34 +358,6 @@ def stencil_two_way_fraction(W, col):  # pragma: no cover - compiled
                 if W[j, d ^ 1] != 0.0:
                     two += 1
     return two / tot if tot > 0 else 1.0
-
-
-@njit(cache=True)
-def upwind_order(indptr, indices, data, n):  # pragma: no cover - compiled
-    """Approximate topological (upwind) order: Kahn's algorithm after dropping the weaker
-    direction of every two-way link; nodes left on longer cycles are appended in index order.
-    """
-    keep = np.zeros(indptr[n], np.bool_)
-    for i in range(n):
-        for p in range(indptr[i], indptr[i + 1]):
-            j = indices[p]
-            if j == i or data[p] == 0.0:
-                continue
-            a = abs(data[p])
-            b = 0.0
-            for q in range(indptr[j], indptr[j + 1]):
-                if indices[q] == i:
-                    b += abs(data[q])
-            if a > b or (a == b and i > j):
-                keep[p] = True
-    return _kahn(indptr, indices, keep, n, True)[0]
-
-
-@njit(cache=True)
-def ordered_sweep_zero(indptr, indices, data, invdiag, order, x, b):  # pragma: no cover
-    """x = one Gauss–Seidel sweep in ``order`` from x = 0."""
-    x[:] = 0.0
-    ordered_substitution(indptr, indices, data, invdiag, order, x, b)
 
 
 # --------------------------------------------------------------------------- matrix-free fine level
@@ -554,16 +465,7 @@ def stencil_residual_restrict(diag, W, col, x, b, agg, rc):  # pragma: no cover 
 def stencil_to_coarse_csr(diag, W, col, agg, nc):  # pragma: no cover - compiled
     """A_c = P^T A P of a stencil-form A (see galerkin_aggregate); returns (cip, cj, cx, cdiag)."""
     m, k = W.shape
-    start = np.zeros(nc + 1, np.int64)
-    for i in range(m):
-        start[agg[i] + 1] += 1
-    for c in range(nc):
-        start[c + 1] += start[c]
-    fill = start[:-1].copy()
-    members = np.empty(m, np.int32)
-    for i in range(m):
-        members[fill[agg[i]]] = i
-        fill[agg[i]] += 1
+    start, members = _members(agg, nc)
     # first pass: the exact number of coarse entries (no m·(2n+1) worst-case buffers)
     marker = np.full(nc, -1, np.int64)
     cap = 0
