@@ -152,7 +152,8 @@ def test_smoothers(kind, dtype):
         xb = x0.copy()
         M.gs_backward(ip, ix, dt, inv, xb, b, 2)
         s0 = np.empty(m)
-        M.stencil_gs_forward_zero(diag, W, col, s0, b.astype(np.float64))
+        M.stencil_gs_forward_restrict(diag, W, col, s0, b.astype(np.float64), np.zeros(m, np.int32),
+                                      np.empty(1))
         s1 = x0.astype(np.float64)
         M.stencil_gs_backward(diag, W, col, s1, b.astype(np.float64))
         res[M] = (xf, xb, s0, s1)

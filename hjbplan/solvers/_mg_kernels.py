@@ -363,17 +363,23 @@ def stencil_two_way_fraction(W, col):  # pragma: no cover - compiled
 # --------------------------------------------------------------------------- matrix-free fine level
 # The finest operator is applied straight from the stencil form (diag, W, col): no CSR copy of
 # it is ever stored. ``W`` and ``col`` are (m, 2n); a -1 in ``col`` is not an unknown.
+@njit(cache=True, inline="always")
+def _row_residual(diag, W, col, x, b, i):  # pragma: no cover - compiled
+    """(b − A x)_i of the stencil form."""
+    s = b[i] - diag[i] * x[i]
+    for d in range(W.shape[1]):
+        j = col[i, d]
+        if j >= 0:
+            s += W[i, d] * x[j]
+    return s
+
+
 @njit(cache=True)
 def stencil_residual_norm(diag, W, col, x, b, r):  # pragma: no cover - compiled
     """r = b - A x; return ||r||^2."""
-    m, k = W.shape
     acc = 0.0
-    for i in range(m):
-        s = b[i] - diag[i] * x[i]
-        for d in range(k):
-            j = col[i, d]
-            if j >= 0:
-                s += W[i, d] * x[j]
+    for i in range(W.shape[0]):
+        s = _row_residual(diag, W, col, x, b, i)
         r[i] = s
         acc += s * s
     return acc
@@ -393,19 +399,6 @@ def stencil_matvec_dot(diag, W, col, x, y):  # pragma: no cover - compiled
         y[i] = s
         acc += s * x[i]
     return acc
-
-
-@njit(cache=True)
-def stencil_gs_forward_zero(diag, W, col, x, b):  # pragma: no cover - compiled
-    """x = one forward Gauss–Seidel sweep from x = 0."""
-    m, k = W.shape
-    for i in range(m):
-        s = b[i]
-        for d in range(k):
-            j = col[i, d]
-            if 0 <= j < i:
-                s += W[i, d] * x[j]
-        x[i] = s / diag[i]
 
 
 @njit(cache=True)
@@ -450,15 +443,9 @@ def stencil_gs_forward_restrict(diag, W, col, x, b, agg, rc):  # pragma: no cove
 @njit(cache=True)
 def stencil_residual_restrict(diag, W, col, x, b, agg, rc):  # pragma: no cover - compiled
     """rc = P^T (b - A x) for the piecewise-constant P of ``agg``."""
-    m, k = W.shape
     rc[:] = 0.0
-    for i in range(m):
-        s = b[i] - diag[i] * x[i]
-        for d in range(k):
-            j = col[i, d]
-            if j >= 0:
-                s += W[i, d] * x[j]
-        rc[agg[i]] += s
+    for i in range(W.shape[0]):
+        rc[agg[i]] += _row_residual(diag, W, col, x, b, i)
 
 
 @njit(cache=True)

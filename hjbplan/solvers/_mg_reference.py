@@ -294,7 +294,7 @@ def stencil_matvec_dot(diag, W, col, x, y):
     return float(np.dot(x, y))
 
 
-def stencil_gs_forward_zero(diag, W, col, x, b):
+def _stencil_gs_forward_zero(diag, W, col, x, b):
     indptr, indices, data = stencil_to_csr(diag, W, col)
     gs_forward_zero(indptr, indices, data, 1.0 / diag, x, b)
 
@@ -305,7 +305,7 @@ def stencil_gs_backward(diag, W, col, x, b):
 
 
 def stencil_gs_forward_restrict(diag, W, col, x, b, agg, rc):
-    stencil_gs_forward_zero(diag, W, col, x, b)
+    _stencil_gs_forward_zero(diag, W, col, x, b)
     stencil_residual_restrict(diag, W, col, x, b, agg, rc)
 
 

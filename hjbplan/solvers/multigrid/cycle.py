@@ -38,13 +38,9 @@ OVERCORRECTION = 1.8
 
 
 # ----------------------------------------------------------------------------- level operations
-def _smooth_down(K, h, lvl, fine, x, b):
-    if lvl == 0:
-        diag, W, col = fine
-        K.stencil_gs_forward_zero(diag, W, col, x, b)
-    else:
-        lv = h.levels[lvl - 1]
-        K.gs_forward_zero(lv.indptr, lv.indices, lv.data, lv.invdiag, x, b)
+def _smooth_down(K, h, lvl, x, b):
+    lv = h.levels[lvl - 1]  # coarse levels only: level 0 fuses it with the restriction
+    K.gs_forward_zero(lv.indptr, lv.indices, lv.data, lv.invdiag, x, b)
 
 
 def _smooth_up(K, h, lvl, fine, x, b):
@@ -56,14 +52,9 @@ def _smooth_up(K, h, lvl, fine, x, b):
         K.gs_backward(lv.indptr, lv.indices, lv.data, lv.invdiag, x, b, 1)
 
 
-def _restrict(K, h, lvl, fine, x, b, bc):
-    agg = h.aggs[lvl]
-    if lvl == 0:
-        diag, W, col = fine
-        K.stencil_residual_restrict(diag, W, col, x, b, agg, bc)
-    else:
-        lv = h.levels[lvl - 1]
-        K.residual_restrict_agg(lv.indptr, lv.indices, lv.data, x, b, agg, bc)
+def _restrict(K, h, lvl, x, b, bc):
+    lv = h.levels[lvl - 1]  # coarse levels only, as _smooth_down
+    K.residual_restrict_agg(lv.indptr, lv.indices, lv.data, x, b, h.aggs[lvl], bc)
 
 
 def _coarse_solve(K, h, lvl, b, x):
@@ -128,8 +119,8 @@ def two_grid(K, h, lvl, fine, b, x):
         diag, W, col = fine
         K.stencil_gs_forward_restrict(diag, W, col, x, b, h.aggs[0], bc)
     else:
-        _smooth_down(K, h, lvl, fine, x, b)
-        _restrict(K, h, lvl, fine, x, b, bc)
+        _smooth_down(K, h, lvl, x, b)
+        _restrict(K, h, lvl, x, b, bc)
     _coarse_solve(K, h, lvl + 1, bc, xc)
     K.prolong_agg(h.aggs[lvl], xc, x, 1.0)
     _smooth_up(K, h, lvl, fine, x, b)
