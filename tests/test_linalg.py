@@ -148,3 +148,14 @@ def test_large_maze_multigrid_path_agrees_with_direct(monkeypatch, numba, sigma)
     x2, info2 = solve_stencil_system(free.shape, free, d2, W, col, r, tol=1e-12,
                                      symmetric=sigma is None, cache=cache, initial=x)
     assert info2.converged and np.linalg.norm(r - A2 @ x2) <= 1e-12 * np.linalg.norm(r)
+
+
+def test_deprecated_multigrid_names_still_work():
+    from hjbplan.solvers import multigrid
+
+    free = np.ones((3, 4), bool)
+    d, W, col, _ = laplace_system(free)
+    with pytest.warns(DeprecationWarning, match="stencil_csr"):
+        A = multigrid.stencil_matrix(free.shape, free, d, W, col)
+    assert abs(A - naive_csr(d, W, col)).max() == 0.0
+    assert multigrid.SolveInfo is linalg.LinearInfo

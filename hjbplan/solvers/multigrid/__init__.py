@@ -34,6 +34,18 @@ from .solve import precompile, setup_hierarchy, solve_stencil
 #: Deprecated name of :class:`~hjbplan.solvers.linalg.LinearInfo` (one result type now).
 SolveInfo = LinearInfo
 
+
+def stencil_matrix(shape, free, diag, W, col):
+    """Deprecated: validate, then :func:`hjbplan.solvers.linalg.stencil_csr` (the one builder)."""
+    import warnings
+
+    from ..linalg import validate_stencil
+
+    warnings.warn("multigrid.stencil_matrix is deprecated; use hjbplan.solvers.linalg.stencil_csr",
+                  DeprecationWarning, stacklevel=2)
+    _, _, diag, W, col = validate_stencil(shape, free, diag, W, col)
+    return stencil_csr(diag, W, col)
+
 __all__ = [
     "Hierarchy",
     "LinearInfo",
