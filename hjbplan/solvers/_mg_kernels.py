@@ -1,4 +1,5 @@
-"""Numba kernels for :mod:`hjbplan.solvers.multigrid` (private; imported only when numba is installed).
+"""Numba kernels for :mod:`hjbplan.solvers.multigrid` (private; imported only when numba is installed;
+the σ ≈ 0 ordering kernels live in :mod:`._mg_order_kernels` and are re-exported here).
 
 Every matrix here is CSR with the diagonal stored inside the rows *and* separately
 (``diag``), ``indptr`` int64, ``indices`` int32, ``data`` float64. All kernels are
@@ -10,6 +11,13 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from hjbplan.solvers._mg_order_kernels import (  # noqa: F401 - the σ ≈ 0 kernels, one namespace
+    ordered_substitution,
+    ordered_sweep_zero,
+    topological_order,
+    upwind_order,
+)
+
 __all__: list[str] = []  # private module
 
 _I32 = np.int32
@@ -17,12 +25,12 @@ _I32 = np.int32
 
 # --------------------------------------------------------------------------- stencil -> CSR
 @njit(cache=True)
-def stencil_is_symmetric(W, nbcol, rtol):  # pragma: no cover - compiled
-    """True when W[i, d] == W[nbcol[i, d], d ^ 1] (relative tolerance rtol) for all links."""
+def stencil_is_symmetric(W, col, rtol):  # pragma: no cover - compiled
+    """True when W[i, d] == W[col[i, d], d ^ 1] (relative tolerance rtol) for all links."""
     m, k = W.shape
     for i in range(m):
         for d in range(k):
-            j = nbcol[i, d]
+            j = col[i, d]
             if j < 0:
                 continue
             a = W[i, d]
@@ -33,26 +41,26 @@ def stencil_is_symmetric(W, nbcol, rtol):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def stencil_has_two_cycle(W, nbcol):  # pragma: no cover - compiled
+def stencil_has_two_cycle(W, col):  # pragma: no cover - compiled
     """True when some link carries weight in both directions (so the graph is not a DAG)."""
     m, k = W.shape
     for i in range(m):
         for d in range(k):
-            j = nbcol[i, d]
+            j = col[i, d]
             if j >= 0 and W[i, d] != 0.0 and W[j, d ^ 1] != 0.0:
                 return True
     return False
 
 
 @njit(cache=True)
-def stencil_to_csr(diag, W, nbcol):  # pragma: no cover - compiled
+def stencil_to_csr(diag, W, col):  # pragma: no cover - compiled
     """CSR of A = diag - sum W x[nb]; zero weights and boundary (-1) links dropped."""
     m, k = W.shape
     indptr = np.zeros(m + 1, np.int64)
     for i in range(m):
         c = 1
         for d in range(k):
-            if nbcol[i, d] >= 0 and W[i, d] != 0.0:
+            if col[i, d] >= 0 and W[i, d] != 0.0:
                 c += 1
         indptr[i + 1] = indptr[i] + c
     nnz = indptr[m]
@@ -64,7 +72,7 @@ def stencil_to_csr(diag, W, nbcol):  # pragma: no cover - compiled
         data[p] = diag[i]
         p += 1
         for d in range(k):
-            j = nbcol[i, d]
+            j = col[i, d]
             if j >= 0 and W[i, d] != 0.0:
                 indices[p] = j
                 data[p] = -W[i, d]
@@ -81,16 +89,6 @@ def matvec(indptr, indices, data, x, y):  # pragma: no cover - compiled
         for p in range(indptr[i], indptr[i + 1]):
             s += data[p] * x[indices[p]]
         y[i] = s
-
-
-@njit(cache=True)
-def residual(indptr, indices, data, x, b, r):  # pragma: no cover - compiled
-    n = indptr.shape[0] - 1
-    for i in range(n):
-        s = b[i]
-        for p in range(indptr[i], indptr[i + 1]):
-            s -= data[p] * x[indices[p]]
-        r[i] = s
 
 
 # --------------------------------------------------------------------------- vector ops
@@ -152,15 +150,6 @@ def bicg_update(x, alpha, phat, omega, shat, s, t, r):  # pragma: no cover - com
 
 
 # --------------------------------------------------------------------------- smoothers
-@njit(cache=True)
-def gs_forward(indptr, indices, data, invdiag, x, b, sweeps):  # pragma: no cover
-    n = indptr.shape[0] - 1
-    for _ in range(sweeps):
-        for i in range(n):
-            s = b[i]
-            for p in range(indptr[i], indptr[i + 1]):
-                s -= data[p] * x[indices[p]]
-            x[i] += s * invdiag[i]
 
 
 @njit(cache=True)
@@ -190,60 +179,6 @@ def gs_forward_zero(indptr, indices, data, invdiag, x, b):  # pragma: no cover
         x[i] = s * invdiag[i]
 
 
-@njit(cache=True)
-def ordered_substitution(indptr, indices, data, invdiag, order, x, b):  # pragma: no cover
-    """One Gauss–Seidel sweep in the given order (exact when the order is topological)."""
-    for t in range(order.shape[0]):
-        i = order[t]
-        s = b[i]
-        for p in range(indptr[i], indptr[i + 1]):
-            s -= data[p] * x[indices[p]]
-        x[i] += s * invdiag[i]
-
-
-@njit(cache=True)
-def topological_order(indptr, indices, data, n):  # pragma: no cover - compiled
-    """Kahn order of the dependency graph (row i depends on j when a_ij != 0, j != i).
-
-    Returns (order, count); count < n when the graph has a cycle (order[:count] is valid).
-    """
-    indeg = np.zeros(n, np.int32)
-    cnt = np.zeros(n + 1, np.int64)
-    for i in range(n):
-        for p in range(indptr[i], indptr[i + 1]):
-            j = indices[p]
-            if j != i and data[p] != 0.0:
-                indeg[i] += 1
-                cnt[j + 1] += 1
-    for j in range(n):
-        cnt[j + 1] += cnt[j]
-    dep = np.empty(cnt[n], np.int32)  # dep[cnt[j]:cnt[j+1]] = rows depending on j
-    fill = cnt[:-1].copy()
-    for i in range(n):
-        for p in range(indptr[i], indptr[i + 1]):
-            j = indices[p]
-            if j != i and data[p] != 0.0:
-                dep[fill[j]] = i
-                fill[j] += 1
-    order = np.empty(n, np.int32)
-    head = 0
-    tail = 0
-    for i in range(n):
-        if indeg[i] == 0:
-            order[tail] = i
-            tail += 1
-    while head < tail:
-        j = order[head]
-        head += 1
-        for q in range(cnt[j], cnt[j + 1]):
-            i = dep[q]
-            indeg[i] -= 1
-            if indeg[i] == 0:
-                order[tail] = i
-                tail += 1
-    return order, tail
-
-
 # --------------------------------------------------------------------------- setup
 @njit(cache=True)
 def _find(parent, i):  # pragma: no cover - compiled
@@ -254,12 +189,8 @@ def _find(parent, i):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def box_aggregate(indptr, indices, data, coords, cshape):  # pragma: no cover - compiled
-    """Aggregate nodes by the 2^n box of their coordinates, split into connected pieces.
-
-    coords: (n, ndim) int32 box coordinates of this level; cshape: coarse box-grid shape.
-    Returns (agg, nc, ccoords).
-    """
+def _boxes(coords, cshape):  # pragma: no cover - compiled
+    """Flat index of the 2^n box of each node (coordinates halved)."""
     n, nd = coords.shape
     box = np.empty(n, np.int64)
     for i in range(n):
@@ -267,18 +198,24 @@ def box_aggregate(indptr, indices, data, coords, cshape):  # pragma: no cover - 
         for a in range(nd):
             b = b * cshape[a] + coords[i, a] // 2
         box[i] = b
-    parent = np.arange(n).astype(np.int32)
-    for i in range(n):
-        for p in range(indptr[i], indptr[i + 1]):
-            j = indices[p]
-            if j != i and data[p] != 0.0 and box[j] == box[i]:
-                ri = _find(parent, i)
-                rj = _find(parent, j)
-                if ri != rj:
-                    if ri < rj:
-                        parent[rj] = ri
-                    else:
-                        parent[ri] = rj
+    return box
+
+
+@njit(cache=True)
+def _union(parent, i, j):  # pragma: no cover - compiled
+    ri = _find(parent, i)
+    rj = _find(parent, j)
+    if ri != rj:
+        if ri < rj:
+            parent[rj] = ri
+        else:
+            parent[ri] = rj
+
+
+@njit(cache=True)
+def _number_pieces(parent, coords):  # pragma: no cover - compiled
+    """Aggregates numbered by their first node; returns (agg, nc, coarse coordinates)."""
+    n, nd = coords.shape
     cid = np.full(n, -1, np.int32)
     agg = np.empty(n, np.int32)
     ccoords = np.empty((n, nd), np.int32)
@@ -295,12 +232,27 @@ def box_aggregate(indptr, indices, data, coords, cshape):  # pragma: no cover - 
 
 
 @njit(cache=True)
-def galerkin_aggregate(indptr, indices, data, agg, nc):  # pragma: no cover - compiled
-    """A_c = P^T A P for the piecewise-constant P of ``agg`` (entries summed per aggregate pair).
+def box_aggregate(indptr, indices, data, coords, cshape):  # pragma: no cover - compiled
+    """Aggregate nodes by the 2^n box of their coordinates, split into connected pieces.
 
-    Returns (cip, cj, cx, cdiag); the coarse diagonal is also stored inside the rows.
+    coords: (n, ndim) int32 box coordinates of this level; cshape: coarse box-grid shape.
+    Returns (agg, nc, ccoords).
     """
-    n = indptr.shape[0] - 1
+    n = coords.shape[0]
+    box = _boxes(coords, cshape)
+    parent = np.arange(n).astype(np.int32)
+    for i in range(n):
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            if j != i and data[p] != 0.0 and box[j] == box[i]:
+                _union(parent, i, j)
+    return _number_pieces(parent, coords)
+
+
+@njit(cache=True)
+def _members(agg, nc):  # pragma: no cover - compiled
+    """The nodes of each aggregate: members[start[c]:start[c + 1]] (in node order)."""
+    n = agg.shape[0]
     start = np.zeros(nc + 1, np.int64)
     for i in range(n):
         start[agg[i] + 1] += 1
@@ -311,6 +263,17 @@ def galerkin_aggregate(indptr, indices, data, agg, nc):  # pragma: no cover - co
     for i in range(n):
         members[fill[agg[i]]] = i
         fill[agg[i]] += 1
+    return start, members
+
+
+@njit(cache=True)
+def galerkin_aggregate(indptr, indices, data, agg, nc):  # pragma: no cover - compiled
+    """A_c = P^T A P for the piecewise-constant P of ``agg`` (entries summed per aggregate pair).
+
+    Returns (cip, cj, cx, cdiag); the coarse diagonal is also stored inside the rows.
+    """
+    n = indptr.shape[0] - 1
+    start, members = _members(agg, nc)
     cap = indptr[n]
     cip = np.zeros(nc + 1, np.int64)
     cj = np.empty(cap, np.int32)
@@ -359,22 +322,9 @@ def prolong_agg(agg, ec, x, alpha):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def matvec_dot(indptr, indices, data, x, y):  # pragma: no cover - compiled
-    """y = A x; return x . y."""
-    n = indptr.shape[0] - 1
-    acc = 0.0
-    for i in range(n):
-        s = 0.0
-        for p in range(indptr[i], indptr[i + 1]):
-            s += data[p] * x[indices[p]]
-        y[i] = s
-        acc += s * x[i]
-    return acc
-
-
-@njit(cache=True)
-def validate_stencil(diag, W, nbcol):  # pragma: no cover - compiled
-    """0 if valid, else a code: 1 diag, 2 W, 3 nbcol range, 4 nbcol self-link."""
+def validate_stencil(diag, W, col):  # pragma: no cover - compiled
+    """0 if valid, else a code: 1 diag, 2 W, 3 col range, 4 col self-link, 5 not a grid stencil
+    (a neighbour ``j = col[i, c]`` whose opposite neighbour ``col[j, c ^ 1]`` is not ``i``)."""
     m, k = W.shape
     for i in range(m):
         d = diag[i]
@@ -384,34 +334,25 @@ def validate_stencil(diag, W, nbcol):  # pragma: no cover - compiled
             w = W[i, c]
             if not (w >= 0.0) or not np.isfinite(w):
                 return 2
-            j = nbcol[i, c]
+            j = col[i, c]
             if j < -1 or j >= m:
                 return 3
             if j == i:
                 return 4
+            if j >= 0 and col[j, c ^ 1] != i:
+                return 5
     return 0
 
 
 @njit(cache=True)
-def extract_diag(indptr, indices, data):  # pragma: no cover - compiled
-    n = indptr.shape[0] - 1
-    d = np.zeros(n, np.float64)
-    for i in range(n):
-        for p in range(indptr[i], indptr[i + 1]):
-            if indices[p] == i:
-                d[i] += data[p]
-    return d
-
-
-@njit(cache=True)
-def stencil_two_way_fraction(W, nbcol):  # pragma: no cover - compiled
+def stencil_two_way_fraction(W, col):  # pragma: no cover - compiled
     """Fraction of weighted links whose reverse link also carries weight (1 = pure diffusion)."""
     m, k = W.shape
     tot = 0
     two = 0
     for i in range(m):
         for d in range(k):
-            j = nbcol[i, d]
+            j = col[i, d]
             if j >= 0 and W[i, d] != 0.0:
                 tot += 1
                 if W[j, d ^ 1] != 0.0:
@@ -419,69 +360,162 @@ def stencil_two_way_fraction(W, nbcol):  # pragma: no cover - compiled
     return two / tot if tot > 0 else 1.0
 
 
+# --------------------------------------------------------------------------- matrix-free fine level
+# The finest operator is applied straight from the stencil form (diag, W, col): no CSR copy of
+# it is ever stored. ``W`` and ``col`` are (m, 2n); a -1 in ``col`` is not an unknown.
+@njit(cache=True, inline="always")
+def _row_residual(diag, W, col, x, b, i):  # pragma: no cover - compiled
+    """(b − A x)_i of the stencil form."""
+    s = b[i] - diag[i] * x[i]
+    for d in range(W.shape[1]):
+        j = col[i, d]
+        if j >= 0:
+            s += W[i, d] * x[j]
+    return s
+
+
 @njit(cache=True)
-def upwind_order(indptr, indices, data, n):  # pragma: no cover - compiled
-    """Approximate topological (upwind) order: Kahn's algorithm after dropping the weaker
-    direction of every two-way link; nodes left on longer cycles are appended in index order.
+def stencil_residual_norm(diag, W, col, x, b, r):  # pragma: no cover - compiled
+    """r = b - A x; return ||r||^2."""
+    acc = 0.0
+    for i in range(W.shape[0]):
+        s = _row_residual(diag, W, col, x, b, i)
+        r[i] = s
+        acc += s * s
+    return acc
+
+
+@njit(cache=True)
+def stencil_matvec_dot(diag, W, col, x, y):  # pragma: no cover - compiled
+    """y = A x; return x . y."""
+    m, k = W.shape
+    acc = 0.0
+    for i in range(m):
+        s = diag[i] * x[i]
+        for d in range(k):
+            j = col[i, d]
+            if j >= 0:
+                s -= W[i, d] * x[j]
+        y[i] = s
+        acc += s * x[i]
+    return acc
+
+
+@njit(cache=True)
+def stencil_gs_backward(diag, W, col, x, b):  # pragma: no cover - compiled
+    """One backward Gauss–Seidel sweep on x (in place)."""
+    m, k = W.shape
+    for t in range(m):
+        i = m - 1 - t
+        s = b[i]
+        for d in range(k):
+            j = col[i, d]
+            if j >= 0:
+                s += W[i, d] * x[j]
+        x[i] = s / diag[i]
+
+
+@njit(cache=True)
+def stencil_gs_forward_restrict(diag, W, col, x, b, agg, rc):  # pragma: no cover - compiled
+    """x = one forward Gauss–Seidel sweep from x = 0 and rc = P^T (b - A x), in one pass.
+
+    After the sweep the residual of row j is the part of its sum over later rows,
+    r_j = Σ_{col[j, d] > j} W[j, d] x[col[j, d]]; each x_i is added to the earlier neighbours'
+    aggregates as soon as it is final. Needs the grid-stencil pattern col[col[i, d], d ^ 1] == i
+    (:func:`validate_stencil` code 5).
     """
-    keep = np.zeros(indptr[n], np.bool_)
-    indeg = np.zeros(n, np.int32)
-    cnt = np.zeros(n + 1, np.int64)
-    for i in range(n):
-        for p in range(indptr[i], indptr[i + 1]):
-            j = indices[p]
-            if j == i or data[p] == 0.0:
-                continue
-            a = abs(data[p])
-            b = 0.0
-            for q in range(indptr[j], indptr[j + 1]):
-                if indices[q] == i:
-                    b += abs(data[q])
-            if a > b or (a == b and i > j):
-                keep[p] = True
-                indeg[i] += 1
-                cnt[j + 1] += 1
-    for j in range(n):
-        cnt[j + 1] += cnt[j]
-    dep = np.empty(cnt[n], np.int32)
-    fill = cnt[:-1].copy()
-    for i in range(n):
-        for p in range(indptr[i], indptr[i + 1]):
-            if keep[p]:
-                j = indices[p]
-                dep[fill[j]] = i
-                fill[j] += 1
-    order = np.empty(n, np.int32)
-    placed = np.zeros(n, np.bool_)
-    head = 0
-    tail = 0
-    for i in range(n):
-        if indeg[i] == 0:
-            order[tail] = i
-            placed[i] = True
-            tail += 1
-    nxt = 0
-    while tail < n or head < tail:
-        if head == tail:  # a cycle: release the lowest unplaced node
-            while placed[nxt]:
-                nxt += 1
-            order[tail] = nxt
-            placed[nxt] = True
-            tail += 1
-        j = order[head]
-        head += 1
-        for q in range(cnt[j], cnt[j + 1]):
-            i = dep[q]
-            indeg[i] -= 1
-            if indeg[i] == 0 and not placed[i]:
-                order[tail] = i
-                placed[i] = True
-                tail += 1
-    return order
+    m, k = W.shape
+    rc[:] = 0.0
+    for i in range(m):
+        s = b[i]
+        for d in range(k):
+            j = col[i, d]
+            if 0 <= j < i:
+                s += W[i, d] * x[j]
+        xi = s / diag[i]
+        x[i] = xi
+        for d in range(k):
+            j = col[i, d]
+            if 0 <= j < i:
+                rc[agg[j]] += W[j, d ^ 1] * xi
 
 
 @njit(cache=True)
-def ordered_sweep_zero(indptr, indices, data, invdiag, order, x, b):  # pragma: no cover
-    """x = one Gauss–Seidel sweep in ``order`` from x = 0."""
-    x[:] = 0.0
-    ordered_substitution(indptr, indices, data, invdiag, order, x, b)
+def stencil_residual_restrict(diag, W, col, x, b, agg, rc):  # pragma: no cover - compiled
+    """rc = P^T (b - A x) for the piecewise-constant P of ``agg``."""
+    rc[:] = 0.0
+    for i in range(W.shape[0]):
+        rc[agg[i]] += _row_residual(diag, W, col, x, b, i)
+
+
+@njit(cache=True)
+def stencil_to_coarse_csr(diag, W, col, agg, nc):  # pragma: no cover - compiled
+    """A_c = P^T A P of a stencil-form A (see galerkin_aggregate); returns (cip, cj, cx, cdiag)."""
+    m, k = W.shape
+    start, members = _members(agg, nc)
+    # first pass: the exact number of coarse entries (no m·(2n+1) worst-case buffers)
+    marker = np.full(nc, -1, np.int64)
+    cap = 0
+    for c in range(nc):
+        marker[c] = c
+        cap += 1
+        for t in range(start[c], start[c + 1]):
+            i = members[t]
+            for d in range(k):
+                j = col[i, d]
+                if j >= 0 and W[i, d] != 0.0 and marker[agg[j]] != c:
+                    marker[agg[j]] = c
+                    cap += 1
+    cip = np.zeros(nc + 1, np.int64)
+    cj = np.empty(cap, np.int32)
+    cx = np.empty(cap, np.float64)
+    cdiag = np.zeros(nc, np.float64)
+    marker[:] = -1
+    pos = 0
+    for c in range(nc):
+        row0 = pos
+        marker[c] = pos
+        cj[pos] = c
+        cx[pos] = 0.0
+        pos += 1
+        for t in range(start[c], start[c + 1]):
+            i = members[t]
+            cx[row0] += diag[i]
+            for d in range(k):
+                j = col[i, d]
+                if j < 0 or W[i, d] == 0.0:
+                    continue
+                J = agg[j]
+                q = marker[J]
+                if q < row0:
+                    marker[J] = pos
+                    cj[pos] = J
+                    cx[pos] = -W[i, d]
+                    pos += 1
+                else:
+                    cx[q] -= W[i, d]
+        cip[c + 1] = pos
+        cdiag[c] = cx[row0]
+    return cip, cj, cx, cdiag
+
+
+@njit(cache=True)
+def stencil_box_aggregate(W, col, coords, cshape):  # pragma: no cover - compiled
+    """box_aggregate for a stencil-form operator (links with nonzero weight either way)."""
+    n = coords.shape[0]
+    k = W.shape[1]
+    box = _boxes(coords, cshape)
+    parent = np.arange(n).astype(np.int32)
+    for i in range(n):
+        for d in range(k):
+            j = col[i, d]
+            if j >= 0 and W[i, d] != 0.0 and box[j] == box[i]:
+                _union(parent, i, j)
+    return _number_pieces(parent, coords)
+
+
+@njit(cache=True)
+def axpy(x, alpha, y):  # pragma: no cover - compiled
+    """x += alpha y."""
+    for i in range(x.shape[0]):
+        x[i] += alpha * y[i]
