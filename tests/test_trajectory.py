@@ -365,14 +365,20 @@ def test_solved_sigma0_long_corridor():
     assert tr.length[1] < 250.0
 
 
-def test_harmonic_far_down_a_corridor_is_flat_not_lost():
+def test_harmonic_far_down_a_corridor_is_flat_on_phi_and_arrives_by_default():
     ob, go = _empty((3, 400))
     go[:, 0] = True
     w = World(ob, go)
     sol = harmonic.solve_harmonic(w)
-    tr = descend(sol, w.to_world(np.array([[1.0, 20.0], [1.0, 300.0]])))
-    assert tr.outcome[0] is Outcome.GOAL
-    assert tr.outcome[1] is Outcome.FLAT
+    starts = w.to_world(np.array([[1.0, 20.0], [1.0, 300.0]]))
+    raw = descend(sol, starts, field="value")  # Φ itself: equal to +1 to the last bit at x = 300
+    assert raw.outcome[0] is Outcome.GOAL
+    assert raw.outcome[1] is Outcome.FLAT
+    tr = descend(sol, starts)  # the library's rule: −log h where Φ did not arrive
+    assert tr.outcome == (Outcome.GOAL, Outcome.GOAL)
+    assert tr.fields == ("value", "log_goal_measure")
+    # straight down the middle row to the goal cell's face at x = 0.5
+    assert tr.length == pytest.approx([19.5, 299.5], rel=1e-9)
 
 
 # regression maps found by tests/test_completeness.py (printed top row first): a saddle of the

@@ -59,23 +59,10 @@ def cmd_plan(args) -> int:
     sol = _solve(args, world)
     solve_time = time.perf_counter() - t0
     tr = descend(sol, np.asarray([start], float))
-    field = "value"
-    if sol.planner == "harmonic" and tr.labels[0] == "flat":
-        # Φ is flat to round-off here (long corridor): descend −log of the goals' harmonic
-        # measure instead, the same harmonic control with relative precision
-        from ..solvers.harmonic import log_goal_measure
-
-        try:
-            psi, top = log_goal_measure(world)
-        except ValueError:
-            pass
-        else:
-            tr = descend(psi, np.asarray([start], float), world=world, edge_value=top)
-            field = "log_goal_measure"
+    field = tr.fields[0]
     pts = tr.points[0]
     label = tr.labels[0]
-    value_at_start = float(sol.value[_check_start(world, start)]) if field != "value" else float(
-        tr.values[0][0])
+    value_at_start = float(tr.values[0][0])
     summary.update(
         _params(args, sol), outcome=label, length=float(tr.length[0]),
         value_at_start=value_at_start, iterations=sol.iterations,

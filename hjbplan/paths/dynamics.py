@@ -43,8 +43,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..result import Solution
 from ..world import World
-from .interpolate import cell_corners, interpolate, interpolate_gradient
-from .trajectory import Outcome, outcome_counts
+from .interpolate import cell_corners, interpolate, interpolate_gradient, unresolved_axes
+from .outcome import Outcome, OutcomeLabels
 
 __all__ = [
     "Dynamics",
@@ -307,9 +307,7 @@ class _Field:
         idx = self.idx(pos)
         _, g = interpolate_gradient(self.value, idx, fill=self.edge, periodic=self.world.periodic)
         corners, _ = cell_corners(self.value, idx, fill=self.edge, periodic=self.world.periodic)
-        spread = np.ptp(corners, axis=1)
-        scale = np.max(np.abs(corners), axis=1)
-        flat = spread <= self.rtol * np.maximum(scale, 1e-300)
+        flat = unresolved_axes(corners, self.rtol).all(axis=1)
         return g[:, ::-1] / self.world.spacing, flat
 
     def policy_at(self, pos):
@@ -393,7 +391,7 @@ def _choose(dyn: Dynamics, fld: _Field, s: NDArray, h: float) -> NDArray[np.int6
 
 # --------------------------------------------------------------------------- simulation
 @dataclass(frozen=True, eq=False)
-class VehicleTrajectories:
+class VehicleTrajectories(OutcomeLabels):
     """Simulated vehicle runs (result of :func:`simulate`).
 
     Attributes
@@ -423,27 +421,10 @@ class VehicleTrajectories:
     outcome: tuple[Outcome, ...]
     goal: NDArray[np.int64]
 
-    def __len__(self) -> int:
-        return len(self.outcome)
-
-    @property
-    def labels(self) -> tuple[str, ...]:
-        """``"goal k"``, ``"obstacle"``, ``"stalled"`` or ``"max_length"`` per run (as trajectory.py)."""
-        return tuple(f"goal {int(g)}" if o is Outcome.GOAL else o.value
-                     for o, g in zip(self.outcome, self.goal, strict=True))
-
-    @property
-    def reached(self) -> NDArray[np.bool_]:
-        return np.array([o is Outcome.GOAL for o in self.outcome], dtype=bool)
-
-    def counts(self) -> dict[str, int]:
-        """Runs per outcome label, every goal and outcome listed."""
-        return outcome_counts(self.world, self.labels)
-
 
 def _cell_kind(world: World, labels, pos):
     """0 free, 1 obstacle/off-map, 2 goal; and the goal label, for world points (m, n)."""
-    idx = np.floor(world.to_index(pos) + 0.5).astype(np.int64)
+    idx = world.nearest_node(pos)
     shape = np.asarray(world.shape)
     per = np.asarray(world.periodic)
     idx = np.where(per, np.mod(idx, shape), idx)

@@ -36,7 +36,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..world import World
 
-__all__ = ["interpolate", "interpolate_gradient", "sample_field", "cell_corners"]
+__all__ = ["interpolate", "interpolate_gradient", "sample_field", "cell_corners", "unresolved_axes"]
 
 
 def _periodic_tuple(periodic: bool | Sequence[bool], n: int) -> tuple[bool, ...]:
@@ -250,3 +250,40 @@ def sample_field(
         return interpolate(v, idx, fill=f, periodic=world.periodic)
     val, g = interpolate_gradient(v, idx, fill=f, periodic=world.periodic)
     return val, g[..., ::-1] / world.spacing
+
+
+def unresolved_axes(corners: NDArray[np.float64], rtol: float) -> NDArray[np.bool_]:
+    """Which gradient components of a cell are round-off only: the one "is the field flat here"
+    test of :mod:`hjbplan.paths` (descent and vehicles).
+
+    Component ``i`` is unresolved where every corner difference along axis ``i`` is at most
+    ``rtol`` times the largest corner magnitude of the cell.
+
+    Parameters
+    ----------
+    corners : ndarray, shape ``(m, 2**n)``
+        Corner values from :func:`cell_corners` (bit ``i`` of the corner number = axis ``i``).
+    rtol : float
+        Relative tolerance (1e-12 in the path followers).
+
+    Returns
+    -------
+    ndarray of bool, shape ``(m, n)``
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> unresolved_axes(np.array([[1.0, 1.0, 2.0, 2.0]]), 1e-12).tolist()  # varies along axis 1
+    [[True, False]]
+    """
+    c = np.asarray(corners, dtype=float)
+    m, k = c.shape
+    n = k.bit_length() - 1
+    scale = np.abs(c).max(axis=1)
+    out = np.empty((m, n), bool)
+    for i in range(n):
+        lo = [j for j in range(k) if not (j >> i) & 1]
+        hi = [j | (1 << i) for j in lo]
+        r = np.abs(c[:, hi] - c[:, lo]).max(axis=1)
+        out[:, i] = ~(r > rtol * scale)
+    return out

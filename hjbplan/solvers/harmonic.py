@@ -23,9 +23,9 @@ from ..memory import check_memory
 from ..result import ConvergenceError, IterationInfo, Progress, Solution, Status
 from ..stencil import Stencil, build_stencil, check_well_posed
 from ..world import World
-from .linalg import LinearMethod, solve_stencil_system, stencil_csr
+from .linalg import LinearMethod, solve_stencil_system
 
-__all__ = ["solve_harmonic", "log_goal_measure", "HarmonicIteration"]
+__all__ = ["solve_harmonic", "HarmonicIteration"]
 
 HarmonicIteration = Literal["linear", "jacobi", "gauss-seidel"]
 
@@ -189,36 +189,13 @@ def harmonic_residual(world: World, value: NDArray[np.float64]) -> float:
     return float(np.max(np.abs(st.differences(ext).sum(axis=1))))
 
 
-def log_goal_measure(world: World, *, max_fill: float = 2e8) -> tuple[NDArray[np.float64], float]:
-    """``ψ = −log h`` with h the harmonic measure of the goals (h = 1 on goals, 0 on obstacles).
+def __getattr__(name: str):
+    if name == "log_goal_measure":  # moved to hjbplan.paths.descent_field (kept one release)
+        import warnings
 
-    For the default costs Φ = 1 − 2h, so descending ψ is harmonic control — but ψ keeps relative
-    precision where Φ equals 1 to the last bit (deep in long corridors, behind narrow passages),
-    so descent works there too. h is solved by sparse LU in natural order without pivoting: the
-    factors of this M-matrix are M-matrices, so no step cancels and h is accurate componentwise
-    (until it underflows below 1e-308).
+        from ..paths.descent_field import log_goal_measure
 
-    Returns ``(psi, top)``: ψ on every node (0 on goals, ``top`` on obstacles and where h = 0) and
-    the value to use beyond the array edge. Raises ValueError when the natural-order factors
-    would exceed ``max_fill`` entries (about m × row length): use Φ on such large open maps.
-    """
-    from scipy.sparse.linalg import splu
-
-    st = build_stencil(world)
-    check_well_posed(world, st)
-    band = int(np.prod(world.shape[1:])) if world.ndim > 1 else 1
-    if float(st.m) * band > max_fill:
-        raise ValueError(
-            f"log_goal_measure needs ~{st.m * band:.3g} LU entries on this {world.shape} grid "
-            f"(limit {max_fill:.3g}); use solve_harmonic's Φ instead")
-    diag, W, rhs, _ = _system(world, st, values=world.goal.astype(float), edge_value=0.0)
-    A = stencil_csr(diag, W, st.col).tocsc()
-    h_free = splu(A, permc_spec="NATURAL", diag_pivot_thresh=0.0).solve(rhs)
-    h = np.where(world.goal, 1.0, 0.0)
-    h.ravel()[st.free_flat] = np.maximum(h_free, 0.0)
-    with np.errstate(divide="ignore"):
-        psi = -np.log(h)
-    finite = psi[np.isfinite(psi)]
-    top = float(finite.max() + 10.0) if finite.size else 10.0
-    psi[~np.isfinite(psi)] = top
-    return psi, top
+        warnings.warn("hjbplan.solvers.harmonic.log_goal_measure moved to "
+                      "hjbplan.paths.descent_field.log_goal_measure", DeprecationWarning, stacklevel=2)
+        return log_goal_measure
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
