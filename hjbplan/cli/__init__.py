@@ -25,7 +25,7 @@ import sys
 from collections.abc import Sequence
 
 from .. import __version__
-from . import experiments, field, plan
+from . import experiments, field, plan, scen
 from ._common import (  # noqa: F401 - the exit codes are part of this module's interface
     EXIT_INTERNAL,
     EXIT_MAP,
@@ -64,7 +64,7 @@ def build_parser() -> argparse.ArgumentParser:
     quiet.add_argument("--quiet", "-q", action="store_true", default=argparse.SUPPRESS,
                        help="no progress or messages on stderr")
 
-    for module in (plan, field, experiments):
+    for module in (plan, field, experiments, scen):
         module.register(sub, quiet, EPILOG)
     return parser
 

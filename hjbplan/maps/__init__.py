@@ -43,7 +43,8 @@ from .movingai import (
     Scenario,
     read_movingai,
     read_scen,
-    scenarios_to_points,
+    read_scen_map,
+    scenarios_to_points,  # noqa: F401 - public name
     write_movingai,
     write_scen,
 )
@@ -101,34 +102,7 @@ FORMATS: dict[str, str] = {
 
 def _read_scen_map(path: str | os.PathLike[str], **options: Any) -> MapData:
     """Read a ``.scen`` together with the ``.map`` it names: starts/goals from its lines."""
-    path = Path(os.fspath(path))
-    loc = {k: options[k] for k in ("resolution", "origin") if k in options}
-    scens = read_scen(path, **loc)
-    if not scens:
-        raise MapError(
-            path, "holds no scenario lines; add lines 'bucket map width height sx sy gx gy length'"
-        )
-    name = scens[0].map_name
-    candidates = [path.parent / name, path.parent / Path(name.replace("\\", "/")).name]
-    if path.name.endswith(".map.scen"):
-        candidates.append(path.with_name(path.name[: -len(".scen")]))
-    for c in candidates:
-        if c.is_file():
-            map_path = c
-            break
-    else:
-        raise MapError(
-            path,
-            f"names the map {name!r}, which was not found next to it (tried "
-            f"{', '.join(repr(str(c)) for c in candidates)}); put the .map beside the .scen",
-            line=scens[0].line,
-        )
-    m = read_movingai(map_path, **options)
-    scens = read_scen(path, m)
-    starts, goals = scenarios_to_points(scens)
-    meta = dict(m.meta)
-    meta.update(scen=str(path), scenarios=scens)
-    return m.replace(starts=starts, goals=goals, meta=meta)
+    return read_scen_map(path, **options)
 
 
 _READERS: dict[str, Callable[..., MapData]] = {
