@@ -78,7 +78,7 @@ from ..world import World
 from . import _descent_kernel
 from ._cells import _Cells, _wrap
 from ._descent_loop import _CODE, _run_numpy, _Setup
-from .descent_field import DescentField, descent_field, travel_time
+from .descent_field import DescentField, descent_field
 from .interpolate import interpolate
 from .outcome import ORDER, Outcome, OutcomeLabels, outcome_counts
 
@@ -364,15 +364,15 @@ def descend(
     sp = world.spacing
     h_max, h_min, max_length, win, rad = _check_lengths(
         world, step, min_step, max_length, stall_window, stall_radius)
-    x, kind0, lab0 = _start_indices(world, starts)
     eng = _engine(engine, world.ndim)
+    x, kind0, lab0 = _start_indices(world, starts)
     run = _run_kernel if eng == "numba" else _run_numpy
     edge = world.edge_cost if edge_value is None else float(edge_value)
     solution = source if isinstance(source, Solution) else None
     if solution is None or field == "value":
         first = DescentField(value, edge, "value")
-    elif solution.planner == "hjb" and solution.gamma is not None and 0 < solution.gamma < 1:
-        first = travel_time(value, float(solution.gamma), float(world.edge_cost))
+    elif solution.planner == "hjb":
+        first = descent_field(solution)
     else:
         first = DescentField(value, float(world.edge_cost), "value")
 
