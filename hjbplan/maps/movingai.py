@@ -532,6 +532,26 @@ def scenarios_to_points(
     return starts, tuple(seen.values())
 
 
+def _first_map_name(scen: Path) -> str:
+    """The map column of the first scenario line (the rest of the file is not read here)."""
+    regular_file_size(scen)
+    with _open(scen) as f:
+        for lineno in range(1, 1_000_000):
+            raw = f.readline(_MAX_SCEN_LINE + 1)
+            if not raw:
+                break
+            line = _text(scen, raw, lineno).strip()
+            if not line or (lineno == 1 and line.split()[0].lower() == "version"):
+                continue
+            fields = line.split("\t") if "\t" in line else line.split()
+            if len(fields) != 9:
+                raise MapError(scen, f"a scenario line has 9 fields; this one has {len(fields)}",
+                               line=lineno)
+            return fields[1].strip()
+    raise MapError(
+        scen, "holds no scenario lines; add lines 'bucket map width height sx sy gx gy length'")
+
+
 def scen_map_path(scen: str | os.PathLike[str], name: str | None = None) -> Path:
     """The ``.map`` a ``.scen`` names: **only its base name, next to the .scen**.
 
@@ -552,11 +572,7 @@ def scen_map_path(scen: str | os.PathLike[str], name: str | None = None) -> Path
     """
     scen = Path(os.fspath(scen))
     if name is None:
-        scens = read_scen(scen)
-        if not scens:
-            raise MapError(
-                scen, "holds no scenario lines; add lines 'bucket map width height sx sy gx gy length'")
-        name = scens[0].map_name
+        name = _first_map_name(scen)
     base = name.replace("\\", "/").rsplit("/", 1)[-1]
     candidates = []
     if base not in ("", ".", ".."):
@@ -568,8 +584,8 @@ def scen_map_path(scen: str | os.PathLike[str], name: str | None = None) -> Path
             return c
     raise MapError(
         scen,
-        f"names the map {name[:80]!r}; looked only for its base name next to the .scen "
-        f"({', '.join(repr(c.name) for c in candidates) or 'no usable name'}) and found none: "
+        f"names the map {name[:80]!r}, which was not found next to it (only its base name is "
+        f"looked for beside the .scen: {', '.join(repr(c.name) for c in candidates) or 'none'}); "
         "put the .map beside the .scen, or give it with --map",
     )
 
