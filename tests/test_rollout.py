@@ -72,7 +72,7 @@ def test_chain_matches_a_naive_dense_solve_with_reflection_periodic_and_running_
     sigma, gamma, c = 0.7, 0.9, 0.3
     J = _naive_chain_value(w, u, sigma, gamma, running=c)
     starts = np.array([[0, 0], [2, 3], [4, 1], [1, 6]])
-    mc = simulate_chain(_hand_solution(w, u, sigma, gamma), starts, 4000, seed=11,
+    mc = simulate_chain(_hand_solution(w, u, sigma, gamma), w.to_world(starts), 4000, seed=11,
                         running_cost=c)
     assert isinstance(mc, MonteCarlo)
     assert mc.contains(J[tuple(starts.T)]).all(), (mc.estimate, J[tuple(starts.T)], mc.stderr)
@@ -85,7 +85,7 @@ def test_sigma0_chain_is_deterministic():
     go[5] = True
     w = World(ob, go, spacing=2.0)
     pol = np.where(w.free, 1.0, 0.0)[:, None]
-    mc = simulate_chain(_hand_solution(w, pol, 0.0, 0.8), [[0], [4], [5]], 50, seed=0)
+    mc = simulate_chain(_hand_solution(w, pol, 0.0, 0.8), [[0.0], [8.0], [10.0]], 50, seed=0)
     # τ = δ²/(δ|u|) = δ per step: J = −γ^(δ·steps)
     np.testing.assert_allclose(mc.estimate, [-(0.8**10), -(0.8**2), -1.0], rtol=1e-12)
     np.testing.assert_allclose(mc.stderr, 0.0, atol=1e-15)
@@ -102,18 +102,18 @@ def test_outcome_probabilities_timeouts_and_seeds():
     u[..., 1] = 1.0
     u[~w.free] = 0
     sol = _hand_solution(w, u, 1.0, 0.95)
-    mc = simulate_chain(sol, [[4, 4]], 1000, seed=3)
+    mc = simulate_chain(sol, [[4.0, 4.0]], 1000, seed=3)
     total = sum(mc.probability.values())
     np.testing.assert_allclose(total, 1.0)
     assert set(mc.probability) == {"goal 1", "goal 2", "obstacle", "timeout"}
     assert set(np.unique(mc.exit_label)) <= {0, 1, 2}
     # same seed, same runs; a Generator works too
-    again = simulate_chain(sol, [[4, 4]], 1000, seed=3)
+    again = simulate_chain(sol, [[4.0, 4.0]], 1000, seed=3)
     np.testing.assert_array_equal(mc.payoff, again.payoff)
-    other = simulate_chain(sol, [[4, 4]], 1000, seed=np.random.default_rng(4))
+    other = simulate_chain(sol, [[4.0, 4.0]], 1000, seed=np.random.default_rng(4))
     assert not np.array_equal(mc.payoff, other.payoff)
     # a step cap: timeouts are counted, and their possible contribution is bounded
-    short = simulate_chain(sol, [[4, 4]], 1000, seed=3, max_steps=3)
+    short = simulate_chain(sol, [[4.0, 4.0]], 1000, seed=3, max_steps=3)
     assert short.probability["timeout"][0] > 0.5
     assert 0 < short.bias_bound[0] <= short.probability["timeout"][0] * 1.0 + 1e-12
 
@@ -126,11 +126,19 @@ def test_validation_errors():
     w = World(ob, go)
     sol = _hand_solution(w, np.zeros((4, 4, 2)), 1.0, 0.9)
     with pytest.raises(ValueError, match="obstacle node"):
-        simulate_chain(sol, [[1, 1]], 10)
-    with pytest.raises(ValueError, match="integer node indices"):
-        simulate_chain(sol, [[0.5, 1]], 10)
+        simulate_chain(sol, [[1.2, 0.9]], 10)  # world point (x, y): nearest node (1, 1)
     with pytest.raises(ValueError, match="outside the grid"):
-        simulate_chain(sol, [[4, 0]], 10)
+        simulate_chain(sol, [[0.0, 3.5]], 10)  # y = 3.5 rounds to row 4
+    with pytest.raises(ValueError, match="finite world points"):
+        simulate_chain(sol, [[np.nan, 0.0]], 10)
+    # the deprecated node-index form still works for one release
+    with pytest.warns(DeprecationWarning, match="nodes="):
+        with pytest.raises(ValueError, match="integer node indices"):
+            simulate_chain(sol, n_runs=10, nodes=[[0.5, 1]])
+    with pytest.warns(DeprecationWarning):
+        old = simulate_chain(sol, n_runs=50, seed=1, nodes=[[2, 0]])
+    new = simulate_chain(sol, [[0.0, 2.0]], 50, seed=1)  # node (row 2, col 0) is x = 0, y = 2
+    np.testing.assert_array_equal(old.payoff, new.payoff)
     with pytest.raises(ValueError, match="level"):
         simulate_chain(sol, [[0, 0]], 10, level=99)
     with pytest.raises(ValueError, match="n_runs"):
@@ -238,7 +246,7 @@ def test_chain_estimate_agrees_with_the_solved_value(sigma, control):
     w = _walled_world()
     sol = hjb.solve_hjb(w, sigma=sigma, gamma=0.95, control=control)
     starts = np.array([[2, 2], [7, 0], [10, 10], [4, 8], [13, 13]])
-    mc = simulate_chain(sol, starts, 4000, seed=int(10 * sigma), level=0.99)
+    mc = simulate_chain(sol, w.to_world(starts), 4000, seed=int(10 * sigma), level=0.99)
     J = sol.value[tuple(starts.T)]
     assert mc.contains(J).all(), (mc.estimate, mc.ci, J)
     # the z-scores look like standard normals (not only inside the interval)
@@ -259,5 +267,5 @@ def test_chain_in_3d_matches_the_naive_solve():
     u[~w.free] = 0.0
     J = _naive_chain_value(w, u, 0.8, 0.9)
     starts = np.array([[0, 0, 0], [3, 2, 1], [1, 4, 3]])
-    mc = simulate_chain(_hand_solution(w, u, 0.8, 0.9), starts, 3000, seed=2)
+    mc = simulate_chain(_hand_solution(w, u, 0.8, 0.9), w.to_world(starts), 3000, seed=2)
     assert mc.contains(J[tuple(starts.T)]).all(), (mc.estimate, J[tuple(starts.T)], mc.stderr)

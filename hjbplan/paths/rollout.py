@@ -231,12 +231,37 @@ def _as_start_nodes(world: World, starts: ArrayLike) -> NDArray[np.int64]:
     return si
 
 
+def _chain_starts(world: World, starts, nodes, starts_index) -> NDArray[np.int64]:
+    """Start nodes of the chain: world points → nearest nodes, or the deprecated index form."""
+    old = nodes if nodes is not None else starts_index
+    if old is not None:
+        if starts is not None:
+            raise TypeError("give the starts once: world points (starts) or nodes=, not both")
+        import warnings
+
+        warnings.warn("simulate_chain(nodes=...) / starts_index= (node indices) is deprecated; pass "
+                      "world points as starts (World.to_world(index) converts)", DeprecationWarning,
+                      stacklevel=3)
+        return _as_start_nodes(world, old)
+    if starts is None:
+        raise TypeError("simulate_chain() needs starts (world points)")
+    p = np.asarray(starts, dtype=float)
+    if p.ndim == 1:
+        p = p[None, :]
+    if p.ndim != 2 or p.shape[1] != world.ndim or not np.isfinite(p).all():
+        raise ValueError(f"starts must be finite world points of shape (s, {world.ndim}); got "
+                         f"{repr(starts)[:80]}")
+    return _as_start_nodes(world, world.nearest_node(p))
+
+
 def simulate_chain(
     solution: Solution,
-    starts_index: ArrayLike,
-    n_runs: int,
+    starts: ArrayLike | None = None,
+    n_runs: int | None = None,
     seed: int | np.random.Generator | None = 0,
     *,
+    nodes: ArrayLike | None = None,
+    starts_index: ArrayLike | None = None,
     sigma: float | None = None,
     gamma: float | None = None,
     policy: ArrayLike | None = None,
@@ -250,8 +275,10 @@ def simulate_chain(
     ----------
     solution : Solution
         Gives the world, the policy (``solution.policy``), σ and γ.
-    starts_index : array_like of int, shape ``(s, n)`` or ``(n,)``
-        Start nodes, axis order. A goal start exits at once with its cost.
+    starts : array_like, shape ``(s, n)`` or ``(n,)``
+        Start points in world coordinates ``(x, y, ...)``, metres, as for ``descend`` and
+        ``simulate_sde``; the chain starts at each point's nearest node
+        (:meth:`World.nearest_node`). A goal start exits at once with its cost.
     n_runs : int
         Runs per start (vectorised).
     seed : int or numpy.random.Generator
@@ -266,6 +293,9 @@ def simulate_chain(
         Steps before a run is a timeout; default ``100·size + 10,000``.
     level : float
         Confidence level of the interval (default 0.99).
+    nodes, starts_index : array_like of int, shape ``(s, n)``, deprecated
+        Start **node indices** in axis order instead of ``starts`` (the form of hjbplan 0.1;
+        kept one release with a DeprecationWarning).
 
     Returns
     -------
@@ -281,11 +311,14 @@ def simulate_chain(
     >>> pol = np.where(w.free, 1.0, 0.0)[:, None]             # always move right
     >>> sol = Solution(w, "hjb", np.zeros(5), pol, 0, (), Status.CONVERGED, "hand",
     ...                sigma=0.0, gamma=0.5)
-    >>> mc = simulate_chain(sol, [[1]], 10, seed=1)            # 3 unit steps: −γ³
+    >>> mc = simulate_chain(sol, [[1.0]], 10, seed=1)          # x = 1: 3 unit steps, −γ³
     >>> round(float(mc.estimate[0]), 12), float(mc.probability["goal 1"][0])
     (-0.125, 1.0)
     """
     world = solution.world
+    si = _chain_starts(world, starts, nodes, starts_index)
+    if n_runs is None:
+        raise TypeError("simulate_chain() needs n_runs (runs per start)")
     sig, gam = _params(solution, sigma, gamma)
     n_runs = _check_runs(n_runs)
     level = _check_level(level)
@@ -293,7 +326,6 @@ def simulate_chain(
     pol = np.asarray(solution.policy if policy is None else policy, dtype=float)
     if pol.shape != world.shape + (n,):
         raise ValueError(f"policy must have shape {world.shape + (n,)}; got {pol.shape}")
-    si = _as_start_nodes(world, starts_index)
     rng = _rng(seed)
     size = int(np.prod(world.shape))
     sp = world.spacing
