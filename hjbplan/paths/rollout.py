@@ -40,6 +40,7 @@ from scipy.special import ndtri
 from .._deprecate import renamed_keywords
 from ..result import Solution
 from ..world import World
+from ._cells import _nearest  # World.nearest_node in index space
 from .interpolate import interpolate, interpolate_gradient
 
 __all__ = ["MonteCarlo", "simulate_chain", "simulate_sde"]
@@ -455,7 +456,8 @@ def simulate_sde(
         raise ValueError(f"starts_world must have shape (s, {n}) (x, y, ...); got {p0.shape}")
     idx0 = world.to_index(p0)
     idx0 = np.where(per, np.mod(idx0 + 0.5, shape) - 0.5, idx0)
-    near0 = np.floor(idx0 + 0.5).astype(np.int64)
+    near0 = world.nearest_node(p0)
+    near0 = np.where(per, np.mod(near0, shape), near0)
     if not np.all((near0 >= 0) & (near0 < shape)):
         raise ValueError("a start lies off the map; give world points on the map")
     if world.obstacle[tuple(near0.T)].any():
@@ -500,12 +502,12 @@ def simulate_sde(
         steps += 1
         qa = q[alive]
         if c_run.any():
-            na = np.floor(qa + 0.5).astype(np.int64)
+            na = _nearest(qa).astype(np.int64)
             acc[alive] += np.exp(-lam * t[alive]) * c_run[tuple(na.T)] * dt
         qn = qa + drift(qa) * (dt / sp) + scale * rng.standard_normal(qa.shape)
         qn = np.where(per, np.mod(qn + 0.5, shape) - 0.5, qn)
         t[alive] += dt
-        near = np.floor(qn + 0.5).astype(np.int64)
+        near = _nearest(qn).astype(np.int64)
         off = ~np.all((near >= 0) & (near < shape), axis=1)
         safe = np.where(off[:, None], 0, near)
         ob = world.obstacle[tuple(safe.T)] & ~off
