@@ -6,9 +6,22 @@ A point's cell is its nearest node, ``floor(i + 0.5)``: :meth:`World.nearest_nod
 
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 
 from ..world import World
+
+_CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def cells_of(world: World) -> _Cells:
+    """The (cached) cell kinds of ``world``: worlds are immutable, their goal labels are not
+    recomputed for every descent."""
+    c = _CACHE.get(world)
+    if c is None:
+        c = _CACHE[world] = _Cells(world)
+    return c
 
 
 class _Cells:

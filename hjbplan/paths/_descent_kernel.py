@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-__all__ = ["AVAILABLE", "trace_2d"]
+__all__ = ["AVAILABLE", "trace_2d", "values_2d"]
 
 try:  # pragma: no cover - exercised when numba is installed
     from numba import njit
@@ -516,3 +516,12 @@ def trace_2d(v, fill, kind, labels, pol, has_pol, source, integrator, per0, per1
                 return buf[:k].copy(), length, 4, 0, pol_steps
         if it >= max_iter:
             return buf[:k].copy(), length, 4, 0, pol_steps
+
+
+@njit(cache=True)
+def values_2d(v, pts, fill, per0, per1):
+    """Bilinear values of ``v`` at index points ``pts`` (k, 2): ``interpolate``'s scalar twin."""
+    out = np.empty(pts.shape[0])
+    for i in range(pts.shape[0]):
+        out[i] = _value(v, pts[i, 0], pts[i, 1], per0, per1, fill)
+    return out

@@ -10,7 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..world import World
-from ._cells import _Cells, _first_hit, _min_image, _wrap
+from ._cells import _first_hit, _min_image, _wrap, cells_of
 from ._descent_moves import _escape, _Field, _normalise, _probe, _slide
 from .interpolate import interpolate
 from .outcome import ORDER, Outcome
@@ -235,7 +235,7 @@ def _stalls(S: _Setup, st: _State, cells, ia):
 def _run_numpy(S: _Setup):
     """The vectorised loop over all starts: (index points per path, length, codes, goal, policy
     steps)."""
-    cells = _Cells(S.world)
+    cells = cells_of(S.world)
     field = _Field(S.world, S.value, S.policy, S.direction, S.edge, S.flat_rtol)
     st = _State.start(S)
     m = S.x.shape[0]

@@ -76,13 +76,15 @@ from .._deprecate import renamed_keywords
 from ..result import Solution
 from ..world import World
 from . import _descent_kernel
-from ._cells import _Cells, _wrap
+from ._cells import _wrap, cells_of
 from ._descent_loop import _CODE, _run_numpy, _Setup
 from .descent_field import DescentField, descent_field
 from .interpolate import interpolate
 from .outcome import ORDER, Outcome, OutcomeLabels, outcome_counts
 
 __all__ = ["Outcome", "Trajectories", "descend", "outcome_counts"]
+
+_NO_NUMBA = bool(os.environ.get("HJBPLAN_NO_NUMBA"))  # read once: forces the NumPy engine
 
 Integrator = Literal["rk2", "rk4", "euler"]
 DirectionSource = Literal["auto", "gradient", "policy"]
@@ -204,7 +206,7 @@ def _start_indices(world, starts):
             f"start {i} at {tuple(float(v) for v in p[i])} lies off the map (its nearest node is "
             f"index {tuple(int(v) for v in near[i])}, shape {world.shape}); give points on the map"
         )
-    kind0, lab0 = _Cells(world).lookup(near)
+    kind0, lab0 = cells_of(world).lookup(near)
     if (kind0 == 1).any():
         i = int(np.flatnonzero(kind0 == 1)[0])
         raise ValueError(
@@ -218,7 +220,7 @@ def _start_indices(world, starts):
 def _run_kernel(S: _Setup):
     """The compiled 2-D kernel, one path at a time (same returns as :func:`_run_numpy`)."""
     w = S.world
-    cells = _Cells(w)
+    cells = cells_of(w)
     kind = np.ascontiguousarray(cells.kind)
     labels = np.ascontiguousarray(cells.labels, dtype=np.int64)
     has_pol = S.policy is not None
@@ -246,13 +248,13 @@ def _engine(engine: str, n: int) -> str:
     if engine == "numba" and not (_descent_kernel.AVAILABLE and n == 2):
         raise ImportError("engine='numba' needs numba (pip install 'hjbplan[fast]') and a 2-D world")
     if engine == "auto":
-        fast = _descent_kernel.AVAILABLE and n == 2 and not os.environ.get("HJBPLAN_NO_NUMBA")
+        fast = _descent_kernel.AVAILABLE and n == 2 and not _NO_NUMBA
         return "numba" if fast else "numpy"
     return engine
 
 
 # --------------------------------------------------------------------------- assemble
-def _assemble(world, report, edge_report, runs):
+def _assemble(world, report, edge_report, runs, compiled=False):
     """Trajectories from the runs ``[(path indices, field name, (pts, length, codes, goal,
     pol_steps)), ...]`` (later runs replace earlier ones for their paths)."""
     m = max(int(idx.max()) + 1 for idx, _, _ in runs if idx.size)
@@ -267,7 +269,12 @@ def _assemble(world, report, edge_report, runs):
             pts[i] = p[k]
             names[i] = name
         length[idx], code[idx], goal[idx], pol[idx] = ln, c, g, ps
-    values = tuple(interpolate(report, q, fill=edge_report, periodic=world.periodic) for q in pts)
+    if compiled:
+        rep = np.ascontiguousarray(report, dtype=float)
+        p0, p1 = bool(world.periodic[0]), bool(world.periodic[1])
+        values = tuple(_descent_kernel.values_2d(rep, q, float(edge_report), p0, p1) for q in pts)
+    else:
+        values = tuple(interpolate(report, q, fill=edge_report, periodic=world.periodic) for q in pts)
     return Trajectories(
         world=world, points=tuple(world.to_world(q) for q in pts), values=values, length=length,
         outcome=tuple(ORDER[int(c)] for c in code), goal=goal, policy_steps=pol, fields=tuple(names),
@@ -393,4 +400,4 @@ def descend(
             second = descent_field(solution)
             if second.name != "value":
                 runs.append((missed, second.name, run(setup(second, missed))))
-    return _assemble(world, value, edge, runs)
+    return _assemble(world, value, edge, runs, compiled=eng == "numba")
