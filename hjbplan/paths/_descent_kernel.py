@@ -19,19 +19,7 @@ import numpy as np
 
 __all__ = ["AVAILABLE", "trace_2d", "values_2d"]
 
-try:  # pragma: no cover - exercised when numba is installed
-    from numba import njit
-
-    AVAILABLE = True
-except ImportError:  # pragma: no cover
-    AVAILABLE = False
-
-    def njit(*a, **k):
-        def wrap(f):
-            return f
-
-        return wrap(a[0]) if a and callable(a[0]) else wrap
-
+from ..chain._sweep import AVAILABLE, njit  # the package's optional-numba switch
 
 _EPS = 2.220446049250313e-16
 
