@@ -79,7 +79,7 @@ def register(sub, quiet, epilog: str) -> None:
     import argparse
 
     p = sub.add_parser(
-        "scen", parents=[quiet], help="run a Moving AI scenario file (.scen) as a benchmark",
+        "scen", parents=[quiet], help="run every problem of a Moving AI scenario file (.scen)",
         formatter_class=argparse.RawDescriptionHelpFormatter, epilog=epilog,
         description="Solve once per goal of a Moving AI .scen, follow every start's path and "
                     "append one CSV row per problem (index,bucket,map,start_x,start_y,goal_x,goal_y,"
