@@ -114,22 +114,26 @@ def write_doc(results, doc: Path, img: Path, load: str):
         "(`hjbplan.paths.descend`, compiled 2-D kernel). Length is measured from the start cell's centre",
         "to the goal cell's centre, in cells; *optimal* is the benchmark's 8-connected octile length",
         "(diagonal √2, no corner cutting), so an any-angle path can be a few per cent shorter (ratio",
-        "< 1). Ratios are over problems with optimal length ≥ 20; times are medians per problem.",
+        "< 1). Ratios are over problems with optimal length ≥ 20; times are medians per problem; the",
+        "path time includes the transform of the value (`descent_field`, cached per solve).",
         "",
         f"Machine: {platform.machine()}, {os.cpu_count()} cores, load average {load} while it ran "
         "(the machine was shared: times are indicative).",
         "",
         "| map | planner | problems | reached | length / optimal min | median | max | "
-        "median path ms | median solve s |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "median path ms | path ms per 1,000 cells | median solve s |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for (mapname, label), rows in results.items():
         s = summarise(rows, 20.0)
         solve = float(np.median([r.solve_s for r in rows])) if rows else float("nan")
+        per_k = [1e6 * r.path_s / r.length for r in rows if r.length]
+        per_k = float(np.median(per_k)) if per_k else float("nan")
         lines.append(
             f"| {mapname} | {label} | {s.problems} | {s.reached} ({100 * s.success_rate:.1f} %) | "
             f"{_fmt(s.ratio_min)} | {_fmt(s.ratio_median)} | {_fmt(s.ratio_max)} | "
-            f"{_fmt(s.path_median_s * 1e3, '{:.2f}')} | {_fmt(solve, '{:.3f}')} |")
+            f"{_fmt(s.path_median_s * 1e3, '{:.2f}')} | {_fmt(per_k, '{:.1f}')} | "
+            f"{_fmt(solve, '{:.3f}')} |")
     lines += [
         "",
         "A stochastic planner (σ > 0) may take a longer, safer route away from walls: its ratios",
