@@ -288,16 +288,21 @@ def run_scen(
     groups = group_by_goal(scens, todo)
     jobs = [(g, [_problem(scens[i], i) for i in idx]) for g, idx in groups.items()]
     rows = [r for r in done if r.index in set(chosen)]
-    sink = _Appender(out_path, resume)
+    sink = None  # opened with the first finished group: a run that fails earlier writes nothing
     try:
         total = len(jobs)
         for k, group_rows in enumerate(_execute(m.obstacle, jobs, options, workers, scheduler)):
+            if sink is None:
+                sink = _Appender(out_path, resume)
             sink.add(group_rows)
             rows.extend(group_rows)
             if progress is not None:
                 progress(k + 1, total)
+        if sink is None:
+            sink = _Appender(out_path, resume)
     finally:
-        sink.close()
+        if sink is not None:
+            sink.close()
     return rows
 
 
