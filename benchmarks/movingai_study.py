@@ -100,7 +100,43 @@ def _fmt(x, f="{:.3f}"):
     return "–" if x != x else f.format(x)
 
 
-def write_doc(results, doc: Path, img: Path, load: str):
+def speed(scen: Path) -> list[str]:
+    """Doc lines: following one ~3,000-cell path of maze512-4-0 with each engine (same call)."""
+    from hjbplan.experiments.scen import load_scen
+    from hjbplan.paths import descend
+    from hjbplan.solvers.hjb import solve_hjb
+    from hjbplan.world import World
+
+    m, sc = load_scen(scen)
+    s = next(s for s in sc if 2900 <= s.optimal_length <= 3100)
+    goal = np.zeros(m.shape, bool)
+    goal[m.shape[0] - 1 - s.goal_cell[1], s.goal_cell[0]] = True
+    w = World(m.obstacle, goal)
+    t0 = time.perf_counter()
+    sol = solve_hjb(w, sigma=0.0, gamma=0.95)
+    t_solve = time.perf_counter() - t0
+    st = np.array([s.start])
+    tr = descend(sol, st)  # compiles / loads the kernel, caches the transform
+    best = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        tr = descend(sol, st)
+        best.append(time.perf_counter() - t0)
+    t0 = time.perf_counter()
+    ref = descend(sol, st, engine="numpy")
+    t_np = time.perf_counter() - t0
+    return [
+        "## Path following speed",
+        "",
+        f"One problem of `maze512-4-0` (optimal {s.optimal_length:.1f} cells, γ = 0.95, σ = 0), in one",
+        f"process: solve {t_solve:.3f} s; `descend` with the compiled kernel {1e3 * min(best):.1f} ms",
+        f"(best of 5; {tr.labels[0]}, {tr.length[0]:.1f} cells), with the NumPy engine {t_np:.2f} s",
+        f"({ref.labels[0]}, {ref.length[0]:.1f} cells): {t_np / min(best):.0f}× slower.",
+        "",
+    ]
+
+
+def write_doc(results, doc: Path, img: Path, load: str, extra=()):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -136,6 +172,7 @@ def write_doc(results, doc: Path, img: Path, load: str):
             f"{_fmt(solve, '{:.3f}')} |")
     lines += [
         "",
+        *extra,
         "A stochastic planner (σ > 0) may take a longer, safer route away from walls: its ratios",
         "are reported, not bounded. The harmonic planner's paths keep to the middle of open areas.",
         "",
@@ -201,8 +238,9 @@ def main(argv=None) -> int:
                 results[(mapname, label)] = read_rows(out)
             continue
         results[(mapname, label)] = run(scen, tag, opt, work, limit)
+    extra = speed(shared / "maze512-4-0.map.scen") if (shared / "maze512-4-0.map.scen").exists() else []
     load = ", ".join(f"{v:.1f}" for v in os.getloadavg())
-    write_doc(results, Path(a.doc), Path(a.img), load)
+    write_doc(results, Path(a.doc), Path(a.img), load, extra)
     print(f"wrote {a.doc} and {a.img}")
     return 0
 
