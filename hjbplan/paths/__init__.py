@@ -1,7 +1,10 @@
 """Following a solved field: interpolation (:mod:`.interpolate`), descent paths
-(:mod:`.trajectory`), vehicles with general dynamics (:mod:`.dynamics`) and Monte Carlo rollouts
-of the chain and the SDE (:mod:`.rollout`)."""
+(:mod:`.trajectory`, through the field of :mod:`.descent_field`), vehicles with general dynamics
+(:mod:`.dynamics`) and Monte Carlo rollouts of the chain and the SDE (:mod:`.rollout`); outcomes
+in :mod:`.outcome`."""
 
-from .trajectory import Outcome, Trajectories, descend
+from .descent_field import descent_field, log_goal_measure
+from .outcome import Outcome
+from .trajectory import Trajectories, descend
 
-__all__ = ["descend", "Outcome", "Trajectories"]
+__all__ = ["descend", "descent_field", "log_goal_measure", "Outcome", "Trajectories"]
