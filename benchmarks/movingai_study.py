@@ -175,6 +175,10 @@ def write_doc(results, doc: Path, img: Path, load: str, extra=()):
         *extra,
         "A stochastic planner (σ > 0) may take a longer, safer route away from walls: its ratios",
         "are reported, not bounded. The harmonic planner's paths keep to the middle of open areas.",
+        "At σ = 5 on `arena` the *value itself* has discrete local minima in the side rooms (free",
+        "nodes below all four neighbours: with this much noise, waiting there is worth more than",
+        "setting out), and every path that does not arrive ends `stalled` on one of them: the value",
+        "says it cannot arrive from there. A larger γ removes most of them (γ = 0.999 row).",
         "",
         "![length ratio against optimal length](img/movingai.png)",
         "",
@@ -226,6 +230,8 @@ def main(argv=None) -> int:
         ("arena", "σ = 0, γ = 0.95", shared / "arena.map.scen", ScenOptions(), None),
         ("arena", "σ = 0.5, γ = 0.95", shared / "arena.map.scen", ScenOptions(sigma=0.5), None),
         ("arena", "σ = 5, γ = 0.95", shared / "arena.map.scen", ScenOptions(sigma=5.0), None),
+        ("arena", "σ = 5, γ = 0.999", shared / "arena.map.scen", ScenOptions(sigma=5.0, gamma=0.999),
+         None),
         ("arena", "harmonic", shared / "arena.map.scen", ScenOptions(planner="harmonic"), None),
     ]
     only = {s for s in a.only.split(",") if s}
