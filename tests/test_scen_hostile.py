@@ -45,7 +45,8 @@ def test_200000_line_scen_on_1024_map_needs_no_map_scan_per_goal(tmp_path, monke
         assert (g[label - 1].x, g[label - 1].y) == (gx, n - 1 - gy)
 
 
-@pytest.mark.parametrize("column", ["ABS", "../secret/passwd", "..\\secret\\passwd", "sub/../../secret/passwd"])
+@pytest.mark.parametrize(
+    "column", ["ABS", "../secret/passwd", "..\\secret\\passwd", "sub/../../secret/passwd"])
 def test_map_column_reads_only_the_base_name_next_to_the_scen(tmp_path, capsys, column):
     secret = tmp_path / "secret" / "passwd"
     secret.parent.mkdir()
