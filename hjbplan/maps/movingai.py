@@ -43,13 +43,14 @@ from .base import (
     regular_file_size,
 )
 from .errors import MapError
-from .goals import Goal
 
 __all__ = [
     "Scenario",
     "read_movingai",
     "write_movingai",
     "read_scen",
+    "read_scen_map",
+    "scen_map_path",
     "write_scen",
     "MOVINGAI_CHARS",
     "MAX_HEADER_LINE",
@@ -511,10 +512,5 @@ def write_scen(
         f.write("\n".join(lines) + "\n")
 
 
-def scenarios_to_points(
-    scens: Sequence[Scenario],
-) -> tuple[tuple[tuple[float, float], ...], tuple[Goal, ...]]:
-    """Starts and goals of scenarios as MapData fields (``starts[i]`` pairs with ``goals[i]``)."""
-    starts = tuple(s.start for s in scens)
-    goals = tuple(Goal(s.goal[0], s.goal[1], label=i + 1) for i, s in enumerate(scens))
-    return starts, goals
+# the .scen → map resolution and goal sharing live in movingai_scen.py (re-exported here)
+from .movingai_scen import read_scen_map, scen_map_path, scenarios_to_points  # noqa: E402, F401
