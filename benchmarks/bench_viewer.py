@@ -131,8 +131,8 @@ def run(repeat: int) -> tuple[dict, dict]:
 
 def breakdown(path: Path) -> dict:
     """Server-side parts of a cold update, timed in this process (best of 2): solve, descent, flow."""
+    from hjbplan.paths.planned import plan_path
     from hjbplan.viewer.app import load_source
-    from hjbplan.viewer.export import plan_path
     from hjbplan.viewer.session import Params, flow_lines, solve
 
     world = load_source(str(path))[0]

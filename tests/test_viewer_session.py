@@ -16,7 +16,7 @@ import pytest
 
 from hjbplan import World, descend, solve_harmonic, solve_hjb
 from hjbplan.experiments.paper_maze import paper_maze
-from hjbplan.viewer.export import path_csv, path_summary, plan_path, summary_json
+from hjbplan.paths.planned import path_csv, path_summary, plan_path, summary_json
 from hjbplan.viewer.session import Params, SolveQueue
 
 

@@ -6,14 +6,11 @@ from __future__ import annotations
 
 import argparse
 import io
-import json
 import math
 import os
 import re
 import sys
 from pathlib import Path
-
-import numpy as np
 
 from .._validate import quote
 
@@ -62,13 +59,11 @@ def _point(text: str, what: str, n_min: int = 2, n_max: int = 2) -> tuple[float,
 
 
 def _json_bytes(obj) -> bytes:
-    return (json.dumps(obj, indent=2, sort_keys=False, allow_nan=False) + "\n").encode()
+    from ..paths.planned import summary_json
+
+    return summary_json(obj).encode()
 
 
-def _jsonable(x):
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
 
 
 def _load_problem(args):
@@ -117,13 +112,6 @@ def _check_start(world, start) -> tuple[int, ...]:
     return idx
 
 
-def _on_nodes(world, start) -> np.ndarray:
-    """A start accepted by :func:`_check_start`, as the point the path starts from: a point on the
-    map's outer faces (up to half a cell beyond the outermost nodes, on any side alike) is moved
-    onto the outermost node line, where the value function is defined."""
-    lo = world.to_world(np.zeros(world.ndim))
-    hi = world.to_world(np.asarray(world.shape) - 1)
-    return np.clip(np.asarray(start, float), lo, hi)
 
 
 def _reaches_goal(world, idx) -> bool:
@@ -145,30 +133,8 @@ def _solve(args, world):
                      max_iter=args.max_iter, callback=cb)
 
 
-def _params(args, sol) -> dict:
-    p = {"planner": sol.planner}
-    if sol.planner == "hjb":
-        p.update(sigma=sol.sigma, gamma=sol.gamma, control=sol.control, iteration=sol.iteration)
-    p["linear_solver"] = sol.linear_solver
-    p["tol"] = sol.tol
-    return p
 
 
-def _nav_path(points, frame: str = "map") -> dict:
-    """A ``nav_msgs/Path``-shaped dict: poses with positions and yaw quaternions along the path."""
-    poses = []
-    for i, (x, y) in enumerate(points):
-        j = min(i + 1, len(points) - 1)
-        k = j - 1 if j == i else i
-        dx, dy = points[j][0] - points[k][0], points[j][1] - points[k][1]
-        yaw = math.atan2(dy, dx) if (dx or dy) else 0.0
-        poses.append({
-            "header": {"frame_id": frame, "stamp": {"sec": 0, "nanosec": 0}},
-            "pose": {"position": {"x": float(x), "y": float(y), "z": 0.0},
-                     "orientation": {"x": 0.0, "y": 0.0, "z": math.sin(yaw / 2),
-                                     "w": math.cos(yaw / 2)}},
-        })
-    return {"header": {"frame_id": frame, "stamp": {"sec": 0, "nanosec": 0}}, "poses": poses}
 
 
 def problem_options(p) -> None:

@@ -8,6 +8,7 @@ import json
 import numpy as np
 
 from .. import __version__
+from ..paths.planned import _finite, onto_nodes, solver_params
 from ._common import (
     EXIT_MAP,
     EXIT_OK,
@@ -15,10 +16,7 @@ from ._common import (
     _check_start,
     _info,
     _inputs,
-    _jsonable,
     _load_problem,
-    _on_nodes,
-    _params,
     _point,
     _solve,
     figure_bytes,
@@ -36,8 +34,8 @@ def cmd_solve(args) -> int:
     world, m, name = _load_problem(args)
     with outputs(args, [(args.save, "--save", "data")], _inputs(args, m)) as outs:
         sol = _solve(args, world)
-        meta = dict(_params(args, sol), map=name, iterations=sol.iterations,
-                    residual=_jsonable(float(sol.residual)), solve_time=sol.solve_time,
+        meta = dict(solver_params(sol), map=name, iterations=sol.iterations,
+                    residual=_finite(float(sol.residual)), solve_time=sol.solve_time,
                     hjbplan_version=__version__)
         arrays = dict(value=sol.value, policy=sol.policy, obstacle=world.obstacle, goal=world.goal,
                       cost=world.cost, spacing=world.spacing, origin=np.asarray(world.origin),
@@ -105,7 +103,7 @@ def cmd_plot(args) -> int:
         sol = _load_field(args.field)
         for s in starts:
             _check_start(sol.world, s)
-        tr = descend(sol, _on_nodes(sol.world, starts)) if starts else None
+        tr = descend(sol, onto_nodes(sol.world, starts)) if starts else None
         fig = plot_solution(sol, tr, streamlines=not args.no_streamlines)
         outs.write(args.out, figure_bytes(fig, args.out))
         outs.commit()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 
+from ..paths.planned import nav_path, path_csv, path_summary, plan_path, summary_json
 from ._common import (
     EXIT_NO_PATH,
     EXIT_OK,
@@ -11,12 +12,7 @@ from ._common import (
     _check_start,
     _info,
     _inputs,
-    _json_bytes,
-    _jsonable,
     _load_problem,
-    _nav_path,
-    _on_nodes,
-    _params,
     _point,
     _reaches_goal,
     _solve,
@@ -27,8 +23,6 @@ from ._common import (
 
 
 def cmd_plan(args) -> int:
-    from ..paths.trajectory import descend
-
     start = _point(args.start, "--start")
     world, m, name = _load_problem(args)
     idx = _check_start(world, start)
@@ -44,40 +38,23 @@ def cmd_plan(args) -> int:
         t0 = time.perf_counter()
         sol = _solve(args, world)
         solve_time = time.perf_counter() - t0
-        tr = descend(sol, _on_nodes(world, [start]))
-        field = tr.fields[0]
-        pts = tr.points[0]
-        label = tr.labels[0]
-        value_at_start = float(tr.values[0][0])
-        summary.update(
-            _params(args, sol), outcome=label, length=float(tr.length[0]),
-            value_at_start=value_at_start, iterations=sol.iterations,
-            residual=_jsonable(float(sol.residual)), solve_time=round(solve_time, 6),
-            points=int(len(pts)), descended=field,
-        )
-        if not tr.reached[0]:
-            why = {"stalled": "the trajectory stalled at a local minimum of the value function "
-                              "(waiting is safer than moving at this noise level; try a smaller "
-                              "--sigma or --planner harmonic)",
-                   "obstacle": "the trajectory ran into an obstacle",
-                   "flat": "the value function is flat here to machine precision",
-                   "max_length": "the trajectory exceeded the length limit"}.get(label, label)
-            summary["message"] = f"no path: {why}"
+        path = plan_path(sol, start)
+        summary = path_summary(name, sol, path, solve_time)
+        if not path.reached:
             _commit_summary_only(outs, args, summary)
             raise CLIError(EXIT_NO_PATH, summary["message"])
-        lines = ["x,y"] + [f"{float(x)!r},{float(y)!r}" for x, y in pts]
         if args.plot:
             from ..plotting import plot_solution
 
-            outs.write(args.plot, figure_bytes(plot_solution(sol, tr), args.plot))
+            outs.write(args.plot, figure_bytes(plot_solution(sol, path.trajectories), args.plot))
         if args.nav_path:
-            outs.write(args.nav_path, _json_bytes(_nav_path(pts)))
+            outs.write(args.nav_path, summary_json(nav_path(path.points)).encode())
         if args.json:
-            outs.write(args.json, _json_bytes(summary))
-        outs.write(args.out, ("\n".join(lines) + "\n").encode())
+            outs.write(args.json, summary_json(summary).encode())
+        outs.write(args.out, path_csv(path.points).encode())
         outs.commit()  # all files renamed into place together
     written = [p for p in (args.plot, args.nav_path, args.json, args.out) if p]
-    _info(args, f"{label}: path of {tr.length[0]:.3f} m, value at start {value_at_start:.6g}, "
+    _info(args, f"{path.label}: path of {path.length:.3f} m, value at start {path.value_at_start:.6g}, "
                 f"{sol.iterations} iterations in {solve_time:.2f} s -> {', '.join(written)}")
     return EXIT_OK
 
@@ -85,7 +62,7 @@ def cmd_plan(args) -> int:
 def _commit_summary_only(outs, args, summary) -> None:
     """A run without a path writes its --json summary (the outcome) and leaves the rest untouched."""
     if args.json:
-        outs.write(args.json, _json_bytes(summary))
+        outs.write(args.json, summary_json(summary).encode())
         outs.commit()
 
 

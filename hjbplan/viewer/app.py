@@ -22,7 +22,7 @@ from html import escape
 
 import numpy as np
 
-from .export import path_csv, path_summary, summary_json
+from ..paths.planned import path_csv, path_summary, summary_json
 from .session import SIGMA_LADDER, Params, Result, SolveQueue, sigma_label
 
 __all__ = ["make_app", "serve", "load_source", "Viewer"]

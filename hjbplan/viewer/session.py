@@ -306,7 +306,7 @@ class SolveQueue:
     @staticmethod
     def _path(solution, start):
         from ..cli._common import CLIError, _check_start, _reaches_goal
-        from .export import plan_path
+        from ..paths.planned import plan_path
 
         try:
             idx = _check_start(solution.world, start)
