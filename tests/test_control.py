@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from hjbplan.chain.control import bellman_increment, chain_weights, exact_control, paper_control
+from hjbplan.chain.params import ChainParams
 
 
 def naive_bellman(dvec, J0, u, sigma, gamma, delta, c=0.0):
@@ -28,7 +29,7 @@ def test_bellman_increment_matches_naive():
         u /= np.linalg.norm(u)
         s, g, dl, c = rng.uniform(0, 3), rng.uniform(0.5, 0.99), rng.uniform(0.1, 2), rng.uniform(0, 1)
         adv, N = chain_weights(u[None], s, dl)
-        inc = bellman_increment(d[None], np.array([J0]), adv, N, s, -np.log(g), dl, c)
+        inc = bellman_increment(d[None], np.array([J0]), adv, N, ChainParams(s, -np.log(g), dl, c))
         assert inc[0] == pytest.approx(naive_bellman(d, J0, u, s, g, dl, c), abs=1e-14)
 
 
@@ -52,8 +53,8 @@ def dense_min(d, J0, sigma, gamma, delta, c, n, samples):
     lam = -np.log(gamma)
     adv, N = chain_weights(samples, sigma, delta)
     m = samples.shape[0]
-    inc = bellman_increment(np.repeat(d[None], m, 0), np.full(m, J0), adv, N, sigma, lam, delta,
-                            c)
+    inc = bellman_increment(np.repeat(d[None], m, 0), np.full(m, J0), adv, N,
+                            ChainParams(sigma, lam, delta, c))
     return inc.min()
 
 
@@ -67,9 +68,10 @@ def test_exact_rule_beats_dense_sampling_2d(sigma):
     J0 = rng.uniform(-1, 1, m)
     c = rng.uniform(0, 0.5, m) * (rng.uniform(size=m) < 0.5)
     g, dl = 0.9, 0.7
-    u = exact_control(d, J0, sigma, -np.log(g), dl, c)
+    p = ChainParams(sigma, -np.log(g), dl, c)
+    u = exact_control(d, J0, p)
     adv, N = chain_weights(u, sigma, dl)
-    got = bellman_increment(d, J0, adv, N, sigma, -np.log(g), dl, c)
+    got = bellman_increment(d, J0, adv, N, p)
     for k in range(m):
         best = dense_min(d[k], J0[k], sigma, g, dl, c[k], 2, samples)
         assert got[k] <= best + 1e-13, (k, got[k], best)
@@ -88,9 +90,10 @@ def test_exact_rule_beats_dense_sampling_nd(n):
     d = rng.normal(size=(m, 2 * n)) * 0.2
     J0 = rng.uniform(-1, 1, m)
     for sigma in (0.0, 0.8):
-        u = exact_control(d, J0, sigma, -np.log(0.9), 1.0)
+        p = ChainParams(sigma, -np.log(0.9), 1.0)
+        u = exact_control(d, J0, p)
         adv, N = chain_weights(u, sigma, 1.0)
-        got = bellman_increment(d, J0, adv, N, sigma, -np.log(0.9), 1.0)
+        got = bellman_increment(d, J0, adv, N, p)
         for k in range(m):
             best = dense_min(d[k], J0[k], sigma, 0.9, 1.0, 0.0, n, samples)
             assert got[k] <= best + 1e-12
@@ -100,6 +103,6 @@ def test_exact_rule_is_not_the_gradient_at_sigma_zero():
     # τ depends on θ, so the exact minimiser differs from the paper's direction
     d = np.array([[0.0, -0.1, 0.0, -0.03]])
     J0 = np.array([-0.5])
-    ue = exact_control(d, J0, 0.0, -np.log(0.9), 1.0)
+    ue = exact_control(d, J0, ChainParams(0.0, -np.log(0.9), 1.0))
     up = paper_control(d)
     assert np.linalg.norm(ue - up) > 1e-3

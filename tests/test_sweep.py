@@ -6,6 +6,7 @@ import pytest
 from hjbplan import World, solve_hjb
 from hjbplan.chain import _sweep
 from hjbplan.chain.control import improve
+from hjbplan.chain.params import ChainParams
 from hjbplan.stencil import build_stencil
 
 pytestmark = pytest.mark.skipif(not _sweep.AVAILABLE, reason="numba not installed")
@@ -26,7 +27,7 @@ def test_node_update_equals_vectorised_update(shape, rule, sigma):
     ext = st.extend(J, w.edge_cost)
     cost = rng.uniform(0, 0.3, st.m)
     lam = -np.log(0.9)
-    _, _, _, inc = improve(st.differences(ext), ext[st.free_flat], rule, sigma, lam, 0.8, cost)
+    _, _, _, inc = improve(st.differences(ext), ext[st.free_flat], rule, ChainParams(sigma, lam, 0.8, cost))
     a, sgn, d, ua = np.empty(w.ndim), np.empty(w.ndim), np.empty(2 * w.ndim), np.empty(w.ndim)
     scalar = np.array([
         _sweep._node_increment(k, ext, st.nbr, st.free_flat, w.ndim, sigma**2, lam, 0.8, cost,
@@ -35,8 +36,8 @@ def test_node_update_equals_vectorised_update(shape, rule, sigma):
     # the all-nodes kernel of policy iteration gives the same controls, weights and increments
     u, adv, N, inc2 = _sweep.improve_all(ext, np.zeros(st.size + 1), st, sigma, lam, 0.8, cost,
                                          rule == "exact", False)
-    u_ref, adv_ref, N_ref, _ = improve(st.differences(ext), ext[st.free_flat], rule, sigma, lam,
-                                       0.8, cost)
+    u_ref, adv_ref, N_ref, _ = improve(st.differences(ext), ext[st.free_flat], rule,
+                                       ChainParams(sigma, lam, 0.8, cost))
     np.testing.assert_allclose(inc2, inc, atol=1e-13, rtol=0)
     np.testing.assert_allclose(u, u_ref, atol=1e-6 if rule == "exact" else 1e-14)
     np.testing.assert_allclose(adv, adv_ref, atol=1e-6 if rule == "exact" else 1e-14)

@@ -34,11 +34,15 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from .params import ChainParams
+
 __all__ = [
+    "ChainParams",
     "ControlRule",
     "paper_control",
     "exact_control",
     "chain_weights",
+    "bellman_rhs",
     "bellman_increment",
     "improve",
 ]
@@ -84,15 +88,24 @@ def chain_weights(
     return adv, N
 
 
+def bellman_rhs(N, flow, J0, p: ChainParams):
+    """``(BJ)(x) − J(x) = c·τ + expm1(−λτ)·J(x) + e^(−λτ)·flow/N`` with ``τ = δ²/N`` — the one
+    copy of the Bellman right-hand side (eq. 8 in difference form), shape of ``N``.
+
+    ``flow = Σ_j w_j d_j`` is the weighted sum of the neighbour differences. The exact rule's
+    objectives below and the numba twin (:mod:`hjbplan.chain._sweep`) use this same arithmetic.
+    """
+    tau = p.spacing * p.spacing / N
+    em1 = np.expm1(-p.lam * tau)
+    return p.running_cost * tau + em1 * J0 + (1.0 + em1) * flow / N
+
+
 def bellman_increment(
     d: NDArray[np.float64],
     J0: NDArray[np.float64],
     adv: NDArray[np.float64],
     N: NDArray[np.float64],
-    sigma: float,
-    lam: float,
-    spacing: float,
-    running_cost: NDArray[np.float64] | float = 0.0,
+    p: ChainParams,
     dsum: NDArray[np.float64] | None = None,
 ) -> NDArray[np.float64]:
     """``(BJ)(x) − J(x)`` for fixed weights (eq. 8 in difference form), shape (m,).
@@ -101,26 +114,23 @@ def bellman_increment(
     deviation formulation passes the differences of U only, see :mod:`hjbplan.solvers.hjb`).
     """
     s = d.sum(axis=1) if dsum is None else dsum
-    tau = spacing * spacing / N
-    em1 = np.expm1(-lam * tau)
-    flow = 0.5 * sigma * sigma * s + np.einsum("ij,ij->i", adv, d)
-    return running_cost * tau + em1 * J0 + (1.0 + em1) * flow / N
+    flow = 0.5 * p.sigma2 * s + np.einsum("ij,ij->i", adv, d)
+    return bellman_rhs(N, flow, J0, p)
 
 
-def _objective_2d(theta, dc1, dc2, L, J0, sigma, lam, spacing, c, derivs=False):
-    """G(θ) = BJ − J for u = (cos θ, sin θ) towards the lower neighbours (axis with dc1 first)."""
+def _objective_2d(theta, dc1, dc2, L, J0, p: ChainParams, derivs=False):
+    """G(θ) = BJ − J for u = (cos θ, sin θ) towards the lower neighbours (axis with dc1 first);
+    with ``derivs``: ``(G, G', G'')``."""
     ct, st = np.cos(theta), np.sin(theta)
-    dl = spacing
-    N = 2.0 * sigma * sigma + dl * (ct + st)
-    mm = lam * dl * dl
-    h = c * dl * dl
-    x = mm / N
-    E = np.exp(-x)
-    em1 = np.expm1(-x)
+    dl = p.spacing
+    N = 2.0 * p.sigma2 + dl * (ct + st)
     qt = L + dl * (dc1 * ct + dc2 * st)
-    G = h / N + em1 * J0 + E * qt / N
+    G = bellman_rhs(N, qt, J0, p)
     if not derivs:
         return G
+    mm = p.lam * dl * dl
+    h = p.running_cost * dl * dl
+    E = np.exp(-mm / N)
     Np = dl * (ct - st)
     Npp = -dl * (ct + st)
     qp = dl * (-dc1 * st + dc2 * ct)
@@ -137,13 +147,13 @@ def _objective_2d(theta, dc1, dc2, L, J0, sigma, lam, spacing, c, derivs=False):
     return G, F1, F2
 
 
-def _exact_2d(d, J0, sigma, lam, spacing, c, dsum):
+def _exact_2d(d, J0, p: ChainParams, dsum):
     a, sign = _lower_neighbours(d)
     first = a[:, 0] <= a[:, 1]
     dc1 = np.where(first, a[:, 0], a[:, 1])
     dc2 = np.where(first, a[:, 1], a[:, 0])
-    L = 0.5 * sigma * sigma * (d.sum(axis=1) if dsum is None else dsum)
-    args = (dc1, dc2, L, J0, sigma, lam, spacing, c)
+    L = 0.5 * p.sigma2 * (d.sum(axis=1) if dsum is None else dsum)
+    args = (dc1, dc2, L, J0, p)
     quarter = 0.25 * np.pi
     # coarse scan (5 angles) brackets the global minimum on [0, π/4]
     nscan = 5
@@ -180,13 +190,11 @@ def _exact_2d(d, J0, sigma, lam, spacing, c, dsum):
     return u
 
 
-def _objective_family(uabs, a, L, J0, sigma, lam, spacing, c):
+def _objective_family(uabs, a, L, J0, p: ChainParams):
     n = a.shape[1]
-    N = n * sigma * sigma + spacing * uabs.sum(axis=1)
-    x = lam * spacing * spacing / N
-    em1 = np.expm1(-x)
-    q = L + spacing * np.einsum("ij,ij->i", uabs, a)
-    return c * spacing * spacing / N + em1 * J0 + (1.0 + em1) * q / N
+    N = n * p.sigma2 + p.spacing * uabs.sum(axis=1)
+    q = L + p.spacing * np.einsum("ij,ij->i", uabs, a)
+    return bellman_rhs(N, q, J0, p)
 
 
 def _family(a, r, amin, spread):
@@ -203,17 +211,17 @@ def _family(a, r, amin, spread):
     return out
 
 
-def _exact_nd(d, J0, sigma, lam, spacing, c, dsum):
+def _exact_nd(d, J0, p: ChainParams, dsum):
     a, sign = _lower_neighbours(d)
     m, n = a.shape
     if n == 1:
         return sign.copy()
-    L = 0.5 * sigma * sigma * (d.sum(axis=1) if dsum is None else dsum)
+    L = 0.5 * p.sigma2 * (d.sum(axis=1) if dsum is None else dsum)
     srt = np.sort(a, axis=1)
     # below the second-smallest a the family is the pure axis: start the search there
     a2 = srt[:, 1]
     spread = np.maximum(srt[:, -1] - srt[:, 0], 1e-300)
-    f = lambda r: _objective_family(_family(a, r, a2, spread), a, L, J0, sigma, lam, spacing, c)  # noqa: E731
+    f = lambda r: _objective_family(_family(a, r, a2, spread), a, L, J0, p)  # noqa: E731
     top = 1.0 - 1e-12
     scan = np.linspace(0.0, top, 17)
     Fs = np.stack([f(np.full(m, r)) for r in scan])
@@ -236,7 +244,7 @@ def _exact_nd(d, J0, sigma, lam, spacing, c, dsum):
         x1, x2 = x1n, x2n
     cands = [_family(a, 0.5 * (lo + hi), a2, spread), _family(a, scan[j], a2, spread),
              _family(a, np.zeros(m), srt[:, 0], spread), np.abs(paper_control(d))]
-    Gc = np.stack([_objective_family(u, a, L, J0, sigma, lam, spacing, c) for u in cands])
+    Gc = np.stack([_objective_family(u, a, L, J0, p) for u in cands])
     best = np.argmin(Gc, axis=0)
     uabs = np.stack(cands)[best, np.arange(m)]
     return uabs * sign
@@ -245,40 +253,50 @@ def _exact_nd(d, J0, sigma, lam, spacing, c, dsum):
 def exact_control(
     d: NDArray[np.float64],
     J0: NDArray[np.float64],
-    sigma: float,
-    lam: float,
-    spacing: float,
-    running_cost: NDArray[np.float64] | float = 0.0,
+    p: ChainParams,
     dsum: NDArray[np.float64] | None = None,
 ) -> NDArray[np.float64]:
     """The exact rule: unit ``u`` (m, n) minimising the Bellman right-hand side of eq. (8)."""
-    c = np.broadcast_to(np.asarray(running_cost, dtype=float), J0.shape)
+    c = np.broadcast_to(np.asarray(p.running_cost, dtype=float), J0.shape)
+    p = ChainParams(p.sigma, p.lam, p.spacing, c)
     if d.shape[1] == 4:
-        return _exact_2d(d, J0, sigma, lam, spacing, c, dsum)
-    return _exact_nd(d, J0, sigma, lam, spacing, c, dsum)
+        return _exact_2d(d, J0, p, dsum)
+    return _exact_nd(d, J0, p, dsum)
 
 
 def improve(
     d: NDArray[np.float64],
     J0: NDArray[np.float64],
     rule: ControlRule,
-    sigma: float,
-    lam: float,
-    spacing: float,
-    running_cost: NDArray[np.float64] | float = 0.0,
+    p: ChainParams,
     dsum: NDArray[np.float64] | None = None,
 ):
     """Apply a control rule and evaluate the Bellman operator once.
 
-    Returns ``(u, adv, N, inc)``: controls (m, n), advective weights (m, 2n), weight sums (m,)
-    and ``BJ − J`` (m,).
+    Parameters
+    ----------
+    d : ndarray, shape (m, 2n)
+        Neighbour differences ``J(nb_j) − J(x)``.
+    J0 : ndarray, shape (m,)
+        J at the nodes.
+    rule : {"paper", "exact"}
+    p : ChainParams
+        σ, λ, δ and the running cost.
+    dsum : ndarray, shape (m,), optional
+        Replaces ``d.sum(axis=1)`` in the diffusion term.
+
+    Returns
+    -------
+    tuple
+        ``(u, adv, N, inc)``: controls (m, n), advective weights (m, 2n), weight sums (m,)
+        and ``BJ − J`` (m,).
     """
     if rule == "paper":
         u = paper_control(d)
     elif rule == "exact":
-        u = exact_control(d, J0, sigma, lam, spacing, running_cost, dsum)
+        u = exact_control(d, J0, p, dsum)
     else:  # pragma: no cover - validated by callers
         raise ValueError(f"control must be 'paper' or 'exact'; got {rule!r}")
-    adv, N = chain_weights(u, sigma, spacing)
-    inc = bellman_increment(d, J0, adv, N, sigma, lam, spacing, running_cost, dsum)
+    adv, N = chain_weights(u, p.sigma, p.spacing)
+    inc = bellman_increment(d, J0, adv, N, p, dsum)
     return u, adv, N, inc

@@ -25,9 +25,72 @@ from ..stencil import Stencil, build_stencil, check_well_posed
 from ..world import World
 from .linalg import LinearMethod, solve_stencil_system, stencil_csr
 
-__all__ = ["solve_harmonic", "log_goal_measure", "HarmonicIteration"]
+__all__ = ["solve_harmonic", "log_goal_measure", "HarmonicIteration", "check_potential"]
 
 HarmonicIteration = Literal["linear", "jacobi", "gauss-seidel"]
+
+#: Largest |terminal cost| (and running cost) a solve accepts: the linear solvers form 2-norms of
+#: the right-hand side, which overflow float64 for entries near 1e154. Values scale linearly with
+#: the costs, so a user with larger costs loses nothing by rescaling them.
+MAX_COST = 1e100
+
+
+def check_cost_scale(world: World, running_cost=None) -> None:
+    """Refuse terminal (and running) costs whose arithmetic would overflow float64."""
+    bnd = world.cost[world.obstacle | world.goal]
+    big = max(float(np.max(np.abs(bnd), initial=0.0)), abs(float(world.edge_cost)))
+    if running_cost is not None:
+        big = max(big, float(np.max(np.abs(np.asarray(running_cost, dtype=float)), initial=0.0)))
+    if not big <= MAX_COST:
+        raise ValueError(
+            f"costs of magnitude up to {big!r:.80} are too large for float64 arithmetic (limit "
+            f"{MAX_COST:g}); values scale linearly with the costs: divide them by a common factor")
+
+
+def red_black(st: Stencil) -> list[NDArray[np.intp]]:
+    """The two colours of the free nodes (index sum even, odd): the red–black Gauss–Seidel order.
+
+    Nodes of one colour are not stencil neighbours of each other (away from periodic wrap of an
+    odd axis), so a whole colour is updated at once.
+    """
+    idx = np.unravel_index(st.free_flat, st.shape)
+    colour = (np.sum(idx, axis=0) % 2).astype(bool)
+    return [np.flatnonzero(~colour), np.flatnonzero(colour)]
+
+
+def relative_residual(world: World, st: Stencil, value: NDArray[np.float64]) -> float:
+    """``‖b − AΦ‖₂/‖b‖₂`` of a full field ``value`` in this world's harmonic system (NaN-safe:
+    a non-finite field gives ``inf``)."""
+    diag, W, rhs, _ = _system(world, st)
+    x = np.append(np.asarray(value, dtype=float).ravel()[st.free_flat], 0.0)
+    if not np.all(np.isfinite(x)):
+        return float("inf")
+    r = rhs + np.einsum("ij,ij->i", W, x[st.col]) - diag * x[:-1]
+    nb = float(np.linalg.norm(rhs))
+    return float(np.linalg.norm(r)) / (nb if nb > 0 else 1.0)
+
+
+def check_potential(world: World, st: Stencil, value: NDArray[np.float64], *, tol: float = 1e-9,
+                    source: str = "harmonic") -> None:
+    """Refuse a Φ that is not this world's discrete harmonic potential to relative residual ``tol``.
+
+    The one check of every Φ the large-σ formulation stands on, whether computed here or passed
+    in (a Φ of another world or from a few relaxation sweeps gives a wrong J otherwise).
+    """
+    value = np.asarray(value, dtype=float)
+    if value.shape != world.shape:
+        raise ValueError(f"{source} must have the world's shape {world.shape}; got {value.shape}")
+    bnd = world.obstacle | world.goal
+    if not np.array_equal(value[bnd], world.cost[bnd]):
+        raise ValueError(
+            f"{source} does not hold this world's terminal costs C on its obstacle and goal cells: "
+            "it is the potential of another world; pass solve_harmonic(world) of this world")
+    rel = relative_residual(world, st, value)
+    if not rel <= tol:
+        raise ConvergenceError(
+            f"{source} is not this world's harmonic potential: its relative residual is "
+            f"{rel:.3g} (need {tol:g}); solve it with solve_harmonic(world, tol=1e-12) or pass "
+            "formulation='standard'", None)
 
 
 def _split_method(method: str) -> dict:
@@ -52,11 +115,8 @@ def _system(world: World, st: Stencil, values=None, edge_value=None):
 def _relax(st, diag, W, rhs, x, tol, max_iter, gauss_seidel, callback):
     """Jacobi or red–black Gauss–Seidel relaxation of the harmonic average."""
     col = st.col
-    colour = None
     if gauss_seidel:
-        idx = np.unravel_index(st.free_flat, st.shape)
-        colour = (np.sum(idx, axis=0) % 2).astype(bool)
-        groups = [np.flatnonzero(~colour), np.flatnonzero(colour)]
+        groups = red_black(st)
     res_hist: list[float] = []
     xe = np.append(x, 0.0)  # slot −1 reads 0 (non-unknown neighbours are in rhs)
     for it in range(1, max_iter + 1):
@@ -71,6 +131,8 @@ def _relax(st, diag, W, rhs, x, tol, max_iter, gauss_seidel, callback):
             delta = float(np.max(np.abs(new - xe[:-1])))
             xe[:-1] = new
         res_hist.append(delta)
+        if not np.isfinite(delta):
+            return xe[:-1], res_hist, Status.STAGNATED
         if callback is not None:
             callback(IterationInfo(it, delta, tol, max_iter, "harmonic"))
         if delta <= tol:
@@ -134,6 +196,7 @@ def solve_harmonic(
         raise ValueError(f"tol must be a positive number; got {tol!r}")
     t0 = time.perf_counter()
     check_memory(world, "harmonic")
+    check_cost_scale(world)
     st = build_stencil(world)
     check_well_posed(world, st)
     diag, W, rhs, _ = _system(world, st)
@@ -160,6 +223,8 @@ def solve_harmonic(
         used_linear = info.method
         status = Status.CONVERGED if hist[-1] <= max(tol, 1e-15) or info.method == "direct" else (
             Status.MAX_ITERATIONS)
+        if not (np.isfinite(hist[-1]) and np.all(np.isfinite(x))):
+            status = Status.STAGNATED
         if callback is not None:
             callback(IterationInfo(iters, hist[-1], tol, max_iter or 500, "harmonic"))
     value = np.array(world.cost, dtype=float)
@@ -175,6 +240,10 @@ def solve_harmonic(
         residuals=tuple(float(r) for r in hist), status=status, iteration=iteration,
         linear_solver=used_linear, solve_time=time.perf_counter() - t0, tol=tol,
     )
+    if not (np.isfinite(sol.residual) and np.all(np.isfinite(x))):
+        raise ConvergenceError(  # whatever `throw` says: a NaN field is never a result
+            f"harmonic solve produced a NaN or infinite residual/value ({sol.residual!r:.80}): the "
+            "system overflowed float64; rescale the costs", sol)
     if throw and status is not Status.CONVERGED:
         raise ConvergenceError(
             f"harmonic solve did not converge: {sol.message}. Residual reached "

@@ -22,6 +22,7 @@ so ``max|J_σ − Φ|`` ~ σ⁻² is resolved with relative precision up to σ =
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
@@ -30,11 +31,12 @@ from scipy.sparse import csgraph, csr_matrix
 
 from .._deprecate import renamed_keywords
 from ..chain.control import ControlRule, improve
+from ..chain.params import ChainParams
 from ..memory import check_memory
 from ..result import ConvergenceError, IterationInfo, Progress, Solution, Status
 from ..stencil import Stencil, build_stencil, check_well_posed
 from ..world import World
-from .harmonic import solve_harmonic
+from .harmonic import check_cost_scale, check_potential, red_black, solve_harmonic
 from .linalg import LinearMethod, solve_stencil_system
 
 __all__ = ["solve_hjb", "bellman_residual", "HJBIteration"]
@@ -44,6 +46,11 @@ HJBIteration = Literal["policy", "jacobi", "gauss-seidel"]
 #: Upwind sweeps run between policy evaluations while σ² <= SWEEP_SIGMA2·δ (transport-dominated;
 #: above it diffusion couples everything and the linear solve does the work).
 SWEEP_SIGMA2 = 25.0
+#: Largest σ (and δ) accepted: σ² must stay far from float64 overflow (σ ≈ 1.3e154).
+MAX_SIGMA = 1e150
+#: A policy evaluation whose linear solve misses its tolerance is redone by sparse LU when the
+#: grid has at most this many free nodes (a 2-D LU of 4·10⁵ unknowns takes seconds).
+DIRECT_FALLBACK_LIMIT = 400_000
 Formulation = Literal["auto", "standard", "deviation"]
 
 
@@ -54,11 +61,16 @@ def _validate(world, sigma, gamma, control, iteration, tol, formulation):
         sigma = float(sigma)
         gamma = float(gamma)
     except (TypeError, ValueError):
-        raise ValueError(f"sigma and gamma must be numbers; got {sigma!r}, {gamma!r}") from None
+        raise ValueError(f"sigma and gamma must be numbers; got {sigma!r:.80}, {gamma!r:.80}") from None
     if np.isnan(sigma) or sigma < 0:
         raise ValueError(f"sigma must be >= 0 (the noise level); got {sigma!r}")
     if not np.isfinite(sigma):
         raise ValueError("sigma = inf is the harmonic planner: call hjbplan.solve_harmonic(world)")
+    if sigma > MAX_SIGMA or world.spacing > MAX_SIGMA:
+        raise ValueError(
+            f"sigma = {sigma!r} (spacing {world.spacing!r}) is too large: sigma**2 overflows "
+            f"float64 above ~1e154 (limit {MAX_SIGMA:g}); for sigma this large the planner is the "
+            "harmonic one: call hjbplan.solve_harmonic(world)")
     if not (0.0 < gamma <= 1.0):
         raise ValueError(f"gamma must lie in (0, 1] (the discount factor); got {gamma!r}")
     if gamma == 1.0 and sigma == 0.0:
@@ -67,13 +79,13 @@ def _validate(world, sigma, gamma, control, iteration, tol, formulation):
             "reaches a goal costs the same and a vehicle may circle forever); use gamma < 1"
         )
     if control not in ("paper", "exact"):
-        raise ValueError(f"control must be 'paper' or 'exact'; got {control!r}")
+        raise ValueError(f"control must be 'paper' or 'exact'; got {control!r:.80}")
     if iteration not in ("policy", "jacobi", "gauss-seidel"):
-        raise ValueError(f"iteration must be 'policy', 'jacobi' or 'gauss-seidel'; got {iteration!r}")
+        raise ValueError(f"iteration must be 'policy', 'jacobi' or 'gauss-seidel'; got {iteration!r:.80}")
     if not (np.isfinite(tol) and tol > 0):
-        raise ValueError(f"tol must be a positive number; got {tol!r}")
+        raise ValueError(f"tol must be a positive number; got {tol!r:.80}")
     if formulation not in ("auto", "standard", "deviation"):
-        raise ValueError(f"formulation must be 'auto', 'standard' or 'deviation'; got {formulation!r}")
+        raise ValueError(f"formulation must be 'auto', 'standard' or 'deviation'; got {formulation!r:.80}")
     return sigma, gamma
 
 
@@ -123,15 +135,18 @@ def _initial_guess(world: World, st: Stencil, gamma: float) -> NDArray[np.float6
 
 
 def _stagnated(hist: list[float], window: int = 12) -> bool:
-    """No 10 % progress over the last ``window`` iterations (round-off floor or policy cycling).
+    """No 10 % progress of the last ``window`` iterations over the ``window`` before them.
 
-    On large maps policy iteration moves the boundaries between basins a few cells per
-    iteration, so the residual can fall slowly but steadily for dozens of iterations: that is
-    progress, not stagnation.
+    A round-off floor (the residual flat) or policy cycling (the same values coming back) is
+    stagnation; a residual falling slowly but steadily is not: on large maps without the upwind
+    sweeps, policy iteration moves the boundaries between basins a few cells per iteration, and
+    the residual falls ~10 % per iteration for dozens of iterations. The initial residual (that
+    of the warm start, before the first evaluation) is never compared against: a start better
+    than the first policy is not a floor.
     """
-    if len(hist) <= window:
+    if len(hist) <= 2 * window:
         return False
-    return min(hist[-window:]) > 0.9 * min(hist[:-window])
+    return min(hist[-window:]) > 0.9 * min(hist[-2 * window:-window])
 
 
 def _ordered_ok(world: World) -> bool:
@@ -144,22 +159,20 @@ def _ordered_ok(world: World) -> bool:
 
 
 class _Problem:
-    """The solve's fixed data: stencil, base field (boundary costs or Φ) and its differences."""
+    """The solve's fixed data: stencil, chain parameters, base field (boundary costs or Φ)."""
 
-    def __init__(self, world, st, sigma, gamma, control, running_cost, deviation, tol, phi=None):
+    def __init__(self, world, st, sigma, gamma, control, running_cost, deviation, phi=None):
         self.world, self.st = world, st
-        self.sigma, self.gamma, self.lam = sigma, gamma, -np.log(gamma)
+        self.sigma, self.gamma = sigma, gamma
         self.control, self.c, self.deviation = control, running_cost, deviation
         self.delta = world.spacing
+        self.p = ChainParams(sigma, -np.log(gamma), world.spacing, running_cost)
         if deviation:
+            source = "harmonic"
             if phi is None:
-                hs = solve_harmonic(world, tol=1e-12, throw=False)
-                if not hs.residual <= 1e-9:  # U is defined against Φ: an inaccurate Φ is not ok
-                    raise ConvergenceError(
-                        f"the harmonic potential Φ needed by the large-σ formulation reached only "
-                        f"a relative residual of {hs.residual:.3g} (need 1e-9); pass "
-                        "formulation='standard' or a precomputed harmonic=Φ", hs)
-                phi = hs.value
+                phi = solve_harmonic(world, tol=1e-12, throw=False).value
+                source = "the computed harmonic potential Φ"
+            check_potential(world, st, phi, source=source)  # U is defined against Φ
             self.base = np.array(phi, dtype=float)
         else:
             self.base = np.array(world.cost, dtype=float)
@@ -191,14 +204,13 @@ class _Problem:
         if rows is None and _sweep.AVAILABLE and (self.control == "paper" or self.st.ndim == 2):
             # numba kernel, same arithmetic as control.improve (tests/test_sweep.py compares)
             self._uext[self.st.free_flat] = U
-            return _sweep.improve_all(self.base_ext, self._uext, self.st, self.sigma, self.lam,
+            return _sweep.improve_all(self.base_ext, self._uext, self.st, self.sigma, self.p.lam,
                                       self.delta, self.c, self.control == "exact", self.deviation)
         d, J0, dsum = self.diffs(U)
-        c = self.c
+        p = self.p
         if rows is not None:
-            d, J0, dsum = d[rows], J0[rows], dsum[rows]
-            c = c[rows] if np.ndim(c) else c
-        return improve(d, J0, self.control, self.sigma, self.lam, self.delta, c, dsum)
+            d, J0, dsum, p = d[rows], J0[rows], dsum[rows], p.at(rows)
+        return improve(d, J0, self.control, p, dsum)
 
     def residual(self, N, inc) -> float:
         """Scaled Bellman residual max|BJ − J|·N/δ (= δ × the HJB residual; ≥ max|BJ − J|)."""
@@ -209,7 +221,7 @@ class _Problem:
         st = self.st
         half = 0.5 * self.sigma**2
         tau = self.delta**2 / N
-        e1 = np.expm1(self.lam * tau)
+        e1 = np.expm1(self.p.lam * tau)
         w = half + adv
         self_w = np.where(st.is_self, w, 0.0).sum(axis=1)
         diag = N + N * e1 - self_w
@@ -230,7 +242,7 @@ class _Problem:
 
         ext = self.st.extend(self.full(U), self.world.edge_cost)
         cost = self.c if np.ndim(self.c) else np.full(self.st.m, float(self.c))
-        upwind_sweeps(ext, self.st, self.sigma, self.lam, self.delta, cost, self.control == "exact",
+        upwind_sweeps(ext, self.st, self.sigma, self.p.lam, self.delta, cost, self.control == "exact",
                       nsweeps, local=1)
         return ext[self.st.free_flat] - self.base0
 
@@ -238,6 +250,169 @@ class _Problem:
         value = np.array(self.base, dtype=float)
         value.ravel()[self.st.free_flat] += U
         return value
+
+
+@dataclass
+class _Outcome:
+    """What an outer iteration returns to the assembly."""
+
+    U: NDArray[np.float64]
+    u: NDArray[np.float64]
+    hist: list[float]
+    status: Status
+    iterations: int
+    linear_solver: str | None = None
+    linear_misses: int = 0
+    notes: list[str] = field(default_factory=list)
+
+
+def _not_finite(res: float) -> bool:
+    return not np.isfinite(res)
+
+
+def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int, linear_solver,
+                      callback) -> _Outcome:
+    """Howard's policy iteration with inexact evaluations and (numba) upwind sweeps between them.
+
+    The linear solve's convergence flag is acted on: an evaluation that misses its tolerance is
+    redone once by sparse LU when the grid is small enough (``DIRECT_FALLBACK_LIMIT``), and the
+    count of misses is recorded either way (``_Outcome.linear_misses``).
+    """
+    from ..chain import _sweep
+
+    world, st = prob.world, prob.st
+    nsweeps = 0
+    if (prob.sigma**2 <= SWEEP_SIGMA2 * world.spacing and _sweep.AVAILABLE
+            and (prob.control == "paper" or world.ndim == 2)):
+        nsweeps = 2
+    if nsweeps and not ordered:
+        U = prob.sweep(U, nsweeps)
+    out = _Outcome(U, np.zeros((st.m, world.ndim)), [], Status.MAX_ITERATIONS, 0)
+    lin_cache: dict = {}
+    for it in range(cap + 1):
+        u, w, N, inc = prob.step(U)
+        res = prob.residual(N, inc)
+        out.hist.append(res)
+        if callback is not None:
+            callback(IterationInfo(it, res, tol, cap, "policy"))
+        if _not_finite(res):
+            out.status = Status.STAGNATED
+            out.notes.append("non-finite")
+            break
+        if res <= tol:
+            out.status = Status.CONVERGED
+            break
+        if _stagnated(out.hist):
+            out.status = Status.STAGNATED
+            break
+        if it == cap:
+            break
+        # inexact (optimistic) policy evaluation: solve only as far as the outer residual needs
+        lin_tol = min(1e-6, max(1e-13, 1e-3 * res))
+        U_new, info = prob.evaluate(U, w, N, linear_solver, lin_tol, lin_cache)
+        out.linear_solver = out.linear_solver or info.method
+        if not info.converged:
+            out.linear_misses += 1
+            if info.method != "direct" and st.m <= DIRECT_FALLBACK_LIMIT:
+                U_new, _ = prob.evaluate(U, w, N, "direct", lin_tol)
+                if "direct" not in out.linear_solver:
+                    out.linear_solver += " (direct where it missed)"
+        U = U_new
+        if nsweeps:
+            U = prob.sweep(U, nsweeps)
+    out.U, out.u, out.iterations = U, u, len(out.hist) - 1
+    return out
+
+
+def _value_iteration(prob: _Problem, U, *, gauss_seidel: bool, tol: float, cap: int,
+                     callback) -> _Outcome:
+    """The paper's relaxation: Jacobi, or red–black Gauss–Seidel (one colour at a time)."""
+    label = "gauss-seidel" if gauss_seidel else "jacobi"
+    groups = red_black(prob.st) if gauss_seidel else None
+    out = _Outcome(U, np.zeros((prob.st.m, prob.world.ndim)), [], Status.MAX_ITERATIONS, 0)
+    for it in range(1, cap + 1):
+        if groups is None:
+            _, _, N, inc = prob.step(U)
+            U = U + inc
+            res = prob.residual(N, inc)
+        else:
+            res = 0.0
+            for g in groups:
+                _, _, N, inc = prob.step(U, rows=g)
+                U[g] += inc
+                res = max(res, prob.residual(N, inc))
+        out.hist.append(res)
+        if callback is not None:
+            callback(IterationInfo(it, res, tol, cap, label))
+        if _not_finite(res):
+            out.status = Status.STAGNATED
+            out.notes.append("non-finite")
+            break
+        if res <= tol:
+            out.status = Status.CONVERGED
+            break
+    out.U, out.u, out.iterations = U, prob.step(U)[0], len(out.hist)
+    return out
+
+
+def _prepare(world, sigma, gamma, control, running_cost, formulation, harmonic):
+    """Stencil, running cost, formulation and the fixed problem data of a solve."""
+    check_memory(world, "hjb")
+    st = build_stencil(world)
+    if sigma > 0 or gamma == 1.0:
+        check_well_posed(world, st)
+    c = _running_cost(world, st, running_cost)
+    check_cost_scale(world, c)
+    deviation = formulation == "deviation" or (formulation == "auto" and sigma**2 >= world.spacing)
+    phi = None
+    if harmonic is not None and deviation:
+        phi = harmonic.value if isinstance(harmonic, Solution) else np.asarray(harmonic, float)
+    prob = _Problem(world, st, sigma, gamma, control, c, deviation, phi)
+    prob.formulation = formulation
+    return prob
+
+
+def _start(prob: _Problem, initial, *, multilevel, tol, linear_solver):
+    """The initial U (and whether it is the exact σ = 0 ordered pass of the paper's rule)."""
+    world, st = prob.world, prob.st
+    if initial is not None:
+        init = np.asarray(initial, dtype=float)
+        if init.shape != world.shape or not np.all(np.isfinite(init.ravel()[st.free_flat])):
+            raise ValueError(f"initial must be a finite array of shape {world.shape}")
+        return init.ravel()[st.free_flat] - prob.base0, False
+    ordered_ok = prob.sigma == 0.0 and _ordered_ok(world)
+    if multilevel:
+        from . import multilevel as ml
+
+        U = ml.coarse_start(prob, tol=tol, linear_solver=linear_solver)
+        if U is not None:
+            return U, False
+    if prob.deviation:
+        return np.zeros(st.m), False
+    if ordered_ok:
+        from ..chain._sweep import ordered_upwind
+
+        # σ = 0 is causal: one ordered (Dijkstra-like) upwind pass, then PI verifies/corrects it
+        U = ordered_upwind(world, st, prob.p.lam, prob.c, prob.control == "exact")
+        return U, prob.control == "paper"  # exact for the paper's rule; the exact rule still sweeps
+    return _initial_guess(world, st, prob.gamma), False
+
+
+def _assemble(prob: _Problem, out: _Outcome, *, iteration, tol, t0) -> Solution:
+    world, st = prob.world, prob.st
+    policy = np.zeros(world.shape + (world.ndim,))
+    policy.reshape(-1, world.ndim)[st.free_flat] = out.u
+    dev = None
+    if prob.deviation:
+        dev = np.zeros(world.shape)
+        dev.ravel()[st.free_flat] = out.U
+    return Solution(
+        world=world, planner="hjb", value=prob.full(out.U), policy=policy,
+        iterations=out.iterations, residuals=tuple(out.hist), status=out.status,
+        iteration=iteration, linear_solver=out.linear_solver,
+        solve_time=time.perf_counter() - t0, sigma=prob.sigma, gamma=prob.gamma,
+        control=prob.control, deviation=dev, tol=tol,
+    )
 
 
 @renamed_keywords(method="iteration")
@@ -257,6 +432,7 @@ def solve_hjb(
     harmonic: Solution | ArrayLike | None = None,
     callback: Progress | None = None,
     throw: bool = True,
+    multilevel: bool | None = None,
 ) -> Solution:
     """Solve for the optimal-control value function J_σ^δ of eq. (7)–(8).
 
@@ -292,11 +468,19 @@ def solve_hjb(
         Initial guess for J on free cells (warm start).
     harmonic : Solution or array of the world's shape, optional
         Φ^δ of this same world, reused by the deviation formulation instead of solving for it
-        (e.g. across a sweep of σ values), solved to a relative residual of 1e-12 or better.
+        (e.g. across a sweep of σ values). Its relative residual in this world's harmonic system
+        is checked (≤ 1e-9, as for a Φ computed here): another world's Φ, or one from a few
+        relaxation sweeps, raises ValueError / ConvergenceError.
     callback : callable, optional
         Called with :class:`~hjbplan.result.IterationInfo` after every iteration.
     throw : bool
-        Raise :class:`~hjbplan.result.ConvergenceError` when the tolerance is not reached.
+        Raise :class:`~hjbplan.result.ConvergenceError` when the tolerance is not reached. A
+        NaN or infinite residual raises whatever ``throw`` says.
+    multilevel : bool, optional
+        Policy iteration only: start it from the solution of a hierarchy of coarsened worlds
+        (nested iteration, :mod:`hjbplan.solvers.multilevel`). Default (None): on maps of at
+        least :data:`hjbplan.solvers.multilevel.MIN_CELLS` free cells. The fixed point is the
+        same; only the number of fine policy evaluations changes.
 
     Returns
     -------
@@ -315,115 +499,33 @@ def solve_hjb(
     """
     sigma, gamma = _validate(world, sigma, gamma, control, iteration, tol, formulation)
     t0 = time.perf_counter()
-    check_memory(world, "hjb")
-    st = build_stencil(world)
-    if sigma > 0 or gamma == 1.0:
-        check_well_posed(world, st)
-    c = _running_cost(world, st, running_cost)
-    deviation = formulation == "deviation" or (formulation == "auto" and sigma**2 >= world.spacing)
-    phi = None
-    if harmonic is not None and deviation:
-        phi = harmonic.value if isinstance(harmonic, Solution) else np.asarray(harmonic, float)
-        if phi.shape != world.shape:
-            raise ValueError(f"harmonic must have the world's shape {world.shape}; got {phi.shape}")
-    prob = _Problem(world, st, sigma, gamma, control, c, deviation, tol, phi)
-    ordered = False  # U comes from the exact-for-the-paper's-rule σ = 0 pass
-    if initial is not None:
-        init = np.asarray(initial, dtype=float)
-        if init.shape != world.shape or not np.all(np.isfinite(init.ravel()[st.free_flat])):
-            raise ValueError(f"initial must be a finite array of shape {world.shape}")
-        U = init.ravel()[st.free_flat] - prob.base0
-    elif deviation:
-        U = np.zeros(st.m)
-    elif sigma == 0.0 and _ordered_ok(world):
-        from ..chain._sweep import ordered_upwind
-
-        # σ = 0 is causal: one ordered (Dijkstra-like) upwind pass, then PI verifies/corrects it
-        U = ordered_upwind(world, st, prob.lam, c, control == "exact")
-        ordered = control == "paper"  # exact for the paper's rule; the exact rule still sweeps
-    else:
-        U = _initial_guess(world, st, gamma)
-
-    hist: list[float] = []
-    status = Status.MAX_ITERATIONS
-    u = None
-    used_linear = None
+    prob = _prepare(world, sigma, gamma, control, running_cost, formulation, harmonic)
     if iteration == "policy":
-        from ..chain import _sweep
+        from . import multilevel as ml
 
-        nsweeps = 0
-        if (sigma**2 <= SWEEP_SIGMA2 * world.spacing and _sweep.AVAILABLE
-                and (control == "paper" or world.ndim == 2)):
-            nsweeps = 2
-        if nsweeps and not ordered:
-            U = prob.sweep(U, nsweeps)
+        use_ml = ml.wanted(prob) if multilevel is None else bool(multilevel)
+        U, ordered = _start(prob, initial, multilevel=use_ml and initial is None, tol=tol,
+                            linear_solver=linear_solver)
         cap = 100 if max_iter is None else int(max_iter)
-        lin_cache: dict = {}
-        for it in range(cap + 1):
-            u, w, N, inc = prob.step(U)
-            res = prob.residual(N, inc)
-            hist.append(res)
-            if callback is not None:
-                callback(IterationInfo(it, res, tol, cap, "policy"))
-            if res <= tol:
-                status = Status.CONVERGED
-                break
-            if _stagnated(hist):
-                status = Status.STAGNATED
-                break
-            if it == cap:
-                break
-            # inexact (optimistic) policy evaluation: solve only as far as the outer residual needs
-            lin_tol = min(1e-6, max(1e-11, 1e-3 * res))
-            U, lin_info = prob.evaluate(U, w, N, linear_solver, lin_tol, lin_cache)
-            used_linear = lin_info.method
-            if nsweeps:
-                U = prob.sweep(U, nsweeps)
-        iters = len(hist) - 1
+        out = _policy_iteration(prob, U, ordered=ordered, tol=tol, cap=cap,
+                                linear_solver=linear_solver, callback=callback)
     else:
+        U, _ = _start(prob, initial, multilevel=False, tol=tol, linear_solver=linear_solver)
         cap = 1_000_000 if max_iter is None else int(max_iter)
-        groups = None
-        if iteration == "gauss-seidel":
-            idx = np.unravel_index(st.free_flat, st.shape)
-            colour = (np.sum(idx, axis=0) % 2).astype(bool)
-            groups = [np.flatnonzero(~colour), np.flatnonzero(colour)]
-        for it in range(1, cap + 1):
-            if groups is None:
-                u, _, N, inc = prob.step(U)
-                U = U + inc
-                res = prob.residual(N, inc)
-            else:
-                res = 0.0
-                for g in groups:
-                    _, _, N, inc = prob.step(U, rows=g)
-                    U[g] += inc
-                    res = max(res, prob.residual(N, inc))
-            hist.append(res)
-            if callback is not None:
-                callback(IterationInfo(it, res, tol, cap, iteration))
-            if res <= tol:
-                status = Status.CONVERGED
-                break
-        u = prob.step(U)[0]
-        iters = len(hist)
-
-    policy = np.zeros(world.shape + (world.ndim,))
-    policy.reshape(-1, world.ndim)[st.free_flat] = u
-    dev = None
-    if deviation:
-        dev = np.zeros(world.shape)
-        dev.ravel()[st.free_flat] = U
-    sol = Solution(
-        world=world, planner="hjb", value=prob.full(U), policy=policy, iterations=iters,
-        residuals=tuple(hist), status=status, iteration=iteration, linear_solver=used_linear,
-        solve_time=time.perf_counter() - t0, sigma=sigma, gamma=gamma, control=control,
-        deviation=dev, tol=tol,
-    )
-    if throw and status is not Status.CONVERGED:
+        out = _value_iteration(prob, U, gauss_seidel=iteration == "gauss-seidel", tol=tol, cap=cap,
+                               callback=callback)
+    sol = _assemble(prob, out, iteration=iteration, tol=tol, t0=t0)
+    head = f"solve_hjb(sigma={sigma:g}, gamma={gamma:g}, control={control!r}, iteration={iteration!r})"
+    if "non-finite" in out.notes or not np.all(np.isfinite(sol.value)):
+        raise ConvergenceError(  # whatever `throw` says: a NaN field is never a result
+            f"{head} produced a NaN or infinite Bellman residual after {out.iterations} iterations: "
+            "the arithmetic overflowed float64; rescale the costs or lower sigma", sol)
+    if throw and out.status is not Status.CONVERGED:
+        extra = (f"; {out.linear_misses} linear solve(s) missed their tolerance"
+                 if out.linear_misses else "")
         raise ConvergenceError(
-            f"solve_hjb(sigma={sigma:g}, gamma={gamma:g}, control={control!r}, iteration={iteration!r}) "
-            f"did not converge: Bellman residual {sol.residual:.3g} > tol {tol:.3g} after "
-            f"{iters} iterations ({status.message}).", sol)
+            f"{head} did not converge: Bellman residual {sol.residual:.3g} > tol {tol:.3g} after "
+            f"{out.iterations} iterations ({out.status.message}){extra}.", sol)
     return sol
 
 
@@ -439,7 +541,7 @@ def bellman_residual(solution: Solution, *, control: ControlRule | None = None,
     st = build_stencil(world)
     ext = st.extend(solution.value, world.edge_cost)
     c = _running_cost(world, st, running_cost)
-    lam = -np.log(solution.gamma)
-    _, _, _, inc = improve(st.differences(ext), ext[st.free_flat], control or solution.control,
-                           solution.sigma, lam, world.spacing, c)
+    p = ChainParams.from_gamma(sigma=solution.sigma, gamma=solution.gamma, spacing=world.spacing,
+                               running_cost=c)
+    _, _, _, inc = improve(st.differences(ext), ext[st.free_flat], control or solution.control, p)
     return float(np.max(np.abs(inc)))

@@ -1,0 +1,251 @@
+"""Multilevel (nested, coarse-to-fine) policy iteration for :func:`hjbplan.solve_hjb`.
+
+On a large map policy iteration spends most of its evaluations moving the boundaries between
+the basins of the goals a few cells per iteration. Nested iteration removes that: the world is
+coarsened by 2 per axis, recursively, each coarse level is solved (to a loose tolerance) from the
+prolonged solution of the level below it, and fine policy iteration starts from the prolonged
+coarse solution. The fine fixed point is untouched — the coarse levels only choose the start.
+
+The scheme (the evidence is in ``docs/architecture.md``, "Multilevel policy iteration"):
+
+* **Coarsening** (:func:`coarsen`): a coarse cell is a goal if any of its fine cells is one
+  (cost: the mean of their goal costs), else an obstacle if at least half of its fine cells are
+  obstacles (cost: the mean of their obstacle costs), else free (running cost: the mean over its
+  free cells). An odd side is padded with obstacle cells of the edge cost (the same as the
+  absorbing edge). Walls one cell thick stay closed; a corridor one cell wide may close, so a
+  coarse level is **kept only if it keeps the topology**: no coarse free region may be cut off from
+  the goals while its fine cells reach one, and at most ``MAX_LOST`` of the goal-reaching fine
+  cells may fall into coarse obstacles. The first level that fails ends the hierarchy.
+* **Reduced noise per level**: the chain adds numerical diffusion ~δ|u| per axis, so a coarse
+  grid at the same σ is effectively noisier and puts its basin boundaries elsewhere. Level ℓ
+  (step δ_ℓ = 2^ℓ δ) is solved at ``σ_ℓ² = max(0, σ² − BETA·(δ_ℓ − δ))``; γ (per unit time) is
+  the same at every level. With γ = 1 a level whose σ_ℓ would be 0 ends the hierarchy (σ = 0,
+  γ = 1 is ill-posed).
+* **Prolongation** (:func:`prolong`): (multi)linear interpolation between coarse node centres
+  over the coarse free and goal nodes only (obstacle nodes carry no weight; a fine node with no
+  such coarse neighbour takes the nearest one). In the large-σ (deviation) formulation the
+  deviation U = J − Φ is prolonged, not J, so that the start keeps its relative precision.
+* Coarse levels are solved to a scaled Bellman residual of ``COARSE_TOL`` (never tighter than the
+  fine tolerance asks), with throw=False: an unconverged coarse level is still a start.
+
+Multilevel runs by default (``solve_hjb(multilevel=None)``) on maps of at least ``MIN_CELLS`` free
+nodes, for σ > 0, and for σ = 0 when the ordered σ = 0 pass is not available (it is exact for the
+paper's rule); ``solve_hjb(multilevel=True)`` forces it on any map (tests do), ``False`` turns it
+off. Worlds with periodic axes or reflecting walls are solved single-level.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import ndimage
+
+from ..world import World
+
+__all__ = ["MIN_CELLS", "BETA", "COARSE_TOL", "coarsen", "prolong", "level_sigma", "wanted",
+           "coarse_start"]
+
+#: Default threshold: multilevel when the map has at least this many free nodes (see the
+#: measurements in docs/architecture.md: below it the single-level solve is already short).
+MIN_CELLS = 40_000
+#: The coarsest level has at most about this many free nodes (its cold solve is cheap).
+COARSEST_CELLS = 4_000
+#: σ_ℓ² = max(0, σ² − BETA·(δ_ℓ − δ)): the numerical diffusion of a coarser step.
+BETA = 0.36
+#: Scaled Bellman residual to which the coarse levels are solved.
+COARSE_TOL = 1e-6
+#: Largest fraction of goal-reaching fine cells that may fall into coarse obstacles.
+MAX_LOST = 0.25
+
+
+def level_sigma(sigma: float, spacing: float, coarse_spacing: float, beta: float = BETA) -> float:
+    """σ_ℓ = sqrt(max(0, σ² − β(δ_ℓ − δ))) for a level of step ``coarse_spacing``."""
+    return float(np.sqrt(max(0.0, sigma * sigma - beta * (coarse_spacing - spacing))))
+
+
+def supported(world: World) -> bool:
+    """Worlds the coarsening handles: no periodic axes, no reflecting walls or edge."""
+    return not (any(world.periodic) or world.reflecting.any() or world.edge_reflecting)
+
+
+def wanted(prob) -> bool:
+    """The default of ``solve_hjb(multilevel=None)`` for a prepared problem."""
+    from .hjb import _ordered_ok
+
+    if prob.st.m < MIN_CELLS or not supported(prob.world):
+        return False
+    return not (prob.sigma == 0.0 and _ordered_ok(prob.world))
+
+
+def _blocks(a: NDArray, fill) -> NDArray:
+    """``a`` padded to even sides with ``fill`` and reshaped to (coarse shape..., 2**ndim)."""
+    pad = [(0, s % 2) for s in a.shape]
+    a = np.pad(a, pad, constant_values=fill)
+    n = a.ndim
+    shp = []
+    for s in a.shape:
+        shp += [s // 2, 2]
+    b = a.reshape(shp).transpose(list(range(0, 2 * n, 2)) + list(range(1, 2 * n, 2)))
+    return b.reshape(b.shape[:n] + (-1,))
+
+
+def _block_mean(values: NDArray, mask: NDArray) -> NDArray:
+    vb, mb = _blocks(np.where(mask, values, 0.0), 0.0), _blocks(mask, False)
+    cnt = mb.sum(axis=-1)
+    return np.where(cnt > 0, vb.sum(axis=-1) / np.maximum(cnt, 1), 0.0)
+
+
+def coarsen(world: World, running_cost: NDArray[np.float64]) -> tuple[World, NDArray[np.float64]]:
+    """The world coarsened by 2 per axis and its running cost (both of the coarse shape).
+
+    Parameters
+    ----------
+    world : World
+        Without periodic axes or reflecting walls (see :func:`supported`).
+    running_cost : ndarray, shape ``world.shape``
+        c ≥ 0 per cell (read on free cells).
+
+    Returns
+    -------
+    (World, ndarray)
+        The coarse world (spacing 2δ, same origin and edge cost) and its running cost.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from hjbplan import World
+    >>> ob = np.zeros((6, 6), bool); ob[:, 2] = True; g = np.zeros((6, 6), bool); g[0, 0] = True
+    >>> w2, _ = coarsen(World(ob, g), np.zeros((6, 6)))
+    >>> w2.shape, bool(w2.goal[0, 0]), int(w2.obstacle.sum())
+    ((3, 3), True, 3)
+    """
+    edge = float(world.edge_cost)
+    ob = _blocks(world.obstacle, True).mean(axis=-1) >= 0.5
+    goal = _blocks(world.goal, False).any(axis=-1)
+    ob &= ~goal
+    pad_ob = np.pad(world.obstacle, [(0, s % 2) for s in world.shape], constant_values=True)
+    pad_cost = np.pad(world.cost, [(0, s % 2) for s in world.shape], constant_values=edge)
+    pad_goal = np.pad(world.goal, [(0, s % 2) for s in world.shape], constant_values=False)
+    pad_free = ~(pad_ob | pad_goal)
+    pad_c = np.pad(np.where(world.free, running_cost, 0.0), [(0, s % 2) for s in world.shape])
+    cost = np.where(goal, _block_mean(pad_cost, pad_goal),
+                    np.where(ob, _block_mean(pad_cost, pad_ob), 0.0))
+    coarse = World(ob, goal, spacing=2.0 * world.spacing, origin=world.origin, cost=cost,
+                   edge_cost=edge)
+    return coarse, _block_mean(pad_c, pad_free)
+
+
+def _reaching(world: World) -> NDArray[np.bool_]:
+    """Free cells whose (face-connected) free region has a goal neighbour."""
+    lab, n = ndimage.label(world.free)
+    if n == 0:
+        return np.zeros(world.shape, bool)
+    near_goal = ndimage.binary_dilation(world.goal) & world.free
+    good = np.zeros(n + 1, bool)
+    good[np.unique(lab[near_goal])] = True
+    good[0] = False
+    return good[lab]
+
+
+def _upsample(a: NDArray, shape: tuple[int, ...]) -> NDArray:
+    for ax in range(a.ndim):
+        a = np.repeat(a, 2, axis=ax)
+    return a[tuple(slice(0, s) for s in shape)]
+
+
+def keeps_topology(fine: World, coarse: World) -> bool:
+    """No coarse region cut off from the goals where the fine one reaches them, and at most
+    ``MAX_LOST`` of the goal-reaching fine cells under coarse obstacles."""
+    rf = _reaching(fine)
+    if not rf.any():
+        return False
+    rc = _reaching(coarse)
+    cut = _upsample(coarse.free & ~rc, fine.shape) & rf
+    if cut.any():
+        return False
+    lost = _upsample(coarse.obstacle, fine.shape) & rf
+    return lost.sum() <= MAX_LOST * rf.sum()
+
+
+def prolong(coarse: World, field: NDArray[np.float64], fine: World) -> NDArray[np.float64]:
+    """Interpolate a coarse field to the fine world's free nodes, shape (number of free cells,).
+
+    Multilinear between coarse node centres (fine node i sits at coarse coordinate (i − ½)/2),
+    weighted over the coarse free and goal nodes only; a fine node with no such coarse neighbour
+    takes the value of the nearest one. Free nodes are in the order of ``fine.free.ravel()``.
+    """
+    mask = (~coarse.obstacle).astype(float)
+    vals = np.where(coarse.obstacle, 0.0, field)
+    idx = np.nonzero(fine.free)
+    coords = np.stack([(i - 0.5) / 2.0 for i in idx]).astype(float)
+    num = ndimage.map_coordinates(vals, coords, order=1, mode="nearest")
+    den = ndimage.map_coordinates(mask, coords, order=1, mode="nearest")
+    out = np.empty(idx[0].size)
+    ok = den > 1e-12
+    out[ok] = num[ok] / den[ok]
+    if not ok.all():
+        _, near = ndimage.distance_transform_edt(coarse.obstacle, return_indices=True)
+        cells = tuple(np.minimum(i[~ok] // 2, s - 1) for i, s in zip(idx, coarse.shape, strict=True))
+        src = tuple(near[k][cells] for k in range(coarse.ndim))
+        out[~ok] = field[src]
+    return out
+
+
+def _hierarchy(prob) -> list[tuple[World, NDArray, float]]:
+    """[(world_ℓ, running cost_ℓ, σ_ℓ)] for ℓ = 1, 2, ... (coarsest last); empty if none."""
+    world = prob.world
+    c = np.zeros(world.shape)
+    c.ravel()[prob.st.free_flat] = prob.c
+    levels = []
+    cur = world
+    while int(cur.free.sum()) > COARSEST_CELLS and min(cur.shape) >= 8:
+        nxt, c = coarsen(cur, c)
+        if not keeps_topology(cur, nxt):
+            break
+        sig = level_sigma(prob.sigma, world.spacing, nxt.spacing)
+        if sig == 0.0 and prob.gamma == 1.0:
+            break
+        levels.append((nxt, c, sig))
+        cur = nxt
+    return levels
+
+
+def _to_U(prob, coarse: World, field, deviation_field: bool) -> NDArray[np.float64]:
+    """The fine problem's unknown U from a prolonged coarse U (deviation) or J."""
+    v = prolong(coarse, field, prob.world)
+    if deviation_field == prob.deviation:
+        return v if prob.deviation else v - prob.base0
+    return v - prob.base0  # a coarse J for a fine deviation problem (σ_ℓ² < δ_ℓ at that level)
+
+
+def coarse_start(prob, *, tol: float, linear_solver) -> NDArray[np.float64] | None:
+    """Solve the hierarchy coarse-to-fine; return the fine start U, or None (no usable level)."""
+    from .hjb import _policy_iteration, _prepare, _start
+
+    levels = _hierarchy(prob)
+    if not levels:
+        return None
+    formulation = getattr(prob, "formulation", "auto")
+    ctol = max(COARSE_TOL, tol)
+    prev = None  # (world, field, is_deviation)
+    try:
+        for world, c, sig in reversed(levels):
+            lp = _prepare(world, sig, prob.gamma, prob.control, c, formulation, None)
+            if prev is None:
+                U, ordered = _start(lp, None, multilevel=False, tol=ctol, linear_solver=linear_solver)
+            else:
+                U, ordered = _to_U(lp, *prev), False
+            out = _policy_iteration(lp, U, ordered=ordered, tol=ctol, cap=100,
+                                    linear_solver=linear_solver, callback=None)
+            if not np.all(np.isfinite(out.U)):
+                return None
+            field = np.zeros(world.shape)
+            if lp.deviation:
+                field.ravel()[lp.st.free_flat] = out.U
+            else:
+                field = lp.full(out.U)
+            prev = (world, field, lp.deviation)
+    except ValueError:  # a coarse level the solver refuses (e.g. ill-posed): no multilevel
+        return None
+    prob.coarse_levels = len(levels)
+    return _to_U(prob, *prev)
