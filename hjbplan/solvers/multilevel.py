@@ -58,8 +58,9 @@ COARSE_TOL = 1e-6
 MAX_LOST = 0.25
 
 
-def level_sigma(sigma: float, spacing: float, coarse_spacing: float, beta: float = BETA) -> float:
-    """σ_ℓ = sqrt(max(0, σ² − β(δ_ℓ − δ))) for a level of step ``coarse_spacing``."""
+def level_sigma(sigma: float, spacing: float, coarse_spacing: float, beta: float | None = None) -> float:
+    """σ_ℓ = sqrt(max(0, σ² − β(δ_ℓ − δ))) for a level of step ``coarse_spacing`` (β: BETA)."""
+    beta = BETA if beta is None else beta
     return float(np.sqrt(max(0.0, sigma * sigma - beta * (coarse_spacing - spacing))))
 
 
