@@ -121,11 +121,12 @@ def _relax(st, diag, W, rhs, x, tol, max_iter, gauss_seidel, callback):
     xe = np.append(x, 0.0)  # slot −1 reads 0 (non-unknown neighbours are in rhs)
     for it in range(1, max_iter + 1):
         if gauss_seidel:
-            delta = 0.0
+            parts = []
             for g in groups:
                 new = (rhs[g] + np.einsum("ij,ij->i", W[g], xe[col[g]])) / diag[g]
-                delta = max(delta, float(np.max(np.abs(new - xe[g]), initial=0.0)))
+                parts.append(float(np.max(np.abs(new - xe[g]), initial=0.0)))
                 xe[g] = new
+            delta = float(np.max(parts))  # NaN-propagating, unlike the builtin max
         else:
             new = (rhs + np.einsum("ij,ij->i", W, xe[col])) / diag
             delta = float(np.max(np.abs(new - xe[:-1])))

@@ -336,11 +336,12 @@ def _value_iteration(prob: _Problem, U, *, gauss_seidel: bool, tol: float, cap: 
             U = U + inc
             res = prob.residual(N, inc)
         else:
-            res = 0.0
+            parts = []
             for g in groups:
                 _, _, N, inc = prob.step(U, rows=g)
                 U[g] += inc
-                res = max(res, prob.residual(N, inc))
+                parts.append(prob.residual(N, inc))
+            res = float(np.max(parts))  # NaN-propagating (the builtin max would drop a NaN)
         out.hist.append(res)
         if callback is not None:
             callback(IterationInfo(it, res, tol, cap, label))
