@@ -266,8 +266,19 @@ class _Outcome:
     notes: list[str] = field(default_factory=list)
 
 
-def _not_finite(res: float) -> bool:
-    return not np.isfinite(res)
+def _record(out: _Outcome, res: float, it: int, tol: float, cap: int, label: str, callback) -> bool:
+    """Append a residual, report it; True when the iteration must stop (converged or NaN/inf)."""
+    out.hist.append(res)
+    if callback is not None:
+        callback(IterationInfo(it, res, tol, cap, label))
+    if not np.isfinite(res):
+        out.status = Status.STAGNATED
+        out.notes.append("non-finite")
+        return True
+    if res <= tol:
+        out.status = Status.CONVERGED
+        return True
+    return False
 
 
 def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int, linear_solver,
@@ -292,15 +303,7 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
     for it in range(cap + 1):
         u, w, N, inc = prob.step(U)
         res = prob.residual(N, inc)
-        out.hist.append(res)
-        if callback is not None:
-            callback(IterationInfo(it, res, tol, cap, "policy"))
-        if _not_finite(res):
-            out.status = Status.STAGNATED
-            out.notes.append("non-finite")
-            break
-        if res <= tol:
-            out.status = Status.CONVERGED
+        if _record(out, res, it, tol, cap, "policy", callback):
             break
         if _stagnated(out.hist):
             out.status = Status.STAGNATED
@@ -342,15 +345,7 @@ def _value_iteration(prob: _Problem, U, *, gauss_seidel: bool, tol: float, cap: 
                 U[g] += inc
                 parts.append(prob.residual(N, inc))
             res = float(np.max(parts))  # NaN-propagating (the builtin max would drop a NaN)
-        out.hist.append(res)
-        if callback is not None:
-            callback(IterationInfo(it, res, tol, cap, label))
-        if _not_finite(res):
-            out.status = Status.STAGNATED
-            out.notes.append("non-finite")
-            break
-        if res <= tol:
-            out.status = Status.CONVERGED
+        if _record(out, res, it, tol, cap, label, callback):
             break
     out.U, out.u, out.iterations = U, prob.step(U)[0], len(out.hist)
     return out
