@@ -475,8 +475,9 @@ def solve_hjb(
     multilevel : bool, optional
         Policy iteration only: start it from the solution of a hierarchy of coarsened worlds
         (nested iteration, :mod:`hjbplan.solvers.multilevel`). Default (None): on maps of at
-        least :data:`hjbplan.solvers.multilevel.MIN_CELLS` free cells. The fixed point is the
-        same; only the number of fine policy evaluations changes.
+        least :data:`hjbplan.solvers.multilevel.MIN_CELLS` free cells with σ² ≤ 25δ (there
+        policy iteration is otherwise slow: 10–50 evaluations on 500²–1000² mazes). The fixed
+        point is the same; only the number of fine policy evaluations changes.
 
     Returns
     -------

@@ -29,7 +29,8 @@ The scheme (the evidence is in ``docs/architecture.md``, "Multilevel policy iter
   fine tolerance asks), with throw=False: an unconverged coarse level is still a start.
 
 Multilevel runs by default (``solve_hjb(multilevel=None)``) on maps of at least ``MIN_CELLS`` free
-nodes, for σ > 0, and for σ = 0 when the ordered σ = 0 pass is not available (it is exact for the
+nodes, for 0 < σ² ≤ ``MAX_SIGMA2``·δ (the transport-dominated regime, where basin boundaries
+move slowly), and for σ = 0 when the ordered σ = 0 pass is not available (it is exact for the
 paper's rule); ``solve_hjb(multilevel=True)`` forces it on any map (tests do), ``False`` turns it
 off. Worlds with periodic axes or reflecting walls are solved single-level.
 """
@@ -48,6 +49,9 @@ __all__ = ["MIN_CELLS", "BETA", "COARSE_TOL", "coarsen", "prolong", "level_sigma
 #: Default threshold: multilevel when the map has at least this many free nodes (see the
 #: measurements in docs/architecture.md: below it the single-level solve is already short).
 MIN_CELLS = 40_000
+#: ... and when σ² <= MAX_SIGMA2·δ: above it policy iteration needs 2–4 evaluations anyway and the
+#: coarse levels (each with its own harmonic potential) cost more than they save (measured).
+MAX_SIGMA2 = 25.0
 #: The coarsest level has at most about this many free nodes (its cold solve is cheap).
 COARSEST_CELLS = 4_000
 #: σ_ℓ² = max(0, σ² − BETA·(δ_ℓ − δ)): the numerical diffusion of a coarser step.
@@ -74,6 +78,8 @@ def wanted(prob) -> bool:
     from .hjb import _ordered_ok
 
     if prob.st.m < MIN_CELLS or not supported(prob.world):
+        return False
+    if prob.sigma**2 > MAX_SIGMA2 * prob.world.spacing:
         return False
     return not (prob.sigma == 0.0 and _ordered_ok(prob.world))
 
