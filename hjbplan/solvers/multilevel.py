@@ -41,6 +41,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
+from ..result import ConvergenceError
 from ..world import World
 
 __all__ = ["MIN_CELLS", "BETA", "COARSE_TOL", "coarsen", "prolong", "level_sigma", "wanted",
@@ -220,9 +221,11 @@ def _hierarchy(prob) -> list[tuple[World, NDArray, float]]:
 def _to_U(prob, coarse: World, field, deviation_field: bool) -> NDArray[np.float64]:
     """The fine problem's unknown U from a prolonged coarse U (deviation) or J."""
     v = prolong(coarse, field, prob.world)
-    if deviation_field == prob.deviation:
-        return v if prob.deviation else v - prob.base0
-    return v - prob.base0  # a coarse J for a fine deviation problem (σ_ℓ² < δ_ℓ at that level)
+    if deviation_field:
+        # a coarse U: the fine level is a deviation problem too (σ ≥ σ_ℓ and δ < δ_ℓ, or the
+        # formulation was forced for every level)
+        return v
+    return v - prob.base0  # a coarse J: against the fine Φ (deviation) or the zero base (standard)
 
 
 def coarse_start(prob, *, tol: float, linear_solver) -> NDArray[np.float64] | None:
@@ -252,7 +255,7 @@ def coarse_start(prob, *, tol: float, linear_solver) -> NDArray[np.float64] | No
             else:
                 field = lp.full(out.U)
             prev = (world, field, lp.deviation)
-    except ValueError:  # a coarse level the solver refuses (e.g. ill-posed): no multilevel
+    except (ValueError, ConvergenceError):  # a coarse level refused (ill-posed, inaccurate Φ)
         return None
     prob.coarse_levels = len(levels)
     return _to_U(prob, *prev)
