@@ -5,8 +5,10 @@ The equation on every free node x (n-D form, λ = −ln γ, running cost c ≥ 0
     J(x) = min-or-rule_u  c(x)·τ(u) + γ^τ(u) Σ_j p_j(u) J(nb_j),   J = C on obstacle and goal nodes,
 
 solved either by **policy iteration** (Howard: evaluate the policy by one sparse linear solve, then
-apply the control rule) or by **value iteration** — the paper's relaxation — in Jacobi or red–black
-Gauss–Seidel form. Each policy-evaluation system is assembled in generator form,
+apply the control rule; on large maps started from the solution of coarsened worlds, see
+:mod:`hjbplan.solvers.multilevel`) or by **value iteration** — the paper's relaxation — in Jacobi or
+red–black Gauss–Seidel form. The solve reads validate → prepare (:class:`_Problem`) → start →
+:func:`_policy_iteration` or :func:`_value_iteration` → assemble. Each policy-evaluation system is assembled in generator form,
 
     N γ^(−τ) J(x) − Σ_j w_j J(nb_j) = c δ² γ^(−τ),     γ^(−τ) = 1 + expm1(λ δ²/N),
 
