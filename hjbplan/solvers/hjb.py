@@ -8,7 +8,8 @@ solved either by **policy iteration** (Howard: evaluate the policy by one sparse
 apply the control rule; on large maps started from the solution of coarsened worlds, see
 :mod:`hjbplan.solvers.multilevel`) or by **value iteration** — the paper's relaxation — in Jacobi or
 red–black Gauss–Seidel form. The solve reads validate → prepare (:class:`_Problem`) → start →
-:func:`_policy_iteration` or :func:`_value_iteration` → assemble. Each policy-evaluation system is assembled in generator form,
+:func:`_policy_iteration` or :func:`_value_iteration` → assemble. Each policy-evaluation system is
+assembled in generator form,
 
     N γ^(−τ) J(x) − Σ_j w_j J(nb_j) = c δ² γ^(−τ),     γ^(−τ) = 1 + expm1(λ δ²/N),
 
