@@ -95,10 +95,13 @@ def test_a_given_potential_is_checked_whatever_its_source():
 
 def test_huge_costs_and_sigma_are_clear_errors():
     w = wall_world((12, 12))
-    big = World(w.obstacle, w.goal, cost=np.where(w.goal, -1e200, 1.0))
-    for call in (lambda: solve_hjb(big, sigma=0.3, gamma=0.9), lambda: solve_harmonic(big),
-                 lambda: solve_hjb(big, sigma=0.0, gamma=0.9)):
-        with pytest.raises(ValueError, match="too large for float64"):
+
+    def big():  # refused by the World itself where it checks cost magnitudes, else by the solvers
+        return World(w.obstacle, w.goal, cost=np.where(w.goal, -1e200, 1.0))
+
+    for call in (lambda: solve_hjb(big(), sigma=0.3, gamma=0.9), lambda: solve_harmonic(big()),
+                 lambda: solve_hjb(big(), sigma=0.0, gamma=0.9)):
+        with pytest.raises(ValueError, match="too large for float64|magnitude|larger than"):
             call()
     with pytest.raises(ValueError, match="running"):
         solve_hjb(w, sigma=0.3, gamma=0.9, running_cost=-1.0)
