@@ -54,6 +54,10 @@ MAX_SIGMA = 1e150
 #: A policy evaluation whose linear solve misses its tolerance is redone by sparse LU when the
 #: grid has at most this many free nodes (a 2-D LU of 4·10⁵ unknowns takes seconds).
 DIRECT_FALLBACK_LIMIT = 400_000
+#: Inexact policy evaluation: each linear solve to relative residual min(LIN_TOL_CAP,
+#: LIN_TOL_FACTOR × the current scaled Bellman residual), never below 1e-13.
+LIN_TOL_CAP = 1e-6
+LIN_TOL_FACTOR = 1e-3
 Formulation = Literal["auto", "standard", "deviation"]
 
 
@@ -314,7 +318,7 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
         if it == cap:
             break
         # inexact (optimistic) policy evaluation: solve only as far as the outer residual needs
-        lin_tol = min(1e-6, max(1e-13, 1e-3 * res))
+        lin_tol = min(LIN_TOL_CAP, max(1e-13, LIN_TOL_FACTOR * res))
         U_new, info = prob.evaluate(U, w, N, linear_solver, lin_tol, lin_cache)
         out.linear_solver = out.linear_solver or info.method
         if not info.converged:
