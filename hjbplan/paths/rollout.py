@@ -142,12 +142,7 @@ def _params(solution: Solution, sigma, gamma):
 
 
 def _running(world: World, running_cost) -> NDArray[np.float64]:
-    if running_cost is None:
-        return np.zeros(world.shape)
-    c = np.broadcast_to(np.asarray(running_cost, dtype=float), world.shape)
-    if not np.isfinite(c[world.free]).all():
-        raise ValueError("running_cost must be finite on free cells")
-    return np.where(world.free, c, 0.0)
+    return world.check_running_cost(running_cost)  # the solvers' own rule: c >= 0, finite
 
 
 def _summarise(world, method, starts, payoff, label, exit_time, tail, level):
