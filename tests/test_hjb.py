@@ -262,8 +262,8 @@ def test_non_convergence_raises_with_advice(small_world):
         (dict(sigma=1.0, gamma=0.9, control="best"), "control must be"),
         (dict(sigma=1.0, gamma=0.9, iteration="newton"), "iteration must be"),
         (dict(sigma=1.0, gamma=0.9, tol=0.0), "tol must be"),
-        (dict(sigma=1.0, gamma=0.9, running_cost=-1.0), "running_cost must be finite and >= 0"),
-        (dict(sigma=1.0, gamma=0.9, running_cost=np.ones((2, 2))), "running_cost must be a scalar"),
+        (dict(sigma=1.0, gamma=0.9, running_cost=-1.0), r"running cost must be >= 0 \(c\(x\)"),
+        (dict(sigma=1.0, gamma=0.9, running_cost=np.ones((2, 2))), "running cost must be a scalar or have"),
     ],
 )
 def test_parameter_validation(small_world, kw, msg):

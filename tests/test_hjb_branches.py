@@ -50,12 +50,12 @@ def test_a_missed_linear_solve_is_redone_directly(monkeypatch):
     calls = []
     orig = hjb.solve_stencil_system
 
-    def sloppy(*args, method="auto", **kw):
-        calls.append(method)
-        if method == "direct":
-            return orig(*args, method="direct", **kw)
-        x, _ = orig(*args, method="direct", **kw)
-        return 0.5 * (x + kw["x0"]), linalg.LinearInfo("fake", 1, [1.0], converged=False)
+    def sloppy(*args, linear_solver="auto", **kw):
+        calls.append(linear_solver)
+        if linear_solver == "direct":
+            return orig(*args, linear_solver="direct", **kw)
+        x, _ = orig(*args, linear_solver="direct", **kw)
+        return 0.5 * (x + kw["initial"]), linalg.LinearInfo("fake", 1, (1.0,), linalg.Status.MAX_ITERATIONS)
 
     monkeypatch.setattr(hjb, "solve_stencil_system", sloppy)
     w = wall_world((20, 20))

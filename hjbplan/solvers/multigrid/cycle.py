@@ -72,12 +72,11 @@ def _coarse_solve(K, h, lvl, b, x):
     two_grid(K, h, lvl, None, b, c1)
     K.matvec(lv.indptr, lv.indices, lv.data, c1, v1)
     bb = K.dot(b, b)
-    if h.symmetric:
-        rho1 = K.dot(c1, v1)
-        alpha1 = K.dot(c1, b) / rho1 if rho1 > 0 else 0.0
-    else:
-        rho1 = K.dot(v1, v1)
-        alpha1 = K.dot(v1, b) / rho1 if rho1 > 0 else 0.0
+    rho1 = K.dot(c1, v1) if h.symmetric else K.dot(v1, v1)
+    if not rho1 > 0:  # no usable coarse direction (e.g. b below float32 range): plain cycle
+        x[:] = c1
+        return
+    alpha1 = (K.dot(c1, b) if h.symmetric else K.dot(v1, b)) / rho1
     rt = lv.vec("rt")
     rt[:] = b
     K.axpy(rt, -alpha1, v1)
@@ -126,10 +125,21 @@ def two_grid(K, h, lvl, fine, b, x):
     _smooth_up(K, h, lvl, fine, x, b)
 
 
+#: The preconditioner is linear, so a residual far from unit size is scaled before it meets the
+#: float32 coarse levels (at σ = 10⁶ the deviation form's residuals reach ~1e-22, whose squares
+#: underflow float32) and scaled back after.
+_SAFE_SCALE = (1e-12, 1e12)
+
+
 def precondition(K, h, fine, r, z):
     """z = M r: one K-cycle on the finest level (z overwritten)."""
     if not h.levels:
         z[:] = h.coarse_lu.solve(r)
+        return
+    s = float(np.max(np.abs(r), initial=0.0))
+    if s > 0 and np.isfinite(s) and not (_SAFE_SCALE[0] <= s <= _SAFE_SCALE[1]):
+        two_grid(K, h, 0, fine, r / s, z)
+        z *= s
         return
     two_grid(K, h, 0, fine, r, z)
 
