@@ -35,10 +35,15 @@ except ImportError:  # pragma: no cover
         return wrap(a[0]) if a and callable(a[0]) else wrap
 
 
+#: the coarse scan of control._exact_2d: 5 angles on [0, π/4] (cosines and sines precomputed)
+_SCAN_T = np.linspace(0.0, 0.25 * np.pi, 5)
+_SCAN_C = np.cos(_SCAN_T)
+_SCAN_S = np.sin(_SCAN_T)
+
+
 @njit(cache=True)
-def _obj2(theta, dc1, dc2, L, J0, sig2, lam, dl, c):
-    ct = math.cos(theta)
-    st = math.sin(theta)
+def _obj2cs(ct, st, dc1, dc2, L, J0, sig2, lam, dl, c):
+    """The 2-D objective G = BJ − J for u = (cos θ, sin θ) = (ct, st) (as control._objective_2d)."""
     N = 2.0 * sig2 + dl * (ct + st)
     x = lam * dl * dl / N
     em1 = math.expm1(-x)
@@ -48,7 +53,7 @@ def _obj2(theta, dc1, dc2, L, J0, sig2, lam, dl, c):
 
 @njit(cache=True)
 def _obj2_d(theta, dc1, dc2, L, J0, sig2, lam, dl, c):
-    """First and second θ-derivatives of :func:`_obj2` (as in control._objective_2d)."""
+    """First and second θ-derivatives of the objective (as control._objective_2d)."""
     ct = math.cos(theta)
     st = math.sin(theta)
     N = 2.0 * sig2 + dl * (ct + st)
@@ -73,20 +78,27 @@ def _obj2_d(theta, dc1, dc2, L, J0, sig2, lam, dl, c):
 
 
 @njit(cache=True)
-def _exact_theta(dc1, dc2, L, J0, sig2, lam, dl, c):
-    """Minimise the 2-D objective over θ ∈ [0, π/4]: a 5-point scan, then safeguarded Newton
-    steps inside the best bracket (the scalar twin of control._exact_2d)."""
+def _exact_theta(dc1, dc2, L, J0, sig2, lam, dl, c, paper):
+    """Minimise the 2-D objective over θ ∈ [0, π/4] (``dc1 <= dc2``): returns ``(θ, G(θ))``.
+
+    ``dc1, dc2`` are the lower differences per axis, ``L`` the diffusion term σ²/2·Σd; ``paper``
+    adds the paper's direction as a candidate (it needs the differences to J(x) itself).
+
+    The scalar twin of control._exact_2d: a 5-point scan, safeguarded Newton steps inside the
+    best bracket, then the best of the Newton point, the scan's best and the paper's direction.
+    """
     q4 = 0.25 * math.pi
-    best = 0.0
-    fb = _obj2(0.0, dc1, dc2, L, J0, sig2, lam, dl, c)
+    jb = 0
+    fb = _obj2cs(_SCAN_C[0], _SCAN_S[0], dc1, dc2, L, J0, sig2, lam, dl, c)
     for j in range(1, 5):
-        t = q4 * j / 4.0
-        f = _obj2(t, dc1, dc2, L, J0, sig2, lam, dl, c)
+        f = _obj2cs(_SCAN_C[j], _SCAN_S[j], dc1, dc2, L, J0, sig2, lam, dl, c)
         if f < fb:
             fb = f
-            best = t
-    lo = max(best - q4 / 4.0, 0.0)
-    hi = min(best + q4 / 4.0, q4)
+            jb = j
+    best = _SCAN_T[jb]
+    h = _SCAN_T[1]
+    lo = max(best - h, 0.0)
+    hi = min(best + h, q4)
     t = best
     for _ in range(12):
         F1, F2 = _obj2_d(t, dc1, dc2, L, J0, sig2, lam, dl, c)
@@ -101,9 +113,26 @@ def _exact_theta(dc1, dc2, L, J0, sig2, lam, dl, c):
             t = tn
             break
         t = tn
-    if _obj2(t, dc1, dc2, L, J0, sig2, lam, dl, c) <= fb:
-        return t
-    return best
+    ft = _obj2cs(math.cos(t), math.sin(t), dc1, dc2, L, J0, sig2, lam, dl, c)
+    if not ft <= fb:
+        t, ft = best, fb
+    if paper and dc1 < 0.0:  # the paper's direction u ∝ (−dc1, max(−dc2, 0)); at dc1 >= 0 it is θ = 0,
+        tp = math.atan2(-dc2 if dc2 < 0.0 else 0.0, -dc1)  # never better than the scan's best
+        fp = _obj2cs(math.cos(tp), math.sin(tp), dc1, dc2, L, J0, sig2, lam, dl, c)
+        if fp < ft:
+            t, ft = tp, fp
+    return t, ft
+
+
+@njit(cache=True)
+def _exact_theta0(lo, hi, lam, dl, c):
+    """σ = 0: the exact rule's value min_θ c·τ + e^(−λτ)(lo·cos θ + hi·sin θ)/(cos θ + sin θ).
+
+    The objective in absolute values (J0 = 0: at σ = 0 it does not depend on J(x)), minimised by
+    :func:`_exact_theta` (the paper's direction needs J(x) and is not a candidate here).
+    """
+    _, G = _exact_theta(lo, hi, 0.0, 0.0, 0.0, lam, dl, c, False)
+    return G
 
 
 @njit(cache=True)
@@ -124,10 +153,10 @@ def _node_update(d, s, J0, n, sig2, lam, dl, c, exact, a, sgn, uabs):
     L = 0.5 * sig2 * s
     if exact and n == 2:
         if a[0] <= a[1]:
-            t = _exact_theta(a[0], a[1], L, J0, sig2, lam, dl, c)
+            t, _ = _exact_theta(a[0], a[1], L, J0, sig2, lam, dl, c, True)
             uabs[0], uabs[1] = math.cos(t), math.sin(t)
         else:
-            t = _exact_theta(a[1], a[0], L, J0, sig2, lam, dl, c)
+            t, _ = _exact_theta(a[1], a[0], L, J0, sig2, lam, dl, c, True)
             uabs[1], uabs[0] = math.cos(t), math.sin(t)
     else:
         norm2 = 0.0
@@ -249,167 +278,8 @@ def upwind_sweeps(ext, st, sigma, lam, spacing, cost, exact: bool, nsweeps: int 
             int(nsweeps), int(local))
 
 
-# ----------------------------------------------------------------------------- σ = 0: ordered upwind
-@njit(cache=True)
-def _local_sigma0(k, ext, known, nbr, free_flat, n, lam, dl, c, exact, a, d):
-    """Tentative J at node k from its known neighbours only (σ = 0, eq. 8 solved locally).
-
-    Unknown neighbours are excluded (+inf). The paper's rule makes the control depend on J(x)
-    itself, so its local equation is iterated to its fixed point; the exact rule is explicit.
-    """
-    best_any = np.inf
-    for i in range(n):
-        ai = np.inf
-        for s in range(2):
-            j = nbr[k, 2 * i + s]
-            if known[j] and ext[j] < ai:
-                ai = ext[j]
-        a[i] = ai
-        if ai < best_any:
-            best_any = ai
-    if not np.isfinite(best_any):
-        return np.inf
-    gam_d = math.exp(-lam * dl)
-    J = c * dl + gam_d * best_any  # the 1-D update along the best axis
-    if n == 2 and exact and np.isfinite(a[0]) and np.isfinite(a[1]):
-        lo, hi = (a[0], a[1]) if a[0] <= a[1] else (a[1], a[0])
-        # objective in absolute values: use differences to J0 = 0 (σ = 0: no diffusion term)
-        t = _exact_theta(lo, hi, 0.0, 0.0, 0.0, lam, dl, c)
-        ct, st = math.cos(t), math.sin(t)
-        N = dl * (ct + st)
-        tau = dl * dl / N
-        Jt = c * tau + math.exp(-lam * tau) * dl * (lo * ct + hi * st) / N
-        return min(J, Jt)
-    if exact:
-        return J
-    for _ in range(30):
-        norm2 = 0.0
-        for i in range(n):
-            gi = J - a[i] if np.isfinite(a[i]) and J > a[i] else 0.0
-            d[i] = gi
-            norm2 += gi * gi
-        if norm2 == 0.0:
-            return J
-        nrm = math.sqrt(norm2)
-        usum = 0.0
-        flow = 0.0
-        for i in range(n):
-            if d[i] > 0.0:
-                ui = d[i] / nrm
-                usum += ui
-                flow += ui * a[i]
-        N = dl * usum
-        tau = dl * dl / N
-        Jn = c * tau + math.exp(-lam * tau) * dl * flow / N
-        if abs(Jn - J) <= 1e-16 * (1.0 + abs(J)):
-            return Jn
-        J = Jn
-    return J
-
-
-@njit(cache=True)
-def _sift_up(hv, hk, where, i):
-    v = hv[i]
-    k = hk[i]
-    while i > 0:
-        p = (i - 1) >> 1
-        if hv[p] <= v:
-            break
-        hv[i] = hv[p]
-        hk[i] = hk[p]
-        where[hk[i]] = i
-        i = p
-    hv[i] = v
-    hk[i] = k
-    where[k] = i
-
-
-@njit(cache=True)
-def _sift_down(hv, hk, where, i, size):
-    v = hv[i]
-    k = hk[i]
-    while True:
-        c = 2 * i + 1
-        if c >= size:
-            break
-        if c + 1 < size and hv[c + 1] < hv[c]:
-            c += 1
-        if hv[c] >= v:
-            break
-        hv[i] = hv[c]
-        hk[i] = hk[c]
-        where[hk[i]] = i
-        i = c
-    hv[i] = v
-    hk[i] = k
-    where[k] = i
-
-
-@njit(cache=True)
-def _ordered_upwind(ext, known, nbr, free_flat, pos, n, lam, dl, cost, exact):
-    """Dijkstra-like pass with an indexed binary heap (decrease-key in place)."""
-    m = free_flat.size
-    hv = np.empty(m)
-    hk = np.empty(m, np.int64)
-    where = np.full(m, -1, np.int64)  # heap slot of each node; -1 not queued, -2 done
-    size = 0
-    a = np.empty(n)
-    d = np.empty(n)
-    for k in range(m):
-        for j in range(2 * n):
-            if known[nbr[k, j]] and ext[nbr[k, j]] < 0.0:
-                hv[size] = _local_sigma0(k, ext, known, nbr, free_flat, n, lam, dl, cost[k], exact,
-                                         a, d)
-                hk[size] = k
-                where[k] = size
-                _sift_up(hv, hk, where, size)
-                size += 1
-                break
-    while size > 0:
-        v = hv[0]
-        k = hk[0]
-        where[k] = -2
-        size -= 1
-        if size > 0:
-            hv[0] = hv[size]
-            hk[0] = hk[size]
-            where[hk[0]] = 0
-            _sift_down(hv, hk, where, 0, size)
-        node = free_flat[k]
-        ext[node] = v
-        known[node] = True
-        for j in range(2 * n):
-            q = pos[nbr[k, j]]
-            if q < 0 or where[q] == -2:
-                continue
-            vq = _local_sigma0(q, ext, known, nbr, free_flat, n, lam, dl, cost[q], exact, a, d)
-            slot = where[q]
-            if slot == -1:
-                hv[size] = vq
-                hk[size] = q
-                where[q] = size
-                _sift_up(hv, hk, where, size)
-                size += 1
-            elif vq < hv[slot]:
-                hv[slot] = vq
-                _sift_up(hv, hk, where, slot)
-    for k in range(m):
-        if where[k] != -2:
-            ext[free_flat[k]] = 0.0  # no goal reachable: circling forever is worth γ^∞ = 0
-
-
 def ordered_upwind(world, st, lam: float, cost, exact: bool):
-    """σ = 0 value by an ordered (Dijkstra-like) upwind pass; returns J on the free nodes (m,).
+    """σ = 0 value on the free nodes (m,): see :func:`hjbplan.chain._ordered.ordered_upwind`."""
+    from ._ordered import ordered_upwind as _ou
 
-    Exact where the local updates are causal (each node depends only on smaller values); policy
-    iteration then verifies (and, where needed, corrects) it. Needs goal costs < 0 ≤ obstacle costs.
-    """
-    ext = st.extend(np.where(world.free, np.inf, world.cost), world.edge_cost)
-    known = np.ones(st.size + 1, np.bool_)
-    known[st.free_flat] = False
-    pos = np.full(st.size + 1, -1, np.int64)
-    pos[st.free_flat] = np.arange(st.m)
-    c = np.broadcast_to(np.asarray(cost, float), (st.m,)).copy()
-    _ordered_upwind(ext, known, np.ascontiguousarray(st.nbr), np.ascontiguousarray(st.free_flat),
-                    pos, st.ndim, float(lam), float(world.spacing), c, bool(exact))
-    return ext[st.free_flat]
+    return _ou(world, st, lam, cost, exact)

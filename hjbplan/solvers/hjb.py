@@ -240,6 +240,26 @@ class _Problem:
         return value
 
 
+def _sigma0_direct(world, gamma, control, tol, max_iter, callback, t0) -> Solution | None:
+    """σ = 0 by the ordered pass on the padded grid, verified (Bellman residual ≤ tol), or None."""
+    from ..chain._ordered import solve_sigma0_grid
+
+    if not _ordered_ok(world):
+        return None
+    fast = solve_sigma0_grid(world, -np.log(gamma), None, control == "exact")
+    if fast is None or not fast[2] <= tol:
+        return None  # not applicable, or not the fixed point: policy iteration takes over
+    value, policy, res = fast
+    if callback is not None:
+        callback(IterationInfo(0, res, tol, 100 if max_iter is None else int(max_iter), "policy"))
+    return Solution(
+        world=world, planner="hjb", value=value, policy=policy, iterations=0, residuals=(res,),
+        status=Status.CONVERGED, iteration="policy", linear_solver=None,
+        solve_time=time.perf_counter() - t0, sigma=0.0, gamma=gamma, control=control,
+        deviation=None, tol=tol,
+    )
+
+
 @renamed_keywords(method="iteration")
 def solve_hjb(
     world: World,
@@ -316,6 +336,10 @@ def solve_hjb(
     sigma, gamma = _validate(world, sigma, gamma, control, iteration, tol, formulation)
     t0 = time.perf_counter()
     check_memory(world, "hjb")
+    if sigma == 0.0 and iteration == "policy" and initial is None and running_cost is None:
+        sol = _sigma0_direct(world, gamma, control, tol, max_iter, callback, t0)
+        if sol is not None:
+            return sol
     st = build_stencil(world)
     if sigma > 0 or gamma == 1.0:
         check_well_posed(world, st)

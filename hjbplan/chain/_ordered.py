@@ -1,0 +1,590 @@
+"""σ = 0: the ordered (Dijkstra-like) upwind pass, in numba and in plain Python (heapq).
+
+At σ = 0 the chain of eq. (7)–(8) moves to one neighbour per axis and its Bellman right-hand side
+depends on the node's own value only through the control rule, so J can be computed front by
+front from the goals outward, like a shortest path:
+
+* the paper's rule uses only neighbours lower than J(x) (``u_i ∝ (J − a_i)^+``), so the local
+  equation — solved for J(x) by Newton's method on ``J − F(J) = 0`` over the active axes — is
+  *causal*: one pass in increasing order of J is the exact fixed point;
+* the exact rule minimises over θ a right-hand side that does not contain J(x) at all, but may
+  draw on a neighbour slightly *above* J(x) (a diagonal step saves time, worth more than the
+  difference when ``a_hi − a_lo < λδ|a_lo|``). The pass is then label-correcting: when a node's
+  value falls, its finished neighbours are re-evaluated and re-queued if they fall too. Values
+  only decrease from +∞, every one an upper bound of the fixed point, and the pass ends when no
+  node can fall by more than round-off: the σ = 0 fixed point of the exact rule.
+
+``a_i`` is the lower of the two neighbours along axis i among the *known* nodes (boundary nodes
+and finished free nodes). Nodes that reach no goal get 0 (circling forever is worth γ^∞ = 0);
+policy iteration verifies the result either way.
+
+The numba kernel (:func:`ordered_pass`) uses an indexed binary heap; :func:`ordered_pass_numpy`
+is the same algorithm with :mod:`heapq` and the *same* local-update functions (their Python
+source), for installs without numba. :func:`solve_sigma0` fuses the pass with the policy
+extraction and the Bellman-residual check that the solver needs.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+
+import numpy as np
+
+from ._sweep import AVAILABLE, _exact_theta0, _node_update, njit
+
+__all__ = ["ordered_pass", "ordered_pass_numpy", "ordered_upwind", "solve_sigma0", "solve_sigma0_grid",
+           "grid_ok"]
+
+#: a finished node is re-queued (exact rule) only if its value falls by more than this, relatively
+_REOPEN_RTOL = 4e-16
+
+
+def _py(f):
+    """The plain-Python source of a numba kernel (the function itself without numba)."""
+    return getattr(f, "py_func", f)
+
+
+@njit(cache=True)
+def _local_paper(a, n, c, lam, dl):
+    """J(x) at σ = 0 under the paper's rule from the per-axis lower known neighbours ``a`` (n,).
+
+    ``a[i] = +inf`` where axis i has no known neighbour. Solves ``f(J) = J − F(J) = 0`` with
+    ``F(J) = c τ + e^(−λτ) Σ u_i a_i / Σ u_i``, ``u ∝ (J − a)^+``, ``τ = δ/Σ u_i`` (eq. 8 at σ = 0):
+    the 1-D value along the lowest axis if no other axis lies below it, else Newton steps
+    safeguarded by bisection above the second-lowest a (where f < 0).
+    """
+    amin = math.inf
+    a2nd = math.inf
+    for i in range(n):
+        if a[i] < amin:
+            a2nd = amin
+            amin = a[i]
+        elif a[i] < a2nd:
+            a2nd = a[i]
+    if not amin < math.inf:
+        return math.inf
+    J = c * dl + math.expm1(-lam * dl) * amin + amin  # the 1-D update along the lowest axis
+    if not a2nd < J:
+        return J  # one active axis: the 1-D value is exact
+    lo = a2nd  # f(lo) = lo − (1-D value) < 0
+    hi = math.inf
+    # start from the eikonal form of the fixed point, |J − a|_active = δc + avg·expm1(−λτ)δ/τ,
+    # with avg and τ frozen at the axes active at the 1-D value
+    k = 0
+    sa = 0.0
+    sa2 = 0.0
+    for i in range(n):
+        if a[i] < J:
+            k += 1
+            sa += a[i]
+            sa2 += a[i] * a[i]
+    t0 = dl / math.sqrt(k)
+    R = dl * c + (sa / k) * math.expm1(-lam * t0) * dl / t0
+    disc = sa * sa - k * (sa2 - R * R)
+    if disc > 0.0:
+        J0 = (sa + math.sqrt(disc)) / k
+        if lo < J0 < J:
+            J = J0
+    for _ in range(100):
+        k = 0
+        s = 0.0
+        r2 = 0.0
+        num = 0.0
+        sa = 0.0
+        for i in range(n):
+            if a[i] < J:
+                g = J - a[i]
+                k += 1
+                s += g
+                r2 += g * g
+                num += g * a[i]
+                sa += a[i]
+        r = math.sqrt(r2)
+        inv_s = 1.0 / s
+        tau = dl * r * inv_s
+        avg = num * inv_s
+        E = math.exp(-lam * tau)
+        f = J - (c * tau + E * avg)
+        if f > 0.0:
+            hi = J
+        elif f < 0.0:
+            lo = J
+        else:
+            return J
+        # f'(J) = 1 − dF/dJ: dτ/dJ = δ(1/r − r·k/s²), d(avg)/dJ = (Σa − k·avg)/s
+        dtau = dl * (1.0 / r - r * k * inv_s * inv_s)
+        den = 1.0 - (c * dtau + E * ((sa - k * avg) * inv_s - lam * dtau * avg))
+        Jn = J - f / den if den > 0.0 else -math.inf
+        if lo < Jn < hi:  # a Newton step (quadratic: after a step of 1e-9·|J|, round-off is left)
+            if abs(Jn - J) <= 1e-9 * abs(Jn):
+                return Jn
+        elif hi < math.inf:
+            Jn = 0.5 * (lo + hi)  # bisection
+            if hi - lo <= 4e-16 * abs(Jn):
+                return Jn
+        else:
+            Jn = J + (J - lo)  # f < 0 and no upper bracket yet: move up
+        J = Jn
+    return J
+
+
+@njit(cache=True)
+def _local_exact(a, n, c, lam, dl):
+    """J(x) at σ = 0 under the exact rule (2-D: min over θ; other dimensions: the 1-D value)."""
+    amin = math.inf
+    for i in range(n):
+        if a[i] < amin:
+            amin = a[i]
+    if not amin < math.inf:
+        return math.inf
+    J = c * dl + math.exp(-lam * dl) * amin
+    if n == 2 and a[0] < math.inf and a[1] < math.inf:
+        lo, hi = (a[0], a[1]) if a[0] <= a[1] else (a[1], a[0])
+        Jt = _exact_theta0(lo, hi, lam, dl, c)
+        if Jt < J:
+            return Jt
+    return J
+
+
+@njit(cache=True)
+def _gather(k, ext, known, nbr, n, a):
+    """Per-axis lower known neighbour of free node k into ``a`` (n,)."""
+    for i in range(n):
+        ai = math.inf
+        for s in range(2):
+            j = nbr[k, 2 * i + s]
+            if known[j] and ext[j] < ai:
+                ai = ext[j]
+        a[i] = ai
+
+
+@njit(cache=True)
+def _local(k, ext, known, nbr, n, lam, dl, c, exact, a):
+    _gather(k, ext, known, nbr, n, a)
+    if exact:
+        return _local_exact(a, n, c, lam, dl)
+    return _local_paper(a, n, c, lam, dl)
+
+
+@njit(cache=True)
+def _sift_up(hv, hk, where, i):
+    v = hv[i]
+    k = hk[i]
+    while i > 0:
+        p = (i - 1) >> 1
+        if hv[p] <= v:
+            break
+        hv[i] = hv[p]
+        hk[i] = hk[p]
+        where[hk[i]] = i
+        i = p
+    hv[i] = v
+    hk[i] = k
+    where[k] = i
+
+
+@njit(cache=True)
+def _sift_down(hv, hk, where, i, size):
+    v = hv[i]
+    k = hk[i]
+    while True:
+        c = 2 * i + 1
+        if c >= size:
+            break
+        if c + 1 < size and hv[c + 1] < hv[c]:
+            c += 1
+        if hv[c] >= v:
+            break
+        hv[i] = hv[c]
+        hk[i] = hk[c]
+        where[hk[i]] = i
+        i = c
+    hv[i] = v
+    hk[i] = k
+    where[k] = i
+
+
+@njit(cache=True)
+def _push(hv, hk, where, size, k, v):
+    """Insert node k with key v, or lower its key; returns the new heap size."""
+    slot = where[k]
+    if slot < 0:
+        hv[size] = v
+        hk[size] = k
+        where[k] = size
+        _sift_up(hv, hk, where, size)
+        return size + 1
+    if v < hv[slot]:
+        hv[slot] = v
+        _sift_up(hv, hk, where, slot)
+    return size
+
+
+@njit(cache=True)
+def _axis_changed(q, x, ext, known, nbr, n):
+    """Does the new value at extended node x change the per-axis lower known neighbour of q?"""
+    for j in range(2 * n):
+        if nbr[q, j] == x:
+            o = nbr[q, j ^ 1]  # the other neighbour on the same axis
+            return o == x or not (known[o] and ext[o] <= ext[x])
+    return True
+
+
+@njit(cache=True)
+def _ordered_kernel(ext, known, nbr, free_flat, pos, n, lam, dl, cost, exact):
+    m = free_flat.size
+    hv = np.empty(m)
+    hk = np.empty(m, np.int64)
+    where = np.full(m, -1, np.int64)  # heap slot of each free node; -1 not queued
+    done = np.zeros(m, np.bool_)
+    size = 0
+    a = np.empty(n)
+    for k in range(m):
+        for j in range(2 * n):
+            q = nbr[k, j]
+            if known[q] and ext[q] < 0.0:
+                size = _push(hv, hk, where, size, k, _local(k, ext, known, nbr, n, lam, dl, cost[k],
+                                                            exact, a))
+                break
+    while size > 0:
+        v = hv[0]
+        k = hk[0]
+        where[k] = -1
+        size -= 1
+        if size > 0:
+            hv[0] = hv[size]
+            hk[0] = hk[size]
+            where[hk[0]] = 0
+            _sift_down(hv, hk, where, 0, size)
+        x = free_flat[k]
+        ext[x] = v
+        known[x] = True
+        done[k] = True
+        for j in range(2 * n):
+            q = pos[nbr[k, j]]
+            if q < 0 or q == k or (done[q] and not exact):
+                continue
+            if not _axis_changed(q, x, ext, known, nbr, n):
+                continue
+            vq = _local(q, ext, known, nbr, n, lam, dl, cost[q], exact, a)
+            if done[q]:  # exact rule only: re-queue a finished node whose value falls
+                if vq < ext[free_flat[q]] - _REOPEN_RTOL * abs(ext[free_flat[q]]):
+                    size = _push(hv, hk, where, size, q, vq)
+            else:
+                size = _push(hv, hk, where, size, q, vq)
+    for k in range(m):
+        if not done[k]:
+            ext[free_flat[k]] = 0.0  # no goal reachable: circling forever is worth γ^∞ = 0
+
+
+def _prepare(world, st, cost):
+    ext = st.extend(np.where(world.free, np.inf, world.cost), world.edge_cost)
+    known = np.ones(st.size + 1, np.bool_)
+    known[st.free_flat] = False
+    pos = np.full(st.size + 1, -1, np.int64)
+    pos[st.free_flat] = np.arange(st.m)
+    c = np.ascontiguousarray(np.broadcast_to(np.asarray(cost, float), (st.m,)), dtype=float)
+    return ext, known, pos, c
+
+
+def ordered_pass(world, st, lam: float, cost, exact: bool):
+    """The σ = 0 value by the ordered upwind pass (numba); returns the extended vector ``ext``.
+
+    Parameters
+    ----------
+    world : World
+        Goal costs < 0 ≤ obstacle and edge costs (the order starts at the goals).
+    st : Stencil
+        ``build_stencil(world)``.
+    lam : float
+        λ = −ln γ > 0.
+    cost : float or ndarray (m,)
+        Running cost c ≥ 0 per free node.
+    exact : bool
+        The exact control rule (label-correcting pass) instead of the paper's (one causal pass).
+
+    Returns
+    -------
+    ndarray, shape (size + 1,)
+        J on every node plus the edge slot (see :class:`hjbplan.stencil.Stencil`).
+    """
+    if not AVAILABLE:
+        return ordered_pass_numpy(world, st, lam, cost, exact)
+    ext, known, pos, c = _prepare(world, st, cost)
+    _ordered_kernel(ext, known, np.ascontiguousarray(st.nbr), np.ascontiguousarray(st.free_flat),
+                    pos, st.ndim, float(lam), float(world.spacing), c, bool(exact))
+    return ext
+
+
+def ordered_pass_numpy(world, st, lam: float, cost, exact: bool):
+    """:func:`ordered_pass` without numba: the same algorithm and local updates, with heapq.
+
+    Same arguments and result as :func:`ordered_pass` (values equal to round-off). About
+    10 µs per free node in CPython.
+    """
+    ext_a, known_a, pos_a, c_a = _prepare(world, st, cost)
+    ext, known, pos, cost_l = ext_a.tolist(), known_a.tolist(), pos_a.tolist(), c_a.tolist()
+    nbr = st.nbr.tolist()
+    free = st.free_flat.tolist()
+    n, lam, dl = st.ndim, float(lam), float(world.spacing)
+    rule = _py(_local_exact) if exact else _py(_local_paper)
+    axes = [(2 * i, 2 * i + 1) for i in range(n)]
+    a = [0.0] * n
+    inf = math.inf
+
+    def local(k):
+        nb = nbr[k]
+        for i, (jm, jp) in enumerate(axes):
+            p, q = nb[jm], nb[jp]
+            vp = ext[p] if known[p] else inf
+            vq = ext[q] if known[q] else inf
+            a[i] = vp if vp < vq else vq
+        return rule(a, n, cost_l[k], lam, dl)
+
+    m = len(free)
+    key = [inf] * m  # current heap key of each free node (inf: not queued)
+    done = [False] * m
+    heap: list[tuple[float, int]] = []
+    for k in range(m):
+        if any(known[q] and ext[q] < 0.0 for q in nbr[k]):
+            key[k] = local(k)
+            heap.append((key[k], k))
+    heapq.heapify(heap)
+    pop, push = heapq.heappop, heapq.heappush
+    while heap:
+        v, k = pop(heap)
+        if v != key[k]:
+            continue  # a stale entry (the key was lowered since)
+        key[k] = inf
+        x = free[k]
+        ext[x] = v
+        known[x] = True
+        done[k] = True
+        for y in nbr[k]:
+            q = pos[y]
+            if q < 0 or q == k or (done[q] and not exact):
+                continue
+            o = nbr[q][(nbr[q].index(x)) ^ 1]
+            if o != x and known[o] and ext[o] <= v:
+                continue  # x does not change q's lower neighbour along this axis
+            vq = local(q)
+            if done[q]:
+                xq = ext[free[q]]
+                if vq < xq - _REOPEN_RTOL * abs(xq) and vq < key[q]:
+                    key[q] = vq
+                    push(heap, (vq, q))
+            elif vq < key[q]:
+                key[q] = vq
+                push(heap, (vq, q))
+    out = np.asarray(ext)
+    out[st.free_flat[~np.asarray(done, bool)]] = 0.0
+    return out
+
+
+def ordered_upwind(world, st, lam: float, cost, exact: bool):
+    """σ = 0 value on the free nodes (m,) by the ordered pass (numba if installed, else heapq)."""
+    return ordered_pass(world, st, lam, cost, exact)[st.free_flat]
+
+
+# ------------------------------------------------------------------ the padded-grid fast path
+def grid_ok(world) -> bool:
+    """The padded-grid kernels apply: no periodic axis, no reflecting cell or edge."""
+    return not (any(world.periodic) or world.edge_reflecting or world.reflecting.any())
+
+
+def _padded(world, running_cost):
+    """Values, states and costs on the grid padded by one edge cell per side (flat, C order)."""
+    pshape = tuple(s + 2 for s in world.shape)
+    inner = tuple(slice(1, -1) for _ in world.shape)
+    V = np.full(pshape, world.edge_cost)
+    V[inner] = np.where(world.free, np.inf, world.cost)
+    state = np.ones(pshape, np.int8)  # 0: free, not finished; 1: boundary (known); 2: finished
+    state[inner] = np.where(world.free, 0, 1)
+    strides = [int(np.prod(pshape[i + 1:])) for i in range(world.ndim)]
+    offs = np.array([o for s in strides for o in (-s, s)], np.int64)
+    if running_cost is None or np.ndim(running_cost) == 0:
+        cost = np.full(1, 0.0 if running_cost is None else float(running_cost))
+    else:
+        cost = np.zeros(pshape)
+        cost[inner] = np.where(world.free, running_cost, 0.0)
+    return V.ravel(), state.ravel(), offs, cost.ravel(), pshape, inner
+
+
+@njit(cache=True)
+def _glocal(p, V, state, offs, n, lam, dl, c, exact, a):
+    for i in range(n):
+        v1 = V[p + offs[2 * i]] if state[p + offs[2 * i]] != 0 else math.inf
+        v2 = V[p + offs[2 * i + 1]] if state[p + offs[2 * i + 1]] != 0 else math.inf
+        a[i] = v1 if v1 < v2 else v2
+    if exact:
+        return _local_exact(a, n, c, lam, dl)
+    return _local_paper(a, n, c, lam, dl)
+
+
+@njit(cache=True)
+def _grid_kernel(V, state, offs, n, lam, dl, cost, exact, nfree):
+    """The ordered pass of :func:`_ordered_kernel` on the padded grid (no neighbour tables)."""
+    P = V.size
+    hv = np.empty(nfree)
+    hk = np.empty(nfree, np.int64)
+    where = np.full(P, -1, np.int64)
+    scalar = cost.size == 1
+    size = 0
+    a = np.empty(n)
+    for p in range(P):
+        if state[p] != 0:
+            continue
+        for j in range(2 * n):
+            q = p + offs[j]
+            if state[q] == 1 and V[q] < 0.0:
+                c = cost[0] if scalar else cost[p]
+                size = _push(hv, hk, where, size, p, _glocal(p, V, state, offs, n, lam, dl, c, exact, a))
+                break
+    while size > 0:
+        v = hv[0]
+        x = hk[0]
+        where[x] = -1
+        size -= 1
+        if size > 0:
+            hv[0] = hv[size]
+            hk[0] = hk[size]
+            where[hk[0]] = 0
+            _sift_down(hv, hk, where, 0, size)
+        V[x] = v
+        state[x] = 2
+        for j in range(2 * n):
+            q = x + offs[j]
+            sq = state[q]
+            if sq == 1 or (sq == 2 and not exact):
+                continue
+            o = q + offs[j]  # q's other neighbour along this axis
+            if state[o] != 0 and V[o] <= v:
+                continue  # x does not change q's lower neighbour along this axis
+            vq = _glocal(q, V, state, offs, n, lam, dl, cost[0] if scalar else cost[q], exact, a)
+            if sq == 2:  # exact rule only: re-queue a finished node whose value falls
+                if vq < V[q] - _REOPEN_RTOL * abs(V[q]):
+                    size = _push(hv, hk, where, size, q, vq)
+            else:
+                size = _push(hv, hk, where, size, q, vq)
+    for p in range(P):
+        if state[p] == 0:
+            V[p] = 0.0  # no goal reachable: circling forever is worth γ^∞ = 0
+
+
+@njit(cache=True)
+def _grid_verify(V, state, offs, n, lam, dl, cost, exact, U):
+    """Controls (into ``U``, P × n) and max|BJ − J|·N/δ over the free nodes of the padded grid."""
+    a = np.empty(n)
+    sgn = np.empty(n)
+    uabs = np.empty(n)
+    d = np.empty(2 * n)
+    scalar = cost.size == 1
+    res = 0.0
+    for p in range(V.size):
+        if state[p] == 1:
+            continue
+        J0 = V[p]
+        s = 0.0
+        for j in range(2 * n):
+            d[j] = V[p + offs[j]] - J0
+            s += d[j]
+        inc, N = _node_update(d, s, J0, n, 0.0, lam, dl, cost[0] if scalar else cost[p], exact, a,
+                              sgn, uabs)
+        for i in range(n):
+            U[p, i] = sgn[i] * uabs[i]
+        r = abs(inc) * N
+        if not r <= res:  # NaN propagates
+            res = r
+    return res / dl
+
+
+def solve_sigma0_grid(world, lam: float, running_cost, exact: bool):
+    """σ = 0 on the padded grid, without a stencil: ``(value, policy, residual)`` or None.
+
+    Parameters
+    ----------
+    world : World
+        Needs :func:`grid_ok` and goal costs < 0 ≤ obstacle and edge costs.
+    lam : float
+        λ = −ln γ > 0.
+    running_cost : None, float or ndarray of the world's shape
+        c ≥ 0 (already validated by the caller).
+    exact : bool
+        The exact control rule (2-D; elsewhere the pass is a starting guess only).
+
+    Returns
+    -------
+    (value, policy, residual) or None
+        ``value`` J of the world's shape (boundary nodes hold C), ``policy`` the unit controls
+        (shape + (n,), zero off the free nodes), ``residual`` the scaled Bellman residual
+        max|BJ − J|·N/δ of that J under the rule (what ``solve_hjb`` compares with ``tol``).
+        None where the kernels do not apply (no numba, periodic or reflecting worlds, the exact
+        rule outside 2-D): use :func:`solve_sigma0` then.
+    """
+    n = world.ndim
+    if not AVAILABLE or not grid_ok(world) or (exact and n != 2):
+        return None
+    V, state, offs, cost, pshape, inner = _padded(world, running_cost)
+    nfree = int(np.count_nonzero(state == 0))
+    _grid_kernel(V, state, offs, n, float(lam), float(world.spacing), cost, bool(exact), nfree)
+    U = np.zeros((V.size, n))
+    res = _grid_verify(V, state, offs, n, float(lam), float(world.spacing), cost, bool(exact), U)
+    value = V.reshape(pshape)[inner].copy()
+    policy = U.reshape(pshape + (n,))[inner].copy()
+    return value, policy, float(res)
+
+
+@njit(cache=True)
+def _verify_kernel(ext, nbr, free_flat, n, lam, dl, cost, exact, u_out):
+    """Controls (into ``u_out``, m × n) and the scaled Bellman residual max|BJ − J|·N/δ at σ = 0."""
+    a = np.empty(n)
+    sgn = np.empty(n)
+    uabs = np.empty(n)
+    d = np.empty(2 * n)
+    res = 0.0
+    for k in range(free_flat.size):
+        J0 = ext[free_flat[k]]
+        s = 0.0
+        for j in range(2 * n):
+            d[j] = ext[nbr[k, j]] - J0
+            s += d[j]
+        inc, N = _node_update(d, s, J0, n, 0.0, lam, dl, cost[k], exact, a, sgn, uabs)
+        for i in range(n):
+            u_out[k, i] = sgn[i] * uabs[i]
+        r = abs(inc) * N
+        if not r <= res:  # NaN propagates
+            res = r
+    return res / dl
+
+
+def solve_sigma0(world, st, lam: float, cost, exact: bool):
+    """The σ = 0 pass with its policy and its check: returns ``(J (m,), u (m, n), residual)``.
+
+    ``residual`` is the scaled Bellman residual max|BJ − J|·N/δ of J under the same rule (the
+    quantity ``solve_hjb`` compares with ``tol``), and ``u`` the unit controls of that rule. The
+    exact rule's controls come from the numba kernel (2-D) or :func:`hjbplan.chain.control.improve`.
+    """
+    ext = ordered_pass(world, st, lam, cost, exact)
+    m, n = st.m, st.ndim
+    c = np.ascontiguousarray(np.broadcast_to(np.asarray(cost, float), (m,)), dtype=float)
+    if AVAILABLE and (not exact or n == 2):
+        u = np.empty((m, n))
+        res = _verify_kernel(ext, np.ascontiguousarray(st.nbr), np.ascontiguousarray(st.free_flat),
+                             n, float(lam), float(world.spacing), c, bool(exact), u)
+        return ext[st.free_flat], u, float(res)
+    from .control import improve
+
+    u, _, N, inc = _improve_ref(improve, st.differences(ext), ext[st.free_flat], exact, lam,
+                                float(world.spacing), c)
+    return ext[st.free_flat], u, float(np.max(np.abs(inc) * N, initial=0.0)) / world.spacing
+
+
+def _improve_ref(improve, d, J0, exact, lam, dl, c):
+    """``control.improve`` at σ = 0 (with either of its signatures: plain numbers or ChainParams)."""
+    rule = "exact" if exact else "paper"
+    try:
+        from .params import ChainParams  # type: ignore[import-not-found]
+    except ImportError:
+        return improve(d, J0, rule, 0.0, lam, dl, c)
+    return improve(d, J0, rule, ChainParams(0.0, lam, dl, c))
