@@ -125,12 +125,61 @@ def _exact_theta(dc1, dc2, L, J0, sig2, lam, dl, c, paper):
 
 
 @njit(cache=True)
+def _exact_rho0(A, delta, lam, dl):
+    """σ = 0, c = 0, A < 0: the exact rule's share ρ = sin θ/(cos θ + sin θ) ∈ [0, 1/2].
+
+    In ρ the objective is ``G + J(x) = e^(−λδq(ρ)) (A + ρΔ)`` with ``q = √(1 − 2ρ + 2ρ²)``
+    (τ = δq), A the lower neighbour's value and Δ ≥ 0 the other axis' excess. Where it is below
+    zero, ``φ = λδq − log(−(A + ρΔ))`` is convex (q convex, log of an affine function concave),
+    so the minimiser is unique and Newton's method on φ' finds it — no scan, no trigonometry.
+    It is the minimiser that control._exact_2d brackets by its scan (tests compare the two).
+    """
+    if delta + lam * dl * A >= 0.0:
+        return 0.0  # φ'(0) >= 0: the pure axis
+    # start from the minimiser with A + ρΔ frozen at A: (1 − 2ρ)/q = κ = Δ/(λδ|A|) < 1
+    kap = delta / (lam * dl * -A)
+    rho = 0.5 * (1.0 - kap / math.sqrt(2.0 - kap * kap))
+    lo = 0.0
+    hi = 0.5
+    for _ in range(60):
+        P = A + rho * delta
+        if not P < 0.0:
+            hi = rho
+            rho = 0.5 * (lo + hi)
+            continue
+        q2 = 1.0 - 2.0 * rho + 2.0 * rho * rho
+        q = math.sqrt(q2)
+        g = lam * dl * (2.0 * rho - 1.0) / q - delta / P
+        if g > 0.0:
+            hi = rho
+        elif g < 0.0:
+            lo = rho
+        else:
+            return rho
+        h = lam * dl / (q2 * q) + (delta / P) ** 2
+        rn = rho - g / h
+        if not (lo < rn < hi):
+            rn = 0.5 * (lo + hi)
+            if hi - lo <= 1e-15:
+                return rn
+        elif abs(rn - rho) <= 1e-10:  # quadratic convergence: the next step is below round-off
+            return rn
+        rho = rn
+    return rho
+
+
+@njit(cache=True)
 def _exact_theta0(lo, hi, lam, dl, c):
     """σ = 0: the exact rule's value min_θ c·τ + e^(−λτ)(lo·cos θ + hi·sin θ)/(cos θ + sin θ).
 
-    The objective in absolute values (J0 = 0: at σ = 0 it does not depend on J(x)), minimised by
-    :func:`_exact_theta` (the paper's direction needs J(x) and is not a candidate here).
+    The objective in absolute values (at σ = 0 it does not depend on J(x)): by
+    :func:`_exact_rho0` where it applies (c = 0, lo < 0), else by :func:`_exact_theta` (the paper's
+    direction needs J(x) and is not a candidate here).
     """
+    if c == 0.0 and lo < 0.0:
+        rho = _exact_rho0(lo, hi - lo, lam, dl)
+        q = math.sqrt(1.0 - 2.0 * rho + 2.0 * rho * rho)
+        return math.exp(-lam * dl * q) * (lo + rho * (hi - lo))
     _, G = _exact_theta(lo, hi, 0.0, 0.0, 0.0, lam, dl, c, False)
     return G
 
@@ -152,12 +201,15 @@ def _node_update(d, s, J0, n, sig2, lam, dl, c, exact, a, sgn, uabs):
         uabs[i] = 0.0
     L = 0.5 * sig2 * s
     if exact and n == 2:
-        if a[0] <= a[1]:
-            t, _ = _exact_theta(a[0], a[1], L, J0, sig2, lam, dl, c, True)
-            uabs[0], uabs[1] = math.cos(t), math.sin(t)
+        i1 = 0 if a[0] <= a[1] else 1  # the axis with the lower neighbour first
+        dc1, dc2 = a[i1], a[1 - i1]
+        if sig2 == 0.0 and c == 0.0 and J0 + dc1 < 0.0:
+            rho = _exact_rho0(J0 + dc1, dc2 - dc1, lam, dl)
+            q = math.sqrt(1.0 - 2.0 * rho + 2.0 * rho * rho)
+            uabs[i1], uabs[1 - i1] = (1.0 - rho) / q, rho / q
         else:
-            t, _ = _exact_theta(a[1], a[0], L, J0, sig2, lam, dl, c, True)
-            uabs[1], uabs[0] = math.cos(t), math.sin(t)
+            t, _ = _exact_theta(dc1, dc2, L, J0, sig2, lam, dl, c, True)
+            uabs[i1], uabs[1 - i1] = math.cos(t), math.sin(t)
     else:
         norm2 = 0.0
         for i in range(n):
