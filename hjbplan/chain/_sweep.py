@@ -57,21 +57,22 @@ def _obj2_d(theta, dc1, dc2, L, J0, sig2, lam, dl, c):
     ct = math.cos(theta)
     st = math.sin(theta)
     N = 2.0 * sig2 + dl * (ct + st)
+    iN = 1.0 / N
     mm = lam * dl * dl
     h = c * dl * dl
-    E = math.exp(-mm / N)
+    E = math.exp(-mm * iN)
     qt = L + dl * (dc1 * ct + dc2 * st)
     Np = dl * (ct - st)
     Npp = -dl * (ct + st)
     qp = dl * (-dc1 * st + dc2 * ct)
     qpp = -dl * (dc1 * ct + dc2 * st)
-    N2 = N * N
-    N3 = N2 * N
-    Pp = J0 * E * mm / N2 - h / N2
-    Ppp = J0 * E * (mm * mm / (N2 * N2) - 2.0 * mm / N3) + 2.0 * h / N3
-    g1 = E * (mm / N3 - 1.0 / N2)
-    g2 = E * (mm * mm / (N3 * N2) - 4.0 * mm / (N2 * N2) + 2.0 / N3)
-    g0 = E / N
+    iN2 = iN * iN
+    iN3 = iN2 * iN
+    Pp = J0 * E * mm * iN2 - h * iN2
+    Ppp = J0 * E * (mm * mm * iN2 * iN2 - 2.0 * mm * iN3) + 2.0 * h * iN3
+    g1 = E * (mm * iN3 - iN2)
+    g2 = E * (mm * mm * iN3 * iN2 - 4.0 * mm * iN2 * iN2 + 2.0 * iN3)
+    g0 = E * iN
     F1 = Pp * Np + g1 * Np * qt + g0 * qp
     F2 = Ppp * Np * Np + Pp * Npp + g2 * Np * Np * qt + g1 * Npp * qt + 2.0 * g1 * Np * qp + g0 * qpp
     return F1, F2
@@ -109,7 +110,10 @@ def _exact_theta(dc1, dc2, L, J0, sig2, lam, dl, c, paper):
         tn = t - F1 / F2 if F2 > 0 else -1.0
         if not (lo <= tn <= hi):
             tn = 0.5 * (lo + hi)
-        if abs(tn - t) < 1e-15:
+            if hi - lo < 1e-15:
+                t = tn
+                break
+        elif abs(tn - t) < 1e-9:  # a Newton step this small leaves an error below round-off
             t = tn
             break
         t = tn
@@ -178,6 +182,8 @@ def _exact_theta0(lo, hi, lam, dl, c):
     """
     if c == 0.0 and lo < 0.0:
         rho = _exact_rho0(lo, hi - lo, lam, dl)
+        if rho == 0.0:
+            return math.exp(-lam * dl) * lo  # the pure axis: the 1-D value
         q = math.sqrt(1.0 - 2.0 * rho + 2.0 * rho * rho)
         return math.exp(-lam * dl * q) * (lo + rho * (hi - lo))
     _, G = _exact_theta(lo, hi, 0.0, 0.0, 0.0, lam, dl, c, False)
