@@ -18,10 +18,12 @@ front from the goals outward, like a shortest path:
 and finished free nodes). Nodes that reach no goal get 0 (circling forever is worth γ^∞ = 0);
 policy iteration verifies the result either way.
 
-The numba kernel (:func:`ordered_pass`) uses an indexed binary heap; :func:`ordered_pass_numpy`
-is the same algorithm with :mod:`heapq` and the *same* local-update functions (their Python
-source), for installs without numba. :func:`solve_sigma0` fuses the pass with the policy
-extraction and the Bellman-residual check that the solver needs.
+The numba kernels (:func:`ordered_pass`) use an indexed binary heap, on the grid padded by one
+edge cell per side where the world allows (no periodic axis, no reflection), else on the
+stencil's neighbour tables; :func:`ordered_pass_numpy` is the same algorithm with :mod:`heapq`
+and the *same* local-update functions (their Python source), for installs without numba.
+:func:`solve_sigma0_grid` and :func:`solve_sigma0` add the policy and the Bellman-residual check
+that the solver needs (``solve_hjb`` returns the former's result when it is the fixed point).
 """
 
 from __future__ import annotations
@@ -311,6 +313,15 @@ def ordered_pass(world, st, lam: float, cost, exact: bool):
     """
     if not AVAILABLE:
         return ordered_pass_numpy(world, st, lam, cost, exact)
+    if grid_ok(world):  # the padded-grid kernel (no neighbour tables), the same pass
+        full = None
+        if np.ndim(cost) != 0:
+            full = np.zeros(world.shape)
+            full.ravel()[st.free_flat] = cost
+        V, state, offs, cpad, pshape, inner = _padded(world, full if full is not None else float(cost))
+        _grid_kernel(V, state, offs, st.ndim, float(lam), float(world.spacing), cpad, bool(exact),
+                     st.m)
+        return st.extend(V.reshape(pshape)[inner], world.edge_cost)
     ext, known, pos, c = _prepare(world, st, cost)
     _ordered_kernel(ext, known, np.ascontiguousarray(st.nbr), np.ascontiguousarray(st.free_flat),
                     pos, st.ndim, float(lam), float(world.spacing), c, bool(exact))

@@ -9,8 +9,9 @@ few sweeps move the basin boundaries across the whole map, which policy iteratio
 front per iteration. Policy iteration calls this between evaluations (``hjb.py``); the sweeps
 never decide convergence, the Bellman residual does.
 
-The arithmetic is the same as :mod:`hjbplan.chain.control` in scalar form (tests compare a sweep with
-the vectorised Jacobi update). Without numba, :data:`AVAILABLE` is False and callers skip sweeps.
+The arithmetic is the same as :mod:`hjbplan.chain.control` in scalar form (tests compare the
+kernels with the vectorised update). Without numba, :data:`AVAILABLE` is False and callers skip
+sweeps. The σ = 0 ordered pass is in :mod:`hjbplan.chain._ordered` (with a NumPy twin).
 """
 
 from __future__ import annotations
