@@ -81,7 +81,7 @@ def _obj2_d(theta, dc1, dc2, L, J0, sig2, lam, dl, c):
 
 @njit(cache=True)
 def _exact_theta(dc1, dc2, L, J0, sig2, lam, dl, c, paper):
-    """Minimise the 2-D objective over θ ∈ [0, π/4] (``dc1 <= dc2``): returns ``(θ, G(θ))``.
+    """Minimise the 2-D objective over θ ∈ [0, π/4] (``dc1 <= dc2``): ``(cos θ, sin θ, G(θ))``.
 
     ``dc1, dc2`` are the lower differences per axis, ``L`` the diffusion term σ²/2·Σd; ``paper``
     adds the paper's direction as a candidate (it needs the differences to J(x) itself).
@@ -118,15 +118,17 @@ def _exact_theta(dc1, dc2, L, J0, sig2, lam, dl, c, paper):
             t = tn
             break
         t = tn
-    ft = _obj2cs(math.cos(t), math.sin(t), dc1, dc2, L, J0, sig2, lam, dl, c)
+    ct, st = math.cos(t), math.sin(t)
+    ft = _obj2cs(ct, st, dc1, dc2, L, J0, sig2, lam, dl, c)
     if not ft <= fb:
-        t, ft = best, fb
+        ct, st, ft = _SCAN_C[jb], _SCAN_S[jb], fb
     if paper and dc1 < 0.0:  # the paper's direction u ∝ (−dc1, max(−dc2, 0)); at dc1 >= 0 it is θ = 0,
-        tp = math.atan2(-dc2 if dc2 < 0.0 else 0.0, -dc1)  # never better than the scan's best
-        fp = _obj2cs(math.cos(tp), math.sin(tp), dc1, dc2, L, J0, sig2, lam, dl, c)
+        g2 = -dc2 if dc2 < 0.0 else 0.0  # never better than the scan's best
+        gn = math.sqrt(dc1 * dc1 + g2 * g2)
+        fp = _obj2cs(-dc1 / gn, g2 / gn, dc1, dc2, L, J0, sig2, lam, dl, c)
         if fp < ft:
-            t, ft = tp, fp
-    return t, ft
+            ct, st, ft = -dc1 / gn, g2 / gn, fp
+    return ct, st, ft
 
 
 @njit(cache=True)
@@ -187,8 +189,7 @@ def _exact_theta0(lo, hi, lam, dl, c):
             return math.exp(-lam * dl) * lo  # the pure axis: the 1-D value
         q = math.sqrt(1.0 - 2.0 * rho + 2.0 * rho * rho)
         return math.exp(-lam * dl * q) * (lo + rho * (hi - lo))
-    _, G = _exact_theta(lo, hi, 0.0, 0.0, 0.0, lam, dl, c, False)
-    return G
+    return _exact_theta(lo, hi, 0.0, 0.0, 0.0, lam, dl, c, False)[2]
 
 
 @njit(cache=True)
@@ -215,8 +216,8 @@ def _node_update(d, s, J0, n, sig2, lam, dl, c, exact, a, sgn, uabs):
             q = math.sqrt(1.0 - 2.0 * rho + 2.0 * rho * rho)
             uabs[i1], uabs[1 - i1] = (1.0 - rho) / q, rho / q
         else:
-            t, _ = _exact_theta(dc1, dc2, L, J0, sig2, lam, dl, c, True)
-            uabs[i1], uabs[1 - i1] = math.cos(t), math.sin(t)
+            ct, st, _ = _exact_theta(dc1, dc2, L, J0, sig2, lam, dl, c, True)
+            uabs[i1], uabs[1 - i1] = ct, st
     else:
         norm2 = 0.0
         for i in range(n):
