@@ -336,7 +336,8 @@ def solve_hjb(
     sigma, gamma = _validate(world, sigma, gamma, control, iteration, tol, formulation)
     t0 = time.perf_counter()
     check_memory(world, "hjb")
-    if sigma == 0.0 and iteration == "policy" and initial is None and running_cost is None:
+    if (sigma == 0.0 and iteration == "policy" and initial is None and running_cost is None
+            and formulation != "deviation"):
         sol = _sigma0_direct(world, gamma, control, tol, max_iter, callback, t0)
         if sol is not None:
             return sol
