@@ -154,3 +154,19 @@ def test_solve_hjb_sigma0_direct_path_matches_policy_iteration(rule):
     np.testing.assert_allclose(direct.policy, other.policy, atol=1e-7 if rule == "exact" else 0)
     ref = solve_hjb(w, sigma=0.0, gamma=0.95, control=rule, iteration="gauss-seidel", tol=1e-14)
     assert np.max(np.abs(direct.value - ref.value)) < 1e-12
+
+
+def test_without_numba_the_heapq_pass_serves(monkeypatch):
+    """With numba switched off the entry points take the heapq twin, and agree with the kernels."""
+    w = MAPS[0][1]
+    st = build_stencil(w)
+    lam = -np.log(0.9)
+    fast = _ordered.solve_sigma0(w, st, lam, 0.0, False)
+    monkeypatch.setattr(_sweep, "AVAILABLE", False)
+    assert _ordered.solve_sigma0_grid(w, lam, None, False) is None
+    J, u, res = _ordered.solve_sigma0(w, st, lam, 0.0, False)
+    assert res < 1e-14
+    assert np.max(np.abs(J - fast[0])) <= 1e-12
+    np.testing.assert_allclose(u, fast[1], atol=1e-14)
+    assert np.array_equal(_ordered.ordered_upwind(w, st, lam, 0.0, False),
+                          _ordered.ordered_pass_numpy(w, st, lam, 0.0, False)[st.free_flat])

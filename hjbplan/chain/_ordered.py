@@ -33,7 +33,8 @@ import math
 
 import numpy as np
 
-from ._sweep import AVAILABLE, _exact_theta0, _node_update, njit
+from . import _sweep
+from ._sweep import _exact_theta0, _node_update, njit
 
 __all__ = ["ordered_pass", "ordered_pass_numpy", "ordered_upwind", "solve_sigma0", "solve_sigma0_grid",
            "grid_ok"]
@@ -311,7 +312,7 @@ def ordered_pass(world, st, lam: float, cost, exact: bool):
     ndarray, shape (size + 1,)
         J on every node plus the edge slot (see :class:`hjbplan.stencil.Stencil`).
     """
-    if not AVAILABLE:
+    if not _sweep.AVAILABLE:  # read at call time (tests switch it off)
         return ordered_pass_numpy(world, st, lam, cost, exact)
     if grid_ok(world):  # the padded-grid kernel (no neighbour tables), the same pass
         full = None
@@ -534,7 +535,7 @@ def solve_sigma0_grid(world, lam: float, running_cost, exact: bool):
         rule outside 2-D): use :func:`solve_sigma0` then.
     """
     n = world.ndim
-    if not AVAILABLE or not grid_ok(world) or (exact and n != 2):
+    if not _sweep.AVAILABLE or not grid_ok(world) or (exact and n != 2):
         return None
     V, state, offs, cost, pshape, inner = _padded(world, running_cost)
     nfree = int(np.count_nonzero(state == 0))
@@ -579,7 +580,7 @@ def solve_sigma0(world, st, lam: float, cost, exact: bool):
     ext = ordered_pass(world, st, lam, cost, exact)
     m, n = st.m, st.ndim
     c = np.ascontiguousarray(np.broadcast_to(np.asarray(cost, float), (m,)), dtype=float)
-    if AVAILABLE and (not exact or n == 2):
+    if _sweep.AVAILABLE and (not exact or n == 2):
         u = np.empty((m, n))
         res = _verify_kernel(ext, np.ascontiguousarray(st.nbr), np.ascontiguousarray(st.free_flat),
                              n, float(lam), float(world.spacing), c, bool(exact), u)
