@@ -49,10 +49,17 @@ def _py(f):
 
 
 @njit(cache=True)
-def _local_paper(a, n, c, lam, dl):
+def _consts(lam, dl):
+    """``expm1(−λδ)`` and ``expm1(−λδ/√2)``: the 1-D step and the diagonal start of Newton."""
+    return math.expm1(-lam * dl), math.expm1(-lam * dl / math.sqrt(2.0))
+
+
+@njit(cache=True)
+def _local_paper(a, n, c, lam, dl, e1, e2):
     """J(x) at σ = 0 under the paper's rule from the per-axis lower known neighbours ``a`` (n,).
 
-    ``a[i] = +inf`` where axis i has no known neighbour. Solves ``f(J) = J − F(J) = 0`` with
+    ``a[i] = +inf`` where axis i has no known neighbour; ``e1, e2 = expm1(−λδ), expm1(−λδ/√2)``
+    (:func:`_consts`). Solves ``f(J) = J − F(J) = 0`` with
     ``F(J) = c τ + e^(−λτ) Σ u_i a_i / Σ u_i``, ``u ∝ (J − a)^+``, ``τ = δ/Σ u_i`` (eq. 8 at σ = 0):
     the 1-D value along the lowest axis if no other axis lies below it, else Newton steps
     safeguarded by bisection above the second-lowest a (where f < 0).
@@ -67,7 +74,7 @@ def _local_paper(a, n, c, lam, dl):
             a2nd = a[i]
     if not amin < math.inf:
         return math.inf
-    J = c * dl + math.expm1(-lam * dl) * amin + amin  # the 1-D update along the lowest axis
+    J = c * dl + e1 * amin + amin  # the 1-D update along the lowest axis
     if not a2nd < J:
         return J  # one active axis: the 1-D value is exact
     lo = a2nd  # f(lo) = lo − (1-D value) < 0
@@ -82,8 +89,11 @@ def _local_paper(a, n, c, lam, dl):
             k += 1
             sa += a[i]
             sa2 += a[i] * a[i]
-    t0 = dl / math.sqrt(k)
-    R = dl * c + (sa / k) * math.expm1(-lam * t0) * dl / t0
+    if k == 2:
+        R = dl * c + 0.5 * sa * e2 * math.sqrt(2.0)
+    else:
+        t0 = dl / math.sqrt(k)
+        R = dl * c + (sa / k) * math.expm1(-lam * t0) * dl / t0
     disc = sa * sa - k * (sa2 - R * R)
     if disc > 0.0:
         J0 = (sa + math.sqrt(disc)) / k
@@ -133,7 +143,7 @@ def _local_paper(a, n, c, lam, dl):
 
 
 @njit(cache=True)
-def _local_exact(a, n, c, lam, dl):
+def _local_exact(a, n, c, lam, dl, e1, e2):
     """J(x) at σ = 0 under the exact rule (2-D: min over θ; other dimensions: the 1-D value)."""
     amin = math.inf
     for i in range(n):
@@ -163,11 +173,11 @@ def _gather(k, ext, known, nbr, n, a):
 
 
 @njit(cache=True)
-def _local(k, ext, known, nbr, n, lam, dl, c, exact, a):
+def _local(k, ext, known, nbr, n, lam, dl, c, exact, a, e1, e2):
     _gather(k, ext, known, nbr, n, a)
     if exact:
-        return _local_exact(a, n, c, lam, dl)
-    return _local_paper(a, n, c, lam, dl)
+        return _local_exact(a, n, c, lam, dl, e1, e2)
+    return _local_paper(a, n, c, lam, dl, e1, e2)
 
 
 @njit(cache=True)
@@ -236,6 +246,7 @@ def _axis_changed(q, x, ext, known, nbr, n):
 
 @njit(cache=True)
 def _ordered_kernel(ext, known, nbr, free_flat, pos, n, lam, dl, cost, exact):
+    e1, e2 = _consts(lam, dl)
     m = free_flat.size
     hv = np.empty(m)
     hk = np.empty(m, np.int64)
@@ -248,7 +259,7 @@ def _ordered_kernel(ext, known, nbr, free_flat, pos, n, lam, dl, cost, exact):
             q = nbr[k, j]
             if known[q] and ext[q] < 0.0:
                 size = _push(hv, hk, where, size, k, _local(k, ext, known, nbr, n, lam, dl, cost[k],
-                                                            exact, a))
+                                                            exact, a, e1, e2))
                 break
     while size > 0:
         v = hv[0]
@@ -270,7 +281,7 @@ def _ordered_kernel(ext, known, nbr, free_flat, pos, n, lam, dl, cost, exact):
                 continue
             if not _axis_changed(q, x, ext, known, nbr, n):
                 continue
-            vq = _local(q, ext, known, nbr, n, lam, dl, cost[q], exact, a)
+            vq = _local(q, ext, known, nbr, n, lam, dl, cost[q], exact, a, e1, e2)
             if done[q]:  # exact rule only: re-queue a finished node whose value falls
                 if vq < ext[free_flat[q]] - _REOPEN_RTOL * abs(ext[free_flat[q]]):
                     size = _push(hv, hk, where, size, q, vq)
@@ -340,6 +351,7 @@ def ordered_pass_numpy(world, st, lam: float, cost, exact: bool):
     nbr = st.nbr.tolist()
     free = st.free_flat.tolist()
     n, lam, dl = st.ndim, float(lam), float(world.spacing)
+    e1, e2 = _consts(lam, dl)
     rule = _py(_local_exact) if exact else _py(_local_paper)
     axes = [(2 * i, 2 * i + 1) for i in range(n)]
     a = [0.0] * n
@@ -352,7 +364,7 @@ def ordered_pass_numpy(world, st, lam: float, cost, exact: bool):
             vp = ext[p] if known[p] else inf
             vq = ext[q] if known[q] else inf
             a[i] = vp if vp < vq else vq
-        return rule(a, n, cost_l[k], lam, dl)
+        return rule(a, n, cost_l[k], lam, dl, e1, e2)
 
     m = len(free)
     key = [inf] * m  # current heap key of each free node (inf: not queued)
@@ -424,19 +436,20 @@ def _padded(world, running_cost):
 
 
 @njit(cache=True)
-def _glocal(p, V, state, offs, n, lam, dl, c, exact, a):
+def _glocal(p, V, state, offs, n, lam, dl, c, exact, a, e1, e2):
     for i in range(n):
         v1 = V[p + offs[2 * i]] if state[p + offs[2 * i]] != 0 else math.inf
         v2 = V[p + offs[2 * i + 1]] if state[p + offs[2 * i + 1]] != 0 else math.inf
         a[i] = v1 if v1 < v2 else v2
     if exact:
-        return _local_exact(a, n, c, lam, dl)
-    return _local_paper(a, n, c, lam, dl)
+        return _local_exact(a, n, c, lam, dl, e1, e2)
+    return _local_paper(a, n, c, lam, dl, e1, e2)
 
 
 @njit(cache=True)
 def _grid_kernel(V, state, offs, n, lam, dl, cost, exact, nfree):
     """The ordered pass of :func:`_ordered_kernel` on the padded grid (no neighbour tables)."""
+    e1, e2 = _consts(lam, dl)
     P = V.size
     hv = np.empty(nfree)
     hk = np.empty(nfree, np.int64)
@@ -451,7 +464,8 @@ def _grid_kernel(V, state, offs, n, lam, dl, cost, exact, nfree):
             q = p + offs[j]
             if state[q] == 1 and V[q] < 0.0:
                 c = cost[0] if scalar else cost[p]
-                size = _push(hv, hk, where, size, p, _glocal(p, V, state, offs, n, lam, dl, c, exact, a))
+                size = _push(hv, hk, where, size, p, _glocal(p, V, state, offs, n, lam, dl, c, exact, a,
+                                                             e1, e2))
                 break
     while size > 0:
         v = hv[0]
@@ -473,7 +487,7 @@ def _grid_kernel(V, state, offs, n, lam, dl, cost, exact, nfree):
             o = q + offs[j]  # q's other neighbour along this axis
             if state[o] != 0 and V[o] <= v:
                 continue  # x does not change q's lower neighbour along this axis
-            vq = _glocal(q, V, state, offs, n, lam, dl, cost[0] if scalar else cost[q], exact, a)
+            vq = _glocal(q, V, state, offs, n, lam, dl, cost[0] if scalar else cost[q], exact, a, e1, e2)
             if sq == 2:  # exact rule only: re-queue a finished node whose value falls
                 if vq < V[q] - _REOPEN_RTOL * abs(V[q]):
                     size = _push(hv, hk, where, size, q, vq)
