@@ -325,7 +325,7 @@ def ordered_pass(world, st, lam: float, cost, exact: bool):
     """
     if not _sweep.AVAILABLE:  # read at call time (tests switch it off)
         return ordered_pass_numpy(world, st, lam, cost, exact)
-    if grid_ok(world):  # the padded-grid kernel (no neighbour tables), the same pass
+    if grid_ok(world) and st.m < 2**31 - 1:  # the padded-grid kernel (no neighbour tables)
         full = None
         if np.ndim(cost) != 0:
             full = np.zeros(world.shape)
@@ -453,7 +453,7 @@ def _grid_kernel(V, state, offs, n, lam, dl, cost, exact, nfree):
     P = V.size
     hv = np.empty(nfree)
     hk = np.empty(nfree, np.int64)
-    where = np.full(P, -1, np.int64)
+    where = np.full(P, -1, np.int32)  # heap slots < nfree < 2³¹ (checked by the caller)
     scalar = cost.size == 1
     size = 0
     a = np.empty(n)
@@ -553,6 +553,8 @@ def solve_sigma0_grid(world, lam: float, running_cost, exact: bool):
         return None
     V, state, offs, cost, pshape, inner = _padded(world, running_cost)
     nfree = int(np.count_nonzero(state == 0))
+    if nfree >= 2**31 - 1:
+        return None  # the heap's int32 slots: the stencil kernels take such a world
     _grid_kernel(V, state, offs, n, float(lam), float(world.spacing), cost, bool(exact), nfree)
     U = np.zeros((V.size, n))
     res = _grid_verify(V, state, offs, n, float(lam), float(world.spacing), cost, bool(exact), U)
