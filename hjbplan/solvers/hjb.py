@@ -149,10 +149,9 @@ def _stagnated(hist: list[float], window: int = 12) -> bool:
 
 
 def _ordered_ok(world: World) -> bool:
-    """The ordered σ = 0 pass needs numba, goal costs < 0 and obstacle/edge costs >= 0."""
-    from ..chain import _sweep
-
-    if not _sweep.AVAILABLE or world.edge_cost < 0:
+    """The ordered σ = 0 pass (numba, or its heapq twin without numba) needs goal costs < 0 and
+    obstacle/edge costs >= 0."""
+    if world.edge_cost < 0:
         return False
     return bool(np.all(world.cost[world.goal] < 0) and np.all(world.cost[world.obstacle] >= 0))
 
@@ -388,7 +387,9 @@ def _start(prob: _Problem, initial, *, multilevel, tol, linear_solver):
 
         # σ = 0 is causal: one ordered (Dijkstra-like) upwind pass, then PI verifies/corrects it
         U = ordered_upwind(world, st, prob.p.lam, prob.c, prob.control == "exact")
-        return U, prob.control == "paper"  # exact for the paper's rule; the exact rule still sweeps
+        # the pass is the fixed point for the paper's rule, and for the exact rule in 2-D (it
+        # re-opens nodes whose value can still fall); elsewhere it is a starting guess
+        return U, prob.control == "paper" or world.ndim == 2
     return _initial_guess(world, st, prob.gamma), False
 
 
@@ -406,6 +407,27 @@ def _assemble(prob: _Problem, out: _Outcome, *, iteration, tol, t0) -> Solution:
         iteration=iteration, linear_solver=out.linear_solver,
         solve_time=time.perf_counter() - t0, sigma=prob.sigma, gamma=prob.gamma,
         control=prob.control, deviation=dev, tol=tol,
+    )
+
+
+def _sigma0_direct(world, gamma, control, tol, max_iter, callback, t0) -> Solution | None:
+    """σ = 0 by the ordered pass on the padded grid, verified (Bellman residual ≤ tol), or None."""
+    from ..chain._ordered import solve_sigma0_grid
+
+    if not _ordered_ok(world):
+        return None
+    check_memory(world, "hjb")
+    fast = solve_sigma0_grid(world, -np.log(gamma), None, control == "exact")
+    if fast is None or not fast[2] <= tol:
+        return None  # not applicable, or not the fixed point: policy iteration takes over
+    value, policy, res = fast
+    if callback is not None:
+        callback(IterationInfo(0, res, tol, 100 if max_iter is None else int(max_iter), "policy"))
+    return Solution(
+        world=world, planner="hjb", value=value, policy=policy, iterations=0, residuals=(res,),
+        status=Status.CONVERGED, iteration="policy", linear_solver=None,
+        solve_time=time.perf_counter() - t0, sigma=0.0, gamma=gamma, control=control,
+        deviation=None, tol=tol,
     )
 
 
@@ -495,6 +517,11 @@ def solve_hjb(
     sigma, gamma = _validate(world, sigma, gamma, control, iteration, tol, formulation)
     max_iter = None if max_iter is None else check_count("max_iter", max_iter, minimum=0)
     t0 = time.perf_counter()
+    if (sigma == 0.0 and iteration == "policy" and initial is None and running_cost is None
+            and formulation != "deviation"):
+        sol = _sigma0_direct(world, gamma, control, tol, max_iter, callback, t0)
+        if sol is not None:
+            return sol
     prob = _prepare(world, sigma, gamma, control, running_cost, formulation, harmonic)
     if iteration == "policy":
         from . import multilevel as ml
