@@ -57,10 +57,11 @@ def test_hjb_sigma0_arrives_down_a_2000_cell_corridor():
 
 
 def test_hjb_arrives_where_the_value_underflows():
-    # γ = 0.5: γ^T < 1e-308 beyond ~1,070 cells; the value is exactly 0 at the start
+    # γ = 0.5: γ^T is below the smallest subnormal (5e-324) beyond ~1,075 cells; the value at the
+    # start has underflowed (0, or the last subnormal bit) and carries no information
     w, start, cells = serpentine(12, 102)
     sol = solve_hjb(w, sigma=0.0, gamma=0.5)
-    assert sol.value[start] == 0.0
+    assert abs(sol.value[start]) <= 5e-324
     _check_arrives(w, sol, start, cells)
 
 

@@ -55,7 +55,10 @@ def plain_install(tmp_path_factory):
 def test_plain_install_converges_to_the_numba_answer(plain_install, sigma):
     out, info = plain_install
     iterations, linear, residual = info[f"{sigma:g}"]
-    assert residual <= TOL and "pyamg" in linear  # the NumPy path really ran, and converged
+    # the NumPy path really ran, and converged: σ = 0 by the heapq ordered pass (no linear solve),
+    # σ > 0 by policy iteration with the pyamg evaluations
+    assert residual <= TOL
+    assert (linear is None) if sigma == 0 else ("pyamg" in linear)
     w = scaled(paper_maze(), 4)
     J = np.load(out / f"J_{sigma:g}.npy")
     ref = solve_hjb(w, sigma=sigma, gamma=0.99, tol=TOL)
