@@ -84,7 +84,7 @@ def test_smoke_run_writes_the_table_and_values_agree(tmp_path):
     ])
     assert rc == 0
     text = out.read_text()
-    for heading in ("## Machine", "## Targets of issue 5", "## Harmonic", "## σ = 0",
+    for heading in ("## Machine", "## Targets (issue 9)", "## Harmonic", "## σ = 0",
                     "## Optimal control", "## Scaling"):
         assert heading in text
     res = json.loads(js.read_text())["results"]
