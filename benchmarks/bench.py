@@ -1,6 +1,6 @@
 """The benchmark runner (issues 5 and 9): hjbplan against the tools users would pick instead, in one run.
 
-Run it with ``python -m benchmarks.bench`` or ``python benchmarks/run.py`` (same options; ``--help``).
+Run it with ``python -m benchmarks.bench`` or ``python -m benchmarks.run`` (same options; ``--help``).
 For each map
 family (the paper's maze scaled up, an open room with walls, a dense random map, a long thin
 maze; see :mod:`hjbplan.problems.mapgen`) and size it runs, side by side:

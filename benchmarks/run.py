@@ -1,8 +1,8 @@
 """Run the issue-5 benchmark and write docs/benchmarks.md (same options as ``python -m benchmarks.bench``).
 
-    python benchmarks/run.py                 # the full run (about 25 minutes on 2 cores)
-    python benchmarks/run.py --quick         # 256² and 512² only, one repetition
-    python benchmarks/run.py --sizes 256,1024 --families maze
+    python -m benchmarks.run              # the full run (about 25 minutes on 2 cores)
+    python -m benchmarks.run --quick         # 256² and 512² only, one repetition
+    python -m benchmarks.run --sizes 256,1024 --families maze
 
 See benchmarks/README.md for what is measured and how.
 """
