@@ -52,8 +52,25 @@ Progress = Callable[[IterationInfo], None]
 """A progress callback: called with an :class:`IterationInfo` after every iteration."""
 
 
+class Converging:
+    """``converged`` and ``residual`` of every result that has a ``status`` and ``residuals``
+    (:class:`Solution` and the linear layer's :class:`~hjbplan.solvers.linalg.LinearInfo`)."""
+
+    status: Status
+    residuals: tuple[float, ...]
+
+    @property
+    def converged(self) -> bool:
+        return self.status is Status.CONVERGED
+
+    @property
+    def residual(self) -> float:
+        """The last residual reached (NaN if no iteration ran)."""
+        return self.residuals[-1] if self.residuals else float("nan")
+
+
 @dataclass(frozen=True, eq=False)
-class Solution:
+class Solution(Converging):
     """The result of :func:`hjbplan.solve_hjb` or :func:`hjbplan.solve_harmonic`.
 
     Attributes
@@ -113,15 +130,6 @@ class Solution:
         warnings.warn("Solution.method is deprecated; use Solution.iteration and "
                       "Solution.linear_solver", DeprecationWarning, stacklevel=2)
         return self.iteration
-
-    @property
-    def converged(self) -> bool:
-        return self.status is Status.CONVERGED
-
-    @property
-    def residual(self) -> float:
-        """The last residual reached (NaN if no iteration ran)."""
-        return self.residuals[-1] if self.residuals else float("nan")
 
     @property
     def theta(self) -> NDArray[np.float64]:

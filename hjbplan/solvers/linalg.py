@@ -51,7 +51,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numpy.typing import ArrayLike, NDArray
 
-from hjbplan.result import Status
+from hjbplan.result import Converging, Status
 
 __all__ = [
     "LinearMethod",
@@ -92,7 +92,7 @@ def kernels():
 
 # ----------------------------------------------------------------------------- result types
 @dataclass(frozen=True, eq=False)
-class LinearInfo:
+class LinearInfo(Converging):
     """What a linear solve reports besides the solution (every solver of this layer).
 
     Attributes
@@ -129,15 +129,6 @@ class LinearInfo:
     solve_time: float = 0.0
     tol: float = math.nan
     message: str = ""
-
-    @property
-    def converged(self) -> bool:
-        return self.status is Status.CONVERGED
-
-    @property
-    def residual(self) -> float:
-        """Final relative residual."""
-        return self.residuals[-1] if self.residuals else float("nan")
 
     @property
     def convergence_factor(self) -> float:
