@@ -145,7 +145,9 @@ def save_figure(fig, path) -> None:
     from .atomic import atomic_write
 
     buf = io.BytesIO()
-    fmt = str(path).rsplit(".", 1)[-1].lower() if "." in str(path) else "png"
+    from pathlib import Path
+
+    fmt = Path(path).suffix.lstrip(".").lower() or "png"  # "d.v2/pf" has no suffix: PNG
     fig.savefig(buf, format=fmt, dpi=110)
     _plt().close(fig)
     with atomic_write(path, mode="wb") as fh:

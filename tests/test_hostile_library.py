@@ -132,6 +132,35 @@ def test_shared_validators_quote_bounded():
     assert len(quote(nested)) <= 80 and len(quote("x" * 10**6)) <= 80
 
 
+def test_the_solvers_validate_their_arguments_at_the_door():
+    from hjbplan import World, solve_harmonic, solve_hjb
+
+    with pytest.raises(TypeError, match="solve_harmonic needs a World"):
+        solve_harmonic(np.zeros((3, 3)))
+    with pytest.raises(TypeError, match="solve_hjb needs a World"):
+        solve_hjb(np.zeros((3, 3)), sigma=0.0, gamma=0.9)
+    ob = np.zeros((4, 4), bool)
+    w = World(ob, np.eye(4, dtype=bool))
+    for bad in ("x", -1, 2.5, True):
+        with pytest.raises(ValueError, match="max_iter must be an integer"):
+            solve_harmonic(w, max_iter=bad)
+        with pytest.raises(ValueError, match="max_iter must be an integer"):
+            solve_hjb(w, sigma=0.5, gamma=0.9, max_iter=bad)
+    with pytest.raises(ValueError, match="tol must be a finite number > 0"):
+        solve_harmonic(w, tol=0)
+
+
+def test_save_figure_takes_the_format_from_the_suffix_only(tmp_path):
+    from hjbplan import World, solve_harmonic
+    from hjbplan.plotting import plot_solution, save_figure
+
+    d = tmp_path / "d.v2"
+    d.mkdir()
+    out = d / "pf"  # no suffix: PNG, not the format "v2/pf"
+    save_figure(plot_solution(solve_harmonic(World(np.zeros((4, 4), bool), np.eye(4, dtype=bool)))), out)
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
 # ---------------------------------------------------------------------- memory budget (item 2)
 def test_memory_budget_respects_cap_env_and_rlimit(monkeypatch):
     assert memory_budget(12345) == 12345 or memory_budget(12345) < 12345

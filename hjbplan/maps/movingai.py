@@ -96,6 +96,8 @@ def _int_field(path: Path, value: str, key: str, lineno: int) -> int:
     return n
 
 
+# Long by design (~130 lines): one pass over the file whose line and field bookkeeping every
+# error message names; split, the state would travel between the pieces.
 def read_movingai(
     path: str | os.PathLike[str],
     *,

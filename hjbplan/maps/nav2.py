@@ -135,6 +135,8 @@ def _number(path: Path, text: str, doc: dict, key: str, hint: str) -> float:
     return f
 
 
+# Long by design (~120 lines): one pass over the file whose line and field bookkeeping every
+# error message names; split, the state would travel between the pieces.
 def read_nav2_yaml(path: str | os.PathLike[str]) -> Nav2Params:
     """Read and validate a Nav2 map YAML (no pixels are read).
 

@@ -53,6 +53,8 @@ _KEYS = ("resolution", "origin")
 _BYTES_PER_CHAR = 8
 
 
+# Long by design (~130 lines): one pass over the file whose line and field bookkeeping every
+# error message names; split, the state would travel between the pieces.
 def read_text(
     path: str | os.PathLike[str],
     *,
