@@ -6,4 +6,4 @@ import importlib.util
 
 collect_ignore = []
 if importlib.util.find_spec("numba") is None:  # the [fast] extra: numba kernels
-    collect_ignore.append("hjbplan/solvers/_mg_kernels.py")
+    collect_ignore += ["hjbplan/solvers/_mg_kernels.py", "hjbplan/solvers/_mg_order_kernels.py"]

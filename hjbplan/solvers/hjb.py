@@ -56,10 +56,11 @@ MAX_SIGMA = 1e150
 #: grid has at most this many free nodes (a 2-D LU of 4·10⁵ unknowns takes seconds).
 DIRECT_FALLBACK_LIMIT = 400_000
 #: Inexact policy evaluation: each linear solve to relative residual min(LIN_TOL_CAP,
-#: LIN_TOL_FACTOR × the current scaled Bellman residual), never below LIN_TOL_FLOOR. The floor is
-#: what BiCGStab reaches in double precision on these systems: asking for 3e-13 on the 540² maze
-#: at σ = 50 ran it to its 100-iteration cap (1.9 s for one evaluation against 0.1 s), for no
-#: gain in the outer residual, which the next improvement step measures anyway.
+#: LIN_TOL_FACTOR × the current scaled Bellman residual), never below min(LIN_TOL_FLOOR, tol/10):
+#: an evaluation is solved one digit past the outer tolerance and no further. Without the tol
+#: term a fixed 1e-13 floor ran BiCGStab to its 100-iteration cap at the default tol = 1e-10
+#: (540² maze, σ = 50: 1.9 s for one evaluation against 0.1 s), while a fixed 1e-11 floor leaves
+#: the pyamg path (no numba) just above a requested tol = 1e-11.
 LIN_TOL_CAP = 1e-6
 LIN_TOL_FACTOR = 1e-3
 LIN_TOL_FLOOR = 1e-11
@@ -313,7 +314,7 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
         if it == cap:
             break
         # inexact (optimistic) policy evaluation: solve only as far as the outer residual needs
-        lin_tol = min(LIN_TOL_CAP, max(LIN_TOL_FLOOR, LIN_TOL_FACTOR * res))
+        lin_tol = min(LIN_TOL_CAP, max(min(LIN_TOL_FLOOR, 0.1 * tol), LIN_TOL_FACTOR * res))
         U_new, info = prob.evaluate(U, w, N, linear_solver, lin_tol, lin_cache)
         out.linear_solver = out.linear_solver or info.method
         if not info.converged:
