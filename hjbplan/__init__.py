@@ -20,7 +20,7 @@ from .solvers.harmonic import solve_harmonic
 from .solvers.hjb import bellman_residual, solve_hjb
 from .world import World
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 _compat.install()
 
