@@ -274,6 +274,16 @@ class World:
             self._cache["goal_labels"] = (labels.astype(np.int32), int(k))
         return self._cache["goal_labels"]
 
+    @property
+    def goal_reachable(self) -> NDArray[np.bool_]:
+        """Cells connected to a goal through non-obstacle cells (face connectivity, periodic axes
+        ignored; cached): the one test of "can a start here reach any goal at all"."""
+        if "goal_reachable" not in self._cache:
+            lab, _ = ndimage.label(~self.obstacle)
+            hit = np.unique(lab[self.goal])
+            self._cache["goal_reachable"] = np.isin(lab, hit[hit > 0])
+        return self._cache["goal_reachable"]
+
     # ------------------------------------------------------------------ coordinates
     def to_index(self, points: ArrayLike) -> NDArray[np.float64]:
         """World points ``(..., n)`` in ``(x, y, ...)`` order to fractional node indices in axis order."""

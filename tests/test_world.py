@@ -102,3 +102,12 @@ def test_arrays_are_read_only():
         w.obstacle[1, 1] = True
     ob[1, 1] = True  # the caller's array is not aliased
     assert not w.obstacle[1, 1]
+
+
+def test_goal_reachable_marks_exactly_the_regions_that_touch_a_goal():
+    ob = np.zeros((5, 7), bool)
+    ob[:, 3] = True                      # a wall splits the map in two
+    goal = np.zeros_like(ob)
+    goal[2, 6] = True                    # the goal is on the right
+    r = World(ob, goal).goal_reachable
+    assert r[:, 4:].all() and not r[:, :4].any()   # left half walled off, the wall itself not

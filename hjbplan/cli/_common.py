@@ -64,8 +64,6 @@ def _json_bytes(obj) -> bytes:
     return summary_json(obj).encode()
 
 
-
-
 def _load_problem(args):
     """Read the map and goals; returns (world, map_data_or_None, map_name)."""
     from ..maps import MapError, PointError, read_map
@@ -112,15 +110,6 @@ def _check_start(world, start) -> tuple[int, ...]:
     return idx
 
 
-
-
-def _reaches_goal(world, idx) -> bool:
-    from scipy import ndimage
-
-    lab, _ = ndimage.label(~world.obstacle)
-    return bool(world.goal[lab == lab[idx]].any())
-
-
 def _solve(args, world):
     from .. import solve_harmonic, solve_hjb
 
@@ -131,10 +120,6 @@ def _solve(args, world):
     return solve_hjb(world, sigma=args.sigma, gamma=args.gamma, control=args.control,
                      iteration=args.iteration, tol=1e-10 if args.tol is None else args.tol,
                      max_iter=args.max_iter, callback=cb)
-
-
-
-
 
 
 def problem_options(p) -> None:

@@ -8,7 +8,7 @@ import json
 import numpy as np
 
 from .. import __version__
-from ..paths.planned import _finite, onto_nodes, solver_params
+from ..paths.planned import finite_or_none, onto_nodes, solver_params
 from ._common import (
     EXIT_MAP,
     EXIT_OK,
@@ -35,7 +35,7 @@ def cmd_solve(args) -> int:
     with outputs(args, [(args.save, "--save", "data")], _inputs(args, m)) as outs:
         sol = _solve(args, world)
         meta = dict(solver_params(sol), map=name, iterations=sol.iterations,
-                    residual=_finite(float(sol.residual)), solve_time=sol.solve_time,
+                    residual=finite_or_none(float(sol.residual)), solve_time=sol.solve_time,
                     hjbplan_version=__version__)
         arrays = dict(value=sol.value, policy=sol.policy, obstacle=world.obstacle, goal=world.goal,
                       cost=world.cost, spacing=world.spacing, origin=np.asarray(world.origin),

@@ -14,7 +14,6 @@ from ._common import (
     _inputs,
     _load_problem,
     _point,
-    _reaches_goal,
     _solve,
     figure_bytes,
     outputs,
@@ -30,7 +29,7 @@ def cmd_plan(args) -> int:
              (args.nav_path, "--nav-path", "data"), (args.plot, "--plot", "figure")]
     with outputs(args, specs, _inputs(args, m)) as outs:  # every output checked before the solve
         summary = {"map": name, "start": list(start)}
-        if not _reaches_goal(world, idx):
+        if not world.goal_reachable[idx]:
             msg = f"no path: the start {start} cannot reach any goal (it is walled off)"
             summary.update(outcome="unreachable", message=msg)
             _commit_summary_only(outs, args, summary)

@@ -143,7 +143,6 @@ def solve_group(obstacle: NDArray[np.bool_], goal_cell: tuple[int, int], problem
     list of ScenRow
         One row per problem, in the order given. Runs on a Dask worker as well as in-process.
     """
-    from scipy import ndimage
 
     from ..paths import descend
     from ..solvers.harmonic import solve_harmonic
@@ -165,12 +164,11 @@ def solve_group(obstacle: NDArray[np.bool_], goal_cell: tuple[int, int], problem
     else:
         sol = solve_hjb(world, sigma=options.sigma, gamma=options.gamma, control=options.control)
     solve_s = time.perf_counter() - t0
-    lab, _ = ndimage.label(~obstacle)
     rows = []
     for index, bucket, name, sc, gc, opt in problems:
         si = node(sc)
         length, outcome, path_s = None, "unreachable", 0.0
-        if lab[si] == lab[gi] and not obstacle[si]:
+        if world.goal_reachable[si]:
             t1 = time.perf_counter()
             tr = descend(sol, world.to_world(np.array([si], float)))
             path_s = time.perf_counter() - t1

@@ -108,7 +108,8 @@ def path_csv(points) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _finite(x):
+def finite_or_none(x):
+    """A float for JSON: None where it is NaN or infinite (JSON has neither)."""
     return None if isinstance(x, float) and not math.isfinite(x) else x
 
 
@@ -128,7 +129,7 @@ def path_summary(map_name: str, solution, path: PlannedPath, solve_time: float) 
     summary = {"map": map_name, "start": list(path.start)}
     summary.update(solver_params(solution), outcome=path.label, length=path.length,
                    value_at_start=path.value_at_start, iterations=solution.iterations,
-                   residual=_finite(float(solution.residual)),
+                   residual=finite_or_none(float(solution.residual)),
                    solve_time=round(float(solve_time), 6), points=int(len(path.points)),
                    descended=path.descended)
     if path.message is not None:

@@ -33,7 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.sparse import csgraph, csr_matrix
 
 from .._deprecate import renamed_keywords
-from .._validate import check_count, check_world
+from .._validate import check_count, check_positive, check_world
 from ..chain.control import ControlRule, improve
 from ..chain.params import ChainParams
 from ..memory import check_memory
@@ -94,8 +94,7 @@ def _validate(world, sigma, gamma, control, iteration, tol, formulation):
         raise ValueError(f"control must be 'paper' or 'exact'; got {control!r:.80}")
     if iteration not in ("policy", "jacobi", "gauss-seidel"):
         raise ValueError(f"iteration must be 'policy', 'jacobi' or 'gauss-seidel'; got {iteration!r:.80}")
-    if not (np.isfinite(tol) and tol > 0):
-        raise ValueError(f"tol must be a positive number; got {tol!r:.80}")
+    check_positive("tol", tol)
     if formulation not in ("auto", "standard", "deviation"):
         raise ValueError(f"formulation must be 'auto', 'standard' or 'deviation'; got {formulation!r:.80}")
     return sigma, gamma

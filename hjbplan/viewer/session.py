@@ -305,14 +305,14 @@ class SolveQueue:
 
     @staticmethod
     def _path(solution, start):
-        from ..cli._common import CLIError, _check_start, _reaches_goal
+        from ..cli._common import CLIError, _check_start
         from ..paths.planned import plan_path
 
         try:
             idx = _check_start(solution.world, start)
         except CLIError as e:
             return None, str(e)
-        if not _reaches_goal(solution.world, idx):
+        if not solution.world.goal_reachable[idx]:
             return None, f"no path: the start {start} cannot reach any goal (it is walled off)"
         return plan_path(solution, start), None
 
