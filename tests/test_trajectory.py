@@ -340,15 +340,17 @@ def test_solved_value_descends_around_walls(sigma):
     V = np.pad(sol.value, 1, constant_values=w.edge_cost)
     nb = np.minimum.reduce([V[:-2, 1:-1], V[2:, 1:-1], V[1:-1, :-2], V[1:-1, 2:]])
     minima = w.to_world(np.argwhere(w.free & (sol.value < nb)).astype(float))
+    assert all(o is Outcome.GOAL for o in tr.outcome), tr.counts()
     if sigma == 0.0:
         assert len(minima) == 0
-        assert all(o is Outcome.GOAL for o in tr.outcome), tr.counts()
     else:
-        # σ = 0.5: the dead end under the first wall holds a local minimum ("staying away from
-        # walls is safer than moving"); whatever does not reach the goal stalls right there
-        assert len(minima) >= 1
-        stalled = [e for o, e in zip(tr.outcome, tr.end, strict=True) if o is Outcome.STALLED]
-        assert set(tr.outcome) <= {Outcome.GOAL, Outcome.STALLED} and stalled
+        # σ = 0.5: the dead end under the first wall holds a local minimum of J ("staying away
+        # from walls is safer than moving"); J itself stalls right there, −log G (the default
+        # field at σ > 0, tests/test_descent_goal_measure.py) arrives from everywhere
+        assert len(minima) >= 1 and set(tr.fields) == {"log_goal_measure"}
+        raw = descend(sol, w.to_world(free.astype(float)), field="value")
+        stalled = [e for o, e in zip(raw.outcome, raw.end, strict=True) if o is Outcome.STALLED]
+        assert set(raw.outcome) <= {Outcome.GOAL, Outcome.STALLED} and stalled
         for e in stalled:
             assert np.min(np.linalg.norm(minima - e, axis=1)) < 1.0
 

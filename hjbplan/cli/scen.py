@@ -83,8 +83,9 @@ def register(sub, quiet, epilog: str) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter, epilog=epilog,
         description="Solve once per goal of a Moving AI .scen, follow every start's path and "
                     "append one CSV row per problem (index,bucket,map,start_x,start_y,goal_x,goal_y,"
-                    "optimal_length,length,outcome,solve_s,path_s). Exit 0 when every selected "
-                    "problem ran, whatever its outcome.")
+                    "optimal_length,length,outcome,solve_s,path_s; solve_s is the goal's solve "
+                    "with the per-solve preparation of its paths, path_s one path alone). Exit 0 "
+                    "when every selected problem ran, whatever its outcome.")
     p.add_argument("scen", metavar="SCEN_FILE", help="Moving AI scenario file (.scen)")
     p.add_argument("--map", metavar="MAP_FILE",
                    help="the .map (default: the base name of the scenario's map column, next to "

@@ -13,8 +13,10 @@ CSV columns (:data:`HEADER`): ``index`` (0-based line of the problem in the .sce
 ``map`` (as written in the .scen), start/goal cells as in the .scen (x = column, y = row from
 the top), ``optimal_length`` (cells), ``length`` (cells, from the start cell's centre to the goal
 cell's centre; empty without a path), ``outcome`` (``goal``, ``obstacle``, ``stalled``, ``flat``,
-``max_length``, ``unreachable``), ``solve_s`` (the goal's solve, shared by its problems) and
-``path_s`` (following this problem's path), seconds.
+``max_length``, ``unreachable``), ``solve_s`` (the goal's solve, shared by its problems, including
+the work done once per value function for its paths: :func:`~hjbplan.paths.prepare_descent`,
+the descended field and the cell kinds) and ``path_s`` (following this problem's path alone),
+seconds.
 """
 
 from __future__ import annotations
@@ -144,7 +146,7 @@ def solve_group(obstacle: NDArray[np.bool_], goal_cell: tuple[int, int], problem
         One row per problem, in the order given. Runs on a Dask worker as well as in-process.
     """
 
-    from ..paths import descend
+    from ..paths import descend, prepare_descent
     from ..solvers.harmonic import solve_harmonic
     from ..solvers.hjb import solve_hjb
     from ..world import World
@@ -163,6 +165,7 @@ def solve_group(obstacle: NDArray[np.bool_], goal_cell: tuple[int, int], problem
         sol = solve_harmonic(world)
     else:
         sol = solve_hjb(world, sigma=options.sigma, gamma=options.gamma, control=options.control)
+    prepare_descent(sol)  # once per value function: counted in solve_s, not in each path_s
     solve_s = time.perf_counter() - t0
     rows = []
     for index, bucket, name, sc, gc, opt in problems:

@@ -3,8 +3,9 @@
 (:mod:`.dynamics`) and Monte Carlo rollouts of the chain and the SDE (:mod:`.rollout`); outcomes
 in :mod:`.outcome`."""
 
-from .descent_field import descent_field, log_goal_measure
+from .descent_field import descent_field, goal_measure, log_goal_measure
 from .outcome import Outcome
-from .trajectory import Trajectories, descend
+from .trajectory import Trajectories, descend, prepare_descent
 
-__all__ = ["descend", "descent_field", "log_goal_measure", "Outcome", "Trajectories"]
+__all__ = ["descend", "descent_field", "goal_measure", "log_goal_measure", "prepare_descent", "Outcome",
+           "Trajectories"]

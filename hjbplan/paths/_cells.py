@@ -35,6 +35,15 @@ class _Cells:
         kind[world.goal] = 2
         self.kind = kind
         self.labels = world.goal_labels()[0]
+        self._kernel = None
+
+    @property
+    def kernel_arrays(self):
+        """(kind int8, labels int64), C-contiguous: the compiled kernel's inputs, made once."""
+        if self._kernel is None:
+            self._kernel = (np.ascontiguousarray(self.kind),
+                            np.ascontiguousarray(self.labels, dtype=np.int64))
+        return self._kernel
 
     def lookup(self, cell):
         """kind (a,), goal label (a,) of integer cells (a, n)."""

@@ -209,7 +209,7 @@ def _min_image(dx, s, per):
 
 
 @njit(cache=True)
-def _slide(v, pol, has_pol, src, per0, per1, fill, rtol, x0, x1, y0, y1, d0, d1, e0, e1, h):
+def _slide(v, pol, has_pol, src, per0, per1, fill, rtol, x0, x1, y0, y1, d0, d1, e0, e1, h, hmax):
     """``_slide`` for one point: (slid, end0, end1, stalled, flat, from_policy)."""
     c0 = (math.floor(x0) != math.floor(y0)) and (d0 * e0 < 0)
     c1 = (math.floor(x1) != math.floor(y1)) and (d1 * e1 < 0)
@@ -230,8 +230,9 @@ def _slide(v, pol, has_pol, src, per0, per1, fill, rtol, x0, x1, y0, y1, d0, d1,
     if moving:
         a0 /= tn
         a1 /= tn
-    st0 = h * a0
-    st1 = h * a1
+    reach = 1.0 if ((c0 != c1) and (not polt) and h >= hmax * (1 - 1e-12)) else h
+    st0 = reach * a0
+    st1 = reach * a1
     line0 = math.floor(s0) + 1.0 if st0 > 0 else math.ceil(s0) - 1.0
     line1 = math.floor(s1) + 1.0 if st1 > 0 else math.ceil(s1) - 1.0
     tl0 = (line0 - s0) / st0 if st0 != 0 else np.inf
@@ -422,7 +423,8 @@ def trace_2d(v, fill, kind, labels, pol, has_pol, source, integrator, per0, per1
                 else:
                     m0, m1 = d0, d1
                 slid, z0, z1, st_s, fl_s, pol_s = _slide(v, pol, has_pol, source, per0, per1, fill,
-                                                         rtol, x0, x1, y0, y1, d0, d1, e0, e1, h)
+                                                         rtol, x0, x1, y0, y1, d0, d1, e0, e1, h,
+                                                         hmax)
                 if slid:
                     b0, b1 = z0, z1
                     usedpol = usedpol or pol_s

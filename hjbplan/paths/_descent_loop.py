@@ -123,7 +123,7 @@ def _step(S: _Setup, st: _State, field, cells, act):
                 k4 = np.where(ok4[:, None], k4, k3)
                 smooth = _normalise(dg + 2 * k2 + 2 * k3 + k4, dg)
                 up = (pol1 & ok1) | (p2 & ok2) | (p3 & ok3) | (p4 & ok4)
-            slid, xs, st_s, fl_s, pol_s = _slide(field, xg, x1, dg, d1, hg)
+            slid, xs, st_s, fl_s, pol_s = _slide(field, xg, x1, dg, d1, hg, S.h_max)
             xb[g] = np.where(slid[:, None], xs, xg + hg[:, None] * smooth)
             usedpol[g] |= np.where(slid, pol_s, up)
             vanish = st_s | fl_s

@@ -62,13 +62,19 @@ def _normalise(v, fallback, tiny=1e-9):
     return out
 
 
-def _slide(field, x0, x1, d0, d1, h):
+def _slide(field, x0, x1, d0, d1, h, h_max):
     """Filippov sliding where the predictor crossed a cell face into a region pointing back.
 
     The n-linear gradient jumps across a face; where both sides point into it (a valley of the
     interpolant) the descent slides along the face. The step first moves onto the face (snap,
     straight along the face normal, at most ``h``); on the face it follows the tangential part of
     −∇J, which is the same from both sides (the interpolant is continuous across the face).
+
+    A slide along a single axis (the face is a line: an edge of the cells, in 2-D every face) of
+    the gradient, at full step ``h_max``, runs to the next grid line in one step: J is linear
+    along a cell edge, so its direction is constant up to the next node and the path is the one
+    the ``h``-steps would trace (in 1-cell corridors that is the whole path: one step per cell
+    instead of ``1/h``). After a step halving (``h < h_max``) the slide keeps length ``h``.
 
     Returns
     -------
@@ -101,7 +107,8 @@ def _slide(field, x0, x1, d0, d1, h):
     moving = okt & (tn > 1e-13)
     that = tan / np.where(moving, tn, 1.0)[:, None]
     hr = h[r][:, None]
-    step = hr * that
+    edge = (c.sum(axis=1) == c.shape[1] - 1) & ~polt & (h[r] >= h_max * (1 - 1e-12))
+    step = np.where(edge[:, None], 1.0, hr) * that
     # stop a slide on the next grid line it meets (a node in 2-D): the slope along the face may
     # turn there, and the escape at the node then looks at every cell around it
     with np.errstate(divide="ignore", invalid="ignore"):

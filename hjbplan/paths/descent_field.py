@@ -1,4 +1,5 @@
-"""The field a path descends: a monotone transform of the value that keeps relative precision.
+"""The field a path descends: a monotone transform of the value, or the goal-hitting measure of
+its chain, kept with relative precision.
 
 Descent follows the *direction* of −∇J, and the direction of an increasing function of J is the
 same. The solver's fields, though, are kept with absolute precision against their ±1 boundary
@@ -6,19 +7,36 @@ values: at σ = 0 the value is ``J = C_goal · γ^T`` (T the travel time in unit
 δ), which falls to 1e-12 after ~530 cells at γ = 0.95 while the obstacle nodes beside the corridor
 still hold +1, so every difference along the corridor is round-off *relative to that cell's
 corners*. Φ of the harmonic planner equals +1 to the last bit deep in a long corridor. So the
-library descends (:func:`descent_field`, the one rule used by :func:`~hjbplan.paths.descend` and
-the command line):
+library descends (:func:`descent_field`, the one rule used by :func:`~hjbplan.paths.descend`,
+hence by ``hjbplan plan``, the viewer and ``hjbplan scen``):
 
-* **HJB planner where no free J is positive** (always at σ = 0, usually at σ > 0): the
+* **HJB planner where no free J is positive** (always at σ = 0 with the default costs): the
   travel-time transform ``T = ln(−J) / ln γ`` (exactly the travel time at σ = 0; an increasing
-  function of J for any σ), continued where J underflowed (:func:`continue_field`). A value
-  with positive free nodes (σ > 0 near walls: "waiting is safer than moving") is descended as
-  it is, so that its local minima keep their basins. T grows by ~1 per cell
-  wherever J is still a normal number, and neighbours differ by O(1) relative to the corner scale.
+  function of J for any σ), continued where J underflowed (:func:`continue_field`). Such a J has
+  no node-wise local minimum: at a free node x whose neighbours all have J ≥ J(x),
+  ``J(x) = c·τ + e^(−λτ) Σ p·J(nb) ≥ c·τ + e^(−λτ)·J(x)`` gives ``J(x) ≥ 0``.
+* **HJB planner at σ > 0 with positive free nodes** (J ≥ 0 near walls: "waiting is safer than
+  moving", where the obstacle term dominates; with the default +1 walls that is nearly every
+  σ > 0 solve): there J *can* have node-wise local minima (σ = 5 on the Moving AI ``arena``: half
+  the paths stalled in side rooms), so the library descends ``ψ = −log G`` instead, with
+  ``G(x) = E[γ^τ · w(goal hit); a goal is hit first]`` the discounted goal-hitting measure of the
+  chain under the solved policy (:func:`goal_measure`; w = −C of the goal hit, 1 by default).
+  G solves one linear system with the final policy's transition weights (eq. 7):
+  ``G(x) = e^(−λτ(x)) Σ_j p_j(x)·G(nb_j)``, G = w on goals and 0 on obstacles and beyond the edge;
+  with ``e^(−λτ) < 1`` and ``Σ p = 1`` every free node with G > 0 has a neighbour with a larger G
+  (the discrete maximum principle), so ψ has no node-wise local minimum and node-wise descent
+  always arrives. At σ > 0 every neighbour has weight σ²/2 > 0, so G > 0 on every node connected
+  to a goal and a zero is underflow only (continued as above). It generalises both other rules:
+  at σ = 0 with the default costs G = −J (ψ = T·ln(1/γ)); for the harmonic planner G = h.
+  Maps too large for its sparse factorisation keep J.
 * **Harmonic planner with the default costs (goals −1, obstacles and edge +1):** ``ψ = −log h``,
   h the goals' harmonic measure solved with relative precision (:func:`log_goal_measure`;
   Φ = 1 − 2h). Larger maps than its sparse factorisation allows keep Φ.
-* Anything else (a plain array, custom harmonic costs): the field itself.
+* Anything else (a plain array, custom harmonic costs, σ = 0 with positive free J, where the
+  policy's chain may not reach a goal at all): the field itself.
+
+:func:`prepare_descent` computes and caches all of it once per solution (``hjbplan scen`` counts
+it in the solve time).
 """
 
 from __future__ import annotations
@@ -33,7 +51,8 @@ from ..result import Solution
 from ..stencil import build_stencil, check_well_posed
 from ..world import World
 
-__all__ = ["DescentField", "continue_field", "descent_field", "log_goal_measure", "travel_time"]
+__all__ = ["DescentField", "continue_field", "descent_field", "goal_measure", "log_goal_measure",
+           "travel_time"]
 
 
 @dataclass(frozen=True)
@@ -47,7 +66,8 @@ class DescentField:
     edge_value : float
         Field value beyond a non-periodic edge.
     name : str
-        ``"value"``, ``"travel_time"`` or ``"log_goal_measure"``.
+        ``"value"``, ``"travel_time"`` or ``"log_goal_measure"`` (−log of the goal-hitting measure:
+        h for the harmonic planner, G of :func:`goal_measure` for the HJB planner).
     """
 
     value: NDArray[np.float64]
@@ -166,6 +186,47 @@ def continue_field(world: World, F: NDArray[np.float64]) -> NDArray[np.float64]:
     return out
 
 
+def _check_fill(world: World, st, max_fill: float, what: str) -> None:
+    """Refuse a natural-order factorisation whose fill (about m × row length) exceeds ``max_fill``."""
+    band = int(np.prod(world.shape[1:])) if world.ndim > 1 else 1
+    if float(st.m) * band > max_fill:
+        raise ValueError(
+            f"{what} needs ~{st.m * band:.3g} LU entries on this {world.shape} grid "
+            f"(limit {max_fill:.3g}); descend the value itself instead")
+
+
+def _solve_m_matrix(world: World, st, diag, W, rhs, goal_values) -> NDArray[np.float64]:
+    """The nonnegative solution of the M-matrix system ``A g = rhs`` on the free nodes (A from
+    the stencil form; rhs ≥ 0), on every node: ``goal_values`` on goals, 0 on obstacles.
+
+    Sparse LU in natural order without pivoting: the factors of an M-matrix are M-matrices, so
+    the substitutions only add nonnegative terms and g keeps relative precision componentwise
+    (until it underflows below 1e-308).
+    """
+    from scipy.sparse.linalg import splu
+
+    from ..solvers.linalg import stencil_csr
+
+    A = stencil_csr(diag, W, st.col).tocsc()
+    g = splu(A, permc_spec="NATURAL", diag_pivot_thresh=0.0).solve(rhs)
+    out = np.where(world.goal, goal_values, 0.0)
+    out.ravel()[st.free_flat] = np.maximum(g, 0.0)
+    return out
+
+
+def _neg_log(world: World, G: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:
+    """``(−log G continued where G underflowed, top)``: ``top`` on obstacles, unconnected nodes
+    and beyond the edge."""
+    with np.errstate(divide="ignore"):
+        psi = -np.log(G)
+    psi[~np.isfinite(psi)] = np.nan
+    psi = continue_field(world, psi)  # G underflowed (1-cell corridors beyond a few hundred cells)
+    finite = psi[np.isfinite(psi)]
+    top = float(finite.max() + 10.0) if finite.size else 10.0
+    psi[np.isnan(psi)] = top
+    return psi, top
+
+
 def log_goal_measure(world: World, *, max_fill: float = 2e8) -> tuple[NDArray[np.float64], float]:
     """``ψ = −log h`` with h the harmonic measure of the goals (h = 1 on goals, 0 on obstacles).
 
@@ -182,31 +243,73 @@ def log_goal_measure(world: World, *, max_fill: float = 2e8) -> tuple[NDArray[np
     nodes) and the value to use beyond the array edge. Raises ValueError when the natural-order factors
     would exceed ``max_fill`` entries (about m × row length): use Φ on such large open maps.
     """
-    from scipy.sparse.linalg import splu
-
     from ..solvers.harmonic import _system
-    from ..solvers.linalg import stencil_csr
 
     st = build_stencil(world)
     check_well_posed(world, st)
-    band = int(np.prod(world.shape[1:])) if world.ndim > 1 else 1
-    if float(st.m) * band > max_fill:
-        raise ValueError(
-            f"log_goal_measure needs ~{st.m * band:.3g} LU entries on this {world.shape} grid "
-            f"(limit {max_fill:.3g}); use solve_harmonic's Φ instead")
+    _check_fill(world, st, max_fill, "log_goal_measure")
     diag, W, rhs, _ = _system(world, st, values=world.goal.astype(float), edge_value=0.0)
-    A = stencil_csr(diag, W, st.col).tocsc()
-    h_free = splu(A, permc_spec="NATURAL", diag_pivot_thresh=0.0).solve(rhs)
-    h = np.where(world.goal, 1.0, 0.0)
-    h.ravel()[st.free_flat] = np.maximum(h_free, 0.0)
-    with np.errstate(divide="ignore"):
-        psi = -np.log(h)
-    psi[~np.isfinite(psi)] = np.nan
-    psi = continue_field(world, psi)  # h underflowed (1-cell corridors beyond ~560 cells)
-    finite = psi[np.isfinite(psi)]
-    top = float(finite.max() + 10.0) if finite.size else 10.0
-    psi[np.isnan(psi)] = top
-    return psi, top
+    h = _solve_m_matrix(world, st, diag, W, rhs, 1.0)
+    return _neg_log(world, h)
+
+
+def goal_measure(solution: Solution, *, max_fill: float = 2e8) -> NDArray[np.float64]:
+    """The discounted goal-hitting measure ``G = E[γ^τ · w(goal); a goal is hit first]`` of the
+    chain of eq. (7) under the solution's policy, on every node.
+
+    ``G(x) = e^(−λτ(x)) Σ_j p_j(x) G(nb_j)`` on free nodes with the weights of the final policy u
+    (``w_j = σ²/2 + δ·max(±u_i, 0)``, ``N = Σ w``, ``p = w/N``, ``τ = δ²/N``, λ = −ln γ), written
+    as ``(N·e^(λτ) − w_self) G(x) − Σ_free w_j G(nb_j) = Σ_goal w_j·w(goal)``: an M-matrix
+    (row excess ``N·expm1(λτ)`` plus the boundary weights, formed without cancellation), solved
+    by sparse LU in natural order without pivoting, so G keeps relative precision far from the
+    goals. Boundary data: ``w = −C`` on goal nodes with a negative cost (1 with the defaults),
+    0 on other goals, obstacles and beyond the edge.
+
+    Parameters
+    ----------
+    solution : Solution
+        An HJB solution (``planner == "hjb"``, 0 < γ < 1).
+    max_fill : float
+        Largest factorisation allowed (about free nodes × row length); ValueError beyond it.
+
+    Returns
+    -------
+    ndarray, shape ``world.shape``
+        G ∈ [0, 1] (for the default costs); at σ = 0 with the default costs, G = −J.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from hjbplan.solvers.hjb import solve_hjb
+    >>> from hjbplan.world import World
+    >>> ob = np.zeros((1, 6), bool); go = np.zeros((1, 6), bool); go[0, 0] = True
+    >>> sol = solve_hjb(World(ob, go), sigma=0.0, gamma=0.9)
+    >>> bool(np.allclose(goal_measure(sol), -sol.value * World(ob, go).free + go))
+    True
+    """
+    from ..chain.control import chain_weights
+
+    if solution.planner != "hjb" or solution.gamma is None or not 0.0 < solution.gamma < 1.0:
+        raise ValueError("goal_measure needs an HJB solution with 0 < gamma < 1; got planner "
+                         f"{solution.planner!r:.20}, gamma {solution.gamma!r:.20}")
+    world = solution.world
+    st = build_stencil(world)
+    _check_fill(world, st, max_fill, "goal_measure")
+    sigma = float(solution.sigma or 0.0)
+    u = solution.policy.reshape(-1, world.ndim)[st.free_flat]
+    adv, N = chain_weights(u, sigma, world.spacing)
+    if not np.all(N > 0):
+        raise ValueError("goal_measure needs a unit control on every free node (sigma = 0 and "
+                         "a zero policy vector gives the chain no move)")
+    w = 0.5 * sigma * sigma + adv
+    tau = world.spacing**2 / N
+    e1 = np.expm1(-np.log(solution.gamma) * tau)
+    diag = N + N * e1 - np.where(st.is_self, w, 0.0).sum(axis=1)
+    W = np.where(st.col >= 0, w, 0.0)
+    wgoal = np.where(world.goal, np.maximum(-np.asarray(world.cost, float), 0.0), 0.0)
+    ext = st.extend(wgoal, 0.0)
+    rhs = np.where((st.col < 0) & ~st.is_self, w * ext[st.nbr], 0.0).sum(axis=1)
+    return _solve_m_matrix(world, st, diag, W, rhs, wgoal)
 
 
 def _default_costs(world: World) -> bool:
@@ -230,7 +333,9 @@ def descent_field(solution: Solution) -> DescentField:
     Returns
     -------
     DescentField
-        ``value`` has the world's shape; its descent directions are those of the solution's value.
+        ``value`` has the world's shape; its descent directions are those of the solution's value
+        (travel time, log goal measure of a harmonic solution) or of its goal-hitting measure G
+        (an HJB solution at σ > 0 with positive free values); cached per solution.
     """
     hit = _CACHE.get(solution)
     if hit is not None:
@@ -238,10 +343,16 @@ def descent_field(solution: Solution) -> DescentField:
     world = solution.world
     value = np.asarray(solution.value, dtype=float)
     out = DescentField(value, float(world.edge_cost), "value")
-    free = value[world.free]
-    if (solution.planner == "hjb" and solution.gamma is not None and 0.0 < solution.gamma < 1.0
-            and not (free >= 1e-300).any()):
-        out = travel_time(value, float(solution.gamma), float(world.edge_cost), world)
+    if solution.planner == "hjb" and solution.gamma is not None and 0.0 < solution.gamma < 1.0:
+        if not (value[world.free] >= 1e-300).any():  # no local minima (module docs)
+            out = travel_time(value, float(solution.gamma), float(world.edge_cost), world)
+        elif (solution.sigma or 0.0) > 0.0:  # J may have local minima; G has none
+            try:
+                psi, top = _neg_log(world, goal_measure(solution))
+            except ValueError:  # too large for the sparse factorisation: keep J
+                pass
+            else:
+                out = DescentField(psi, top, "log_goal_measure")
     elif solution.planner == "harmonic" and _default_costs(world):
         try:
             psi, top = log_goal_measure(world)

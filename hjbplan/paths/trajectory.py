@@ -47,10 +47,13 @@ Integrator and step control
   with ``Outcome.FLAT``.
 * **The field descended.** Descent is invariant under increasing transforms of J at the nodes,
   and a Solution is descended through the one rule of :mod:`.descent_field` (``field="auto"``):
-  the travel time ``T = ln(−J)/ln γ`` for the HJB planner, and for the harmonic planner Φ first,
-  then ``−log h`` (the goals' harmonic measure, relative precision) for the paths that did not
-  arrive on Φ. So paths arrive wherever the value says they can, at every γ and corridor length,
-  the flatness and stall tests above being relative to the cell's own corner scale.
+  the travel time ``T = ln(−J)/ln γ`` for the HJB planner where J < 0 on every free node, at
+  σ > 0 otherwise ``−log G`` (G the discounted goal-hitting measure of the solved policy's chain,
+  which has no interior local maximum, while J can have local minima in dead ends), and for the
+  harmonic planner Φ first, then ``−log h`` (the goals' harmonic measure, relative precision) for
+  the paths that did not arrive on Φ. So paths arrive wherever the value says they can, at every
+  γ and corridor length, the flatness and stall tests above being relative to the cell's own
+  corner scale. :func:`prepare_descent` computes these fields once per solution.
 * **Engines.** In 2-D with numba installed each path is followed by a compiled scalar port of the
   same loop (:mod:`._descent_kernel`, about a microsecond per step); otherwise, and in other
   dimensions, by the vectorised NumPy loop over all starts at once (the reference).
@@ -82,7 +85,7 @@ from .descent_field import DescentField, descent_field
 from .interpolate import interpolate
 from .outcome import ORDER, Outcome, OutcomeLabels, outcome_counts
 
-__all__ = ["Outcome", "Trajectories", "descend", "outcome_counts"]
+__all__ = ["Outcome", "Trajectories", "descend", "outcome_counts", "prepare_descent"]
 
 _NO_NUMBA = bool(os.environ.get("HJBPLAN_NO_NUMBA"))  # read once: forces the NumPy engine
 
@@ -159,7 +162,7 @@ def _check_options(world, value, policy, direction, integrator):
         raise ValueError("direction='policy' needs a policy: pass a Solution or policy=...")
     if integrator not in ("rk2", "rk4", "euler"):
         raise ValueError(f"integrator must be 'rk2', 'rk4' or 'euler'; got {integrator!r:.80}")
-    if np.isnan(value[world.free]).any():
+    if np.isnan(value).any() and np.isnan(value[world.free]).any():  # cheap test first
         raise ValueError("the field is NaN on some free node; descend a complete value function")
     return policy
 
@@ -221,8 +224,7 @@ def _run_kernel(S: _Setup):
     """The compiled 2-D kernel, one path at a time (same returns as :func:`_run_numpy`)."""
     w = S.world
     cells = cells_of(w)
-    kind = np.ascontiguousarray(cells.kind)
-    labels = np.ascontiguousarray(cells.labels, dtype=np.int64)
+    kind, labels = cells.kernel_arrays
     has_pol = S.policy is not None
     pol = np.ascontiguousarray(S.policy if has_pol else np.zeros((1, 1, 2)), dtype=float)
     value = np.ascontiguousarray(S.value)
@@ -282,6 +284,25 @@ def _assemble(world, report, edge_report, runs, compiled=False):
 
 
 # --------------------------------------------------------------------------- main entry point
+def prepare_descent(solution: Solution) -> None:
+    """Compute and cache everything :func:`descend` does once per value function.
+
+    That is the descended field of :func:`~hjbplan.paths.descent_field.descent_field` (for the
+    harmonic planner the −log h field that paths missing on Φ fall back to; at σ > 0 the
+    goal-hitting measure's factorisation; the travel time's continuation) and the cell kinds of
+    the world. Later :func:`descend` calls on ``solution`` then cost only the paths themselves;
+    ``hjbplan scen`` calls it inside the solve time.
+
+    Parameters
+    ----------
+    solution : Solution
+    """
+    if not isinstance(solution, Solution):
+        raise TypeError(f"prepare_descent needs a Solution; got {type(solution).__name__:.80}")
+    cells_of(solution.world).kernel_arrays  # noqa: B018 - computed and cached
+    descent_field(solution)
+
+
 @renamed_keywords(method="integrator")
 def descend(
     source: Solution | ArrayLike,
@@ -336,7 +357,7 @@ def descend(
     edge_value : float, optional
         Field value beyond the array's edge for an array ``source``; default ``world.edge_cost``.
     field : {"auto", "value"}
-        For a Solution: ``"auto"`` descends the transform of :mod:`.descent_field` (travel time,
+        For a Solution: ``"auto"`` descends the field of :mod:`.descent_field` (travel time,
         log goal measure); ``"value"`` descends J (or Φ) itself.
     engine : {"auto", "numba", "numpy"}
         ``"auto"``: the compiled kernel in 2-D when numba is installed (and ``HJBPLAN_NO_NUMBA``
