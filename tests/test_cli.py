@@ -108,10 +108,12 @@ def test_exit_5_no_path(tmp_path):
     r = run("plan", walled, "--start", "1,1", "--out", out, "--json", js)
     assert_failure(r, 5, "cannot reach any goal")
     assert json.loads(js.read_text())["outcome"] == "unreachable" and not out.exists()
-    # a stall: inside the right-side room of paper-maze at σ = 1 waiting beats moving
+    # inside the right-side room of paper-maze at σ = 1 waiting beats moving (J has a local
+    # minimum there, descending J stalled with exit 5); the path follows −log G and arrives
     r = run("plan", "paper-maze", "--start", "50,40", "--sigma", "1", "--out", out, "--json", js)
-    assert_failure(r, 5, "stalled")
-    assert json.loads(js.read_text())["outcome"] == "stalled" and not out.exists()
+    assert r.returncode == 0, r.stderr
+    s = json.loads(js.read_text())
+    assert s["outcome"] == "goal 1" and s["descended"] == "log_goal_measure" and out.exists()
 
 
 def test_exit_6_not_converged_and_good_file_kept(tmp_path):
