@@ -84,11 +84,10 @@ def test_goal_measure_matches_a_dense_solve_of_the_chain(sigma, control):
 
 
 def test_goal_measure_with_periodic_axis_and_reflecting_walls():
+    # random clutter, half of it reflecting; x wraps around; goal at row 4, column 5
     rng = np.random.default_rng(3)
-    ob = rng.random((10, 12)) < 0.2
-    goal = np.zeros_like(ob)
-    goal[4, 5] = True
-    ob[4, 5] = False
+    goal = np.arange(120).reshape(10, 12) == 4 * 12 + 5
+    ob = (rng.random(goal.shape) < 0.2) & ~goal
     refl = ob & (rng.random(ob.shape) < 0.5)
     w = World(ob, goal, periodic=(False, True), reflecting=refl)
     sol = solve_hjb(w, sigma=0.7, gamma=0.95)
