@@ -199,16 +199,21 @@ def _solve_m_matrix(world: World, st, diag, W, rhs, goal_values) -> NDArray[np.f
     """The nonnegative solution of the M-matrix system ``A g = rhs`` on the free nodes (A from
     the stencil form; rhs ≥ 0), on every node: ``goal_values`` on goals, 0 on obstacles.
 
-    Sparse LU in natural order without pivoting: the factors of an M-matrix are M-matrices, so
-    the substitutions only add nonnegative terms and g keeps relative precision componentwise
-    (until it underflows below 1e-308).
+    Sparse LU without pivoting after a symmetric fill-reducing permutation (COLAMD in SuperLU's
+    symmetric mode: ``P A Pᵀ`` is again an M-matrix; ~5× less fill than natural order on a 512²
+    maze): the factors of an M-matrix are M-matrices, so the substitutions only add nonnegative
+    terms and g keeps relative precision componentwise (until it underflows below 1e-308). Should
+    SuperLU not keep the permutation symmetric, natural order is used.
     """
     from scipy.sparse.linalg import splu
 
     from ..solvers.linalg import stencil_csr
 
     A = stencil_csr(diag, W, st.col).tocsc()
-    g = splu(A, permc_spec="NATURAL", diag_pivot_thresh=0.0).solve(rhs)
+    lu = splu(A, permc_spec="COLAMD", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+    if not np.array_equal(lu.perm_r, lu.perm_c):  # a row pivot: not P A Pᵀ
+        lu = splu(A, permc_spec="NATURAL", diag_pivot_thresh=0.0)
+    g = lu.solve(rhs)
     out = np.where(world.goal, goal_values, 0.0)
     out.ravel()[st.free_flat] = np.maximum(g, 0.0)
     return out
@@ -232,16 +237,17 @@ def log_goal_measure(world: World, *, max_fill: float = 2e8) -> tuple[NDArray[np
 
     For the default costs Φ = 1 − 2h, so descending ψ is harmonic control — but ψ keeps relative
     precision where Φ equals 1 to the last bit (deep in long corridors, behind narrow passages),
-    so descent works there too. h is solved by sparse LU in natural order without pivoting: the
-    factors of this M-matrix are M-matrices, so no step cancels and h is accurate componentwise
-    (until it underflows below 1e-308).
+    so descent works there too. h is solved by sparse LU without pivoting (after a symmetric
+    permutation): the factors of this M-matrix are M-matrices, so no step cancels and h is
+    accurate componentwise (until it underflows below 1e-308).
 
     Where h underflows to 0 on a node connected to a goal (a 1-cell corridor loses a factor
     2 + √3 per cell: h < 1e-308 after ~540 cells), ψ is continued by :func:`continue_field`.
 
     Returns ``(psi, top)``: ψ on every node (0 on goals, ``top`` on obstacles and unconnected
-    nodes) and the value to use beyond the array edge. Raises ValueError when the natural-order factors
-    would exceed ``max_fill`` entries (about m × row length): use Φ on such large open maps.
+    nodes) and the value to use beyond the array edge. Raises ValueError when natural-order factors
+    would exceed ``max_fill`` entries (about m × row length, the bound on the fill): use Φ on such
+    large open maps.
     """
     from ..solvers.harmonic import _system
 
@@ -261,8 +267,8 @@ def goal_measure(solution: Solution, *, max_fill: float = 2e8) -> NDArray[np.flo
     (``w_j = σ²/2 + δ·max(±u_i, 0)``, ``N = Σ w``, ``p = w/N``, ``τ = δ²/N``, λ = −ln γ), written
     as ``(N·e^(λτ) − w_self) G(x) − Σ_free w_j G(nb_j) = Σ_goal w_j·w(goal)``: an M-matrix
     (row excess ``N·expm1(λτ)`` plus the boundary weights, formed without cancellation), solved
-    by sparse LU in natural order without pivoting, so G keeps relative precision far from the
-    goals. Boundary data: ``w = −C`` on goal nodes with a negative cost (1 with the defaults),
+    by sparse LU without pivoting (after a symmetric permutation), so G keeps relative precision
+    far from the goals. Boundary data: ``w = −C`` on goal nodes with a negative cost (1 with the defaults),
     0 on other goals, obstacles and beyond the edge.
 
     Parameters
@@ -270,7 +276,8 @@ def goal_measure(solution: Solution, *, max_fill: float = 2e8) -> NDArray[np.flo
     solution : Solution
         An HJB solution (``planner == "hjb"``, 0 < γ < 1).
     max_fill : float
-        Largest factorisation allowed (about free nodes × row length); ValueError beyond it.
+        Largest natural-order factorisation allowed (free nodes × row length, a bound on the
+        fill); ValueError beyond it.
 
     Returns
     -------
