@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hjbplan.paths import descend
+from hjbplan.paths import Outcome, descend
 from hjbplan.problems.mapgen import long_maze, random_map
 from hjbplan.solvers.harmonic import solve_harmonic
 from hjbplan.solvers.hjb import solve_hjb
@@ -46,7 +46,11 @@ def test_kernel_matches_numpy_at_positive_sigma_with_stalls(sigma):
     w = long_maze(25, corridor_width=3, seed=2)
     sol = solve_hjb(w, sigma=sigma, gamma=0.95)
     s = _starts(w, 5)
-    _same(descend(sol, s, engine="numpy"), descend(sol, s, engine="numba"))
+    _same(descend(sol, s, engine="numpy"), descend(sol, s, engine="numba"))  # −log G: arrives
+    # J itself has local minima in the dead ends at σ > 0: the stalls on them agree too
+    a, b = descend(sol, s, field="value", engine="numpy"), descend(sol, s, field="value", engine="numba")
+    assert Outcome.STALLED in a.outcome
+    _same(a, b)
 
 
 @pytest.mark.parametrize("direction", ["policy", "gradient"])
