@@ -194,3 +194,21 @@ def test_rule_keeps_travel_time_where_j_is_negative_and_h_for_harmonic():
     assert descent_field(solve_harmonic(w)).name == "log_goal_measure"
     with pytest.raises(ValueError, match="HJB solution"):
         goal_measure(solve_harmonic(w))
+
+
+def test_monotone_rule_follows_the_value_itself():
+    # field="monotone" (Figure 2): the value's own gradient through its precision transforms only
+    w = rooms()
+    sol0 = solve_hjb(w, sigma=0.0, gamma=0.9)
+    assert descent_field(sol0, "monotone").name == "travel_time"
+    sol = solve_hjb(w, sigma=2.0, gamma=0.9)
+    assert descent_field(sol, "monotone").name == "value"
+    assert descent_field(sol).name == "log_goal_measure"
+    starts = w.to_world(np.argwhere(w.free).astype(float))
+    mono, raw = descend(sol, starts, field="monotone"), descend(sol, starts, field="value")
+    assert mono.labels == raw.labels and Outcome.STALLED in mono.outcome
+    assert descent_field(solve_harmonic(w), "monotone").name == "log_goal_measure"
+    with pytest.raises(ValueError, match="rule must be"):
+        descent_field(sol, "travel")
+    with pytest.raises(ValueError, match="field must be"):
+        descend(sol, starts, field="travel")

@@ -91,6 +91,9 @@ def figure2(*, sigmas=PAPER_SIGMAS, gamma: float = 0.95, control: str = "paper",
     panels = []
     for s in sigmas:
         sol = solve_hjb(world, sigma=float(s), gamma=gamma, control=control, harmonic=phi)
-        panels.append(Panel("hjb", float(s), sol, descend(sol, starts)))
+        # the paper's controller: the value's own gradient (field="monotone" keeps only its
+        # precision transforms), so the stalls of σ = 1 and 50 show; descend's default would
+        # follow the goal-hitting measure there and arrive
+        panels.append(Panel("hjb", float(s), sol, descend(sol, starts, field="monotone")))
     panels.append(Panel("harmonic", None, phi, descend(phi, starts)))
     return Figure2(world, gamma, starts, tuple(panels), names)

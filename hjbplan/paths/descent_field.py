@@ -35,8 +35,11 @@ hence by ``hjbplan plan``, the viewer and ``hjbplan scen``):
 * Anything else (a plain array, custom harmonic costs, σ = 0 with positive free J, where the
   policy's chain may not reach a goal at all): the field itself.
 
-:func:`prepare_descent` computes and caches all of it once per solution (``hjbplan scen`` counts
-it in the solve time).
+``rule="monotone"`` (``descend(..., field="monotone")``) keeps the increasing transforms and
+never switches to G: descent along the value's own gradient, the paper's controller, which
+stalls on the local minima of J ("staying away from obstacles is safer than moving"); the
+Figure 2 experiment uses it. :func:`~hjbplan.paths.prepare_descent` computes and caches the
+default field once per solution (``hjbplan scen`` counts it in the solve time).
 """
 
 from __future__ import annotations
@@ -329,13 +332,18 @@ def _default_costs(world: World) -> bool:
 _CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
-def descent_field(solution: Solution) -> DescentField:
+def descent_field(solution: Solution, rule: str = "auto") -> DescentField:
     """The field :func:`~hjbplan.paths.descend` follows for ``solution`` (see the module docs).
 
     Parameters
     ----------
     solution : Solution
         A solved HJB or harmonic value.
+    rule : {"auto", "monotone"}
+        ``"auto"``: the library's rule (module docs). ``"monotone"``: increasing transforms of
+        the value only (travel time, −log h), never the goal-hitting measure G: descent along the
+        value's own gradient, the paper's controller, which stalls where J has local minima
+        (Figure 2 at σ = 1 and 50 shows exactly that).
 
     Returns
     -------
@@ -344,7 +352,10 @@ def descent_field(solution: Solution) -> DescentField:
         (travel time, log goal measure of a harmonic solution) or of its goal-hitting measure G
         (an HJB solution at σ > 0 with positive free values); cached per solution.
     """
-    hit = _CACHE.get(solution)
+    if rule not in ("auto", "monotone"):
+        raise ValueError(f"rule must be 'auto' or 'monotone'; got {rule!r:.80}")
+    cache = _CACHE.setdefault(solution, {})
+    hit = cache.get(rule)
     if hit is not None:
         return hit
     world = solution.world
@@ -353,19 +364,23 @@ def descent_field(solution: Solution) -> DescentField:
     if solution.planner == "hjb" and solution.gamma is not None and 0.0 < solution.gamma < 1.0:
         if not (value[world.free] >= 1e-300).any():  # no local minima (module docs)
             out = travel_time(value, float(solution.gamma), float(world.edge_cost), world)
-        elif (solution.sigma or 0.0) > 0.0:  # J may have local minima; G has none
+        elif rule == "auto" and (solution.sigma or 0.0) > 0.0:  # J may have local minima; G not
             try:
                 psi, top = _neg_log(world, goal_measure(solution))
             except ValueError:  # too large for the sparse factorisation: keep J
                 pass
             else:
                 out = DescentField(psi, top, "log_goal_measure")
-    elif solution.planner == "harmonic" and _default_costs(world):
-        try:
-            psi, top = log_goal_measure(world)
-        except ValueError:  # too large for the sparse factorisation: keep Φ
-            pass
+    elif solution.planner == "harmonic" and _default_costs(world):  # both rules: −log h
+        other = cache.get("monotone" if rule == "auto" else "auto")
+        if other is not None:
+            out = other
         else:
-            out = DescentField(psi, top, "log_goal_measure")
-    _CACHE[solution] = out
+            try:
+                psi, top = log_goal_measure(world)
+            except ValueError:  # too large for the sparse factorisation: keep Φ
+                pass
+            else:
+                out = DescentField(psi, top, "log_goal_measure")
+    cache[rule] = out
     return out

@@ -319,7 +319,7 @@ def descend(
     stall_radius: float | None = None,
     flat_rtol: float = 1e-12,
     edge_value: float | None = None,
-    field: Literal["auto", "value"] = "auto",
+    field: Literal["auto", "monotone", "value"] = "auto",
     engine: Engine = "auto",
 ) -> Trajectories:
     """Follow ``−∇J/|∇J|`` at unit speed from many start points at once.
@@ -356,9 +356,11 @@ def descend(
         Corner values that agree to this relative tolerance count as flat (|∇J| unresolved).
     edge_value : float, optional
         Field value beyond the array's edge for an array ``source``; default ``world.edge_cost``.
-    field : {"auto", "value"}
+    field : {"auto", "monotone", "value"}
         For a Solution: ``"auto"`` descends the field of :mod:`.descent_field` (travel time,
-        log goal measure); ``"value"`` descends J (or Φ) itself.
+        log goal measure); ``"monotone"`` only its increasing transforms of the value (never the
+        goal-hitting measure G: the value's own gradient, which stalls on local minima of J, as
+        in the paper's Figure 2); ``"value"`` descends J (or Φ) itself.
     engine : {"auto", "numba", "numpy"}
         ``"auto"``: the compiled kernel in 2-D when numba is installed (and ``HJBPLAN_NO_NUMBA``
         is unset), else the NumPy loop. Both follow the same rules.
@@ -387,8 +389,8 @@ def descend(
     """
     world, value, policy = _source(source, world, policy)
     policy = _check_options(world, value, policy, direction, integrator)
-    if field not in ("auto", "value"):
-        raise ValueError(f"field must be 'auto' or 'value'; got {field!r:.80}")
+    if field not in ("auto", "monotone", "value"):
+        raise ValueError(f"field must be 'auto', 'monotone' or 'value'; got {field!r:.80}")
     sp = world.spacing
     h_max, h_min, max_length, win, rad = _check_lengths(
         world, step, min_step, max_length, stall_window, stall_radius)
@@ -400,7 +402,7 @@ def descend(
     if solution is None or field == "value":
         first = DescentField(value, edge, "value")
     elif solution.planner == "hjb":
-        first = descent_field(solution)
+        first = descent_field(solution, field)
     else:
         first = DescentField(value, float(world.edge_cost), "value")
 
@@ -413,12 +415,12 @@ def descend(
 
     rows = np.arange(x.shape[0])
     runs = [(rows, first.name, run(setup(first, rows)))]
-    if solution is not None and field == "auto" and solution.planner == "harmonic":
+    if solution is not None and field != "value" and solution.planner == "harmonic":
         # Φ equals C to the last bit deep in long corridors: the paths that did not arrive on Φ
         # descend −log of the goals' harmonic measure (relative precision) instead
         missed = rows[runs[0][2][2] != _CODE[Outcome.GOAL]]
         if missed.size:
-            second = descent_field(solution)
+            second = descent_field(solution, field)
             if second.name != "value":
                 runs.append((missed, second.name, run(setup(second, missed))))
     return _assemble(world, value, edge, runs, compiled=eng == "numba")
