@@ -212,3 +212,22 @@ def test_monotone_rule_follows_the_value_itself():
         descent_field(sol, "travel")
     with pytest.raises(ValueError, match="field must be"):
         descend(sol, starts, field="travel")
+
+
+def test_prepare_descent_caches_the_field_descend_uses():
+    import importlib
+
+    from hjbplan.paths import prepare_descent
+
+    df = importlib.import_module("hjbplan.paths.descent_field")  # the module (the package
+    # attribute of that name is the function)
+
+    w = rooms()
+    sol = solve_hjb(w, sigma=2.0, gamma=0.9)
+    prepare_descent(sol)
+    f = df._CACHE[sol]["auto"]
+    assert f.name == "log_goal_measure" and descent_field(sol) is f
+    starts = w.to_world(np.argwhere(w.free).astype(float))[::7]
+    assert set(descend(sol, starts).fields) == {"log_goal_measure"}
+    with pytest.raises(TypeError, match="needs a Solution"):
+        prepare_descent(sol.value)
