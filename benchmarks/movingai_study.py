@@ -136,7 +136,7 @@ def speed(scen: Path) -> list[str]:
     ]
 
 
-def write_doc(results, doc: Path, img: Path, load: str, extra=()):
+def write_doc(results, doc: Path, img: Path, load: str, extra=(), j_text: str = "–"):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -178,8 +178,8 @@ def write_doc(results, doc: Path, img: Path, load: str, extra=()):
         "are reported, not bounded. The harmonic planner's paths keep to the middle of open areas.",
         "At σ > 0 on `arena` the *value itself* has discrete local minima in the side rooms (free",
         "nodes below all four neighbours, where J ≥ 0: with this much noise, waiting there is worth",
-        "more than setting out); descending J, only 83 of 160 problems reached the goal at σ = 5,",
-        "γ = 0.95 (148 at γ = 0.999). Wherever J has positive free nodes at σ > 0 the paths now",
+        "more than setting out): descending J itself (`descend(..., field=\"monotone\")`, the paper's",
+        f"controller) {j_text}. Wherever J has positive free nodes at σ > 0 the paths",
         "descend −log G instead, G = E[γ^τ; the goal is hit first] the discounted goal-hitting measure",
         "of the chain under the solved policy (one sparse solve per value function): by the discrete",
         "maximum principle it has no interior local maximum, so every path arrives. At σ = 0 it is",
@@ -239,6 +239,9 @@ def main(argv=None) -> int:
          None),
         ("arena", "harmonic", shared / "arena.map.scen", ScenOptions(planner="harmonic"), None),
     ]
+    # the same σ = 5 problems descending J itself (the paper's controller): quoted in the text
+    compare = [(g, shared / "arena.map.scen", ScenOptions(sigma=5.0, gamma=g, field="monotone"))
+               for g in (0.95, 0.999)]
     only = {s for s in a.only.split(",") if s}
     results = {}
     for mapname, label, scen, opt, limit in plan:
@@ -249,9 +252,18 @@ def main(argv=None) -> int:
                 results[(mapname, label)] = read_rows(out)
             continue
         results[(mapname, label)] = run(scen, tag, opt, work, limit)
+    j_parts = []
+    for g, scen, opt in compare:
+        tag = f"arena_hjb_s5_g{g:g}_monotone"
+        out = work / f"{tag}.csv"
+        rows = read_rows(out) if only and tag not in only and out.exists() else run(scen, tag, opt, work,
+                                                                                   None)
+        j_parts.append(f"{sum(r.outcome == 'goal' for r in rows)} of {len(rows)} reach the goal at "
+                       f"σ = 5, γ = {g:g}")
+    j_text = "; ".join(j_parts)
     extra = speed(shared / "maze512-4-0.map.scen") if (shared / "maze512-4-0.map.scen").exists() else []
     load = ", ".join(f"{v:.1f}" for v in os.getloadavg())
-    write_doc(results, Path(a.doc), Path(a.img), load, extra)
+    write_doc(results, Path(a.doc), Path(a.img), load, extra, j_text)
     print(f"wrote {a.doc} and {a.img}")
     return 0
 

@@ -45,12 +45,15 @@ OUTCOMES = ("goal", "obstacle", "stalled", "flat", "max_length", "unreachable")
 
 @dataclass(frozen=True)
 class ScenOptions:
-    """Planner settings of a run (``planner`` "hjb" or "harmonic"; σ ≥ 0, γ in (0, 1))."""
+    """Planner settings of a run (``planner`` "hjb" or "harmonic"; σ ≥ 0, γ in (0, 1); ``field``
+    the field the paths descend, as :func:`~hjbplan.paths.descend`'s option: "auto", the
+    library's rule and ``hjbplan scen``'s, or "monotone" / "value" for studies)."""
 
     planner: str = "hjb"
     sigma: float = 0.0
     gamma: float = 0.95
     control: str = "paper"
+    field: str = "auto"
 
     def __post_init__(self):
         if self.planner not in ("hjb", "harmonic"):
@@ -61,6 +64,8 @@ class ScenOptions:
             raise ValueError(f"sigma must be a finite number >= 0; got {self.sigma!r:.80}")
         if not (0.0 < self.gamma < 1.0):
             raise ValueError(f"gamma must be in (0, 1); got {self.gamma!r:.80}")
+        if self.field not in ("auto", "monotone", "value"):
+            raise ValueError(f"field must be 'auto', 'monotone' or 'value'; got {self.field!r:.80}")
 
 
 @dataclass(frozen=True)
@@ -173,7 +178,7 @@ def solve_group(obstacle: NDArray[np.bool_], goal_cell: tuple[int, int], problem
         length, outcome, path_s = None, "unreachable", 0.0
         if world.goal_reachable[si]:
             t1 = time.perf_counter()
-            tr = descend(sol, world.to_world(np.array([si], float)))
+            tr = descend(sol, world.to_world(np.array([si], float)), field=options.field)
             path_s = time.perf_counter() - t1
             outcome = tr.outcome[0].value
             if tr.reached[0]:  # to the goal cell's centre: the descent stops on its face
