@@ -13,8 +13,10 @@ CSV columns (:data:`HEADER`): ``index`` (0-based line of the problem in the .sce
 ``map`` (as written in the .scen), start/goal cells as in the .scen (x = column, y = row from
 the top), ``optimal_length`` (cells), ``length`` (cells, from the start cell's centre to the goal
 cell's centre; empty without a path), ``outcome`` (``goal``, ``obstacle``, ``stalled``, ``flat``,
-``max_length``, ``unreachable``), ``solve_s`` (the goal's solve, shared by its problems) and
-``path_s`` (following this problem's path), seconds.
+``max_length``, ``unreachable``), ``solve_s`` (the goal's solve, shared by its problems, including
+the work done once per value function for its paths: :func:`~hjbplan.paths.prepare_descent`,
+the descended field and the cell kinds) and ``path_s`` (following this problem's path alone),
+seconds.
 """
 
 from __future__ import annotations
@@ -43,12 +45,15 @@ OUTCOMES = ("goal", "obstacle", "stalled", "flat", "max_length", "unreachable")
 
 @dataclass(frozen=True)
 class ScenOptions:
-    """Planner settings of a run (``planner`` "hjb" or "harmonic"; σ ≥ 0, γ in (0, 1))."""
+    """Planner settings of a run (``planner`` "hjb" or "harmonic"; σ ≥ 0, γ in (0, 1); ``field``
+    the field the paths descend, as :func:`~hjbplan.paths.descend`'s option: "auto", the
+    library's rule and ``hjbplan scen``'s, or "monotone" / "value" for studies)."""
 
     planner: str = "hjb"
     sigma: float = 0.0
     gamma: float = 0.95
     control: str = "paper"
+    field: str = "auto"
 
     def __post_init__(self):
         if self.planner not in ("hjb", "harmonic"):
@@ -59,6 +64,8 @@ class ScenOptions:
             raise ValueError(f"sigma must be a finite number >= 0; got {self.sigma!r:.80}")
         if not (0.0 < self.gamma < 1.0):
             raise ValueError(f"gamma must be in (0, 1); got {self.gamma!r:.80}")
+        if self.field not in ("auto", "monotone", "value"):
+            raise ValueError(f"field must be 'auto', 'monotone' or 'value'; got {self.field!r:.80}")
 
 
 @dataclass(frozen=True)
@@ -144,7 +151,7 @@ def solve_group(obstacle: NDArray[np.bool_], goal_cell: tuple[int, int], problem
         One row per problem, in the order given. Runs on a Dask worker as well as in-process.
     """
 
-    from ..paths import descend
+    from ..paths import descend, prepare_descent
     from ..solvers.harmonic import solve_harmonic
     from ..solvers.hjb import solve_hjb
     from ..world import World
@@ -163,6 +170,7 @@ def solve_group(obstacle: NDArray[np.bool_], goal_cell: tuple[int, int], problem
         sol = solve_harmonic(world)
     else:
         sol = solve_hjb(world, sigma=options.sigma, gamma=options.gamma, control=options.control)
+    prepare_descent(sol)  # once per value function: counted in solve_s, not in each path_s
     solve_s = time.perf_counter() - t0
     rows = []
     for index, bucket, name, sc, gc, opt in problems:
@@ -170,7 +178,7 @@ def solve_group(obstacle: NDArray[np.bool_], goal_cell: tuple[int, int], problem
         length, outcome, path_s = None, "unreachable", 0.0
         if world.goal_reachable[si]:
             t1 = time.perf_counter()
-            tr = descend(sol, world.to_world(np.array([si], float)))
+            tr = descend(sol, world.to_world(np.array([si], float)), field=options.field)
             path_s = time.perf_counter() - t1
             outcome = tr.outcome[0].value
             if tr.reached[0]:  # to the goal cell's centre: the descent stops on its face
