@@ -119,6 +119,8 @@ def check_well_posed(world: World, st: Stencil) -> None:
     walls included); a region touches an absorbing node when one of its neighbours is an
     obstacle, a goal or the absorbing array edge.
     """
+    if not st.is_self.any() and (st.col < 0).any():
+        return  # no reflecting link: a region touching nothing absorbing would be the whole grid
     bnd = (~st.is_self & (st.col < 0)).any(axis=1)
     if bnd.all():
         return

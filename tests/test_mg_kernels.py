@@ -152,10 +152,10 @@ def test_smoothers(kind, dtype):
         xb = x0.copy()
         M.gs_backward(ip, ix, dt, inv, xb, b, 2)
         s0 = np.empty(m)
-        M.stencil_gs_forward_restrict(diag, W, col, s0, b.astype(np.float64), np.zeros(m, np.int32),
-                                      np.empty(1))
+        M.stencil_gs_forward_restrict(1.0 / diag, W, col, s0, b.astype(np.float64),
+                                      np.zeros(m, np.int32), np.empty(1))
         s1 = x0.astype(np.float64)
-        M.stencil_gs_backward(diag, W, col, s1, b.astype(np.float64))
+        M.stencil_gs_backward(1.0 / diag, W, col, s1, b.astype(np.float64))
         res[M] = (xf, xb, s0, s1)
     for a, c in zip(res[K], res[R], strict=True):
         np.testing.assert_allclose(a, c, rtol=tol, atol=tol * np.abs(c).max())
@@ -225,7 +225,7 @@ def test_aggregation_galerkin_transfer(kind):
         rc1, rc2, rc3, xf = np.empty(nk), np.empty(nk), np.empty(nk), np.empty(m)
         M.residual_restrict_agg(ip, ix, dt, x, b, ak, rc1)
         M.stencil_residual_restrict(diag, W, col, x, b, ak, rc2)
-        M.stencil_gs_forward_restrict(diag, W, col, xf, b, ak, rc3)
+        M.stencil_gs_forward_restrict(1.0 / diag, W, col, xf, b, ak, rc3)
         xp = x.copy()
         M.prolong_agg(ak, ec, xp, 1.5)
         out[M] = (rc1, rc2, xp, rc3, xf)

@@ -402,8 +402,9 @@ def stencil_matvec_dot(diag, W, col, x, y):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def stencil_gs_backward(diag, W, col, x, b):  # pragma: no cover - compiled
-    """One backward Gauss–Seidel sweep on x (in place)."""
+def stencil_gs_backward(invdiag, W, col, x, b):  # pragma: no cover - compiled
+    """One backward Gauss–Seidel sweep on x (in place); ``invdiag`` = 1 / diag (a product, not a
+    division, on the sweep's dependency chain)."""
     m, k = W.shape
     for t in range(m):
         i = m - 1 - t
@@ -412,17 +413,62 @@ def stencil_gs_backward(diag, W, col, x, b):  # pragma: no cover - compiled
             j = col[i, d]
             if j >= 0:
                 s += W[i, d] * x[j]
-        x[i] = s / diag[i]
+        x[i] = s * invdiag[i]
 
 
 @njit(cache=True)
-def stencil_gs_forward_restrict(diag, W, col, x, b, agg, rc):  # pragma: no cover - compiled
+def stencil_gs_backward_matvec(diag, invdiag, W, col, x, b, y):  # pragma: no cover - compiled
+    """One backward Gauss–Seidel sweep on x (in place) and y = A x of the swept x, in one pass.
+
+    Row i's product takes its upper neighbours (final when i is swept) at once and each lower
+    neighbour j < i as soon as x_j is final, through the reverse link ``W[j, d ^ 1]`` (grid-stencil
+    pattern, :func:`validate_stencil` code 5): the same terms as :func:`stencil_matvec_dot`, no
+    cancellation against the sweep's own sum. Saves the Krylov iteration's separate product.
+    """
+    m, k = W.shape
+    for t in range(m):
+        i = m - 1 - t
+        s = b[i]
+        part = 0.0
+        for d in range(k):
+            j = col[i, d]
+            if j >= 0:
+                wx = W[i, d] * x[j]
+                s += wx
+                if j > i:
+                    part += wx
+        xi = s * invdiag[i]
+        x[i] = xi
+        y[i] = diag[i] * xi - part
+        for d in range(k):
+            j = col[i, d]
+            if j > i:
+                y[j] -= W[j, d ^ 1] * xi
+
+
+@njit(cache=True)
+def fcg_direction(z, y, beta, p, q, r):  # pragma: no cover - compiled
+    """p = z + beta p; q = y + beta q (= A p when y = A z, q = A p); return (p . q, r . p)."""
+    pq = 0.0
+    rp = 0.0
+    for i in range(p.shape[0]):
+        pi = z[i] + beta * p[i]
+        qi = y[i] + beta * q[i]
+        p[i] = pi
+        q[i] = qi
+        pq += pi * qi
+        rp += r[i] * pi
+    return pq, rp
+
+
+@njit(cache=True)
+def stencil_gs_forward_restrict(invdiag, W, col, x, b, agg, rc):  # pragma: no cover - compiled
     """x = one forward Gauss–Seidel sweep from x = 0 and rc = P^T (b - A x), in one pass.
 
     After the sweep the residual of row j is the part of its sum over later rows,
     r_j = Σ_{col[j, d] > j} W[j, d] x[col[j, d]]; each x_i is added to the earlier neighbours'
     aggregates as soon as it is final. Needs the grid-stencil pattern col[col[i, d], d ^ 1] == i
-    (:func:`validate_stencil` code 5).
+    (:func:`validate_stencil` code 5). ``invdiag`` = 1 / diag.
     """
     m, k = W.shape
     rc[:] = 0.0
@@ -432,7 +478,7 @@ def stencil_gs_forward_restrict(diag, W, col, x, b, agg, rc):  # pragma: no cove
             j = col[i, d]
             if 0 <= j < i:
                 s += W[i, d] * x[j]
-        xi = s / diag[i]
+        xi = s * invdiag[i]
         x[i] = xi
         for d in range(k):
             j = col[i, d]

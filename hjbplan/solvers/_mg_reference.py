@@ -294,19 +294,32 @@ def stencil_matvec_dot(diag, W, col, x, y):
     return float(np.dot(x, y))
 
 
-def _stencil_gs_forward_zero(diag, W, col, x, b):
-    indptr, indices, data = stencil_to_csr(diag, W, col)
-    gs_forward_zero(indptr, indices, data, 1.0 / diag, x, b)
+def _stencil_gs_forward_zero(invdiag, W, col, x, b):
+    indptr, indices, data = stencil_to_csr(1.0 / invdiag, W, col)  # (its diagonal is not read)
+    gs_forward_zero(indptr, indices, data, invdiag, x, b)
 
 
-def stencil_gs_backward(diag, W, col, x, b):
-    indptr, indices, data = stencil_to_csr(diag, W, col)
-    gs_backward(indptr, indices, data, 1.0 / diag, x, b, 1)
+def stencil_gs_backward(invdiag, W, col, x, b):
+    indptr, indices, data = stencil_to_csr(1.0 / invdiag, W, col)
+    gs_backward(indptr, indices, data, invdiag, x, b, 1)
 
 
-def stencil_gs_forward_restrict(diag, W, col, x, b, agg, rc):
-    _stencil_gs_forward_zero(diag, W, col, x, b)
-    stencil_residual_restrict(diag, W, col, x, b, agg, rc)
+def stencil_gs_backward_matvec(diag, invdiag, W, col, x, b, y):
+    stencil_gs_backward(invdiag, W, col, x, b)
+    y[:] = _stencil_matrix(diag, W, col) @ x
+
+
+def fcg_direction(z, y, beta, p, q, r):
+    p *= beta
+    p += z
+    q *= beta
+    q += y
+    return float(np.dot(p, q)), float(np.dot(r, p))
+
+
+def stencil_gs_forward_restrict(invdiag, W, col, x, b, agg, rc):
+    _stencil_gs_forward_zero(invdiag, W, col, x, b)
+    stencil_residual_restrict(1.0 / invdiag, W, col, x, b, agg, rc)
 
 
 def stencil_residual_restrict(diag, W, col, x, b, agg, rc):

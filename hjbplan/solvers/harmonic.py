@@ -26,6 +26,11 @@ from ..stencil import Stencil, build_stencil, check_well_posed
 from ..world import World
 from .linalg import LinearMethod, solve_stencil_system
 
+try:  # numba (the 'fast' extra): one-pass kernels; the NumPy forms below are their twins
+    from . import _harmonic_kernels as _HK
+except ImportError:  # pragma: no cover - the plain install
+    _HK = None
+
 __all__ = ["solve_harmonic", "HarmonicIteration", "check_potential", "red_black"]
 
 HarmonicIteration = Literal["linear", "jacobi", "gauss-seidel"]
@@ -83,10 +88,20 @@ def _split_method(method: str) -> dict:
 
 def _system(world: World, st: Stencil, values=None, edge_value=None):
     """diag, W, rhs of the harmonic system on the free nodes, with Dirichlet data ``values`` on
-    the boundary nodes (default the terminal costs C) and ``edge_value`` beyond the edge."""
+    the boundary nodes (default the terminal costs C) and ``edge_value`` beyond the edge; the
+    fourth item is the (m, 2n) mask of the boundary links on the NumPy path, None on the numba one
+    (no caller uses it)."""
     values = world.cost if values is None else values
     edge_value = world.edge_cost if edge_value is None else edge_value
     ext = st.extend(values, edge_value)
+    if _HK is not None:
+        diag, W, rhs = _HK.harmonic_system(st.free_flat, st.nbr, st.col, ext)
+        return diag, W, rhs, None
+    return _system_numpy(st, ext)
+
+
+def _system_numpy(st: Stencil, ext):
+    """The NumPy twin of ``_harmonic_kernels.harmonic_system`` (and its reference)."""
     active = ~st.is_self
     diag = active.sum(axis=1).astype(float)
     W = np.where(st.col >= 0, 1.0, 0.0)
@@ -214,12 +229,7 @@ def solve_harmonic(
             callback(IterationInfo(iters, hist[-1], tol, max_iter or 500, "harmonic"))
     value = np.array(world.cost, dtype=float)
     value.ravel()[st.free_flat] = x
-    ext = st.extend(value, world.edge_cost)
-    d = st.differences(ext)
-    u = paper_control(d)
-    u[np.all(d == 0.0, axis=1)] = 0.0  # Φ flat to the last bit here: no direction (not a wall)
-    policy = np.zeros(world.shape + (world.ndim,))
-    policy.reshape(-1, world.ndim)[st.free_flat] = u
+    policy = _policy(world, st, value)
     sol = Solution(
         world=world, planner="harmonic", value=value, policy=policy, iterations=iters,
         residuals=tuple(float(r) for r in hist), status=status, iteration=iteration,
@@ -234,6 +244,25 @@ def solve_harmonic(
             f"harmonic solve did not converge: {sol.message}. Residual reached "
             f"{sol.residual:.3g} > tol {tol:.3g}.", sol)
     return sol
+
+
+def _policy(world: World, st: Stencil, value: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The unit steepest-descent direction of ``value`` (paper rule), zero where it is flat."""
+    ext = st.extend(value, world.edge_cost)
+    policy = np.zeros(world.shape + (world.ndim,))
+    if _HK is not None:
+        _HK.harmonic_policy(st.free_flat, st.nbr, ext, policy.reshape(-1, world.ndim))
+        return policy
+    return _policy_numpy(world, st, ext, policy)
+
+
+def _policy_numpy(world: World, st: Stencil, ext, policy):
+    """The NumPy twin of ``_harmonic_kernels.harmonic_policy``."""
+    d = st.differences(ext)
+    u = paper_control(d)
+    u[np.all(d == 0.0, axis=1)] = 0.0  # Φ flat to the last bit here: no direction (not a wall)
+    policy.reshape(-1, world.ndim)[st.free_flat] = u
+    return policy
 
 
 def harmonic_residual(world: World, value: NDArray[np.float64]) -> float:

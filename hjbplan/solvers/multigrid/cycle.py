@@ -43,10 +43,13 @@ def _smooth_down(K, h, lvl, x, b):
     K.gs_forward_zero(lv.indptr, lv.indices, lv.data, lv.invdiag, x, b)
 
 
-def _smooth_up(K, h, lvl, fine, x, b):
+def _smooth_up(K, h, lvl, fine, x, b, y=None):
     if lvl == 0:
-        diag, W, col = fine
-        K.stencil_gs_backward(diag, W, col, x, b)
+        diag, W, col, invdiag = fine
+        if y is None:
+            K.stencil_gs_backward(invdiag, W, col, x, b)
+        else:  # and y = A x in the same pass (the Krylov iteration's product)
+            K.stencil_gs_backward_matvec(diag, invdiag, W, col, x, b, y)
     else:
         lv = h.levels[lvl - 1]
         K.gs_backward(lv.indptr, lv.indices, lv.data, lv.invdiag, x, b, 1)
@@ -110,19 +113,20 @@ def _coarse_solve(K, h, lvl, b, x):
         K.axpy(x, alpha2, c2)
 
 
-def two_grid(K, h, lvl, fine, b, x):
-    """x = one cycle on level ``lvl`` applied to ``b`` from x = 0 (x overwritten)."""
+def two_grid(K, h, lvl, fine, b, x, y=None):
+    """x = one cycle on level ``lvl`` applied to ``b`` from x = 0 (x overwritten); on level 0
+    also y = A x when ``y`` is given."""
     nxt = h.levels[lvl]
     bc, xc = nxt.vec("b"), nxt.vec("x")
     if lvl == 0:  # the fine sweep and the restriction of its residual in one pass
-        diag, W, col = fine
-        K.stencil_gs_forward_restrict(diag, W, col, x, b, h.aggs[0], bc)
+        _, W, col, invdiag = fine
+        K.stencil_gs_forward_restrict(invdiag, W, col, x, b, h.aggs[0], bc)
     else:
         _smooth_down(K, h, lvl, x, b)
         _restrict(K, h, lvl, x, b, bc)
     _coarse_solve(K, h, lvl + 1, bc, xc)
     K.prolong_agg(h.aggs[lvl], xc, x, 1.0)
-    _smooth_up(K, h, lvl, fine, x, b)
+    _smooth_up(K, h, lvl, fine, x, b, y)
 
 
 #: The preconditioner is linear, so a residual far from unit size is scaled before it meets the
@@ -131,43 +135,58 @@ def two_grid(K, h, lvl, fine, b, x):
 _SAFE_SCALE = (1e-12, 1e12)
 
 
-def precondition(K, h, fine, r, z):
-    """z = M r: one K-cycle on the finest level (z overwritten)."""
+def precondition(K, h, fine, r, z, y=None) -> bool:
+    """z = M r: one K-cycle on the finest level (z overwritten).
+
+    With ``y``: also y = A z, fused into the last fine sweep; returns whether y was filled
+    (not on a hierarchy that is a single LU: the caller then multiplies).
+    """
     if not h.levels:
         z[:] = h.coarse_lu.solve(r)
-        return
+        return False
     s = float(np.max(np.abs(r), initial=0.0))
     if s > 0 and np.isfinite(s) and not (_SAFE_SCALE[0] <= s <= _SAFE_SCALE[1]):
-        two_grid(K, h, 0, fine, r / s, z)
+        two_grid(K, h, 0, fine, r / s, z, y)
         z *= s
-        return
-    two_grid(K, h, 0, fine, r, z)
+        if y is not None:
+            y *= s
+        return y is not None
+    two_grid(K, h, 0, fine, r, z, y)
+    return y is not None
 
 
 # ----------------------------------------------------------------------------- Krylov
 # The vector updates are fused kernels working in place: no temporaries inside the iteration.
 def _true_residual(K, fine, x, b, r, bnorm) -> float:
     """r = b − A x in float64; return ||r|| / ||b|| (recomputed, so no recurrence drift)."""
-    diag, W, col = fine
+    diag, W, col, _ = fine
     return float(np.sqrt(K.stencil_residual_norm(diag, W, col, x, b, r)) / bnorm)
 
 
 def fcg(K, h, fine, b, x, tol, max_iter, bnorm, res):
-    """Flexible preconditioned CG (truncated to one previous direction) on the stencil operator."""
-    diag, W, col = fine
+    """Flexible preconditioned CG (truncated to one previous direction) on the stencil operator.
+
+    ``fine`` = (diag, W, col, invdiag): the stencil form (``col`` may be int32) and 1 / diag.
+    """
+    diag, W, col, _ = fine
     r = np.empty_like(b)
     res.append(_true_residual(K, fine, x, b, r, bnorm))
     if res[-1] <= tol:
         return Status.CONVERGED, 0
     z = np.empty_like(b)
-    q = np.empty_like(b)
-    precondition(K, h, fine, r, z)
-    p = z.copy()
+    y = np.empty_like(b)
+    p = np.zeros_like(b)
+    q = np.zeros_like(b)
     it = 0
-    while it < max_iter:
+    pq = beta = 0.0
+    while True:
+        # z = M r and y = A z (fused into the last fine sweep); p = z + beta p, q = A p
+        if not precondition(K, h, fine, r, z, y):
+            K.stencil_matvec_dot(diag, W, col, z, y)
+        if it:
+            beta = -K.dot(z, q) / pq  # A-orthogonal to the previous direction
+        pq, rz = K.fcg_direction(z, y, beta, p, q, r)
         it += 1
-        pq = K.stencil_matvec_dot(diag, W, col, p, q)
-        rz = K.dot(r, p)
         if not pq > 0:
             return Status.STAGNATED, it
         alpha = rz / pq
@@ -176,15 +195,14 @@ def fcg(K, h, fine, b, x, tol, max_iter, bnorm, res):
             res[-1] = _true_residual(K, fine, x, b, r, bnorm)
             if res[-1] <= tol:
                 return Status.CONVERGED, it
-        precondition(K, h, fine, r, z)
-        beta = -K.dot(z, q) / pq  # A-orthogonal to the previous direction
-        K.xpby(z, beta, p)
-    return Status.MAX_ITERATIONS, it
+        if it >= max_iter:
+            return Status.MAX_ITERATIONS, it
 
 
 def bicgstab(K, precond, fine, b, x, tol, max_iter, bnorm, res):
-    """Right-preconditioned BiCGStab (restarted on breakdown) on the stencil operator."""
-    diag, W, col = fine
+    """Right-preconditioned BiCGStab (restarted on breakdown) on the stencil operator (``fine``
+    as in :func:`fcg`). ``precond(r, z, y)``: z = M r; returns True when it also set y = A z."""
+    diag, W, col, _ = fine
     r = np.empty_like(b)
     res.append(_true_residual(K, fine, x, b, r, bnorm))
     if res[-1] <= tol:
@@ -213,8 +231,8 @@ def bicgstab(K, precond, fine, b, x, tol, max_iter, bnorm, res):
             rho_new = K.dot(rhat, r)
         beta = (rho_new / rho) * (alpha / omega)
         K.bicg_p(r, beta, omega, v, p)
-        precond(p, phat)
-        K.stencil_matvec_dot(diag, W, col, phat, v)
+        if not precond(p, phat, v):  # v = A phat (fused into the preconditioner where it can)
+            K.stencil_matvec_dot(diag, W, col, phat, v)
         rv = K.dot(rhat, v)
         if rv == 0.0:
             return Status.STAGNATED, it
@@ -224,8 +242,8 @@ def bicgstab(K, precond, fine, b, x, tol, max_iter, bnorm, res):
             K.axpy(x, alpha, phat)
             res.append(snorm)
         else:
-            precond(s, shat)
-            K.stencil_matvec_dot(diag, W, col, shat, t)
+            if not precond(s, shat, t):
+                K.stencil_matvec_dot(diag, W, col, shat, t)
             tt = K.dot(t, t)
             omega = K.dot(t, s) / tt if tt > 0 else 0.0
             res.append(np.sqrt(K.bicg_update(x, alpha, phat, omega, shat, s, t, r)) / bnorm)

@@ -82,6 +82,10 @@ class Hierarchy:
         Levels 1.. (level 0 is the operator itself, never stored).
     dtype : numpy dtype
         Precision of the coarse levels (float32: a preconditioner only).
+    col32 : int32 ndarray, shape (m, 2n)
+        The ``col`` it was built with, as int32 (every pass over the fine level reads half the
+        index bytes); ``col_src`` is that ``col`` itself, so a later solve on the same array
+        (policy iteration) reuses it instead of converting again.
     """
 
     shape: tuple[int, ...]
@@ -94,6 +98,8 @@ class Hierarchy:
     pyamg_solver: Any = None
     symmetric: bool = True
     dtype: Any = np.float32
+    col32: Any = None
+    col_src: Any = None
 
     @property
     def n_levels(self) -> int:
@@ -113,6 +119,15 @@ class Hierarchy:
     def nbytes(self) -> int:
         """Bytes held by the hierarchy's arrays (coarse LU factors not counted)."""
         return int(sum(lv.nbytes for lv in self.levels) + sum(a.nbytes for a in self.aggs))
+
+
+def compact_col(col, old: Hierarchy | None = None):
+    """``col`` as int32 (``old.col32`` when ``old`` was built on this very array)."""
+    if old is not None and old.col32 is not None and old.col_src is col:
+        return old.col32
+    if col.shape[0] >= np.iinfo(np.int32).max:
+        return col
+    return col.astype(np.int32)
 
 
 def _level(indptr, indices, data, diag, dtype) -> Level:
@@ -143,18 +158,21 @@ def _fine_lu(diag, W, col):
 
 
 def build(shape, free, diag, W, col, symmetric: bool, aggs=None, coarse_size: int = COARSE_SIZE,
-          dtype=np.float32) -> Hierarchy:
+          dtype=np.float32, col32=None) -> Hierarchy:
     """Build the hierarchy of a stencil-form operator (numba kernels).
 
     ``aggs``: the aggregates of an earlier hierarchy on the same pattern (only the Galerkin
     products are recomputed); otherwise new aggregates are formed from the grid coordinates.
+    ``col32``: ``col`` as int32 when the caller has it already (:func:`compact_col`).
     """
     K = linalg.kernels()
     t0 = time.perf_counter()
     m = diag.shape[0]
+    col32 = compact_col(col) if col32 is None else col32
     if m <= coarse_size:
         return Hierarchy(shape=tuple(shape), m=m, backend="numba", setup_time=time.perf_counter() - t0,
-                         coarse_lu=_fine_lu(diag, W, col), symmetric=symmetric, dtype=dtype)
+                         coarse_lu=_fine_lu(diag, W, col), symmetric=symmetric, dtype=dtype,
+                         col32=col32, col_src=col)
     if aggs is None:
         coords = np.ascontiguousarray(
             np.array(np.unravel_index(np.flatnonzero(free), shape), dtype=np.int32).T)
@@ -163,7 +181,7 @@ def build(shape, free, diag, W, col, symmetric: bool, aggs=None, coarse_size: in
     else:
         agg = aggs[0]
         nc = int(agg.max()) + 1 if agg.size else 0
-    cp, cj, cx, cd = K.stencil_to_coarse_csr(diag, W, col, agg, nc)
+    cp, cj, cx, cd = K.stencil_to_coarse_csr(diag, W, col32, agg, nc)
     new_aggs = [agg]
     levels = [_level(cp, cj, cx, cd, dtype)]
     # the coarse levels aggregate in float64 values (pattern only), stored in `dtype`
@@ -189,4 +207,4 @@ def build(shape, free, diag, W, col, symmetric: bool, aggs=None, coarse_size: in
     lu = _coarse_factor(Level(cur[0], cur[1], cur[2].astype(np.float64), levels[-1].invdiag))
     return Hierarchy(shape=tuple(shape), m=m, backend="numba", setup_time=time.perf_counter() - t0,
                      aggs=tuple(new_aggs), levels=tuple(levels), coarse_lu=lu, symmetric=symmetric,
-                     dtype=dtype)
+                     dtype=dtype, col32=col32, col_src=col)

@@ -13,7 +13,8 @@ from hjbplan.result import Status
 
 from .. import linalg
 from ..linalg import LinearInfo, LinearSolveError, as_vector, failure_message, validate_stencil
-from . import cycle, hierarchy
+from . import cycle
+from . import hierarchy as hierarchy_module
 from .hierarchy import Hierarchy
 
 __all__ = ["solve_stencil", "setup_hierarchy", "precompile"]
@@ -34,7 +35,7 @@ def setup_hierarchy(shape, free, diag, W, col, *, symmetric: bool | None = None)
         raise ImportError("the multigrid hierarchy needs numba: install the 'fast' extra "
                           "(pip install 'hjbplan[fast]')")
     sym = _is_symmetric(W, col) if symmetric is None else bool(symmetric)
-    return hierarchy.build(shape, free, diag, W, col, sym)
+    return hierarchy_module.build(shape, free, diag, W, col, sym)
 
 
 def solve_stencil(
@@ -157,7 +158,7 @@ def solve_stencil(
                       info.message)
 
     K = linalg.kernels()
-    fine = (diag, W, col)
+    fine = (diag, W, hierarchy_module.compact_col(col, hierarchy), 1.0 / diag)
     if not symmetric:
         out = _advection_paths(K, fine, b, x, initial, tol, max_iter, bnorm)
         if out is not None:
@@ -169,24 +170,24 @@ def solve_stencil(
     if hierarchy is not None and hierarchy.backend == "numba" and reuse == "all":
         h = hierarchy
     else:
-        aggs = hierarchy.aggs if (hierarchy is not None and hierarchy.backend == "numba") else None
-        h = hierarchy_build(shape, free, diag, W, col, symmetric, aggs)
-    if h.symmetric != symmetric:
-        h = Hierarchy(**{**h.__dict__, "symmetric": symmetric})
+        old = hierarchy if (hierarchy is not None and hierarchy.backend == "numba") else None
+        h = hierarchy_build(shape, free, diag, W, col, symmetric, getattr(old, "aggs", None), fine[2])
+    if h.symmetric != symmetric or h.col_src is not col:
+        h = Hierarchy(**{**h.__dict__, "symmetric": symmetric, "col32": fine[2], "col_src": col})
     t1 = time.perf_counter()
     res: list[float] = []
     if symmetric:
         status, it = cycle.fcg(K, h, fine, b, x, tol, max_iter, bnorm, res)
         method = "cg+mg"
     else:
-        status, it = cycle.bicgstab(K, lambda r, z: cycle.precondition(K, h, fine, r, z), fine, b,
-                                    x, tol, max_iter, bnorm, res)
+        status, it = cycle.bicgstab(K, lambda r, z, y: cycle.precondition(K, h, fine, r, z, y), fine,
+                                    b, x, tol, max_iter, bnorm, res)
         method = "bicgstab+mg"
     return finish(x, status, it, res, method, "numba", h, t1 - t0, time.perf_counter() - t1)
 
 
-def hierarchy_build(shape, free, diag, W, col, symmetric, aggs=None) -> Hierarchy:
-    return hierarchy.build(shape, free, diag, W, col, symmetric, aggs=aggs)
+def hierarchy_build(shape, free, diag, W, col, symmetric, aggs=None, col32=None) -> Hierarchy:
+    return hierarchy_module.build(shape, free, diag, W, col, symmetric, aggs=aggs, col32=col32)
 
 
 def _advection_paths(K, fine, b, x, initial, tol, max_iter, bnorm):
@@ -194,13 +195,12 @@ def _advection_paths(K, fine, b, x, initial, tol, max_iter, bnorm):
 
     Returns ``(x, status, iterations, residuals, method, t_start)`` or None when neither applies.
     """
-    diag, W, col = fine
+    diag, W, col, invdiag = fine
     m = diag.shape[0]
     two_cycle = K.stencil_has_two_cycle(W, col)
     if two_cycle and K.stencil_two_way_fraction(W, col) >= 0.5:
         return None
     indptr, indices, data = K.stencil_to_csr(diag, W, col)
-    invdiag = 1.0 / diag
     t1 = time.perf_counter()
     r = np.empty(m)
     if not two_cycle:
@@ -217,8 +217,9 @@ def _advection_paths(K, fine, b, x, initial, tol, max_iter, bnorm):
         return None
     order = K.upwind_order(indptr, indices, data, m)
 
-    def sweep(r, z):
+    def sweep(r, z, y):
         K.ordered_sweep_zero(indptr, indices, data, invdiag, order, z, r)
+        return False
 
     xs = x.copy()
     res: list[float] = []
