@@ -179,6 +179,81 @@ def gs_forward_zero(indptr, indices, data, invdiag, x, b):  # pragma: no cover
         x[i] = s * invdiag[i]
 
 
+@njit(cache=True)
+def csr_transpose_positions(indptr, indices):  # pragma: no cover - compiled
+    """tpos[p] = position of entry (j, i) for each stored entry p = (i, j), or -1 if not stored.
+
+    Returns (tpos, complete); ``complete`` when every entry has its transpose (a structurally
+    symmetric pattern: the fused coarse sweeps need it). Column indices need not be sorted.
+    """
+    n = indptr.shape[0] - 1
+    tpos = np.full(indptr[n], -1, np.int32)
+    complete = True
+    for i in range(n):
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            if tpos[p] >= 0:
+                continue
+            for q in range(indptr[j], indptr[j + 1]):
+                if indices[q] == i:
+                    tpos[p] = q
+                    tpos[q] = p
+                    break
+            if tpos[p] < 0:
+                complete = False
+    return tpos, complete
+
+
+@njit(cache=True)
+def gs_forward_zero_restrict(indptr, indices, data, invdiag, tpos, x, b, agg, rc):  # pragma: no cover
+    """gs_forward_zero and rc = P^T (b - A x) in one pass (``tpos``: csr_transpose_positions).
+
+    As :func:`stencil_gs_forward_restrict`: after the sweep row j's residual is the part of its
+    sum over later rows, added to j's aggregate as each x_i becomes final.
+    """
+    n = indptr.shape[0] - 1
+    rc[:] = 0.0
+    for i in range(n):
+        s = b[i]
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            if j < i:
+                s -= data[p] * x[j]
+        xi = s * invdiag[i]
+        x[i] = xi
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            if j < i:
+                rc[agg[j]] -= data[tpos[p]] * xi
+
+
+@njit(cache=True)
+def gs_backward_matvec(indptr, indices, data, invdiag, tpos, x, b, y):  # pragma: no cover
+    """One backward sweep (gs_backward) and y = A x of the swept x in one pass (see
+    :func:`stencil_gs_backward_matvec`; ``tpos``: csr_transpose_positions)."""
+    n = indptr.shape[0] - 1
+    for t in range(n):
+        i = n - 1 - t
+        s = b[i]
+        part = 0.0
+        aii = 0.0
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            ax = data[p] * x[j]
+            s -= ax
+            if j > i:
+                part += ax
+            elif j == i:
+                aii += data[p]
+        xi = x[i] + s * invdiag[i]
+        x[i] = xi
+        y[i] = part + aii * xi
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            if j > i:
+                y[j] += data[tpos[p]] * xi
+
+
 # --------------------------------------------------------------------------- setup
 @njit(cache=True)
 def _find(parent, i):  # pragma: no cover - compiled
@@ -186,6 +261,32 @@ def _find(parent, i):  # pragma: no cover - compiled
         parent[i] = parent[parent[i]]
         i = parent[i]
     return i
+
+
+@njit(cache=True)
+def free_coords(free, shape):  # pragma: no cover - compiled
+    """(m, ndim) int32 grid coordinates of the True cells of ``free`` (flat bool, C order), in
+    that order (an odometer over the grid: no integer divisions)."""
+    nd = shape.shape[0]
+    m = 0
+    for f in range(free.shape[0]):
+        if free[f]:
+            m += 1
+    out = np.empty((m, nd), np.int32)
+    c = np.zeros(nd, np.int32)
+    i = 0
+    for f in range(free.shape[0]):
+        if free[f]:
+            for a in range(nd):
+                out[i, a] = c[a]
+            i += 1
+        a = nd - 1
+        c[a] += 1
+        while a > 0 and c[a] == shape[a]:
+            c[a] = 0
+            a -= 1
+            c[a] += 1
+    return out
 
 
 @njit(cache=True)

@@ -38,26 +38,34 @@ OVERCORRECTION = 1.8
 
 
 # ----------------------------------------------------------------------------- level operations
-def _smooth_down(K, h, lvl, x, b):
-    lv = h.levels[lvl - 1]  # coarse levels only: level 0 fuses it with the restriction
+def _smooth_down_restrict(K, h, lvl, x, b, bc):
+    """Coarse level ``lvl``: x = forward sweep from 0 on b, bc = Pᵀ(b − A x) (fused where the
+    level has its transpose positions)."""
+    lv = h.levels[lvl - 1]
+    if lv.tpos is not None:
+        K.gs_forward_zero_restrict(lv.indptr, lv.indices, lv.data, lv.invdiag, lv.tpos, x, b,
+                                   h.aggs[lvl], bc)
+        return
     K.gs_forward_zero(lv.indptr, lv.indices, lv.data, lv.invdiag, x, b)
+    K.residual_restrict_agg(lv.indptr, lv.indices, lv.data, x, b, h.aggs[lvl], bc)
 
 
 def _smooth_up(K, h, lvl, fine, x, b, y=None):
+    """Backward sweep on x; with ``y`` also y = A x (fused: the Krylov iteration's product)."""
     if lvl == 0:
         diag, W, col, invdiag = fine
         if y is None:
             K.stencil_gs_backward(invdiag, W, col, x, b)
-        else:  # and y = A x in the same pass (the Krylov iteration's product)
+        else:
             K.stencil_gs_backward_matvec(diag, invdiag, W, col, x, b, y)
-    else:
-        lv = h.levels[lvl - 1]
-        K.gs_backward(lv.indptr, lv.indices, lv.data, lv.invdiag, x, b, 1)
-
-
-def _restrict(K, h, lvl, x, b, bc):
-    lv = h.levels[lvl - 1]  # coarse levels only, as _smooth_down
-    K.residual_restrict_agg(lv.indptr, lv.indices, lv.data, x, b, h.aggs[lvl], bc)
+        return
+    lv = h.levels[lvl - 1]
+    if y is not None and lv.tpos is not None:
+        K.gs_backward_matvec(lv.indptr, lv.indices, lv.data, lv.invdiag, lv.tpos, x, b, y)
+        return
+    K.gs_backward(lv.indptr, lv.indices, lv.data, lv.invdiag, x, b, 1)
+    if y is not None:
+        K.matvec(lv.indptr, lv.indices, lv.data, x, y)
 
 
 def _coarse_solve(K, h, lvl, b, x):
@@ -72,8 +80,7 @@ def _coarse_solve(K, h, lvl, b, x):
         return
     lv = h.levels[lvl - 1]
     c1, v1 = lv.vec("c1"), lv.vec("v1")
-    two_grid(K, h, lvl, None, b, c1)
-    K.matvec(lv.indptr, lv.indices, lv.data, c1, v1)
+    two_grid(K, h, lvl, None, b, c1, v1)  # and v1 = A c1
     bb = K.dot(b, b)
     rho1 = K.dot(c1, v1) if h.symmetric else K.dot(v1, v1)
     if not rho1 > 0:  # no usable coarse direction (e.g. b below float32 range): plain cycle
@@ -88,8 +95,7 @@ def _coarse_solve(K, h, lvl, b, x):
         x *= alpha1
         return
     c2, v2 = lv.vec("c2"), lv.vec("v2")
-    two_grid(K, h, lvl, None, rt, c2)
-    K.matvec(lv.indptr, lv.indices, lv.data, c2, v2)
+    two_grid(K, h, lvl, None, rt, c2, v2)
     if h.symmetric:
         gamma = K.dot(c2, v1)
         beta = K.dot(c2, v2)
@@ -114,16 +120,15 @@ def _coarse_solve(K, h, lvl, b, x):
 
 
 def two_grid(K, h, lvl, fine, b, x, y=None):
-    """x = one cycle on level ``lvl`` applied to ``b`` from x = 0 (x overwritten); on level 0
-    also y = A x when ``y`` is given."""
+    """x = one cycle on level ``lvl`` applied to ``b`` from x = 0 (x overwritten); also y = A x
+    when ``y`` is given."""
     nxt = h.levels[lvl]
     bc, xc = nxt.vec("b"), nxt.vec("x")
     if lvl == 0:  # the fine sweep and the restriction of its residual in one pass
         _, W, col, invdiag = fine
         K.stencil_gs_forward_restrict(invdiag, W, col, x, b, h.aggs[0], bc)
     else:
-        _smooth_down(K, h, lvl, x, b)
-        _restrict(K, h, lvl, x, b, bc)
+        _smooth_down_restrict(K, h, lvl, x, b, bc)
     _coarse_solve(K, h, lvl + 1, bc, xc)
     K.prolong_agg(h.aggs[lvl], xc, x, 1.0)
     _smooth_up(K, h, lvl, fine, x, b, y)

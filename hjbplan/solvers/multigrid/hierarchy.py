@@ -38,6 +38,9 @@ class Level:
     data: NDArray[np.floating]
     invdiag: NDArray[np.floating]
     work: dict = field(default_factory=dict)
+    #: position of each entry's transpose (None unless the pattern is structurally symmetric);
+    #: with it the sweeps fuse the restriction and the product (``gs_*_restrict/_matvec``)
+    tpos: NDArray[np.int32] | None = None
 
     @property
     def n(self) -> int:
@@ -53,6 +56,7 @@ class Level:
     @property
     def nbytes(self) -> int:
         arrs = [self.indptr, self.indices, self.data, self.invdiag, *self.work.values()]
+        arrs += [] if self.tpos is None else [self.tpos]
         return int(sum(a.nbytes for a in arrs))
 
 
@@ -133,8 +137,10 @@ def compact_col(col, old: Hierarchy | None = None):
 def _level(indptr, indices, data, diag, dtype) -> Level:
     with np.errstate(divide="ignore"):
         inv = np.where(diag != 0, 1.0 / np.where(diag != 0, diag, 1.0), 0.0)
+    tpos, complete = linalg.kernels().csr_transpose_positions(indptr, indices)
+    tpos = tpos if complete else None
     return Level(indptr, indices, np.ascontiguousarray(data, dtype=dtype),
-                 np.ascontiguousarray(inv, dtype=dtype))
+                 np.ascontiguousarray(inv, dtype=dtype), tpos=tpos)
 
 
 def _coarse_factor(lv: Level):
@@ -174,8 +180,7 @@ def build(shape, free, diag, W, col, symmetric: bool, aggs=None, coarse_size: in
                          coarse_lu=_fine_lu(diag, W, col), symmetric=symmetric, dtype=dtype,
                          col32=col32, col_src=col)
     if aggs is None:
-        coords = np.ascontiguousarray(
-            np.array(np.unravel_index(np.flatnonzero(free), shape), dtype=np.int32).T)
+        coords = K.free_coords(free.ravel(), np.array(shape, np.int64))
         cshape = (np.array(shape, np.int64) + 1) // 2
         agg, nc, coords = K.stencil_box_aggregate(W, col, coords, cshape)
     else:
