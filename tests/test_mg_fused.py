@@ -68,6 +68,14 @@ def test_fcg_direction():
         assert pq == pytest.approx(pe @ qe, rel=1e-13) and rp == pytest.approx(r @ pe, rel=1e-13)
 
 
+def test_absmax():
+    for a in (np.array([]), np.array([-3.0, 2.0]), np.array([1.0, np.nan, 5.0]), np.zeros(4)):
+        ref = float(np.max(np.abs(a), initial=0.0))
+        for M in (K, R):
+            v = M.absmax(a)
+            assert v == ref or (np.isnan(v) and np.isnan(ref))
+
+
 def _coarse(kind, seed):
     """A Galerkin coarse level of a problem (CSR) and its aggregates, built by the kernels."""
     free, diag, W, col, coords, rng = _problem(kind, seed)

@@ -101,6 +101,19 @@ def dot(a, b):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
+def absmax(a):  # pragma: no cover - compiled
+    """max |a_i| (0 for an empty array; NaN when an entry is NaN), one pass, no temporary."""
+    s = 0.0
+    for i in range(a.shape[0]):
+        v = abs(a[i])
+        if v != v:
+            return v
+        if v > s:
+            s = v
+    return s
+
+
+@njit(cache=True)
 def axpy2_norm(x, r, p, q, alpha):  # pragma: no cover - compiled
     """x += alpha p; r -= alpha q; return ||r||^2."""
     s = 0.0

@@ -115,6 +115,10 @@ def dot(a, b):
     return float(np.dot(a, b))
 
 
+def absmax(a):
+    return float(np.max(np.abs(a), initial=0.0))
+
+
 def axpy2_norm(x, r, p, q, alpha):
     x += alpha * p
     r -= alpha * q

@@ -149,7 +149,7 @@ def precondition(K, h, fine, r, z, y=None) -> bool:
     if not h.levels:
         z[:] = h.coarse_lu.solve(r)
         return False
-    s = float(np.max(np.abs(r), initial=0.0))
+    s = K.absmax(r)
     if s > 0 and np.isfinite(s) and not (_SAFE_SCALE[0] <= s <= _SAFE_SCALE[1]):
         two_grid(K, h, 0, fine, r / s, z, y)
         z *= s
