@@ -94,10 +94,21 @@ def matvec(indptr, indices, data, x, y):  # pragma: no cover - compiled
 # --------------------------------------------------------------------------- vector ops
 @njit(cache=True)
 def dot(a, b):  # pragma: no cover - compiled
-    s = 0.0
-    for i in range(a.shape[0]):
-        s += a[i] * b[i]
-    return s
+    """a . b with four running sums (a fixed order, so deterministic; not one long add chain)."""
+    n = a.shape[0]
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    s3 = 0.0
+    n4 = n - n % 4
+    for i in range(0, n4, 4):
+        s0 += a[i] * b[i]
+        s1 += a[i + 1] * b[i + 1]
+        s2 += a[i + 2] * b[i + 2]
+        s3 += a[i + 3] * b[i + 3]
+    for i in range(n4, n):
+        s0 += a[i] * b[i]
+    return (s0 + s1) + (s2 + s3)
 
 
 @njit(cache=True)

@@ -182,7 +182,7 @@ def build(shape, free, diag, W, col, symmetric: bool, aggs=None, coarse_size: in
     if aggs is None:
         coords = K.free_coords(free.ravel(), np.array(shape, np.int64))
         cshape = (np.array(shape, np.int64) + 1) // 2
-        agg, nc, coords = K.stencil_box_aggregate(W, col, coords, cshape)
+        agg, nc, coords = K.stencil_box_aggregate(W, col32, coords, cshape)
     else:
         agg = aggs[0]
         nc = int(agg.max()) + 1 if agg.size else 0

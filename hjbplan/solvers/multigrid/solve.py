@@ -236,10 +236,14 @@ def precompile() -> float:
     if not linalg.numba_available():
         return 0.0
     t0 = time.perf_counter()
-    shape = (40, 40)
+    # large enough for two coarse CSR levels (every level kernel), with read-only free and col
+    # as a Stencil hands them over (numba compiles a read-only array type separately)
+    shape = (90, 90)
     free = np.ones(shape, bool)
-    free[20, 1:30] = False
+    free[45, 1:70] = False
     col = _grid_col(shape, free)
+    free.setflags(write=False)
+    col.setflags(write=False)
     m = col.shape[0]
     W = np.where(col >= 0, 1.0, 0.0)
     b = np.where(col < 0, 1.0, 0.0).sum(1)
