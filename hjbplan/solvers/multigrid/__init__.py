@@ -20,6 +20,12 @@ Algorithm
   coarse levels (two Krylov-accelerated coarse visits per level), which keeps the iteration
   count flat with grid size; the coarsest level (≤ 1500 unknowns) is solved by sparse LU.
 * **Krylov.** Flexible CG for symmetric operators, right-preconditioned BiCGStab otherwise.
+* **Passes over memory.** Every sweep is fused with the step after it: the forward sweep with
+  the restriction of its residual, the backward sweep with the product ``A z`` the Krylov
+  iteration needs next (so an iteration has no separate fine matrix–vector product), on the
+  fine level through the grid-stencil pattern and on the coarse levels through the transpose
+  positions of their (structurally symmetric) Galerkin pattern; ``col`` is read as int32 and
+  the sweeps multiply by ``1/diag``.
 * **Reuse.** The aggregates depend only on which links carry weight, so policy iteration keeps
   them (``hierarchy=``, ``reuse="values"``) and recomputes only the Galerkin products.
 
