@@ -118,8 +118,7 @@ def test_products_and_vector_ops(kind):
     np.testing.assert_allclose(out[K][0], out[K][3], rtol=1e-14, atol=1e-13)  # CSR = stencil
     # the fused vector updates, on copies
     for name, args, outs in [
-        ("axpy2_norm", (x, b, p, q, 0.3), (0, 1)),
-        ("xpby", (p, -0.7, q), (2,)),
+        ("axpy2_norm_max", (x, b, p, q, 0.3), (0, 1)),
         ("bicg_p", (x, 0.4, 0.9, v, p), (4,)),
         ("axpy_to_norm", (x, 0.6, v, q), (3,)),
         ("bicg_update", (x, 0.2, p, 0.5, q, v, b, np.zeros(m)), (0, 7)),

@@ -125,22 +125,20 @@ def absmax(a):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def axpy2_norm(x, r, p, q, alpha):  # pragma: no cover - compiled
-    """x += alpha p; r -= alpha q; return ||r||^2."""
+def axpy2_norm_max(x, r, p, q, alpha):  # pragma: no cover - compiled
+    """x += alpha p; r -= alpha q; return (||r||^2, max |r_i|) (the max: the preconditioner's
+    scale check, so it needs no pass of its own)."""
     s = 0.0
+    mx = 0.0
     for i in range(x.shape[0]):
         x[i] += alpha * p[i]
         ri = r[i] - alpha * q[i]
         r[i] = ri
         s += ri * ri
-    return s
-
-
-@njit(cache=True)
-def xpby(z, beta, p):  # pragma: no cover - compiled
-    """p = z + beta p."""
-    for i in range(p.shape[0]):
-        p[i] = z[i] + beta * p[i]
+        a = abs(ri)
+        if a > mx or a != a:
+            mx = a
+    return s, mx
 
 
 @njit(cache=True)

@@ -119,15 +119,10 @@ def absmax(a):
     return float(np.max(np.abs(a), initial=0.0))
 
 
-def axpy2_norm(x, r, p, q, alpha):
+def axpy2_norm_max(x, r, p, q, alpha):
     x += alpha * p
     r -= alpha * q
-    return float(np.dot(r, r))
-
-
-def xpby(z, beta, p):
-    p *= beta
-    p += z
+    return float(np.dot(r, r)), absmax(r)
 
 
 def bicg_p(r, beta, omega, v, p):

@@ -140,16 +140,17 @@ def two_grid(K, h, lvl, fine, b, x, y=None):
 _SAFE_SCALE = (1e-12, 1e12)
 
 
-def precondition(K, h, fine, r, z, y=None) -> bool:
+def precondition(K, h, fine, r, z, y=None, rmax=None) -> bool:
     """z = M r: one K-cycle on the finest level (z overwritten).
 
     With ``y``: also y = A z, fused into the last fine sweep; returns whether y was filled
-    (not on a hierarchy that is a single LU: the caller then multiplies).
+    (not on a hierarchy that is a single LU: the caller then multiplies). ``rmax``: max |r_i|
+    when the caller has it (else one pass computes it).
     """
     if not h.levels:
         z[:] = h.coarse_lu.solve(r)
         return False
-    s = K.absmax(r)
+    s = K.absmax(r) if rmax is None else float(rmax)
     if s > 0 and np.isfinite(s) and not (_SAFE_SCALE[0] <= s <= _SAFE_SCALE[1]):
         two_grid(K, h, 0, fine, r / s, z, y)
         z *= s
@@ -184,9 +185,10 @@ def fcg(K, h, fine, b, x, tol, max_iter, bnorm, res):
     q = np.zeros_like(b)
     it = 0
     pq = beta = 0.0
+    rmax = None
     while True:
         # z = M r and y = A z (fused into the last fine sweep); p = z + beta p, q = A p
-        if not precondition(K, h, fine, r, z, y):
+        if not precondition(K, h, fine, r, z, y, rmax):
             K.stencil_matvec_dot(diag, W, col, z, y)
         if it:
             beta = -K.dot(z, q) / pq  # A-orthogonal to the previous direction
@@ -195,7 +197,8 @@ def fcg(K, h, fine, b, x, tol, max_iter, bnorm, res):
         if not pq > 0:
             return Status.STAGNATED, it
         alpha = rz / pq
-        res.append(np.sqrt(K.axpy2_norm(x, r, p, q, alpha)) / bnorm)
+        rr, rmax = K.axpy2_norm_max(x, r, p, q, alpha)
+        res.append(np.sqrt(rr) / bnorm)
         if res[-1] <= tol:
             res[-1] = _true_residual(K, fine, x, b, r, bnorm)
             if res[-1] <= tol:
