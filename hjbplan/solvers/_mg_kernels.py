@@ -1,5 +1,6 @@
 """Numba kernels for :mod:`hjbplan.solvers.multigrid` (private; imported only when numba is installed;
-the σ ≈ 0 ordering kernels live in :mod:`._mg_order_kernels` and are re-exported here).
+the σ ≈ 0 ordering kernels live in :mod:`._mg_order_kernels`, the matrix-free fine level in
+:mod:`._mg_fine_kernels`; both are re-exported here).
 
 Every matrix here is CSR with the diagonal stored inside the rows *and* separately
 (``diag``), ``indptr`` int64, ``indices`` int32, ``data`` float64. All kernels are
@@ -11,6 +12,15 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from hjbplan.solvers._mg_fine_kernels import (  # noqa: F401 - the fine level, one namespace
+    fcg_direction,
+    stencil_gs_backward,
+    stencil_gs_backward_matvec,
+    stencil_gs_forward_restrict,
+    stencil_matvec_dot,
+    stencil_residual_norm,
+    stencil_residual_restrict,
+)
 from hjbplan.solvers._mg_order_kernels import (  # noqa: F401 - the σ ≈ 0 kernels, one namespace
     ordered_substitution,
     ordered_sweep_zero,
@@ -186,6 +196,17 @@ def gs_backward(indptr, indices, data, invdiag, x, b, sweeps):  # pragma: no cov
             x[i] += s * invdiag[i]
 
 
+@njit(cache=True, inline="always")
+def _lower_residual(indptr, indices, data, x, b, i):  # pragma: no cover - compiled
+    """b_i − Σ_{j < i} a_ij x_j (row i of a forward sweep from zero)."""
+    s = b[i]
+    for p in range(indptr[i], indptr[i + 1]):
+        j = indices[p]
+        if j < i:
+            s -= data[p] * x[j]
+    return s
+
+
 @njit(cache=True)
 def gs_forward_zero(indptr, indices, data, invdiag, x, b):  # pragma: no cover
     """One forward sweep from x = 0 (x is overwritten; entries above i are still zero)."""
@@ -193,12 +214,7 @@ def gs_forward_zero(indptr, indices, data, invdiag, x, b):  # pragma: no cover
     for i in range(n):
         x[i] = 0.0
     for i in range(n):
-        s = b[i]
-        for p in range(indptr[i], indptr[i + 1]):
-            j = indices[p]
-            if j < i:
-                s -= data[p] * x[j]
-        x[i] = s * invdiag[i]
+        x[i] = _lower_residual(indptr, indices, data, x, b, i) * invdiag[i]
 
 
 @njit(cache=True)
@@ -236,12 +252,7 @@ def gs_forward_zero_restrict(indptr, indices, data, invdiag, tpos, x, b, agg, rc
     n = indptr.shape[0] - 1
     rc[:] = 0.0
     for i in range(n):
-        s = b[i]
-        for p in range(indptr[i], indptr[i + 1]):
-            j = indices[p]
-            if j < i:
-                s -= data[p] * x[j]
-        xi = s * invdiag[i]
+        xi = _lower_residual(indptr, indices, data, x, b, i) * invdiag[i]
         x[i] = xi
         for p in range(indptr[i], indptr[i + 1]):
             j = indices[p]
@@ -481,140 +492,6 @@ def stencil_two_way_fraction(W, col):  # pragma: no cover - compiled
                 if W[j, d ^ 1] != 0.0:
                     two += 1
     return two / tot if tot > 0 else 1.0
-
-
-# --------------------------------------------------------------------------- matrix-free fine level
-# The finest operator is applied straight from the stencil form (diag, W, col): no CSR copy of
-# it is ever stored. ``W`` and ``col`` are (m, 2n); a -1 in ``col`` is not an unknown.
-@njit(cache=True, inline="always")
-def _row_residual(diag, W, col, x, b, i):  # pragma: no cover - compiled
-    """(b − A x)_i of the stencil form."""
-    s = b[i] - diag[i] * x[i]
-    for d in range(W.shape[1]):
-        j = col[i, d]
-        if j >= 0:
-            s += W[i, d] * x[j]
-    return s
-
-
-@njit(cache=True)
-def stencil_residual_norm(diag, W, col, x, b, r):  # pragma: no cover - compiled
-    """r = b - A x; return ||r||^2."""
-    acc = 0.0
-    for i in range(W.shape[0]):
-        s = _row_residual(diag, W, col, x, b, i)
-        r[i] = s
-        acc += s * s
-    return acc
-
-
-@njit(cache=True)
-def stencil_matvec_dot(diag, W, col, x, y):  # pragma: no cover - compiled
-    """y = A x; return x . y."""
-    m, k = W.shape
-    acc = 0.0
-    for i in range(m):
-        s = diag[i] * x[i]
-        for d in range(k):
-            j = col[i, d]
-            if j >= 0:
-                s -= W[i, d] * x[j]
-        y[i] = s
-        acc += s * x[i]
-    return acc
-
-
-@njit(cache=True)
-def stencil_gs_backward(invdiag, W, col, x, b):  # pragma: no cover - compiled
-    """One backward Gauss–Seidel sweep on x (in place); ``invdiag`` = 1 / diag (a product, not a
-    division, on the sweep's dependency chain)."""
-    m, k = W.shape
-    for t in range(m):
-        i = m - 1 - t
-        s = b[i]
-        for d in range(k):
-            j = col[i, d]
-            if j >= 0:
-                s += W[i, d] * x[j]
-        x[i] = s * invdiag[i]
-
-
-@njit(cache=True)
-def stencil_gs_backward_matvec(diag, invdiag, W, col, x, b, y):  # pragma: no cover - compiled
-    """One backward Gauss–Seidel sweep on x (in place) and y = A x of the swept x, in one pass.
-
-    Row i's product takes its upper neighbours (final when i is swept) at once and each lower
-    neighbour j < i as soon as x_j is final, through the reverse link ``W[j, d ^ 1]`` (grid-stencil
-    pattern, :func:`validate_stencil` code 5): the same terms as :func:`stencil_matvec_dot`, no
-    cancellation against the sweep's own sum. Saves the Krylov iteration's separate product.
-    """
-    m, k = W.shape
-    for t in range(m):
-        i = m - 1 - t
-        s = b[i]
-        part = 0.0
-        for d in range(k):
-            j = col[i, d]
-            if j >= 0:
-                wx = W[i, d] * x[j]
-                s += wx
-                if j > i:
-                    part += wx
-        xi = s * invdiag[i]
-        x[i] = xi
-        y[i] = diag[i] * xi - part
-        for d in range(k):
-            j = col[i, d]
-            if j > i:
-                y[j] -= W[j, d ^ 1] * xi
-
-
-@njit(cache=True)
-def fcg_direction(z, y, beta, p, q, r):  # pragma: no cover - compiled
-    """p = z + beta p; q = y + beta q (= A p when y = A z, q = A p); return (p . q, r . p)."""
-    pq = 0.0
-    rp = 0.0
-    for i in range(p.shape[0]):
-        pi = z[i] + beta * p[i]
-        qi = y[i] + beta * q[i]
-        p[i] = pi
-        q[i] = qi
-        pq += pi * qi
-        rp += r[i] * pi
-    return pq, rp
-
-
-@njit(cache=True)
-def stencil_gs_forward_restrict(invdiag, W, col, x, b, agg, rc):  # pragma: no cover - compiled
-    """x = one forward Gauss–Seidel sweep from x = 0 and rc = P^T (b - A x), in one pass.
-
-    After the sweep the residual of row j is the part of its sum over later rows,
-    r_j = Σ_{col[j, d] > j} W[j, d] x[col[j, d]]; each x_i is added to the earlier neighbours'
-    aggregates as soon as it is final. Needs the grid-stencil pattern col[col[i, d], d ^ 1] == i
-    (:func:`validate_stencil` code 5). ``invdiag`` = 1 / diag.
-    """
-    m, k = W.shape
-    rc[:] = 0.0
-    for i in range(m):
-        s = b[i]
-        for d in range(k):
-            j = col[i, d]
-            if 0 <= j < i:
-                s += W[i, d] * x[j]
-        xi = s * invdiag[i]
-        x[i] = xi
-        for d in range(k):
-            j = col[i, d]
-            if 0 <= j < i:
-                rc[agg[j]] += W[j, d ^ 1] * xi
-
-
-@njit(cache=True)
-def stencil_residual_restrict(diag, W, col, x, b, agg, rc):  # pragma: no cover - compiled
-    """rc = P^T (b - A x) for the piecewise-constant P of ``agg``."""
-    rc[:] = 0.0
-    for i in range(W.shape[0]):
-        rc[agg[i]] += _row_residual(diag, W, col, x, b, i)
 
 
 @njit(cache=True)
