@@ -5,139 +5,104 @@ harmonic system of :func:`hjbplan.solvers.harmonic.solve_harmonic` is solved to 
 residual of 1e-10 by
 
 * ``new``: :func:`hjbplan.solvers.multigrid.solve_stencil` of this checkout (setup + solve);
-* ``old``: the same function of an earlier git revision (``--before REV``, default ``main``),
-  extracted into a temporary folder and imported from there — the before/after comparison;
+* ``old``: the same of an earlier git revision (``--before REV``, default ``main``), exported
+  with ``git archive`` into a temporary folder and run from there — the before/after comparison;
 * ``pyamg``: ``pyamg.ruge_stuben_solver(A)`` + CG, setup + solve (the issue-9 reference).
 
-Repetitions are interleaved (new, old, pyamg, new, ...) and the best of ``--reps`` is reported,
-with the load average before and after (the machine may be shared). Peak memory of a solve is
-measured in a child process per solver (``--memory``): the resident-set high-water mark minus
-the RSS before the solve, in bytes per cell.
+Every timed solve runs in a fresh child process (one per solver and repetition, interleaved:
+new, old, pyamg, new, ...), after a warm-up solve of the same system in that process (numba
+caches loaded, compile time excluded); the best of ``--reps`` is reported in wall and CPU
+seconds, with the load average before and after (the machine may be shared). Each child also
+reports the peak resident memory of its timed solve (VmHWM after a ``clear_refs`` reset, minus
+the RSS before it) in bytes per cell.
 
-Run: ``python -m benchmarks.bench_multigrid [--sizes 1020] [--reps 3] [--before main] [--memory]``.
+Run: ``python -m benchmarks.bench_multigrid [--sizes 1020] [--reps 3] [--before main]``.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
 import os
 import subprocess
 import sys
+import tarfile
 import tempfile
-import time
 from pathlib import Path
-
-import numpy as np
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 
+# the child: one warm-up and one timed solve of the harmonic system of the n² maze
+CHILD = r"""
+import json, sys, time
+import numpy as np
+from benchmarks.bench import build_world
+from hjbplan.solvers.harmonic import _system
+from hjbplan.solvers.linalg import stencil_csr
+from hjbplan.stencil import build_stencil
 
-def _system(n):
-    from benchmarks.bench import build_world
-    from hjbplan.solvers.harmonic import _system as harmonic_system
-    from hjbplan.stencil import build_stencil
+which, n = sys.argv[1], int(sys.argv[2])
+world = build_world("maze", n)[0]
+st = build_stencil(world)
+diag, W, rhs = _system(world, st)[:3]
+A = stencil_csr(diag, W, st.col)
 
-    world = build_world("maze", n)[0]
-    st = build_stencil(world)
-    diag, W, rhs, _ = harmonic_system(world, st)
-    return world, st, diag, W, rhs
+def status(key):
+    with open("/proc/self/status") as f:
+        return next(float(l.split()[1]) for l in f if l.startswith(key + ":"))
 
-
-def _old_module(rev: str, tmp: Path):
-    """Import hjbplan/solvers/multigrid(.py) and its kernels of revision ``rev`` as ``oldmg``."""
-    pkg = tmp / "oldmg"
-    pkg.mkdir()
-    (pkg / "__init__.py").write_text("")
-    for name in ("multigrid.py", "_mg_kernels.py"):
-        src = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:hjbplan/solvers/{name}"],
-                             capture_output=True, text=True)
-        if src.returncode != 0:
-            return None
-        text = src.stdout.replace("from hjbplan.solvers import _mg_kernels as _K",
-                                  "from oldmg import _mg_kernels as _K")
-        (pkg / name).write_text(text)
-    sys.path.insert(0, str(tmp))
-    return importlib.import_module("oldmg.multigrid")
-
-
-def _solve(which, mod, world, st, diag, W, rhs):
-    """One setup + solve; returns (seconds, iterations, relative residual)."""
-    from hjbplan.solvers.linalg import kernels, stencil_csr
-
-    t = time.perf_counter()
+def solve():
     if which == "pyamg":
         import pyamg
+        res = []
+        x = pyamg.ruge_stuben_solver(A).solve(rhs, tol=1e-10, accel="cg", residuals=res, maxiter=500)
+        return x, len(res) - 1
+    from hjbplan.solvers import multigrid
+    x, info = multigrid.solve_stencil(world.shape, world.free, diag, W, st.col, rhs, tol=1e-10,
+                                      symmetric=True, check=False)
+    return x, info.iterations
 
-        A = stencil_csr(diag, W, st.col)
-        t = time.perf_counter()
-        ml = pyamg.ruge_stuben_solver(A)
-        res: list[float] = []
-        x = ml.solve(rhs, tol=1e-10, accel="cg", residuals=res, maxiter=500)
-        dt = time.perf_counter() - t
-        return dt, len(res) - 1, float(np.linalg.norm(rhs - A @ x) / np.linalg.norm(rhs))
-    x, info = mod.solve_stencil(world.shape, world.free, diag, W, st.col, rhs, tol=1e-10,
-                                symmetric=True, check=False)
-    dt = time.perf_counter() - t
-    r = np.empty_like(rhs)  # the residual matrix-free: no CSR copy counted in the peak
-    rel = np.sqrt(kernels().stencil_residual_norm(diag, W, st.col, x, rhs, r)) / np.linalg.norm(rhs)
-    return dt, info.iterations, float(rel)
+if which != "pyamg":
+    from hjbplan.solvers import multigrid
+    multigrid.precompile()
+solve()
+rss0 = status("VmRSS")
+try:
+    open("/proc/self/clear_refs", "w").write("5")
+except OSError:
+    pass
+t, c = time.perf_counter(), time.process_time()
+x, iters = solve()
+t, c = time.perf_counter() - t, time.process_time() - c
+rel = float(np.linalg.norm(rhs - A @ x) / np.linalg.norm(rhs))
+print(json.dumps({"wall": t, "cpu": c, "iterations": iters, "relres": rel,
+                  "bytes_per_cell": (status("VmHWM") - rss0) * 1024 / world.free.size,
+                  "unknowns": int(diag.size), "n": world.shape[0]}))
+"""
 
 
-def _peak_child(which: str, n: int, before: str) -> dict:
-    """Peak RSS increase of one solve, in a fresh process."""
-    code = (
-        "import json, resource, sys, tempfile\n"
-        "from pathlib import Path\n"
-        "from benchmarks import bench_multigrid as b\n"
-        f"world, st, diag, W, rhs = b._system({n})\n"
-        f"which = {which!r}\n"
-        "mod = None\n"
-        "if which == 'new':\n"
-        "    from hjbplan.solvers import multigrid as mod\n"
-        "    mod.precompile()\n"
-        "elif which == 'old':\n"
-        f"    mod = b._old_module({before!r}, Path(tempfile.mkdtemp()))\n"
-        "    mod.precompile()\n"
-        "import gc; gc.collect()\n"
-        "rss0 = b._rss_kb()\n"
-        "b._reset_peak()\n"
-        "b._solve(which, mod, world, st, diag, W, rhs)\n"
-        "print(json.dumps({'before_kb': rss0, 'peak_kb': b._hwm_kb(), 'cells': world.free.size}))\n"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
-                         env={**os.environ, "PYTHONPATH": str(ROOT)})
+def _export(rev: str, tmp: Path) -> Path | None:
+    """``git archive`` of revision ``rev`` (hjbplan and benchmarks) into ``tmp``; None if unknown."""
+    out = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "hjbplan", "benchmarks"],
+                         capture_output=True)
     if out.returncode != 0:
-        return {"error": out.stderr.strip().splitlines()[-1] if out.stderr else "failed"}
-    d = json.loads(out.stdout.strip().splitlines()[-1])
-    d["bytes_per_cell"] = (d["peak_kb"] - d["before_kb"]) * 1024 / d["cells"]
-    return d
+        return None
+    tar = tmp / "rev.tar"
+    tar.write_bytes(out.stdout)
+    with tarfile.open(tar) as tf:
+        tf.extractall(tmp / "tree", filter="data")
+    return tmp / "tree"
 
 
-def _status_kb(key):
-    with open("/proc/self/status") as f:
-        for line in f:
-            if line.startswith(key + ":"):
-                return float(line.split()[1])
-    return float("nan")
-
-
-def _rss_kb():
-    return _status_kb("VmRSS")
-
-
-def _hwm_kb():
-    return _status_kb("VmHWM")
-
-
-def _reset_peak():
-    try:
-        with open("/proc/self/clear_refs", "w") as f:
-            f.write("5")
-    except OSError:
-        pass
+def _run(which: str, n: int, root: Path) -> dict:
+    """One warm-up + timed solve in a child process importing hjbplan from ``root``."""
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    out = subprocess.run([sys.executable, "-c", CHILD, which, str(n)], capture_output=True,
+                         text=True, cwd=root, env=env)
+    if out.returncode != 0:
+        return {"error": (out.stderr.strip().splitlines() or ["failed"])[-1]}
+    return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def main(argv=None):
@@ -145,36 +110,32 @@ def main(argv=None):
     ap.add_argument("--sizes", default="1020")
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--before", default="main", help="git revision of the 'old' multigrid")
-    ap.add_argument("--memory", action="store_true", help="also measure peak RSS per cell")
     args = ap.parse_args(argv)
-    from hjbplan.solvers import multigrid as new
-
-    new.precompile()
-    old = _old_module(args.before, Path(tempfile.mkdtemp()))
-    if old is not None:
-        old.precompile()
+    tmp = Path(tempfile.mkdtemp())
+    old = _export(args.before, tmp)
+    solvers = [("new", ROOT), ("pyamg", ROOT)] + ([("old", old)] if old is not None else [])
     print(f"load before: {os.getloadavg()}")
     rows = []
     for n in (int(s) for s in args.sizes.split(",")):
-        world, st, diag, W, rhs = _system(n)
-        best: dict[str, tuple] = {}
+        best: dict[str, dict] = {}
         for _ in range(args.reps):
-            for which, mod in (("new", new), ("old", old), ("pyamg", None)):
-                if which == "old" and old is None:
+            for which, root in solvers:
+                r = _run("pyamg" if which == "pyamg" else "mg", n, root)
+                if "error" in r:
+                    best.setdefault(which, r)
                     continue
-                r = _solve(which, mod, world, st, diag, W, rhs)
-                if which not in best or r[0] < best[which][0]:
+                b = best.get(which)
+                if b is None or "error" in b or r["wall"] < b["wall"]:
+                    r["cpu"] = min(r["cpu"], b["cpu"]) if b and "cpu" in b else r["cpu"]
                     best[which] = r
-        row = {"n": world.shape[0], "unknowns": int(diag.size),
-               **{f"{k}_s": v[0] for k, v in best.items()},
-               **{f"{k}_iters": v[1] for k, v in best.items()},
-               **{f"{k}_relres": v[2] for k, v in best.items()}}
-        row["new_over_pyamg"] = best["new"][0] / best["pyamg"][0]
-        if "old" in best:
-            row["new_over_old"] = best["new"][0] / best["old"][0]
-        if args.memory:
-            for which in best:
-                row[f"{which}_mem"] = _peak_child(which, n, args.before)
+                else:
+                    b["cpu"] = min(b["cpu"], r["cpu"])
+        row = {"n": n, **{k: v for k, v in best.items()}}
+        if "wall" in best.get("new", {}) and "wall" in best.get("pyamg", {}):
+            row["new_over_pyamg"] = best["new"]["wall"] / best["pyamg"]["wall"]
+        if "wall" in best.get("new", {}) and "wall" in best.get("old", {}):
+            row["new_over_old"] = best["new"]["wall"] / best["old"]["wall"]
+            row["new_over_old_cpu"] = best["new"]["cpu"] / best["old"]["cpu"]
         rows.append(row)
         print(json.dumps(row, default=float))
     print(f"load after: {os.getloadavg()}")
