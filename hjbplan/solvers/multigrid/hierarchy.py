@@ -121,7 +121,8 @@ class Hierarchy:
 
     @property
     def nbytes(self) -> int:
-        """Bytes held by the hierarchy's arrays (coarse LU factors not counted)."""
+        """Bytes held by the coarse levels and aggregates (the coarse LU factors and ``col32``,
+        16 B per unknown, not counted)."""
         return int(sum(lv.nbytes for lv in self.levels) + sum(a.nbytes for a in self.aggs))
 
 
