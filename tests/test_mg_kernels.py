@@ -118,8 +118,7 @@ def test_products_and_vector_ops(kind):
     np.testing.assert_allclose(out[K][0], out[K][3], rtol=1e-14, atol=1e-13)  # CSR = stencil
     # the fused vector updates, on copies
     for name, args, outs in [
-        ("axpy2_norm", (x, b, p, q, 0.3), (0, 1)),
-        ("xpby", (p, -0.7, q), (2,)),
+        ("axpy2_norm_max", (x, b, p, q, 0.3), (0, 1)),
         ("bicg_p", (x, 0.4, 0.9, v, p), (4,)),
         ("axpy_to_norm", (x, 0.6, v, q), (3,)),
         ("bicg_update", (x, 0.2, p, 0.5, q, v, b, np.zeros(m)), (0, 7)),
@@ -152,10 +151,10 @@ def test_smoothers(kind, dtype):
         xb = x0.copy()
         M.gs_backward(ip, ix, dt, inv, xb, b, 2)
         s0 = np.empty(m)
-        M.stencil_gs_forward_restrict(diag, W, col, s0, b.astype(np.float64), np.zeros(m, np.int32),
-                                      np.empty(1))
+        M.stencil_gs_forward_restrict(1.0 / diag, W, col, s0, b.astype(np.float64),
+                                      np.zeros(m, np.int32), np.empty(1))
         s1 = x0.astype(np.float64)
-        M.stencil_gs_backward(diag, W, col, s1, b.astype(np.float64))
+        M.stencil_gs_backward(1.0 / diag, W, col, s1, b.astype(np.float64))
         res[M] = (xf, xb, s0, s1)
     for a, c in zip(res[K], res[R], strict=True):
         np.testing.assert_allclose(a, c, rtol=tol, atol=tol * np.abs(c).max())
@@ -225,7 +224,7 @@ def test_aggregation_galerkin_transfer(kind):
         rc1, rc2, rc3, xf = np.empty(nk), np.empty(nk), np.empty(nk), np.empty(m)
         M.residual_restrict_agg(ip, ix, dt, x, b, ak, rc1)
         M.stencil_residual_restrict(diag, W, col, x, b, ak, rc2)
-        M.stencil_gs_forward_restrict(diag, W, col, xf, b, ak, rc3)
+        M.stencil_gs_forward_restrict(1.0 / diag, W, col, xf, b, ak, rc3)
         xp = x.copy()
         M.prolong_agg(ak, ec, xp, 1.5)
         out[M] = (rc1, rc2, xp, rc3, xf)

@@ -1,5 +1,6 @@
 """Numba kernels for :mod:`hjbplan.solvers.multigrid` (private; imported only when numba is installed;
-the σ ≈ 0 ordering kernels live in :mod:`._mg_order_kernels` and are re-exported here).
+the σ ≈ 0 ordering kernels live in :mod:`._mg_order_kernels`, the matrix-free fine level in
+:mod:`._mg_fine_kernels`; both are re-exported here).
 
 Every matrix here is CSR with the diagonal stored inside the rows *and* separately
 (``diag``), ``indptr`` int64, ``indices`` int32, ``data`` float64. All kernels are
@@ -11,6 +12,15 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from hjbplan.solvers._mg_fine_kernels import (  # noqa: F401 - the fine level, one namespace
+    fcg_direction,
+    stencil_gs_backward,
+    stencil_gs_backward_matvec,
+    stencil_gs_forward_restrict,
+    stencil_matvec_dot,
+    stencil_residual_norm,
+    stencil_residual_restrict,
+)
 from hjbplan.solvers._mg_order_kernels import (  # noqa: F401 - the σ ≈ 0 kernels, one namespace
     ordered_substitution,
     ordered_sweep_zero,
@@ -94,29 +104,51 @@ def matvec(indptr, indices, data, x, y):  # pragma: no cover - compiled
 # --------------------------------------------------------------------------- vector ops
 @njit(cache=True)
 def dot(a, b):  # pragma: no cover - compiled
+    """a . b with four running sums (a fixed order, so deterministic; not one long add chain)."""
+    n = a.shape[0]
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    s3 = 0.0
+    n4 = n - n % 4
+    for i in range(0, n4, 4):
+        s0 += a[i] * b[i]
+        s1 += a[i + 1] * b[i + 1]
+        s2 += a[i + 2] * b[i + 2]
+        s3 += a[i + 3] * b[i + 3]
+    for i in range(n4, n):
+        s0 += a[i] * b[i]
+    return (s0 + s1) + (s2 + s3)
+
+
+@njit(cache=True)
+def absmax(a):  # pragma: no cover - compiled
+    """max |a_i| (0 for an empty array; NaN when an entry is NaN), one pass, no temporary."""
     s = 0.0
     for i in range(a.shape[0]):
-        s += a[i] * b[i]
+        v = abs(a[i])
+        if v != v:
+            return v
+        if v > s:
+            s = v
     return s
 
 
 @njit(cache=True)
-def axpy2_norm(x, r, p, q, alpha):  # pragma: no cover - compiled
-    """x += alpha p; r -= alpha q; return ||r||^2."""
+def axpy2_norm_max(x, r, p, q, alpha):  # pragma: no cover - compiled
+    """x += alpha p; r -= alpha q; return (||r||^2, max |r_i|) (the max: the preconditioner's
+    scale check, so it needs no pass of its own)."""
     s = 0.0
+    mx = 0.0
     for i in range(x.shape[0]):
         x[i] += alpha * p[i]
         ri = r[i] - alpha * q[i]
         r[i] = ri
         s += ri * ri
-    return s
-
-
-@njit(cache=True)
-def xpby(z, beta, p):  # pragma: no cover - compiled
-    """p = z + beta p."""
-    for i in range(p.shape[0]):
-        p[i] = z[i] + beta * p[i]
+        a = abs(ri)
+        if a > mx or a != a:
+            mx = a
+    return s, mx
 
 
 @njit(cache=True)
@@ -164,6 +196,17 @@ def gs_backward(indptr, indices, data, invdiag, x, b, sweeps):  # pragma: no cov
             x[i] += s * invdiag[i]
 
 
+@njit(cache=True, inline="always")
+def _lower_residual(indptr, indices, data, x, b, i):  # pragma: no cover - compiled
+    """b_i − Σ_{j < i} a_ij x_j (row i of a forward sweep from zero)."""
+    s = b[i]
+    for p in range(indptr[i], indptr[i + 1]):
+        j = indices[p]
+        if j < i:
+            s -= data[p] * x[j]
+    return s
+
+
 @njit(cache=True)
 def gs_forward_zero(indptr, indices, data, invdiag, x, b):  # pragma: no cover
     """One forward sweep from x = 0 (x is overwritten; entries above i are still zero)."""
@@ -171,12 +214,77 @@ def gs_forward_zero(indptr, indices, data, invdiag, x, b):  # pragma: no cover
     for i in range(n):
         x[i] = 0.0
     for i in range(n):
-        s = b[i]
+        x[i] = _lower_residual(indptr, indices, data, x, b, i) * invdiag[i]
+
+
+@njit(cache=True)
+def csr_transpose_positions(indptr, indices):  # pragma: no cover - compiled
+    """tpos[p] = position of entry (j, i) for each stored entry p = (i, j), or -1 if not stored.
+
+    Returns (tpos, complete); ``complete`` when every entry has its transpose (a structurally
+    symmetric pattern: the fused coarse sweeps need it). Column indices need not be sorted.
+    """
+    n = indptr.shape[0] - 1
+    tpos = np.full(indptr[n], -1, np.int32)
+    complete = True
+    for i in range(n):
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            if tpos[p] >= 0:
+                continue
+            for q in range(indptr[j], indptr[j + 1]):
+                if indices[q] == i:
+                    tpos[p] = q
+                    tpos[q] = p
+                    break
+            if tpos[p] < 0:
+                complete = False
+    return tpos, complete
+
+
+@njit(cache=True)
+def gs_forward_zero_restrict(indptr, indices, data, invdiag, tpos, x, b, agg, rc):  # pragma: no cover
+    """gs_forward_zero and rc = P^T (b - A x) in one pass (``tpos``: csr_transpose_positions).
+
+    As :func:`stencil_gs_forward_restrict`: after the sweep row j's residual is the part of its
+    sum over later rows, added to j's aggregate as each x_i becomes final.
+    """
+    n = indptr.shape[0] - 1
+    rc[:] = 0.0
+    for i in range(n):
+        xi = _lower_residual(indptr, indices, data, x, b, i) * invdiag[i]
+        x[i] = xi
         for p in range(indptr[i], indptr[i + 1]):
             j = indices[p]
             if j < i:
-                s -= data[p] * x[j]
-        x[i] = s * invdiag[i]
+                rc[agg[j]] -= data[tpos[p]] * xi
+
+
+@njit(cache=True)
+def gs_backward_matvec(indptr, indices, data, invdiag, tpos, x, b, y):  # pragma: no cover
+    """One backward sweep (gs_backward) and y = A x of the swept x in one pass (see
+    :func:`stencil_gs_backward_matvec`; ``tpos``: csr_transpose_positions)."""
+    n = indptr.shape[0] - 1
+    for t in range(n):
+        i = n - 1 - t
+        s = b[i]
+        part = 0.0
+        aii = 0.0
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            ax = data[p] * x[j]
+            s -= ax
+            if j > i:
+                part += ax
+            elif j == i:
+                aii += data[p]
+        xi = x[i] + s * invdiag[i]
+        x[i] = xi
+        y[i] = part + aii * xi
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            if j > i:
+                y[j] += data[tpos[p]] * xi
 
 
 # --------------------------------------------------------------------------- setup
@@ -186,6 +294,32 @@ def _find(parent, i):  # pragma: no cover - compiled
         parent[i] = parent[parent[i]]
         i = parent[i]
     return i
+
+
+@njit(cache=True)
+def free_coords(free, shape):  # pragma: no cover - compiled
+    """(m, ndim) int32 grid coordinates of the True cells of ``free`` (flat bool, C order), in
+    that order (an odometer over the grid: no integer divisions)."""
+    nd = shape.shape[0]
+    m = 0
+    for f in range(free.shape[0]):
+        if free[f]:
+            m += 1
+    out = np.empty((m, nd), np.int32)
+    c = np.zeros(nd, np.int32)
+    i = 0
+    for f in range(free.shape[0]):
+        if free[f]:
+            for a in range(nd):
+                out[i, a] = c[a]
+            i += 1
+        a = nd - 1
+        c[a] += 1
+        while a > 0 and c[a] == shape[a]:
+            c[a] = 0
+            a -= 1
+            c[a] += 1
+    return out
 
 
 @njit(cache=True)
@@ -358,94 +492,6 @@ def stencil_two_way_fraction(W, col):  # pragma: no cover - compiled
                 if W[j, d ^ 1] != 0.0:
                     two += 1
     return two / tot if tot > 0 else 1.0
-
-
-# --------------------------------------------------------------------------- matrix-free fine level
-# The finest operator is applied straight from the stencil form (diag, W, col): no CSR copy of
-# it is ever stored. ``W`` and ``col`` are (m, 2n); a -1 in ``col`` is not an unknown.
-@njit(cache=True, inline="always")
-def _row_residual(diag, W, col, x, b, i):  # pragma: no cover - compiled
-    """(b − A x)_i of the stencil form."""
-    s = b[i] - diag[i] * x[i]
-    for d in range(W.shape[1]):
-        j = col[i, d]
-        if j >= 0:
-            s += W[i, d] * x[j]
-    return s
-
-
-@njit(cache=True)
-def stencil_residual_norm(diag, W, col, x, b, r):  # pragma: no cover - compiled
-    """r = b - A x; return ||r||^2."""
-    acc = 0.0
-    for i in range(W.shape[0]):
-        s = _row_residual(diag, W, col, x, b, i)
-        r[i] = s
-        acc += s * s
-    return acc
-
-
-@njit(cache=True)
-def stencil_matvec_dot(diag, W, col, x, y):  # pragma: no cover - compiled
-    """y = A x; return x . y."""
-    m, k = W.shape
-    acc = 0.0
-    for i in range(m):
-        s = diag[i] * x[i]
-        for d in range(k):
-            j = col[i, d]
-            if j >= 0:
-                s -= W[i, d] * x[j]
-        y[i] = s
-        acc += s * x[i]
-    return acc
-
-
-@njit(cache=True)
-def stencil_gs_backward(diag, W, col, x, b):  # pragma: no cover - compiled
-    """One backward Gauss–Seidel sweep on x (in place)."""
-    m, k = W.shape
-    for t in range(m):
-        i = m - 1 - t
-        s = b[i]
-        for d in range(k):
-            j = col[i, d]
-            if j >= 0:
-                s += W[i, d] * x[j]
-        x[i] = s / diag[i]
-
-
-@njit(cache=True)
-def stencil_gs_forward_restrict(diag, W, col, x, b, agg, rc):  # pragma: no cover - compiled
-    """x = one forward Gauss–Seidel sweep from x = 0 and rc = P^T (b - A x), in one pass.
-
-    After the sweep the residual of row j is the part of its sum over later rows,
-    r_j = Σ_{col[j, d] > j} W[j, d] x[col[j, d]]; each x_i is added to the earlier neighbours'
-    aggregates as soon as it is final. Needs the grid-stencil pattern col[col[i, d], d ^ 1] == i
-    (:func:`validate_stencil` code 5).
-    """
-    m, k = W.shape
-    rc[:] = 0.0
-    for i in range(m):
-        s = b[i]
-        for d in range(k):
-            j = col[i, d]
-            if 0 <= j < i:
-                s += W[i, d] * x[j]
-        xi = s / diag[i]
-        x[i] = xi
-        for d in range(k):
-            j = col[i, d]
-            if 0 <= j < i:
-                rc[agg[j]] += W[j, d ^ 1] * xi
-
-
-@njit(cache=True)
-def stencil_residual_restrict(diag, W, col, x, b, agg, rc):  # pragma: no cover - compiled
-    """rc = P^T (b - A x) for the piecewise-constant P of ``agg``."""
-    rc[:] = 0.0
-    for i in range(W.shape[0]):
-        rc[agg[i]] += _row_residual(diag, W, col, x, b, i)
 
 
 @njit(cache=True)

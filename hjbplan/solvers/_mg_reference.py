@@ -115,15 +115,14 @@ def dot(a, b):
     return float(np.dot(a, b))
 
 
-def axpy2_norm(x, r, p, q, alpha):
+def absmax(a):
+    return float(np.max(np.abs(a), initial=0.0))
+
+
+def axpy2_norm_max(x, r, p, q, alpha):
     x += alpha * p
     r -= alpha * q
-    return float(np.dot(r, r))
-
-
-def xpby(z, beta, p):
-    p *= beta
-    p += z
+    return float(np.dot(r, r)), absmax(r)
 
 
 def bicg_p(r, beta, omega, v, p):
@@ -170,6 +169,30 @@ def gs_forward_zero(indptr, indices, data, invdiag, x, b):
     Aoff, _, Dm = _split(indptr, indices, data, invdiag)
     L = sp.tril(Aoff, -1, format="csr")
     x[:] = spsolve_triangular((Dm + L).tocsr(), b, lower=True)
+
+
+def csr_transpose_positions(indptr, indices):
+    n = indptr.shape[0] - 1
+    rows = _rows(indptr)
+    nnz = rows.size
+    key = rows.astype(np.int64) * n + indices
+    tkey = indices.astype(np.int64) * n + rows
+    order = np.argsort(key, kind="stable")
+    loc = np.searchsorted(key[order], tkey)
+    loc = np.minimum(loc, nnz - 1) if nnz else loc
+    found = key[order][loc] == tkey if nnz else np.zeros(0, bool)
+    tpos = np.where(found, order[loc] if nnz else loc, -1).astype(np.int32)
+    return tpos, bool(found.all())
+
+
+def gs_forward_zero_restrict(indptr, indices, data, invdiag, tpos, x, b, agg, rc):
+    gs_forward_zero(indptr, indices, data, invdiag, x, b)
+    residual_restrict_agg(indptr, indices, data, x, b, agg, rc)
+
+
+def gs_backward_matvec(indptr, indices, data, invdiag, tpos, x, b, y):
+    gs_backward(indptr, indices, data, invdiag, x, b, 1)
+    matvec(indptr, indices, data, x, y)
 
 
 def ordered_substitution(indptr, indices, data, invdiag, order, x, b):
@@ -233,6 +256,11 @@ def upwind_order(indptr, indices, data, n):
 
 
 # --------------------------------------------------------------------------- setup
+def free_coords(free, shape):
+    idx = np.unravel_index(np.flatnonzero(free), tuple(int(s) for s in shape))
+    return np.ascontiguousarray(np.array(idx, dtype=np.int32).T.reshape(-1, len(shape)))
+
+
 def box_aggregate(indptr, indices, data, coords, cshape):
     n, nd = coords.shape
     box = np.zeros(n, np.int64)
@@ -294,19 +322,32 @@ def stencil_matvec_dot(diag, W, col, x, y):
     return float(np.dot(x, y))
 
 
-def _stencil_gs_forward_zero(diag, W, col, x, b):
-    indptr, indices, data = stencil_to_csr(diag, W, col)
-    gs_forward_zero(indptr, indices, data, 1.0 / diag, x, b)
+def _stencil_gs_forward_zero(invdiag, W, col, x, b):
+    indptr, indices, data = stencil_to_csr(1.0 / invdiag, W, col)  # (its diagonal is not read)
+    gs_forward_zero(indptr, indices, data, invdiag, x, b)
 
 
-def stencil_gs_backward(diag, W, col, x, b):
-    indptr, indices, data = stencil_to_csr(diag, W, col)
-    gs_backward(indptr, indices, data, 1.0 / diag, x, b, 1)
+def stencil_gs_backward(invdiag, W, col, x, b):
+    indptr, indices, data = stencil_to_csr(1.0 / invdiag, W, col)
+    gs_backward(indptr, indices, data, invdiag, x, b, 1)
 
 
-def stencil_gs_forward_restrict(diag, W, col, x, b, agg, rc):
-    _stencil_gs_forward_zero(diag, W, col, x, b)
-    stencil_residual_restrict(diag, W, col, x, b, agg, rc)
+def stencil_gs_backward_matvec(diag, invdiag, W, col, x, b, y):
+    stencil_gs_backward(invdiag, W, col, x, b)
+    y[:] = _stencil_matrix(diag, W, col) @ x
+
+
+def fcg_direction(z, y, beta, p, q, r):
+    p *= beta
+    p += z
+    q *= beta
+    q += y
+    return float(np.dot(p, q)), float(np.dot(r, p))
+
+
+def stencil_gs_forward_restrict(invdiag, W, col, x, b, agg, rc):
+    _stencil_gs_forward_zero(invdiag, W, col, x, b)
+    stencil_residual_restrict(1.0 / invdiag, W, col, x, b, agg, rc)
 
 
 def stencil_residual_restrict(diag, W, col, x, b, agg, rc):
