@@ -110,7 +110,11 @@ def test_prolongation_ignores_obstacle_values():
 
 def test_level_sigma():
     assert ml.level_sigma(1.0, 1.0, 2.0, beta=0.36) == pytest.approx(0.8, abs=1e-15)
-    assert ml.level_sigma(1.0, 1.0, 8.0, beta=0.36) == 0.0
+    assert ml.level_sigma(1.0, 1.0, 8.0, beta=0.36, floor=0.0) == 0.0
+    # the floor: σ_ℓ never below SIGMA_FLOOR·σ (σ_ℓ = 0 only for σ = 0)
+    assert ml.level_sigma(1.0, 1.0, 8.0, beta=0.36) == pytest.approx(ml.SIGMA_FLOOR, abs=1e-15)
+    assert ml.level_sigma(0.5, 1.0, 2.0, beta=0.36, floor=0.5) == pytest.approx(0.25, abs=1e-15)
+    assert ml.level_sigma(0.0, 1.0, 2.0) == 0.0
     assert ml.level_sigma(1e6, 1.0, 4.0, beta=0.36) == pytest.approx(1e6, rel=1e-12)
 
 

@@ -13,7 +13,7 @@ assembled in generator form,
 
     N γ^(−τ) J(x) − Σ_j w_j J(nb_j) = c δ² γ^(−τ),     γ^(−τ) = 1 + expm1(λ δ²/N),
 
-an M-matrix (never ``1 − γ^τ`` by subtraction). For σ² ≥ δ (``formulation="auto"``) the unknown is
+an M-matrix (never ``1 − γ^τ`` by subtraction). For σ² > 25δ (``formulation="auto"``) the unknown is
 the deviation ``U = J − Φ`` from the harmonic potential Φ^δ: since Φ^δ satisfies the σ²/2-weighted
 Laplacian part exactly, the right-hand side for U has no σ² term,
 
@@ -50,6 +50,15 @@ HJBIteration = Literal["policy", "jacobi", "gauss-seidel"]
 #: Upwind sweeps run between policy evaluations while σ² <= SWEEP_SIGMA2·δ (transport-dominated;
 #: above it diffusion couples everything and the linear solve does the work).
 SWEEP_SIGMA2 = 25.0
+#: Upwind sweeps per call (before the first evaluation and after each one). One sweep from the
+#: multilevel start was measured too: 1020² no faster, 2040² σ = 0.5 and 1 twice the
+#: evaluations (14 and 10 against 7), the residual stalling near 1e-6 (docs/multilevel.md).
+NSWEEPS = 2
+#: ``formulation="auto"`` takes the deviation U = J − Φ for σ² > DEVIATION_SIGMA2·δ. Below it
+#: (the transport regime of the sweeps and the multilevel start) J − Φ is not small against J,
+#: so the deviation buys no precision, and Φ itself costs one Laplace solve to 1e-12 (at 1020²
+#: σ = 1 that was a quarter of the whole solve).
+DEVIATION_SIGMA2 = 25.0
 #: Largest σ (and δ) accepted: σ² must stay far from float64 overflow (σ ≈ 1.3e154).
 MAX_SIGMA = 1e150
 #: A policy evaluation whose linear solve misses its tolerance is redone by sparse LU when the
@@ -297,7 +306,7 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
     nsweeps = 0
     if (prob.sigma**2 <= SWEEP_SIGMA2 * world.spacing and _sweep.AVAILABLE
             and (prob.control == "paper" or world.ndim == 2)):
-        nsweeps = 2
+        nsweeps = NSWEEPS
     if nsweeps and not ordered:
         U = prob.sweep(U, nsweeps)
     out = _Outcome(U, np.zeros((st.m, world.ndim)), [], Status.MAX_ITERATIONS, 0)
@@ -360,10 +369,14 @@ def _prepare(world, sigma, gamma, control, running_cost, formulation, harmonic):
     """Stencil, running cost, formulation and the fixed problem data of a solve."""
     check_memory(world, "hjb")
     st = build_stencil(world)
-    if sigma > 0 or gamma == 1.0:
+    if (sigma > 0 or gamma == 1.0) and (any(world.periodic) or world.reflecting.any()
+                                        or world.edge_reflecting):
+        # without periodic axes or reflecting walls every free region touches an absorbing node
+        # (an obstacle, a goal or the absorbing edge), so only those worlds need the check
         check_well_posed(world, st)
     c = _running_cost(world, st, running_cost)
-    deviation = formulation == "deviation" or (formulation == "auto" and sigma**2 >= world.spacing)
+    deviation = formulation == "deviation" or (
+        formulation == "auto" and sigma**2 > DEVIATION_SIGMA2 * world.spacing)
     phi = None
     if harmonic is not None and deviation:
         phi = harmonic.value if isinstance(harmonic, Solution) else np.asarray(harmonic, float)
@@ -484,7 +497,7 @@ def solve_hjb(
     running_cost : float or array of the world's shape, optional
         c(x) ≥ 0 per free cell, paid per unit time (eq. 2); default 0.
     formulation : {"auto", "standard", "deviation"}
-        Unknown J (standard) or U = J − Φ (deviation, default for σ² ≥ δ).
+        Unknown J (standard) or U = J − Φ (deviation, default for σ² > 25δ: ``DEVIATION_SIGMA2``).
     linear_solver : {"auto", "direct", "amg", "multigrid"}
         Solver of the policy-evaluation systems (see :mod:`hjbplan.solvers.linalg`).
     initial : array of the world's shape, optional

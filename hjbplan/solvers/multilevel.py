@@ -18,9 +18,11 @@ The scheme (the evidence is in ``docs/architecture.md``, "Multilevel policy iter
   cells may fall into coarse obstacles. The first level that fails ends the hierarchy.
 * **Reduced noise per level**: the chain adds numerical diffusion ~δ|u| per axis, so a coarse
   grid at the same σ is effectively noisier and puts its basin boundaries elsewhere. Level ℓ
-  (step δ_ℓ = 2^ℓ δ) is solved at ``σ_ℓ² = max(0, σ² − BETA·(δ_ℓ − δ))``; γ (per unit time) is
-  the same at every level. With γ = 1 a level whose σ_ℓ would be 0 ends the hierarchy (σ = 0,
-  γ = 1 is ill-posed).
+  (step δ_ℓ = 2^ℓ δ) is solved at ``σ_ℓ² = max((SIGMA_FLOOR·σ)², σ² − BETA·(δ_ℓ − δ))``: the
+  correction only models the diffusion along the motion, and a level without noise (what the
+  plain correction gives every coarse level of σ = 0.5) starts the fine level from the σ = 0
+  basins, which stalled it at 2040². γ (per unit time) is the same at every level. With γ = 1 a
+  level whose σ_ℓ would be 0 (σ = 0) ends the hierarchy (σ = 0, γ = 1 is ill-posed).
 * **Prolongation** (:func:`prolong`): (multi)linear interpolation between coarse node centres
   over the coarse free and goal nodes only (obstacle nodes carry no weight; a fine node with no
   such coarse neighbour takes the nearest one). In the large-σ (deviation) formulation the
@@ -44,7 +46,7 @@ from scipy import ndimage
 from ..result import ConvergenceError
 from ..world import World
 
-__all__ = ["MIN_CELLS", "BETA", "COARSE_TOL", "coarsen", "prolong", "level_sigma", "wanted",
+__all__ = ["MIN_CELLS", "BETA", "SIGMA_FLOOR", "COARSE_TOL", "coarsen", "prolong", "level_sigma", "wanted",
            "coarse_start"]
 
 #: Default threshold: multilevel when the map has at least this many free nodes (see the
@@ -57,16 +59,33 @@ MAX_SIGMA2 = 25.0
 COARSEST_CELLS = 4_000
 #: σ_ℓ² = max(0, σ² − BETA·(δ_ℓ − δ)): the numerical diffusion of a coarser step.
 BETA = 0.36
+#: ... but never below SIGMA_FLOOR·σ: the correction models the numerical diffusion along the
+#: motion (δ_ℓ|u_i| per axis), while across it the chain diffuses by σ² alone at every step, and
+#: that lateral noise (how often a path brushes a wall) is what places the basin boundaries. With
+#: σ_ℓ = 0 (β(δ_ℓ − δ) ≥ σ², every coarse level of σ = 0.5) the fine level started from the
+#: σ = 0 basins and stalled at 2040² (> 300 s); with the floor it takes 4–7 evaluations.
+SIGMA_FLOOR = 0.5
 #: Scaled Bellman residual to which the coarse levels are solved.
 COARSE_TOL = 1e-6
 #: Largest fraction of goal-reaching fine cells that may fall into coarse obstacles.
 MAX_LOST = 0.25
 
 
-def level_sigma(sigma: float, spacing: float, coarse_spacing: float, beta: float | None = None) -> float:
-    """σ_ℓ = sqrt(max(0, σ² − β(δ_ℓ − δ))) for a level of step ``coarse_spacing`` (β: BETA)."""
+def level_sigma(sigma: float, spacing: float, coarse_spacing: float, beta: float | None = None,
+                floor: float | None = None) -> float:
+    """σ_ℓ = sqrt(max((floor·σ)², σ² − β(δ_ℓ − δ))) for a level of step ``coarse_spacing``.
+
+    β defaults to :data:`BETA`, the floor to :data:`SIGMA_FLOOR` (σ_ℓ ≥ σ/2).
+
+    Examples
+    --------
+    >>> level_sigma(1.0, 1.0, 2.0), level_sigma(0.5, 1.0, 2.0), level_sigma(0.0, 1.0, 4.0)
+    (0.8, 0.25, 0.0)
+    """
     beta = BETA if beta is None else beta
-    return float(np.sqrt(max(0.0, sigma * sigma - beta * (coarse_spacing - spacing))))
+    floor = SIGMA_FLOOR if floor is None else floor
+    s2 = sigma * sigma
+    return float(np.sqrt(max(floor * floor * s2, s2 - beta * (coarse_spacing - spacing))))
 
 
 def supported(world: World) -> bool:
