@@ -12,10 +12,7 @@ import pytest
 from hjbplan import World, bellman_residual, solve_hjb
 from hjbplan.experiments.paper_maze import paper_maze
 from hjbplan.problems import mapgen
-from hjbplan.solvers import hjb
 from hjbplan.solvers import multilevel as ml
-
-from .conftest import wall_world
 
 
 def maze180():
@@ -28,8 +25,7 @@ def maze180():
 def test_no_coarse_level_loses_all_its_noise(sigma):
     # β(δ_ℓ − δ) ≥ σ² on every coarse level here: without the floor each would run at σ_ℓ = 0
     w = mapgen.scaled(paper_maze(), 8)
-    prob = hjb._prepare(w, sigma, 0.99, "paper", None, "auto", None)
-    levels = ml._hierarchy(prob)
+    levels = ml.hierarchy(w, None, sigma, 0.99)
     assert len(levels) >= 3
     for world, _, sig in levels:
         assert sigma * sigma - ml.BETA * (world.spacing - w.spacing) <= 0.0
@@ -38,8 +34,7 @@ def test_no_coarse_level_loses_all_its_noise(sigma):
 
 def test_the_beta_correction_still_acts_above_the_floor():
     w = mapgen.scaled(paper_maze(), 8)
-    prob = hjb._prepare(w, 1.0, 0.99, "paper", None, "auto", None)
-    sig = [s for _, _, s in ml._hierarchy(prob)]
+    sig = [s for _, _, s in ml.hierarchy(w, None, 1.0, 0.99)]
     assert sig[0] == pytest.approx(np.sqrt(1.0 - ml.BETA), rel=1e-15)    # δ_1 = 2: 0.8
     assert sig[1:] == pytest.approx([ml.SIGMA_FLOOR] * (len(sig) - 1), rel=1e-15)
 
@@ -56,14 +51,16 @@ def test_low_sigma_multilevel_agrees_with_the_direct_solver(control):
     np.testing.assert_allclose(got.value, ref.value, rtol=0, atol=1e-9)
 
 
-def test_the_transport_regime_solves_for_J_and_agrees_with_the_deviation_form():
-    w = wall_world((24, 24))
-    for s in (1.0, 2.0, 5.0):                       # σ² ≤ 25δ: the standard formulation
-        auto = solve_hjb(w, sigma=s, gamma=0.95, tol=1e-12)
-        dev = solve_hjb(w, sigma=s, gamma=0.95, formulation="deviation", tol=1e-12)
-        assert auto.deviation is None and dev.deviation is not None
-        np.testing.assert_allclose(auto.value, dev.value, rtol=0, atol=1e-11)
-    assert solve_hjb(w, sigma=5.1, gamma=0.95).deviation is not None   # σ² > 25δ: U = J − Φ
+def test_with_a_coarse_start_the_transport_regime_solves_for_J():
+    # σ² ≤ 25δ: the multilevel start replaces Φ (standard formulation); single-level keeps the
+    # deviation form from σ² ≥ δ on. Both are the same fixed point.
+    w = maze180()
+    for s in (1.0, 3.0):
+        ml_sol = solve_hjb(w, sigma=s, gamma=0.99, multilevel=True, tol=1e-11)
+        single = solve_hjb(w, sigma=s, gamma=0.99, multilevel=False, tol=1e-11)
+        assert ml_sol.deviation is None and single.deviation is not None
+        assert bellman_residual(ml_sol) <= 1e-11
+        np.testing.assert_allclose(ml_sol.value, single.value, rtol=0, atol=1e-9)
 
 
 def test_a_region_enclosed_by_reflecting_walls_is_still_refused():
@@ -84,18 +81,13 @@ CHILD = textwrap.dedent("""
     from hjbplan.chain import _sweep
     from hjbplan.experiments.paper_maze import paper_maze
     from hjbplan.problems.mapgen import scaled
-    from hjbplan.solvers import multilevel as ml
+    from hjbplan.solvers import hjb
     assert not _sweep.AVAILABLE
-    used = []
-    orig = ml.coarse_start
-    def spy(prob, **kw):
-        U = orig(prob, **kw)
-        used.append(getattr(prob, "coarse_levels", 0) if U is not None else 0)
-        return U
-    ml.coarse_start = spy
+    shapes, orig = [], hjb._policy_iteration          # every level's policy iteration, coarsest first
+    hjb._policy_iteration = lambda prob, U, **kw: shapes.append(prob.world.shape) or orig(prob, U, **kw)
     sol = solve_hjb(scaled(paper_maze(), 3), sigma=0.5, gamma=0.99, multilevel=True, tol=1e-11)
     np.save(sys.argv[1], sol.value)
-    print(json.dumps([used, sol.linear_solver, sol.residual]))
+    print(json.dumps([shapes, sol.linear_solver, sol.residual]))
 """)
 
 
@@ -104,8 +96,10 @@ def test_plain_install_multilevel_at_low_sigma_agrees_with_the_direct_solver(tmp
     proc = subprocess.run([sys.executable, "-c", CHILD, str(out)], capture_output=True, text=True,
                           timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    used, linear, residual = json.loads(proc.stdout.strip().splitlines()[-1])
-    assert used and used[0] >= 1 and "pyamg" in linear and residual <= 1e-11
+    shapes, linear, residual = json.loads(proc.stdout.strip().splitlines()[-1])
+    # the coarse levels ran (the fine level last), and the evaluations took pyamg
+    assert len(shapes) >= 2 and shapes[-1] == [180, 180] and shapes[0] != shapes[-1]
+    assert "pyamg" in linear and residual <= 1e-11
     ref = solve_hjb(maze180(), sigma=0.5, gamma=0.99, multilevel=False, linear_solver="direct",
                     tol=1e-11)
     np.testing.assert_allclose(np.load(out), ref.value, rtol=0, atol=1e-9)

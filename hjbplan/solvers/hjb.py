@@ -13,7 +13,8 @@ assembled in generator form,
 
     N γ^(−τ) J(x) − Σ_j w_j J(nb_j) = c δ² γ^(−τ),     γ^(−τ) = 1 + expm1(λ δ²/N),
 
-an M-matrix (never ``1 − γ^τ`` by subtraction). For σ² > 25δ (``formulation="auto"``) the unknown is
+an M-matrix (never ``1 − γ^τ`` by subtraction). For σ² ≥ δ (``formulation="auto"``; up to σ² = 25δ
+only without a multilevel start, see ``DEVIATION_SIGMA2``) the unknown is
 the deviation ``U = J − Φ`` from the harmonic potential Φ^δ: since Φ^δ satisfies the σ²/2-weighted
 Laplacian part exactly, the right-hand side for U has no σ² term,
 
@@ -50,14 +51,14 @@ HJBIteration = Literal["policy", "jacobi", "gauss-seidel"]
 #: Upwind sweeps run between policy evaluations while σ² <= SWEEP_SIGMA2·δ (transport-dominated;
 #: above it diffusion couples everything and the linear solve does the work).
 SWEEP_SIGMA2 = 25.0
-#: Upwind sweeps per call (before the first evaluation and after each one). One sweep from the
-#: multilevel start was measured too: 1020² no faster, 2040² σ = 0.5 and 1 twice the
-#: evaluations (14 and 10 against 7), the residual stalling near 1e-6 (docs/multilevel.md).
+#: Upwind sweeps per call, before the first evaluation and after each (1 doubles the evaluations
+#: of 2040² σ = 0.5 from a coarse start, docs/multilevel.md).
 NSWEEPS = 2
-#: ``formulation="auto"`` takes the deviation U = J − Φ for σ² > DEVIATION_SIGMA2·δ. Below it
-#: (the transport regime of the sweeps and the multilevel start) J − Φ is not small against J,
-#: so the deviation buys no precision, and Φ itself costs one Laplace solve to 1e-12 (at 1020²
-#: σ = 1 that was a quarter of the whole solve).
+#: ``formulation="auto"`` takes the deviation U = J − Φ for σ² ≥ δ, except where the multilevel
+#: start runs and σ² <= DEVIATION_SIGMA2·δ: there J − Φ is not small against J (the deviation buys
+#: no precision), the coarse solution replaces Φ as the start, and Φ would cost a Laplace solve to
+#: 1e-12 (at 1020², σ = 1 a quarter of the whole solve). Single-level, Φ stays: it is the better
+#: start (512² random_map σ = 1: 6 evaluations from Φ, 28 from the shortest-path guess).
 DEVIATION_SIGMA2 = 25.0
 #: Largest σ (and δ) accepted: σ² must stay far from float64 overflow (σ ≈ 1.3e154).
 MAX_SIGMA = 1e150
@@ -375,8 +376,7 @@ def _prepare(world, sigma, gamma, control, running_cost, formulation, harmonic):
         # (an obstacle, a goal or the absorbing edge), so only those worlds need the check
         check_well_posed(world, st)
     c = _running_cost(world, st, running_cost)
-    deviation = formulation == "deviation" or (
-        formulation == "auto" and sigma**2 > DEVIATION_SIGMA2 * world.spacing)
+    deviation = formulation == "deviation" or (formulation == "auto" and sigma**2 >= world.spacing)
     phi = None
     if harmonic is not None and deviation:
         phi = harmonic.value if isinstance(harmonic, Solution) else np.asarray(harmonic, float)
@@ -385,8 +385,12 @@ def _prepare(world, sigma, gamma, control, running_cost, formulation, harmonic):
     return prob
 
 
-def _start(prob: _Problem, initial, *, multilevel, tol, linear_solver):
-    """The initial U (and whether it is the exact σ = 0 ordered pass of the paper's rule)."""
+def _start(prob: _Problem, initial, *, levels, tol, linear_solver):
+    """The initial U (and whether it is the exact σ = 0 ordered pass of the paper's rule).
+
+    ``levels``: the multilevel hierarchy (:func:`~hjbplan.solvers.multilevel.hierarchy`) to
+    start from, or None for the single-level start (also taken when the hierarchy is empty).
+    """
     world, st = prob.world, prob.st
     if initial is not None:
         init = np.asarray(initial, dtype=float)
@@ -394,10 +398,10 @@ def _start(prob: _Problem, initial, *, multilevel, tol, linear_solver):
             raise ValueError(f"initial must be a finite array of shape {world.shape}")
         return init.ravel()[st.free_flat] - prob.base0, False
     ordered_ok = prob.sigma == 0.0 and _ordered_ok(world)
-    if multilevel:
+    if levels is not None:  # multilevel asked for ([] when no coarse level is usable)
         from . import multilevel as ml
 
-        U = ml.coarse_start(prob, tol=tol, linear_solver=linear_solver)
+        U = ml.coarse_start(prob, tol=tol, linear_solver=linear_solver, levels=levels)
         if U is not None:
             return U, False
     if prob.deviation:
@@ -497,7 +501,8 @@ def solve_hjb(
     running_cost : float or array of the world's shape, optional
         c(x) ≥ 0 per free cell, paid per unit time (eq. 2); default 0.
     formulation : {"auto", "standard", "deviation"}
-        Unknown J (standard) or U = J − Φ (deviation, default for σ² > 25δ: ``DEVIATION_SIGMA2``).
+        Unknown J (standard) or U = J − Φ (deviation, default for σ² ≥ δ; with a multilevel start
+        only for σ² > 25δ, see ``DEVIATION_SIGMA2``).
     linear_solver : {"auto", "direct", "amg", "multigrid"}
         Solver of the policy-evaluation systems (see :mod:`hjbplan.solvers.linalg`).
     initial : array of the world's shape, optional
@@ -542,18 +547,24 @@ def solve_hjb(
         sol = _sigma0_direct(world, gamma, control, tol, max_iter, callback, t0)
         if sol is not None:
             return sol
-    prob = _prepare(world, sigma, gamma, control, running_cost, formulation, harmonic)
-    if iteration == "policy":
+    levels = None
+    if iteration == "policy" and initial is None:
         from . import multilevel as ml
 
-        use_ml = ml.wanted(prob) if multilevel is None else bool(multilevel)
-        U, ordered = _start(prob, initial, multilevel=use_ml and initial is None, tol=tol,
-                            linear_solver=linear_solver)
+        if ml.wanted(world, sigma) if multilevel is None else bool(multilevel):
+            levels = ml.hierarchy(world, None if running_cost is None
+                                  else world.check_running_cost(running_cost), sigma, gamma)
+    form = formulation
+    if form == "auto" and levels and sigma**2 <= DEVIATION_SIGMA2 * world.spacing:
+        form = "standard"  # the coarse start replaces Φ as the start, and Φ costs a Laplace solve
+    prob = _prepare(world, sigma, gamma, control, running_cost, form, harmonic)
+    if iteration == "policy":
+        U, ordered = _start(prob, initial, levels=levels, tol=tol, linear_solver=linear_solver)
         cap = 100 if max_iter is None else int(max_iter)
         out = _policy_iteration(prob, U, ordered=ordered, tol=tol, cap=cap,
                                 linear_solver=linear_solver, callback=callback)
     else:
-        U, _ = _start(prob, initial, multilevel=False, tol=tol, linear_solver=linear_solver)
+        U, _ = _start(prob, initial, levels=None, tol=tol, linear_solver=linear_solver)
         cap = 1_000_000 if max_iter is None else int(max_iter)
         out = _value_iteration(prob, U, gauss_seidel=iteration == "gauss-seidel", tol=tol, cap=cap,
                                callback=callback)

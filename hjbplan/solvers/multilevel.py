@@ -47,7 +47,7 @@ from ..result import ConvergenceError
 from ..world import World
 
 __all__ = ["MIN_CELLS", "BETA", "SIGMA_FLOOR", "COARSE_TOL", "coarsen", "prolong", "level_sigma", "wanted",
-           "coarse_start"]
+           "hierarchy", "coarse_start"]
 
 #: Default threshold: multilevel when the map has at least this many free nodes (see the
 #: measurements in docs/architecture.md: below it the single-level solve is already short).
@@ -93,15 +93,15 @@ def supported(world: World) -> bool:
     return not (any(world.periodic) or world.reflecting.any() or world.edge_reflecting)
 
 
-def wanted(prob) -> bool:
-    """The default of ``solve_hjb(multilevel=None)`` for a prepared problem."""
+def wanted(world: World, sigma: float) -> bool:
+    """The default of ``solve_hjb(multilevel=None)`` for ``world`` at noise ``sigma``."""
     from .hjb import _ordered_ok
 
-    if prob.st.m < MIN_CELLS or not supported(prob.world):
+    if int(np.count_nonzero(world.free)) < MIN_CELLS or not supported(world):
         return False
-    if prob.sigma**2 > MAX_SIGMA2 * prob.world.spacing:
+    if sigma**2 > MAX_SIGMA2 * world.spacing:
         return False
-    return not (prob.sigma == 0.0 and _ordered_ok(prob.world))
+    return not (sigma == 0.0 and _ordered_ok(world))
 
 
 def _blocks(a: NDArray, fill) -> NDArray:
@@ -218,19 +218,24 @@ def prolong(coarse: World, field: NDArray[np.float64], fine: World) -> NDArray[n
     return out
 
 
-def _hierarchy(prob) -> list[tuple[World, NDArray, float]]:
-    """[(world_ℓ, running cost_ℓ, σ_ℓ)] for ℓ = 1, 2, ... (coarsest last); empty if none."""
-    world = prob.world
-    c = np.zeros(world.shape)
-    c.ravel()[prob.st.free_flat] = prob.c
+def hierarchy(world: World, running_cost: NDArray[np.float64] | None, sigma: float,
+              gamma: float) -> list[tuple[World, NDArray[np.float64], float]]:
+    """[(world_ℓ, running cost_ℓ, σ_ℓ)] for ℓ = 1, 2, ... (coarsest last); empty if none.
+
+    ``running_cost``: c per cell, shape ``world.shape`` (read on free cells), or None (zero).
+    Worlds that :func:`supported` refuses get none.
+    """
+    if not supported(world):
+        return []
+    c = np.zeros(world.shape) if running_cost is None else np.where(world.free, running_cost, 0.0)
     levels = []
     cur = world
     while int(cur.free.sum()) > COARSEST_CELLS and min(cur.shape) >= 8:
         nxt, c = coarsen(cur, c)
         if not keeps_topology(cur, nxt):
             break
-        sig = level_sigma(prob.sigma, world.spacing, nxt.spacing)
-        if sig == 0.0 and prob.gamma == 1.0:
+        sig = level_sigma(sigma, world.spacing, nxt.spacing)
+        if sig == 0.0 and gamma == 1.0:
             break
         levels.append((nxt, c, sig))
         cur = nxt
@@ -247,11 +252,17 @@ def _to_U(prob, coarse: World, field, deviation_field: bool) -> NDArray[np.float
     return v - prob.base0  # a coarse J: against the fine Φ (deviation) or the zero base (standard)
 
 
-def coarse_start(prob, *, tol: float, linear_solver) -> NDArray[np.float64] | None:
-    """Solve the hierarchy coarse-to-fine; return the fine start U, or None (no usable level)."""
+def coarse_start(prob, *, tol: float, linear_solver, levels=None) -> NDArray[np.float64] | None:
+    """Solve the hierarchy coarse-to-fine; return the fine start U, or None (no usable level).
+
+    ``levels``: the :func:`hierarchy` of ``prob``'s world, if already built.
+    """
     from .hjb import _policy_iteration, _prepare, _start
 
-    levels = _hierarchy(prob)
+    if levels is None:
+        c = np.zeros(prob.world.shape)
+        c.ravel()[prob.st.free_flat] = prob.c
+        levels = hierarchy(prob.world, c, prob.sigma, prob.gamma)
     if not levels:
         return None
     formulation = getattr(prob, "formulation", "auto")
@@ -261,7 +272,7 @@ def coarse_start(prob, *, tol: float, linear_solver) -> NDArray[np.float64] | No
         for world, c, sig in reversed(levels):
             lp = _prepare(world, sig, prob.gamma, prob.control, c, formulation, None)
             if prev is None:
-                U, ordered = _start(lp, None, multilevel=False, tol=ctol, linear_solver=linear_solver)
+                U, ordered = _start(lp, None, levels=None, tol=ctol, linear_solver=linear_solver)
             else:
                 U, ordered = _to_U(lp, *prev), False
             out = _policy_iteration(lp, U, ordered=ordered, tol=ctol, cap=100,
