@@ -13,10 +13,10 @@ assembled in generator form,
 
     N γ^(−τ) J(x) − Σ_j w_j J(nb_j) = c δ² γ^(−τ),     γ^(−τ) = 1 + expm1(λ δ²/N),
 
-an M-matrix (never ``1 − γ^τ`` by subtraction). For σ² ≥ δ (``formulation="auto"``; up to σ² = 25δ
-only without a multilevel start, see ``DEVIATION_SIGMA2``) the unknown is
-the deviation ``U = J − Φ`` from the harmonic potential Φ^δ: since Φ^δ satisfies the σ²/2-weighted
-Laplacian part exactly, the right-hand side for U has no σ² term,
+an M-matrix (never ``1 − γ^τ`` by subtraction). For σ² ≥ δ (``formulation="auto"``; with a
+multilevel start only for σ² > 25δ, see ``DEVIATION_SIGMA2``) the unknown is the deviation
+``U = J − Φ`` from the harmonic potential Φ^δ: since Φ^δ satisfies the σ²/2-weighted Laplacian
+part exactly, the right-hand side for U has no σ² term,
 
     N γ^(−τ) U(x) − Σ_j w_j U(nb_j) = c δ² γ^(−τ) − N expm1(λτ) Φ(x) + δ Σ_j u_j^± (Φ(nb_j) − Φ(x)),
 
