@@ -13,9 +13,10 @@ assembled in generator form,
 
     N γ^(−τ) J(x) − Σ_j w_j J(nb_j) = c δ² γ^(−τ),     γ^(−τ) = 1 + expm1(λ δ²/N),
 
-an M-matrix (never ``1 − γ^τ`` by subtraction). For σ² ≥ δ (``formulation="auto"``) the unknown is
-the deviation ``U = J − Φ`` from the harmonic potential Φ^δ: since Φ^δ satisfies the σ²/2-weighted
-Laplacian part exactly, the right-hand side for U has no σ² term,
+an M-matrix (never ``1 − γ^τ`` by subtraction). For σ² ≥ δ (``formulation="auto"``; with a
+multilevel start only for σ² > 25δ, see ``DEVIATION_SIGMA2``) the unknown is the deviation
+``U = J − Φ`` from the harmonic potential Φ^δ: since Φ^δ satisfies the σ²/2-weighted Laplacian
+part exactly, the right-hand side for U has no σ² term,
 
     N γ^(−τ) U(x) − Σ_j w_j U(nb_j) = c δ² γ^(−τ) − N expm1(λτ) Φ(x) + δ Σ_j u_j^± (Φ(nb_j) − Φ(x)),
 
@@ -50,6 +51,15 @@ HJBIteration = Literal["policy", "jacobi", "gauss-seidel"]
 #: Upwind sweeps run between policy evaluations while σ² <= SWEEP_SIGMA2·δ (transport-dominated;
 #: above it diffusion couples everything and the linear solve does the work).
 SWEEP_SIGMA2 = 25.0
+#: Upwind sweeps per call, before the first evaluation and after each (1 doubles the evaluations
+#: of 2040² σ = 0.5 from a coarse start, docs/multilevel.md).
+NSWEEPS = 2
+#: ``formulation="auto"`` takes the deviation U = J − Φ for σ² ≥ δ, except where the multilevel
+#: start runs and σ² <= DEVIATION_SIGMA2·δ: there J − Φ is not small against J (the deviation buys
+#: no precision), the coarse solution replaces Φ as the start, and Φ would cost a Laplace solve to
+#: 1e-12 (at 1020², σ = 1 a quarter of the whole solve). Single-level, Φ stays: it is the better
+#: start (512² random_map σ = 1: 6 evaluations from Φ, 28 from the shortest-path guess).
+DEVIATION_SIGMA2 = 25.0
 #: Largest σ (and δ) accepted: σ² must stay far from float64 overflow (σ ≈ 1.3e154).
 MAX_SIGMA = 1e150
 #: A policy evaluation whose linear solve misses its tolerance is redone by sparse LU when the
@@ -297,7 +307,7 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
     nsweeps = 0
     if (prob.sigma**2 <= SWEEP_SIGMA2 * world.spacing and _sweep.AVAILABLE
             and (prob.control == "paper" or world.ndim == 2)):
-        nsweeps = 2
+        nsweeps = NSWEEPS
     if nsweeps and not ordered:
         U = prob.sweep(U, nsweeps)
     out = _Outcome(U, np.zeros((st.m, world.ndim)), [], Status.MAX_ITERATIONS, 0)
@@ -360,7 +370,10 @@ def _prepare(world, sigma, gamma, control, running_cost, formulation, harmonic):
     """Stencil, running cost, formulation and the fixed problem data of a solve."""
     check_memory(world, "hjb")
     st = build_stencil(world)
-    if sigma > 0 or gamma == 1.0:
+    if (sigma > 0 or gamma == 1.0) and (any(world.periodic) or world.reflecting.any()
+                                        or world.edge_reflecting):
+        # without periodic axes or reflecting walls every free region touches an absorbing node
+        # (an obstacle, a goal or the absorbing edge), so only those worlds need the check
         check_well_posed(world, st)
     c = _running_cost(world, st, running_cost)
     deviation = formulation == "deviation" or (formulation == "auto" and sigma**2 >= world.spacing)
@@ -372,8 +385,12 @@ def _prepare(world, sigma, gamma, control, running_cost, formulation, harmonic):
     return prob
 
 
-def _start(prob: _Problem, initial, *, multilevel, tol, linear_solver):
-    """The initial U (and whether it is the exact σ = 0 ordered pass of the paper's rule)."""
+def _start(prob: _Problem, initial, *, levels, tol, linear_solver):
+    """The initial U (and whether it is the exact σ = 0 ordered pass of the paper's rule).
+
+    ``levels``: the multilevel hierarchy (:func:`~hjbplan.solvers.multilevel.hierarchy`) to
+    start from, or None for the single-level start (also taken when the hierarchy is empty).
+    """
     world, st = prob.world, prob.st
     if initial is not None:
         init = np.asarray(initial, dtype=float)
@@ -381,10 +398,10 @@ def _start(prob: _Problem, initial, *, multilevel, tol, linear_solver):
             raise ValueError(f"initial must be a finite array of shape {world.shape}")
         return init.ravel()[st.free_flat] - prob.base0, False
     ordered_ok = prob.sigma == 0.0 and _ordered_ok(world)
-    if multilevel:
+    if levels is not None:  # multilevel asked for ([] when no coarse level is usable)
         from . import multilevel as ml
 
-        U = ml.coarse_start(prob, tol=tol, linear_solver=linear_solver)
+        U = ml.coarse_start(prob, tol=tol, linear_solver=linear_solver, levels=levels)
         if U is not None:
             return U, False
     if prob.deviation:
@@ -484,7 +501,8 @@ def solve_hjb(
     running_cost : float or array of the world's shape, optional
         c(x) ≥ 0 per free cell, paid per unit time (eq. 2); default 0.
     formulation : {"auto", "standard", "deviation"}
-        Unknown J (standard) or U = J − Φ (deviation, default for σ² ≥ δ).
+        Unknown J (standard) or U = J − Φ (deviation, default for σ² ≥ δ; with a multilevel start
+        only for σ² > 25δ, see ``DEVIATION_SIGMA2``).
     linear_solver : {"auto", "direct", "amg", "multigrid"}
         Solver of the policy-evaluation systems (see :mod:`hjbplan.solvers.linalg`).
     initial : array of the world's shape, optional
@@ -529,18 +547,24 @@ def solve_hjb(
         sol = _sigma0_direct(world, gamma, control, tol, max_iter, callback, t0)
         if sol is not None:
             return sol
-    prob = _prepare(world, sigma, gamma, control, running_cost, formulation, harmonic)
-    if iteration == "policy":
+    levels = None
+    if iteration == "policy" and initial is None:
         from . import multilevel as ml
 
-        use_ml = ml.wanted(prob) if multilevel is None else bool(multilevel)
-        U, ordered = _start(prob, initial, multilevel=use_ml and initial is None, tol=tol,
-                            linear_solver=linear_solver)
+        if ml.wanted(world, sigma) if multilevel is None else bool(multilevel):
+            levels = ml.hierarchy(world, None if running_cost is None
+                                  else world.check_running_cost(running_cost), sigma, gamma)
+    form = formulation
+    if form == "auto" and levels and sigma**2 <= DEVIATION_SIGMA2 * world.spacing:
+        form = "standard"  # the coarse start replaces Φ as the start, and Φ costs a Laplace solve
+    prob = _prepare(world, sigma, gamma, control, running_cost, form, harmonic)
+    if iteration == "policy":
+        U, ordered = _start(prob, initial, levels=levels, tol=tol, linear_solver=linear_solver)
         cap = 100 if max_iter is None else int(max_iter)
         out = _policy_iteration(prob, U, ordered=ordered, tol=tol, cap=cap,
                                 linear_solver=linear_solver, callback=callback)
     else:
-        U, _ = _start(prob, initial, multilevel=False, tol=tol, linear_solver=linear_solver)
+        U, _ = _start(prob, initial, levels=None, tol=tol, linear_solver=linear_solver)
         cap = 1_000_000 if max_iter is None else int(max_iter)
         out = _value_iteration(prob, U, gauss_seidel=iteration == "gauss-seidel", tol=tol, cap=cap,
                                callback=callback)
