@@ -18,10 +18,11 @@ front from the goals outward, like a shortest path:
 and finished free nodes). Nodes that reach no goal get 0 (circling forever is worth γ^∞ = 0);
 policy iteration verifies the result either way.
 
-The numba kernels (:func:`ordered_pass`) use an indexed binary heap, on the grid padded by one
-edge cell per side where the world allows (no periodic axis, no reflection), else on the
-stencil's neighbour tables; :func:`ordered_pass_numpy` is the same algorithm with :mod:`heapq`
-and the *same* local-update functions (their Python source), for installs without numba.
+The numba kernels (:func:`ordered_pass`) use an indexed 4-ary heap, on the grid padded by one
+edge cell per side where the world allows (no periodic axis, no reflection:
+:mod:`hjbplan.chain._ordered_grid`, which also holds the local updates), else on the stencil's
+neighbour tables; :func:`ordered_pass_numpy` is the same algorithm with :mod:`heapq` and the
+*same* local-update functions (their Python source), for installs without numba.
 :func:`solve_sigma0_grid` and :func:`solve_sigma0` add the policy and the Bellman-residual check
 that the solver needs (``solve_hjb`` returns the former's result when it is the fixed point).
 """
@@ -34,130 +35,21 @@ import math
 import numpy as np
 
 from . import _sweep
-from ._sweep import _exact_theta0, _node_update, njit
+from ._ordered_grid import REOPEN_RTOL as _REOPEN_RTOL
+from ._ordered_grid import _consts, _local_exact, _local_paper, fits, grid_check, grid_ok, grid_pass, padded
+from ._ordered_grid import pop as _pop
+from ._ordered_grid import push as _push
+from ._sweep import _node_update, njit
 
 __all__ = ["ordered_pass", "ordered_pass_numpy", "ordered_upwind", "solve_sigma0", "solve_sigma0_grid",
            "grid_ok"]
 
 #: a finished node is re-queued (exact rule) only if its value falls by more than this, relatively
-_REOPEN_RTOL = 4e-16
 
 
 def _py(f):
     """The plain-Python source of a numba kernel (the function itself without numba)."""
     return getattr(f, "py_func", f)
-
-
-@njit(cache=True)
-def _consts(lam, dl):
-    """``expm1(−λδ)`` and ``expm1(−λδ/√2)``: the 1-D step and the diagonal start of Newton."""
-    return math.expm1(-lam * dl), math.expm1(-lam * dl / math.sqrt(2.0))
-
-
-@njit(cache=True)
-def _local_paper(a, n, c, lam, dl, e1, e2):
-    """J(x) at σ = 0 under the paper's rule from the per-axis lower known neighbours ``a`` (n,).
-
-    ``a[i] = +inf`` where axis i has no known neighbour; ``e1, e2 = expm1(−λδ), expm1(−λδ/√2)``
-    (:func:`_consts`). Solves ``f(J) = J − F(J) = 0`` with
-    ``F(J) = c τ + e^(−λτ) Σ u_i a_i / Σ u_i``, ``u ∝ (J − a)^+``, ``τ = δ/Σ u_i`` (eq. 8 at σ = 0):
-    the 1-D value along the lowest axis if no other axis lies below it, else Newton steps
-    safeguarded by bisection above the second-lowest a (where f < 0).
-    """
-    amin = math.inf
-    a2nd = math.inf
-    for i in range(n):
-        if a[i] < amin:
-            a2nd = amin
-            amin = a[i]
-        elif a[i] < a2nd:
-            a2nd = a[i]
-    if not amin < math.inf:
-        return math.inf
-    J = c * dl + e1 * amin + amin  # the 1-D update along the lowest axis
-    if not a2nd < J:
-        return J  # one active axis: the 1-D value is exact
-    lo = a2nd  # f(lo) = lo − (1-D value) < 0
-    hi = math.inf
-    # start from the eikonal form of the fixed point, |J − a|_active = δc + avg·expm1(−λτ)δ/τ,
-    # with avg and τ frozen at the axes active at the 1-D value
-    k = 0
-    sa = 0.0
-    sa2 = 0.0
-    for i in range(n):
-        if a[i] < J:
-            k += 1
-            sa += a[i]
-            sa2 += a[i] * a[i]
-    if k == 2:
-        R = dl * c + 0.5 * sa * e2 * math.sqrt(2.0)
-    else:
-        t0 = dl / math.sqrt(k)
-        R = dl * c + (sa / k) * math.expm1(-lam * t0) * dl / t0
-    disc = sa * sa - k * (sa2 - R * R)
-    if disc > 0.0:
-        J0 = (sa + math.sqrt(disc)) / k
-        if lo < J0 < J:
-            J = J0
-    for _ in range(100):
-        k = 0
-        s = 0.0
-        r2 = 0.0
-        num = 0.0
-        sa = 0.0
-        for i in range(n):
-            if a[i] < J:
-                g = J - a[i]
-                k += 1
-                s += g
-                r2 += g * g
-                num += g * a[i]
-                sa += a[i]
-        r = math.sqrt(r2)
-        inv_s = 1.0 / s
-        tau = dl * r * inv_s
-        avg = num * inv_s
-        E = math.exp(-lam * tau)
-        f = J - (c * tau + E * avg)
-        if f > 0.0:
-            hi = J
-        elif f < 0.0:
-            lo = J
-        else:
-            return J
-        # f'(J) = 1 − dF/dJ: dτ/dJ = δ(1/r − r·k/s²), d(avg)/dJ = (Σa − k·avg)/s
-        dtau = dl * (1.0 / r - r * k * inv_s * inv_s)
-        den = 1.0 - (c * dtau + E * ((sa - k * avg) * inv_s - lam * dtau * avg))
-        Jn = J - f / den if den > 0.0 else -math.inf
-        if lo < Jn < hi:  # a Newton step (quadratic: after a step of 1e-9·|J|, round-off is left)
-            if abs(Jn - J) <= 1e-9 * abs(Jn):
-                return Jn
-        elif hi < math.inf:
-            Jn = 0.5 * (lo + hi)  # bisection
-            if hi - lo <= 4e-16 * abs(Jn):
-                return Jn
-        else:
-            Jn = J + (J - lo)  # f < 0 and no upper bracket yet: move up
-        J = Jn
-    return J
-
-
-@njit(cache=True)
-def _local_exact(a, n, c, lam, dl, e1, e2):
-    """J(x) at σ = 0 under the exact rule (2-D: min over θ; other dimensions: the 1-D value)."""
-    amin = math.inf
-    for i in range(n):
-        if a[i] < amin:
-            amin = a[i]
-    if not amin < math.inf:
-        return math.inf
-    J = c * dl + math.exp(-lam * dl) * amin
-    if n == 2 and a[0] < math.inf and a[1] < math.inf:
-        lo, hi = (a[0], a[1]) if a[0] <= a[1] else (a[1], a[0])
-        Jt = _exact_theta0(lo, hi, lam, dl, c)
-        if Jt < J:
-            return Jt
-    return J
 
 
 @njit(cache=True)
@@ -178,60 +70,6 @@ def _local(k, ext, known, nbr, n, lam, dl, c, exact, a, e1, e2):
     if exact:
         return _local_exact(a, n, c, lam, dl, e1, e2)
     return _local_paper(a, n, c, lam, dl, e1, e2)
-
-
-@njit(cache=True)
-def _sift_up(hv, hk, where, i):
-    v = hv[i]
-    k = hk[i]
-    while i > 0:
-        p = (i - 1) >> 1
-        if hv[p] <= v:
-            break
-        hv[i] = hv[p]
-        hk[i] = hk[p]
-        where[hk[i]] = i
-        i = p
-    hv[i] = v
-    hk[i] = k
-    where[k] = i
-
-
-@njit(cache=True)
-def _sift_down(hv, hk, where, i, size):
-    v = hv[i]
-    k = hk[i]
-    while True:
-        c = 2 * i + 1
-        if c >= size:
-            break
-        if c + 1 < size and hv[c + 1] < hv[c]:
-            c += 1
-        if hv[c] >= v:
-            break
-        hv[i] = hv[c]
-        hk[i] = hk[c]
-        where[hk[i]] = i
-        i = c
-    hv[i] = v
-    hk[i] = k
-    where[k] = i
-
-
-@njit(cache=True)
-def _push(hv, hk, where, size, k, v):
-    """Insert node k with key v, or lower its key; returns the new heap size."""
-    slot = where[k]
-    if slot < 0:
-        hv[size] = v
-        hk[size] = k
-        where[k] = size
-        _sift_up(hv, hk, where, size)
-        return size + 1
-    if v < hv[slot]:
-        hv[slot] = v
-        _sift_up(hv, hk, where, slot)
-    return size
 
 
 @njit(cache=True)
@@ -262,15 +100,7 @@ def _ordered_kernel(ext, known, nbr, free_flat, pos, n, lam, dl, cost, exact):
                                                             exact, a, e1, e2))
                 break
     while size > 0:
-        v = hv[0]
-        k = hk[0]
-        where[k] = -1
-        size -= 1
-        if size > 0:
-            hv[0] = hv[size]
-            hk[0] = hk[size]
-            where[hk[0]] = 0
-            _sift_down(hv, hk, where, 0, size)
+        v, k, size = _pop(hv, hk, where, size)
         x = free_flat[k]
         ext[x] = v
         known[x] = True
@@ -325,14 +155,13 @@ def ordered_pass(world, st, lam: float, cost, exact: bool):
     """
     if not _sweep.AVAILABLE:  # read at call time (tests switch it off)
         return ordered_pass_numpy(world, st, lam, cost, exact)
-    if grid_ok(world) and st.m < 2**31 - 1:  # the padded-grid kernel (no neighbour tables)
+    if grid_ok(world) and fits(world):  # the padded-grid kernel (no neighbour tables)
         full = None
         if np.ndim(cost) != 0:
             full = np.zeros(world.shape)
             full.ravel()[st.free_flat] = cost
-        V, state, offs, cpad, pshape, inner = _padded(world, full if full is not None else float(cost))
-        _grid_kernel(V, state, offs, st.ndim, float(lam), float(world.spacing), cpad, bool(exact),
-                     st.m)
+        V, where, offs, cpad, pshape, inner = padded(world, full if full is not None else float(cost))
+        grid_pass(V, where, offs, st.ndim, float(lam), float(world.spacing), cpad, bool(exact), st.m)
         return st.extend(V.reshape(pshape)[inner], world.edge_cost)
     ext, known, pos, c = _prepare(world, st, cost)
     _ordered_kernel(ext, known, np.ascontiguousarray(st.nbr), np.ascontiguousarray(st.free_flat),
@@ -411,120 +240,6 @@ def ordered_upwind(world, st, lam: float, cost, exact: bool):
     return ordered_pass(world, st, lam, cost, exact)[st.free_flat]
 
 
-# ------------------------------------------------------------------ the padded-grid fast path
-def grid_ok(world) -> bool:
-    """The padded-grid kernels apply: no periodic axis, no reflecting cell or edge."""
-    return not (any(world.periodic) or world.edge_reflecting or world.reflecting.any())
-
-
-def _padded(world, running_cost):
-    """Values, states and costs on the grid padded by one edge cell per side (flat, C order)."""
-    pshape = tuple(s + 2 for s in world.shape)
-    inner = tuple(slice(1, -1) for _ in world.shape)
-    V = np.full(pshape, world.edge_cost)
-    V[inner] = np.where(world.free, np.inf, world.cost)
-    state = np.ones(pshape, np.int8)  # 0: free, not finished; 1: boundary (known); 2: finished
-    state[inner] = np.where(world.free, 0, 1)
-    strides = [int(np.prod(pshape[i + 1:])) for i in range(world.ndim)]
-    offs = np.array([o for s in strides for o in (-s, s)], np.int64)
-    if running_cost is None or np.ndim(running_cost) == 0:
-        cost = np.full(1, 0.0 if running_cost is None else float(running_cost))
-    else:
-        cost = np.zeros(pshape)
-        cost[inner] = np.where(world.free, running_cost, 0.0)
-    return V.ravel(), state.ravel(), offs, cost.ravel(), pshape, inner
-
-
-@njit(cache=True)
-def _glocal(p, V, state, offs, n, lam, dl, c, exact, a, e1, e2):
-    for i in range(n):
-        v1 = V[p + offs[2 * i]] if state[p + offs[2 * i]] != 0 else math.inf
-        v2 = V[p + offs[2 * i + 1]] if state[p + offs[2 * i + 1]] != 0 else math.inf
-        a[i] = v1 if v1 < v2 else v2
-    if exact:
-        return _local_exact(a, n, c, lam, dl, e1, e2)
-    return _local_paper(a, n, c, lam, dl, e1, e2)
-
-
-@njit(cache=True)
-def _grid_kernel(V, state, offs, n, lam, dl, cost, exact, nfree):
-    """The ordered pass of :func:`_ordered_kernel` on the padded grid (no neighbour tables)."""
-    e1, e2 = _consts(lam, dl)
-    P = V.size
-    hv = np.empty(nfree)
-    hk = np.empty(nfree, np.int64)
-    where = np.full(P, -1, np.int32)  # heap slots < nfree < 2³¹ (checked by the caller)
-    scalar = cost.size == 1
-    size = 0
-    a = np.empty(n)
-    for p in range(P):
-        if state[p] != 0:
-            continue
-        for j in range(2 * n):
-            q = p + offs[j]
-            if state[q] == 1 and V[q] < 0.0:
-                c = cost[0] if scalar else cost[p]
-                size = _push(hv, hk, where, size, p, _glocal(p, V, state, offs, n, lam, dl, c, exact, a,
-                                                             e1, e2))
-                break
-    while size > 0:
-        v = hv[0]
-        x = hk[0]
-        where[x] = -1
-        size -= 1
-        if size > 0:
-            hv[0] = hv[size]
-            hk[0] = hk[size]
-            where[hk[0]] = 0
-            _sift_down(hv, hk, where, 0, size)
-        V[x] = v
-        state[x] = 2
-        for j in range(2 * n):
-            q = x + offs[j]
-            sq = state[q]
-            if sq == 1 or (sq == 2 and not exact):
-                continue
-            o = q + offs[j]  # q's other neighbour along this axis
-            if state[o] != 0 and V[o] <= v:
-                continue  # x does not change q's lower neighbour along this axis
-            vq = _glocal(q, V, state, offs, n, lam, dl, cost[0] if scalar else cost[q], exact, a, e1, e2)
-            if sq == 2:  # exact rule only: re-queue a finished node whose value falls
-                if vq < V[q] - _REOPEN_RTOL * abs(V[q]):
-                    size = _push(hv, hk, where, size, q, vq)
-            else:
-                size = _push(hv, hk, where, size, q, vq)
-    for p in range(P):
-        if state[p] == 0:
-            V[p] = 0.0  # no goal reachable: circling forever is worth γ^∞ = 0
-
-
-@njit(cache=True)
-def _grid_verify(V, state, offs, n, lam, dl, cost, exact, U):
-    """Controls (into ``U``, P × n) and max|BJ − J|·N/δ over the free nodes of the padded grid."""
-    a = np.empty(n)
-    sgn = np.empty(n)
-    uabs = np.empty(n)
-    d = np.empty(2 * n)
-    scalar = cost.size == 1
-    res = 0.0
-    for p in range(V.size):
-        if state[p] == 1:
-            continue
-        J0 = V[p]
-        s = 0.0
-        for j in range(2 * n):
-            d[j] = V[p + offs[j]] - J0
-            s += d[j]
-        inc, N = _node_update(d, s, J0, n, 0.0, lam, dl, cost[0] if scalar else cost[p], exact, a,
-                              sgn, uabs)
-        for i in range(n):
-            U[p, i] = sgn[i] * uabs[i]
-        r = abs(inc) * N
-        if not r <= res:  # NaN propagates
-            res = r
-    return res / dl
-
-
 def solve_sigma0_grid(world, lam: float, running_cost, exact: bool):
     """σ = 0 on the padded grid, without a stencil: ``(value, policy, residual)`` or None.
 
@@ -544,23 +259,18 @@ def solve_sigma0_grid(world, lam: float, running_cost, exact: bool):
     (value, policy, residual) or None
         ``value`` J of the world's shape (boundary nodes hold C), ``policy`` the unit controls
         (shape + (n,), zero off the free nodes), ``residual`` the scaled Bellman residual
-        max|BJ − J|·N/δ of that J under the rule (what ``solve_hjb`` compares with ``tol``).
-        None where the kernels do not apply (no numba, periodic or reflecting worlds, the exact
-        rule outside 2-D): use :func:`solve_sigma0` then.
+        max|BJ − J|·N/δ of that J under the rule (what ``solve_hjb`` compares with ``tol``),
+        computed on the final field by a separate loop. None where the kernels do not apply (no
+        numba, periodic or reflecting worlds, the exact rule outside 2-D, over 2³¹ padded cells):
+        use :func:`solve_sigma0` then.
     """
     n = world.ndim
-    if not _sweep.AVAILABLE or not grid_ok(world) or (exact and n != 2):
+    if not _sweep.AVAILABLE or not grid_ok(world) or (exact and n != 2) or not fits(world):
         return None
-    V, state, offs, cost, pshape, inner = _padded(world, running_cost)
-    nfree = int(np.count_nonzero(state == 0))
-    if nfree >= 2**31 - 1:
-        return None  # the heap's int32 slots: the stencil kernels take such a world
-    _grid_kernel(V, state, offs, n, float(lam), float(world.spacing), cost, bool(exact), nfree)
-    U = np.zeros((V.size, n))
-    res = _grid_verify(V, state, offs, n, float(lam), float(world.spacing), cost, bool(exact), U)
-    value = V.reshape(pshape)[inner].copy()
-    policy = U.reshape(pshape + (n,))[inner].copy()
-    return value, policy, float(res)
+    V, where, offs, cost, pshape, inner = padded(world, running_cost)
+    nfree = int(np.count_nonzero(where == -1))
+    grid_pass(V, where, offs, n, float(lam), float(world.spacing), cost, bool(exact), nfree)
+    return grid_check(V, where, offs, world, lam, cost, exact, pshape, inner)
 
 
 @njit(cache=True)

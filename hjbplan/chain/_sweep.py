@@ -165,12 +165,15 @@ def _exact_rho0(A, delta, lam, dl):
             return rho
         h = lam * dl / (q2 * q) + (delta / P) ** 2
         rn = rho - g / h
+        if abs(rn - rho) <= 1e-10 and lo <= rn <= hi:
+            # quadratic convergence: the next step is below round-off. (Tested before the bracket:
+            # a step that rounds to 0 lands on the end lo or hi just set to rho, and bisecting
+            # from there cost ~30 more iterations on 7 % of the nodes of a maze.)
+            return rn
         if not (lo < rn < hi):
             rn = 0.5 * (lo + hi)
             if hi - lo <= 1e-15:
                 return rn
-        elif abs(rn - rho) <= 1e-10:  # quadratic convergence: the next step is below round-off
-            return rn
         rho = rn
     return rho
 

@@ -1,0 +1,532 @@
+"""σ = 0 on the padded grid: the ordered pass and its check without neighbour tables (numba).
+
+The fast path of :func:`hjbplan.chain._ordered.solve_sigma0_grid` (worlds without periodic axes
+or reflection): the grid is padded by one edge cell per side, so a neighbour is ``p ± stride``
+and needs no bounds test, and the pass keeps two arrays per padded cell:
+
+* ``V`` (float64): the value of every *known* node (boundary nodes hold C, finished nodes their
+  value) and ``+inf`` on every free node not finished yet, so the per-axis lower known neighbour
+  is ``min(V[p − s], V[p + s])`` with no state test;
+* ``where`` (int32): the node's slot in the heap, ``-1`` for a free node not queued, ``-2`` for a
+  boundary node (the exact rule re-evaluates finished free nodes, never boundary ones).
+
+The queue is an indexed 4-ary heap (keys float64, node ids int32): the front of a maze is small
+(~1,600 nodes at 1020²), and a 4-ary heap halves the depth of the binary one. In 2-D the local
+updates are scalar twins of :func:`hjbplan.chain._ordered._local_paper` and ``_local_exact``
+(the same operations in the same order, so the same bits; tests compare them), and the check of
+the paper rule's result (controls and the scaled Bellman residual) is one scalar loop that writes
+the value and the policy straight into the arrays of the world's shape.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ._sweep import _exact_theta0, _node_update, njit
+
+__all__ = ["grid_ok", "padded", "grid_pass", "grid_check", "fits"]
+
+#: a finished node is re-queued (exact rule) only if its value falls by more than this, relatively
+REOPEN_RTOL = 4e-16
+_BOUNDARY = -2
+
+
+def grid_ok(world) -> bool:
+    """The padded-grid kernels apply: no periodic axis, no reflecting cell or edge."""
+    return not (any(world.periodic) or world.edge_reflecting or world.reflecting.any())
+
+
+def fits(world) -> bool:
+    """The padded grid's node ids fit the kernels' int32 (fewer than 2³¹ − 1 padded cells)."""
+    return float(np.prod([s + 2 for s in world.shape])) < 2**31 - 1
+
+
+def padded(world, running_cost):
+    """``V``, ``where``, offsets, costs, padded shape and the inner slice (see the module doc).
+
+    ``running_cost``: None, a float, or an array of the world's shape (read on free cells only).
+    """
+    pshape = tuple(s + 2 for s in world.shape)
+    inner = tuple(slice(1, -1) for _ in world.shape)
+    V = np.full(pshape, world.edge_cost)
+    V[inner] = np.where(world.free, np.inf, world.cost)
+    where = np.full(pshape, _BOUNDARY, np.int32)
+    where[inner][world.free] = -1
+    strides = [int(np.prod(pshape[i + 1:])) for i in range(world.ndim)]
+    offs = np.array([o for s in strides for o in (-s, s)], np.int64)
+    if running_cost is None or np.ndim(running_cost) == 0:
+        cost = np.full(1, 0.0 if running_cost is None else float(running_cost))
+    else:
+        cost = np.zeros(pshape)
+        cost[inner] = np.where(world.free, running_cost, 0.0)
+    return V.ravel(), where.ravel(), offs, cost.ravel(), pshape, inner
+
+
+# ------------------------------------------------------------------ local updates (any n)
+@njit(cache=True)
+def _consts(lam, dl):
+    """``expm1(−λδ)`` and ``expm1(−λδ/√2)``: the 1-D step and the diagonal start of Newton."""
+    return math.expm1(-lam * dl), math.expm1(-lam * dl / math.sqrt(2.0))
+
+
+@njit(cache=True)
+def _local_paper(a, n, c, lam, dl, e1, e2):
+    """J(x) at σ = 0 under the paper's rule from the per-axis lower known neighbours ``a`` (n,).
+
+    ``a[i] = +inf`` where axis i has no known neighbour; ``e1, e2 = expm1(−λδ), expm1(−λδ/√2)``
+    (:func:`_consts`). Solves ``f(J) = J − F(J) = 0`` with
+    ``F(J) = c τ + e^(−λτ) Σ u_i a_i / Σ u_i``, ``u ∝ (J − a)^+``, ``τ = δ/Σ u_i`` (eq. 8 at σ = 0):
+    the 1-D value along the lowest axis if no other axis lies below it, else Newton steps
+    safeguarded by bisection above the second-lowest a (where f < 0).
+    """
+    amin = math.inf
+    a2nd = math.inf
+    for i in range(n):
+        if a[i] < amin:
+            a2nd = amin
+            amin = a[i]
+        elif a[i] < a2nd:
+            a2nd = a[i]
+    if not amin < math.inf:
+        return math.inf
+    J = c * dl + e1 * amin + amin  # the 1-D update along the lowest axis
+    if not a2nd < J:
+        return J  # one active axis: the 1-D value is exact
+    lo = a2nd  # f(lo) = lo − (1-D value) < 0
+    hi = math.inf
+    # start from the eikonal form of the fixed point, |J − a|_active = δc + avg·expm1(−λτ)δ/τ,
+    # with avg and τ frozen at the axes active at the 1-D value
+    k = 0
+    sa = 0.0
+    sa2 = 0.0
+    for i in range(n):
+        if a[i] < J:
+            k += 1
+            sa += a[i]
+            sa2 += a[i] * a[i]
+    if k == 2:
+        R = dl * c + 0.5 * sa * e2 * math.sqrt(2.0)
+    else:
+        t0 = dl / math.sqrt(k)
+        R = dl * c + (sa / k) * math.expm1(-lam * t0) * dl / t0
+    disc = sa * sa - k * (sa2 - R * R)
+    if disc > 0.0:
+        J0 = (sa + math.sqrt(disc)) / k
+        if lo < J0 < J:
+            J = J0
+    for _ in range(100):
+        k = 0
+        s = 0.0
+        r2 = 0.0
+        num = 0.0
+        sa = 0.0
+        for i in range(n):
+            if a[i] < J:
+                g = J - a[i]
+                k += 1
+                s += g
+                r2 += g * g
+                num += g * a[i]
+                sa += a[i]
+        if not r2 > 0.0:
+            return J  # J − a underflows (|J| ~ 1e-160): J is the value to far below round-off
+        r = math.sqrt(r2)
+        inv_s = 1.0 / s
+        tau = dl * r * inv_s
+        avg = num * inv_s
+        E = math.exp(-lam * tau)
+        f = J - (c * tau + E * avg)
+        if f > 0.0:
+            hi = J
+        elif f < 0.0:
+            lo = J
+        else:
+            return J
+        # f'(J) = 1 − dF/dJ: dτ/dJ = δ(1/r − r·k/s²), d(avg)/dJ = (Σa − k·avg)/s
+        dtau = dl * (1.0 / r - r * k * inv_s * inv_s)
+        den = 1.0 - (c * dtau + E * ((sa - k * avg) * inv_s - lam * dtau * avg))
+        Jn = J - f / den if den > 0.0 else -math.inf
+        if lo < Jn < hi:  # a Newton step (quadratic: after a step of 1e-9·|J|, round-off is left)
+            if abs(Jn - J) <= 1e-9 * abs(Jn):
+                return Jn
+        elif hi < math.inf:
+            Jn = 0.5 * (lo + hi)  # bisection
+            if hi - lo <= 4e-16 * abs(Jn):
+                return Jn
+        else:
+            Jn = J + (J - lo)  # f < 0 and no upper bracket yet: move up
+        J = Jn
+    return J
+
+
+@njit(cache=True)
+def _local_exact(a, n, c, lam, dl, e1, e2):
+    """J(x) at σ = 0 under the exact rule (2-D: min over θ; other dimensions: the 1-D value)."""
+    amin = math.inf
+    for i in range(n):
+        if a[i] < amin:
+            amin = a[i]
+    if not amin < math.inf:
+        return math.inf
+    J = c * dl + math.exp(-lam * dl) * amin
+    if n == 2 and a[0] < math.inf and a[1] < math.inf:
+        lo, hi = (a[0], a[1]) if a[0] <= a[1] else (a[1], a[0])
+        Jt = _exact_theta0(lo, hi, lam, dl, c)
+        if Jt < J:
+            return Jt
+    return J
+
+
+
+# ------------------------------------------------------------------ the indexed 4-ary heap
+@njit(cache=True, inline="always")
+def _sift_up(hv, hk, where, i):
+    v = hv[i]
+    k = hk[i]
+    while i > 0:
+        p = (i - 1) >> 2
+        if hv[p] <= v:
+            break
+        hv[i] = hv[p]
+        hk[i] = hk[p]
+        where[hk[i]] = i
+        i = p
+    hv[i] = v
+    hk[i] = k
+    where[k] = i
+
+
+@njit(cache=True, inline="always")
+def _sift_down(hv, hk, where, i, size):
+    v = hv[i]
+    k = hk[i]
+    while True:
+        c = 4 * i + 1
+        if c >= size:
+            break
+        m = c
+        mv = hv[c]
+        e = c + 4 if c + 4 <= size else size
+        for cc in range(c + 1, e):
+            x = hv[cc]
+            if x < mv:
+                mv = x
+                m = cc
+        if mv >= v:
+            break
+        hv[i] = mv
+        hk[i] = hk[m]
+        where[hk[i]] = i
+        i = m
+    hv[i] = v
+    hk[i] = k
+    where[k] = i
+
+
+@njit(cache=True, inline="always")
+def push(hv, hk, where, size, k, v):
+    """Insert node k with key v, or lower its key; returns the new heap size."""
+    slot = where[k]
+    if slot < 0:
+        hv[size] = v
+        hk[size] = k
+        _sift_up(hv, hk, where, size)
+        return size + 1
+    if v < hv[slot]:
+        hv[slot] = v
+        _sift_up(hv, hk, where, slot)
+    return size
+
+
+@njit(cache=True, inline="always")
+def pop(hv, hk, where, size):
+    """Remove the smallest key: returns ``(key, node, new size)``."""
+    v = hv[0]
+    x = hk[0]
+    where[x] = -1
+    size -= 1
+    if size > 0:
+        hv[0] = hv[size]
+        hk[0] = hk[size]
+        _sift_down(hv, hk, where, 0, size)
+    return v, x, size
+
+
+# ------------------------------------------------------------------ 2-D local updates (scalar)
+@njit(cache=True, inline="always")
+def _active(J, a0, a1):
+    """Count, Σg, Σg², Σg·a and Σa over the axes with a_i < J (g = J − a_i), in axis order."""
+    k = 0
+    s = 0.0
+    r2 = 0.0
+    num = 0.0
+    sa = 0.0
+    if a0 < J:
+        g = J - a0
+        k += 1
+        s += g
+        r2 += g * g
+        num += g * a0
+        sa += a0
+    if a1 < J:
+        g = J - a1
+        k += 1
+        s += g
+        r2 += g * g
+        num += g * a1
+        sa += a1
+    return k, s, r2, num, sa
+
+
+@njit(cache=True)
+def local_paper2(a0, a1, c, lam, dl, e1, e2):
+    """:func:`hjbplan.chain._ordered._local_paper` for n = 2 with scalar arguments (same bits)."""
+    if a1 < a0:
+        amin, a2nd = a1, a0
+    else:
+        amin, a2nd = a0, a1
+    if not amin < math.inf:
+        return math.inf
+    J = c * dl + e1 * amin + amin  # the 1-D update along the lowest axis
+    if not a2nd < J:
+        return J  # one active axis: the 1-D value is exact
+    lo = a2nd
+    hi = math.inf
+    k = 0
+    sa = 0.0
+    sa2 = 0.0
+    if a0 < J:
+        k += 1
+        sa += a0
+        sa2 += a0 * a0
+    if a1 < J:
+        k += 1
+        sa += a1
+        sa2 += a1 * a1
+    if k == 2:
+        R = dl * c + 0.5 * sa * e2 * math.sqrt(2.0)
+    else:
+        t0 = dl / math.sqrt(k)
+        R = dl * c + (sa / k) * math.expm1(-lam * t0) * dl / t0
+    disc = sa * sa - k * (sa2 - R * R)
+    if disc > 0.0:
+        J0 = (sa + math.sqrt(disc)) / k
+        if lo < J0 < J:
+            J = J0
+    for _ in range(100):
+        k, s, r2, num, sa = _active(J, a0, a1)
+        if not r2 > 0.0:
+            return J  # J − a underflows (|J| ~ 1e-160): J is the value to far below round-off
+        r = math.sqrt(r2)
+        inv_s = 1.0 / s
+        tau = dl * r * inv_s
+        avg = num * inv_s
+        E = math.exp(-lam * tau)
+        f = J - (c * tau + E * avg)
+        if f > 0.0:
+            hi = J
+        elif f < 0.0:
+            lo = J
+        else:
+            return J
+        dtau = dl * (1.0 / r - r * k * inv_s * inv_s)
+        den = 1.0 - (c * dtau + E * ((sa - k * avg) * inv_s - lam * dtau * avg))
+        Jn = J - f / den if den > 0.0 else -math.inf
+        if lo < Jn < hi:
+            if abs(Jn - J) <= 1e-9 * abs(Jn):
+                return Jn
+        elif hi < math.inf:
+            Jn = 0.5 * (lo + hi)
+            if hi - lo <= 4e-16 * abs(Jn):
+                return Jn
+        else:
+            Jn = J + (J - lo)
+        J = Jn
+    return J
+
+
+@njit(cache=True)
+def local_exact2(a0, a1, c, lam, dl, eld):
+    """:func:`hjbplan.chain._ordered._local_exact` for n = 2 (``eld = exp(−λδ)``; same bits)."""
+    amin = a1 if a1 < a0 else a0
+    if not amin < math.inf:
+        return math.inf
+    J = c * dl + eld * amin
+    if a0 < math.inf and a1 < math.inf:
+        lo, hi = (a0, a1) if a0 <= a1 else (a1, a0)
+        Jt = _exact_theta0(lo, hi, lam, dl, c)
+        if Jt < J:
+            return Jt
+    return J
+
+
+
+
+# ------------------------------------------------------------------ the pass
+@njit(cache=True)
+def _glocal(p, V, offs, n, lam, dl, c, exact, a, e1, e2, eld):
+    """The local update at free node p from its known neighbours (unknown ones hold +inf)."""
+    if n == 2:
+        v1 = V[p + offs[0]]
+        v2 = V[p + offs[1]]
+        a0 = v1 if v1 < v2 else v2
+        v1 = V[p + offs[2]]
+        v2 = V[p + offs[3]]
+        a1 = v1 if v1 < v2 else v2
+        if exact:
+            return local_exact2(a0, a1, c, lam, dl, eld)
+        return local_paper2(a0, a1, c, lam, dl, e1, e2)
+    for i in range(n):
+        v1 = V[p + offs[2 * i]]
+        v2 = V[p + offs[2 * i + 1]]
+        a[i] = v1 if v1 < v2 else v2
+    if exact:
+        return _local_exact(a, n, c, lam, dl, e1, e2)
+    return _local_paper(a, n, c, lam, dl, e1, e2)
+
+
+@njit(cache=True)
+def grid_pass(V, where, offs, n, lam, dl, cost, exact, nfree):
+    """The ordered pass in place on ``V`` (see the module docstring); nodes reaching no goal get 0.
+
+    The same algorithm as :func:`hjbplan.chain._ordered._ordered_kernel`: a node is finished
+    when it leaves the heap; its unfinished neighbours (and, for the exact rule, its finished
+    free neighbours, re-queued if they fall by more than round-off) are re-evaluated unless the
+    new value does not change their lower neighbour along that axis.
+    """
+    e1, e2 = _consts(lam, dl)
+    eld = math.exp(-lam * dl)
+    hv = np.empty(nfree)
+    hk = np.empty(nfree, np.int32)
+    scalar = cost.size == 1
+    inf = math.inf
+    size = 0
+    a = np.empty(n)
+    for p in range(V.size):
+        if where[p] != -1:
+            continue
+        for j in range(2 * n):
+            if V[p + offs[j]] < 0.0:  # next to a goal (unknown nodes hold +inf)
+                c = cost[0] if scalar else cost[p]
+                size = push(hv, hk, where, size, p,
+                            _glocal(p, V, offs, n, lam, dl, c, exact, a, e1, e2, eld))
+                break
+    while size > 0:
+        v, x, size = pop(hv, hk, where, size)
+        V[x] = v
+        for j in range(2 * n):
+            q = x + offs[j]
+            if exact:
+                if where[q] == _BOUNDARY:
+                    continue
+            elif V[q] < inf:
+                continue  # known: a boundary node or a finished one
+            if V[q + offs[j]] <= v:
+                continue  # x does not change q's lower neighbour along this axis
+            vq = _glocal(q, V, offs, n, lam, dl, cost[0] if scalar else cost[q], exact, a, e1, e2, eld)
+            if V[q] < inf:  # exact rule only: re-queue a finished node whose value falls
+                if vq < V[q] - REOPEN_RTOL * abs(V[q]):
+                    size = push(hv, hk, where, size, q, vq)
+            else:
+                size = push(hv, hk, where, size, q, vq)
+    for p in range(V.size):
+        if V[p] == inf:
+            V[p] = 0.0  # no goal reachable: circling forever is worth γ^∞ = 0
+
+
+# ------------------------------------------------------------------ the check
+@njit(cache=True)
+def _check_paper2(V, where, offs, lam, dl, cost, value, policy):
+    """2-D, paper rule: J into ``value``, the controls into ``policy`` and max|BJ − J|·N/δ.
+
+    The scalar form of :func:`hjbplan.chain._sweep._node_update` at σ = 0 (the same operations
+    in the same order), on the final field: an independent check of the pass, not a by-product.
+    """
+    H, W = value.shape
+    W2 = W + 2
+    scalar = cost.size == 1
+    res = 0.0
+    for r in range(H):
+        for cc in range(W):
+            p = (r + 1) * W2 + cc + 1
+            J0 = V[p]
+            value[r, cc] = J0
+            if where[p] == _BOUNDARY:
+                continue
+            d0 = V[p + offs[0]] - J0
+            d1 = V[p + offs[1]] - J0
+            d2 = V[p + offs[2]] - J0
+            d3 = V[p + offs[3]] - J0
+            if d1 <= d0:
+                a0, s0 = d1, 1.0
+            else:
+                a0, s0 = d0, -1.0
+            if d3 <= d2:
+                a1, s1 = d3, 1.0
+            else:
+                a1, s1 = d2, -1.0
+            g0 = -a0 if a0 < 0.0 else 0.0
+            g1 = -a1 if a1 < 0.0 else 0.0
+            norm2 = 0.0 + g0 * g0 + g1 * g1
+            if norm2 > 0.0:
+                nrm = math.sqrt(norm2)
+                u0 = g0 / nrm
+                u1 = g1 / nrm
+            elif a1 < a0:
+                u0, u1 = 0.0, 1.0
+            else:
+                u0, u1 = 1.0, 0.0
+            policy[r, cc, 0] = s0 * u0
+            policy[r, cc, 1] = s1 * u1
+            flow = 0.0 + dl * u0 * a0 + dl * u1 * a1
+            N = 0.0 + dl * (0.0 + u0 + u1)
+            tau = dl * dl / N
+            em1 = math.expm1(-lam * tau)
+            c = cost[0] if scalar else cost[p]
+            inc = c * tau + em1 * J0 + (1.0 + em1) * flow / N
+            rr = abs(inc) * N
+            if not rr <= res:  # NaN propagates
+                res = rr
+    return res / dl
+
+
+@njit(cache=True)
+def _check(V, where, offs, n, lam, dl, cost, exact, U):
+    """Controls (into ``U``, P × n) and max|BJ − J|·N/δ over the free nodes of the padded grid."""
+    a = np.empty(n)
+    sgn = np.empty(n)
+    uabs = np.empty(n)
+    d = np.empty(2 * n)
+    scalar = cost.size == 1
+    res = 0.0
+    for p in range(V.size):
+        if where[p] == _BOUNDARY:
+            continue
+        J0 = V[p]
+        s = 0.0
+        for j in range(2 * n):
+            d[j] = V[p + offs[j]] - J0
+            s += d[j]
+        inc, N = _node_update(d, s, J0, n, 0.0, lam, dl, cost[0] if scalar else cost[p], exact, a,
+                              sgn, uabs)
+        for i in range(n):
+            U[p, i] = sgn[i] * uabs[i]
+        r = abs(inc) * N
+        if not r <= res:  # NaN propagates
+            res = r
+    return res / dl
+
+
+def grid_check(V, where, offs, world, lam: float, cost, exact: bool, pshape, inner):
+    """``(value, policy, residual)`` of the finished pass (value and policy of the world's shape)."""
+    n = world.ndim
+    if n == 2 and not exact:
+        value = np.empty(world.shape)
+        policy = np.zeros(world.shape + (2,))
+        res = _check_paper2(V, where, offs, float(lam), float(world.spacing), cost, value, policy)
+        return value, policy, float(res)
+    U = np.zeros((V.size, n))
+    res = _check(V, where, offs, n, float(lam), float(world.spacing), cost, bool(exact), U)
+    return V.reshape(pshape)[inner].copy(), U.reshape(pshape + (n,))[inner].copy(), float(res)

@@ -1,0 +1,166 @@
+"""The padded-grid σ = 0 kernels (hjbplan.chain._ordered_grid): scalar 2-D twins, the pass, the check.
+
+References written here or elsewhere in the package, never the kernels under test: the n-D local
+updates the 2-D twins copy (bit for bit), the heapq twin of the pass, and the vectorised control
+rule of hjbplan.chain.control for the residual and the policy of the returned field.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from hjbplan import World, solve_hjb
+from hjbplan.chain import _ordered, _ordered_grid, _sweep
+from hjbplan.experiments.paper_maze import paper_maze
+from hjbplan.problems.mapgen import random_map, scaled
+from hjbplan.stencil import build_stencil
+
+from .test_ordered import _improve
+
+pytestmark = pytest.mark.skipif(not _sweep.AVAILABLE, reason="numba not installed")
+
+
+def _pairs(rng, lam, m=4000):
+    """Lower-neighbour pairs as the pass sees them: −γ^T values, ties, +inf, underflowing values."""
+    t = rng.uniform(0.0, 3000.0, m)
+    dt = rng.uniform(0.0, 1.3, m)
+    a = np.stack([-np.exp(-lam * t), -np.exp(-lam * (t + dt))], 1)
+    swap = rng.random(m) < 0.5
+    a[swap] = a[swap][:, ::-1]
+    a[rng.random(m) < 0.05, 1] = np.inf
+    a[rng.random(m) < 0.05, 0] = np.inf
+    a[:50, 1] = a[:50, 0]  # ties
+    a[50:80, 0] = -1e-300 * rng.random(30)  # γ^T below the normal range
+    a[80:90] = np.inf
+    a[90:120, 1] = rng.uniform(0.0, 1.0, 30)  # an obstacle-like neighbour above J
+    return a
+
+
+@pytest.mark.parametrize("c", [0.0, 0.004])
+@pytest.mark.parametrize("gamma", [0.99, 0.5])
+def test_scalar_2d_updates_are_bitwise_the_nd_ones(c, gamma):
+    rng = np.random.default_rng(7)
+    lam = -math.log(gamma)
+    dl = 0.7
+    e1, e2 = _ordered_grid._consts(lam, dl)
+    eld = math.exp(-lam * dl)
+    for a0, a1 in _pairs(rng, lam):
+        a = np.array([a0, a1])
+        ref_p = _ordered_grid._local_paper(a, 2, c, lam, dl, e1, e2)
+        ref_e = _ordered_grid._local_exact(a, 2, c, lam, dl, e1, e2)
+        got_p = _ordered_grid.local_paper2(a0, a1, c, lam, dl, e1, e2)
+        got_e = _ordered_grid.local_exact2(a0, a1, c, lam, dl, eld)
+        assert got_p == ref_p or (math.isnan(got_p) and math.isnan(ref_p)), (a0, a1)
+        assert got_e == ref_e or (math.isnan(got_e) and math.isnan(ref_e)), (a0, a1)
+
+
+def _worlds():
+    yield "maze", scaled(paper_maze(), 3)  # 180², the benchmark family
+    yield "random", random_map(150, 0.3, seed=2)
+    rng = np.random.default_rng(5)
+    ob = rng.random((140, 97)) < 0.2
+    goal = np.zeros_like(ob)
+    goal[3, 4] = goal[120, 90] = True
+    ob[goal] = False
+    ob |= ~World(ob, goal).goal_reachable  # no pockets (a one-cell pocket has no σ = 0 fixed point at 0)
+    cost = np.where(ob, 1.0, np.where(goal, -1.0, 0.0))
+    cost[120, 90] = -0.4
+    yield "two goals, spacing 0.5", World(ob, goal, cost=cost, spacing=0.5, edge_cost=2.0)
+
+
+WORLDS = list(_worlds())
+
+
+@pytest.mark.parametrize("rule", ["paper", "exact"])
+@pytest.mark.parametrize("name, world", WORLDS, ids=[w[0] for w in WORLDS])
+def test_grid_solve_is_the_fixed_point_of_the_vectorised_rule(name, world, rule):
+    """On maps of 14k–32k free nodes: equal to the heapq pass, and BJ = J by control.improve."""
+    lam = -np.log(0.97)
+    st = build_stencil(world)
+    exact = rule == "exact"
+    value, policy, res = _ordered.solve_sigma0_grid(world, lam, None, exact)
+    ref = _ordered.ordered_pass_numpy(world, st, lam, 0.0, exact)[st.free_flat]
+    assert np.max(np.abs(value[world.free] - ref)) <= 2e-15
+    assert np.array_equal(value[~world.free], world.cost[~world.free])
+    ext = st.extend(value, world.edge_cost)
+    u_ref, _, N, inc = _improve(st.differences(ext), ext[st.free_flat], rule, 0.0, lam,
+                                world.spacing, 0.0)
+    assert np.max(np.abs(inc)) < 1e-15  # the plain Bellman residual of the returned field
+    assert res == pytest.approx(np.max(np.abs(inc) * N) / world.spacing, rel=1e-6, abs=1e-16)
+    if exact:  # the argmin is only defined to round-off where two controls tie
+        assert np.mean(np.all(np.abs(policy[world.free] - u_ref) < 1e-7, axis=1)) > 0.99
+    else:
+        np.testing.assert_allclose(policy[world.free], u_ref, rtol=0, atol=1e-15)
+    assert np.all(policy[~world.free] == 0)
+
+
+def test_grid_pass_with_a_running_cost_and_in_3d():
+    rng = np.random.default_rng(11)
+    ob = rng.random((18, 21, 16)) < 0.2
+    goal = np.zeros_like(ob)
+    goal[2, 3, 4] = True
+    ob[goal] = False
+    w = World(ob, goal)
+    st = build_stencil(w)
+    lam = -np.log(0.9)
+    cost = np.where(w.free, rng.uniform(0.0, 0.01, w.shape), 0.0)
+    value, policy, res = _ordered.solve_sigma0_grid(w, lam, cost, False)
+    ref = _ordered.ordered_pass_numpy(w, st, lam, cost[w.free], False)[st.free_flat]
+    assert np.max(np.abs(value[w.free] - ref)) <= 1e-15
+    ext = st.extend(value, w.edge_cost)
+    u_ref, _, _, inc = _improve(st.differences(ext), ext[st.free_flat], "paper", 0.0, lam, 1.0,
+                                cost[w.free])
+    assert np.max(np.abs(inc)) < 1e-15 and res < 1e-14
+    np.testing.assert_allclose(policy[w.free], u_ref, atol=1e-15)
+    assert _ordered.solve_sigma0_grid(w, lam, cost, True) is None  # exact rule: 2-D only
+
+
+def test_solve_hjb_sigma0_on_a_benchmark_sized_maze_is_the_policy_iteration_answer():
+    """The direct σ = 0 path (no policy evaluation) and policy iteration started elsewhere agree."""
+    w = scaled(paper_maze(), 4)  # 240²
+    direct = solve_hjb(w, sigma=0.0, gamma=0.99)
+    assert direct.iterations == 0 and direct.residual <= 1e-10
+    pi = solve_hjb(w, sigma=0.0, gamma=0.99, running_cost=np.zeros(w.shape), initial=np.full(w.shape, -0.5))
+    assert pi.iterations > 0
+    assert np.max(np.abs(direct.value - pi.value)) < 1e-13
+
+
+@pytest.mark.parametrize("A, delta, lam", [(-0.011570725961840935, 3.277801724439061e-05, 0.01005),
+                                           (-0.5, 0.2, 0.1), (-0.9, 1e-9, 0.01), (-1e-3, 1e-6, 1.0)])
+def test_exact_rho0_is_the_minimiser(A, delta, lam):
+    """_exact_rho0 against bisection on φ'(ρ), φ(ρ) = λδq(ρ) − log(−(A + ρΔ)) (convex on [0, ½]).
+
+    The first case is a node of the 1020² maze where the old safeguard fell back to ~30 bisection
+    steps after Newton had converged; the answer was right then too, this pins it.
+    """
+    dl = 1.0
+
+    def dphi(r):
+        return lam * dl * (2 * r - 1) / math.sqrt(1 - 2 * r + 2 * r * r) - delta / (A + r * delta)
+
+    lo, hi = 0.0, 0.5
+    if dphi(0.0) >= 0:
+        ref = 0.0
+    else:
+        for _ in range(200):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if dphi(mid) < 0 else (lo, mid)
+        ref = 0.5 * (lo + hi)
+    rho = _sweep._exact_rho0(A, delta, lam, dl)
+    assert abs(rho - ref) < 1e-12
+
+
+@pytest.mark.parametrize("rule", ["paper", "exact"])
+def test_values_that_underflow_do_not_divide_by_zero(rule):
+    """γ = 0.001, an open 90², goal in a corner: J = −γ^T falls below 1e-300 (J − a underflows to 0;
+    the paper rule's local Newton divided by zero there)."""
+    goal = np.zeros((90, 90), bool)
+    goal[0, 0] = True
+    w = World(np.zeros((90, 90), bool), goal)
+    sol = solve_hjb(w, sigma=0.0, gamma=0.001, control=rule)
+    assert sol.iterations == 0 and sol.residual <= 1e-10
+    assert 0 < np.count_nonzero(np.abs(sol.value) < 1e-290) < w.free.sum()
+    st = build_stencil(w)
+    ref = _ordered.ordered_pass_numpy(w, st, -np.log(0.001), 0.0, rule == "exact")[st.free_flat]
+    assert np.max(np.abs(sol.value[w.free] - ref)) <= 1e-300
