@@ -21,7 +21,16 @@ from scipy.sparse import csgraph
 
 from .world import World
 
-__all__ = ["Stencil", "build_stencil", "check_well_posed"]
+__all__ = ["Stencil", "build_stencil", "check_well_posed", "index_dtype"]
+
+
+def index_dtype(size: int) -> type:
+    """int32 for node indices of a grid of ``size`` cells (plus the edge slot) if they fit, else int64.
+
+    >>> index_dtype(4096 * 4096), index_dtype(2**31)
+    (<class 'numpy.int32'>, <class 'numpy.int64'>)
+    """
+    return np.int32 if size + 1 < 2**31 - 1 else np.int64
 
 
 @dataclass(frozen=True, eq=False)
@@ -31,22 +40,25 @@ class Stencil:
     Attributes
     ----------
     shape : tuple of int
-    free_flat : int64 (m,)
+    free_flat : int (m,)
         Flat (C-order) indices of the m free nodes.
-    nbr : int64 (m, 2n)
+    nbr : int (m, 2n)
         Neighbour indices into the extended vector (``size`` = edge slot; the node itself when the
         neighbour reflects).
-    col : int64 (m, 2n)
+    col : int (m, 2n)
         Position of the neighbour among the free nodes, −1 when it is a boundary node, the edge or
         the node itself (reflection).
+
+    The index arrays are int32 when every index fits (fewer than 2³¹ − 1 cells: half the memory,
+    ~36 bytes per free node in 2-D), else int64 (:func:`index_dtype`); read-only.
     is_self : bool (m, 2n)
         The neighbour reflects (move stays in place).
     """
 
     shape: tuple[int, ...]
-    free_flat: NDArray[np.int64]
-    nbr: NDArray[np.int64]
-    col: NDArray[np.int64]
+    free_flat: NDArray[np.integer]
+    nbr: NDArray[np.integer]
+    col: NDArray[np.integer]
     is_self: NDArray[np.bool_]
 
     @property
@@ -81,11 +93,12 @@ def build_stencil(world: World) -> Stencil:
     shape = world.shape
     n = world.ndim
     size = int(np.prod(shape))
-    free_flat = np.flatnonzero(world.free).astype(np.int64)
+    itype = index_dtype(size)
+    free_flat = np.flatnonzero(world.free).astype(itype)
     idx = np.unravel_index(free_flat, shape)
-    strides = np.array([int(np.prod(shape[i + 1 :])) for i in range(n)], dtype=np.int64)
+    strides = np.array([int(np.prod(shape[i + 1 :])) for i in range(n)], dtype=itype)
     reflect_flat = world.reflecting.ravel()
-    nbr = np.empty((free_flat.size, 2 * n), dtype=np.int64)
+    nbr = np.empty((free_flat.size, 2 * n), dtype=itype)
     for ax in range(n):
         for k, step in enumerate((-1, 1)):
             j = idx[ax] + step
@@ -101,10 +114,11 @@ def build_stencil(world: World) -> Stencil:
             refl[inside] = reflect_flat[nb[inside]]
             nb[refl] = free_flat[refl]
             nbr[:, 2 * ax + k] = nb
-    pos = np.full(size + 1, -1, dtype=np.int64)
-    pos[free_flat] = np.arange(free_flat.size)
+    pos = np.full(size + 1, -1, dtype=itype)
+    pos[free_flat] = np.arange(free_flat.size, dtype=itype)
     is_self = nbr == free_flat[:, None]
-    col = np.where(is_self, -1, pos[nbr])
+    col = np.where(is_self, itype(-1), pos[nbr])
+    del pos
     for a in (free_flat, nbr, col, is_self):
         a.setflags(write=False)
     st = Stencil(tuple(shape), free_flat, nbr, col, is_self)

@@ -204,7 +204,7 @@ _INVALID = {
 def validate_stencil(shape, free, diag, W, col, check: bool = True):
     """Check a stencil-form operator (see the module docstring); return it as contiguous arrays.
 
-    Returns ``(shape, free, diag, W, col)`` with ``diag``, ``W`` float64 and ``col`` int64.
+    Returns ``(shape, free, diag, W, col)`` with ``diag``, ``W`` float64 and ``col`` int64 (int32 kept).
     ``check=False`` checks only the shapes (callers that built the stencil themselves).
     Raises ValueError naming what is wrong.
     """
@@ -225,7 +225,7 @@ def validate_stencil(shape, free, diag, W, col, check: bool = True):
     col_in = np.asarray(col)
     if not np.issubdtype(col_in.dtype, np.integer):
         raise ValueError(f"col must be an integer array, got dtype {col_in.dtype}")
-    col = np.ascontiguousarray(col_in, dtype=np.int64)
+    col = np.ascontiguousarray(col_in, dtype=np.int32 if col_in.dtype == np.int32 else np.int64)
     m = int(np.count_nonzero(free)) if check else diag.shape[0]
     if diag.shape != (m,):
         raise ValueError(f"diag must have shape ({m},) (one entry per free node), got {diag.shape}")
