@@ -310,6 +310,7 @@ def _solve_once(spec: dict, world, state: dict) -> dict:
         t = time.perf_counter()
         sol = solve_hjb(world, **kw)
         out["time"] = time.perf_counter() - t
+        out["solve_peak_mb"] = _rss_mb("VmHWM")  # before bellman_residual's own arrays below
         out["iterations"] = sol.iterations
         out["residual"] = sol.residual
         out["converged"] = bool(sol.converged)
@@ -375,6 +376,9 @@ def run_case(spec: dict, cache: Path | None, outdir: Path | None, *, warm: bool 
             break  # one run is all that is affordable
     res["peak_mb"] = _rss_mb("VmHWM") if reset_ok else _rss_mb("VmHWM")
     res["peak_method"] = "VmHWM after clear_refs" if reset_ok else "ru_maxrss (process lifetime)"
+    # the solve's own peak: the first run's VmHWM read right after its solve (the HJB cases then
+    # build bellman_residual's stencil and differences, which peak_mb includes)
+    res["solve_peak_mb"] = runs[0].get("solve_peak_mb", res["peak_mb"])
     res["reps"] = len(runs)
     res["time"] = float(np.median([r["time"] for r in runs]))
     for k in ("setup", "solve"):
@@ -653,6 +657,13 @@ def _mb(r) -> str:
     return "—" if r is None or "error" in r else f"{r['peak_mb']:.0f}"
 
 
+def _bpc(r) -> str:
+    """Bytes per grid cell of the solve's peak resident memory (interpreter and map included)."""
+    if r is None or "error" in r or not r.get("cells"):
+        return "—"
+    return f"{r.get('solve_peak_mb', r['peak_mb']) * 2**20 / r['cells']:.0f}"
+
+
 def _passes(r) -> str:
     if r is None or "error" in r or r.get("copy_s", 0) <= 0:
         return "—"
@@ -700,6 +711,9 @@ def write_report(results: list[dict], meta: dict, path: Path) -> str:
       "the timed solves, reset with `/proc/self/clear_refs` just before them; it includes the "
       "interpreter, the libraries and the map (the *baseline* RSS before the solve is "
       "listed per family below).")
+    A("- **B/cell**: the solve's own peak resident set over the grid cells (interpreter, libraries "
+      "and map included): VmHWM read right after the first timed solve, before the HJB cases "
+      "compute `bellman_residual` (its stencil and differences are in *peak MB*).")
     A("- **Memory pass**: a measured `np.copyto` of a float64 array with one entry per grid "
       "cell; *passes* = solve time / copy time, i.e. how many full sweeps over one float64 "
       "grid the solve costs (the bandwidth floor is ~1 pass; a relaxation sweep over the "
@@ -734,8 +748,8 @@ def write_report(results: list[dict], meta: dict, path: Path) -> str:
     A("## Harmonic (Laplace, σ → ∞)")
     A("")
     A("| map | n | free cells | method | time (s) | pyamg setup / solve (s) | reps | iters "
-      "| rel. res. | max abs diff of values vs hjbplan | peak MB | time / pyamg | passes |")
-    A("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+      "| rel. res. | max abs diff of values vs hjbplan | peak MB | time / pyamg | passes | B/cell |")
+    A("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for f, n in _maps(R):
         pa = _one(R, family=f, n=n, solver="pyamg")
         for solver in ("hjbplan-harmonic", "pyamg", "direct"):
@@ -745,7 +759,7 @@ def write_report(results: list[dict], meta: dict, path: Path) -> str:
                 A(f"| {f} | {_shape(r)} | {_free(r)} | {solver} | {_time_or_err(r)} | {sp_} | "
                   f"{r.get('reps', '—')} | {r.get('iterations', '—')} | {_fmt(r.get('relres'))} | "
                   f"{_fmt(r.get('maxdiff'))} | {_mb(r)} | {_fmt(_ratio(r, pa), '.2f')} | "
-                  f"{_passes(r)} |")
+                  f"{_passes(r)} | {_bpc(r)} |")
     A("")
     # ------------------------------------------------------------------ sigma = 0
     A("## σ = 0: hjbplan vs scikit-fmm")
@@ -760,13 +774,13 @@ def write_report(results: list[dict], meta: dict, path: Path) -> str:
       "representable (J < −1e−290; γ^T underflows in long mazes).")
     A("")
     A("| map | n | method | time (s) | reps | iters | Bellman | peak MB | time / fmm | "
-      "max / mean abs(J + γ^T) | T rel. diff median / max | passes |")
-    A("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+      "max / mean abs(J + γ^T) | T rel. diff median / max | passes | B/cell |")
+    A("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for f, n in _maps(R):
         fmm = _one(R, family=f, n=n, solver="skfmm")
         for r in _by(R, family=f, n=n, solver="skfmm"):
             A(f"| {f} | {_shape(r)} | skfmm travel_time | {_time_or_err(r)} | {r.get('reps', '—')}"
-              f" | — | — | {_mb(r)} | 1 | — | — | {_passes(r)} |")
+              f" | — | — | {_mb(r)} | 1 | — | — | {_passes(r)} | {_bpc(r)} |")
         for c in ("paper", "exact"):
             for r in _by(R, family=f, n=n, solver="hjbplan-hjb", sigma=0.0, control=c):
                 dd = (f"{_fmt(r.get('fmm_maxdiff'))} / {_fmt(r.get('fmm_meandiff'))}"
@@ -775,7 +789,7 @@ def write_report(results: list[dict], meta: dict, path: Path) -> str:
                       if "fmm_T_median_rel" in r else "—")
                 A(f"| {f} | {_shape(r)} | hjbplan {c} | {_time_or_err(r)} | {r.get('reps', '—')} | "
                   f"{r.get('iterations', '—')} | {_fmt(r.get('bellman'))} | {_mb(r)} | "
-                  f"{_fmt(_ratio(r, fmm), '.2f')} | {dd} | {tt} | {_passes(r)} |")
+                  f"{_fmt(_ratio(r, fmm), '.2f')} | {dd} | {tt} | {_passes(r)} | {_bpc(r)} |")
     A("")
     # ------------------------------------------------------------------ hjb fast
     A("## Optimal control, hjbplan's fast path (policy iteration), every σ")
@@ -784,8 +798,8 @@ def write_report(results: list[dict], meta: dict, path: Path) -> str:
       "reference); *exact / paper*: time of the exact rule over the paper's rule at that σ.")
     A("")
     A("| map | n | σ | rule | time (s) | reps | policy iters | Bellman | peak MB | time / pyamg | "
-      "exact / paper | passes |")
-    A("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+      "exact / paper | passes | B/cell |")
+    A("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for f, n in _maps(R):
         pa = _one(R, family=f, n=n, solver="pyamg")
         for s in SIGMAS:
@@ -795,7 +809,7 @@ def write_report(results: list[dict], meta: dict, path: Path) -> str:
                     ep = _ratio(r, pp) if c == "exact" else None
                     A(f"| {f} | {_shape(r)} | {s:g} | {c} | {_time_or_err(r)} | {r.get('reps', '—')}"
                       f" | {r.get('iterations', '—')} | {_fmt(r.get('bellman'))} | {_mb(r)} | "
-                      f"{_fmt(_ratio(r, pa), '.2f')} | {_fmt(ep, '.2f')} | {_passes(r)} |")
+                      f"{_fmt(_ratio(r, pa), '.2f')} | {_fmt(ep, '.2f')} | {_passes(r)} | {_bpc(r)} |")
     A("")
     # ------------------------------------------------------------------ VI
     vis = _by(R, solver="vi")
@@ -1128,12 +1142,13 @@ def _targets(R, meta) -> list[list[str]]:
         "hjbplan-hjb", "hjbplan-harmonic")]
     if big:
         ok = [r for r in big if "error" not in r]
-        worst = max((r["peak_mb"] for r in ok), default=float("nan"))
+        worst = max((r.get("solve_peak_mb", r["peak_mb"]) for r in ok), default=float("nan"))
         names = ", ".join(_desc(r["spec"]).split(" ", 2)[2] for r in ok) or "none"
         failed = "; ".join(f"{_desc(r['spec']).split(' ', 2)[2]}: {r['error'][:40]}"
                            for r in big if "error" in r)
         wanted = 1 + len(SIGMAS)  # harmonic + the paper rule at every σ
-        per_cell = max((r["peak_mb"] * 2**20 / r["cells"] for r in ok), default=float("nan"))
+        per_cell = max((r.get("solve_peak_mb", r["peak_mb"]) * 2**20 / r["cells"] for r in ok),
+                       default=float("nan"))
         txt = (f"ran: {names}; worst peak {worst:.0f} MB ({per_cell:.0f} B per cell)"
                + (f"; failed: {failed}" if failed else "")
                + f"; {wanted - len(ok)} of the {wanted} solves (harmonic + paper rule at each σ) "
