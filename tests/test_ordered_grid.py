@@ -164,3 +164,20 @@ def test_values_that_underflow_do_not_divide_by_zero(rule):
     st = build_stencil(w)
     ref = _ordered.ordered_pass_numpy(w, st, -np.log(0.001), 0.0, rule == "exact")[st.free_flat]
     assert np.max(np.abs(sol.value[w.free] - ref)) <= 1e-300
+
+
+@pytest.mark.parametrize("shape", [(7, 9), (4, 5, 6), (3, 2, 4, 5)])
+def test_padded_grid_layout(shape):
+    """V and where of the padded grid against a NumPy construction (pad, mask, count)."""
+    rng = np.random.default_rng(len(shape))
+    ob = rng.random(shape) < 0.3
+    goal = (rng.random(shape) < 0.1) & ~ob
+    w = World(ob, goal, cost=np.where(ob, rng.uniform(0, 2, shape), np.where(goal, -1.0, 0.0)),
+              edge_cost=3.0)
+    V, where, offs, cost, pshape, inner, nfree = _ordered_grid.padded(w, None)
+    refV = np.pad(np.where(w.free, np.inf, w.cost), 1, constant_values=3.0)
+    refW = np.pad(np.where(w.free, -1, -2), 1, constant_values=-2)
+    assert np.array_equal(V.reshape(pshape), refV) and np.array_equal(where.reshape(pshape), refW)
+    assert nfree == w.free.sum() and where.dtype == np.int32
+    strides = np.array(refV.strides) // refV.itemsize
+    assert np.array_equal(offs, np.ravel([(-s, s) for s in strides]))

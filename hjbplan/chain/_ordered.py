@@ -160,7 +160,7 @@ def ordered_pass(world, st, lam: float, cost, exact: bool):
         if np.ndim(cost) != 0:
             full = np.zeros(world.shape)
             full.ravel()[st.free_flat] = cost
-        V, where, offs, cpad, pshape, inner = padded(world, full if full is not None else float(cost))
+        V, where, offs, cpad, pshape, inner, _ = padded(world, full if full is not None else float(cost))
         grid_pass(V, where, offs, st.ndim, float(lam), float(world.spacing), cpad, bool(exact), st.m)
         return st.extend(V.reshape(pshape)[inner], world.edge_cost)
     ext, known, pos, c = _prepare(world, st, cost)
@@ -267,8 +267,7 @@ def solve_sigma0_grid(world, lam: float, running_cost, exact: bool):
     n = world.ndim
     if not _sweep.AVAILABLE or not grid_ok(world) or (exact and n != 2) or not fits(world):
         return None
-    V, where, offs, cost, pshape, inner = padded(world, running_cost)
-    nfree = int(np.count_nonzero(where == -1))
+    V, where, offs, cost, pshape, inner, nfree = padded(world, running_cost)
     grid_pass(V, where, offs, n, float(lam), float(world.spacing), cost, bool(exact), nfree)
     return grid_check(V, where, offs, world, lam, cost, exact, pshape, inner)
 

@@ -47,13 +47,14 @@ def padded(world, running_cost):
     """``V``, ``where``, offsets, costs, padded shape and the inner slice (see the module doc).
 
     ``running_cost``: None, a float, or an array of the world's shape (read on free cells only).
+    Returns ``(V, where, offs, cost, pshape, inner, nfree)``, ``V`` and ``where`` flat (C order).
     """
     pshape = tuple(s + 2 for s in world.shape)
     inner = tuple(slice(1, -1) for _ in world.shape)
-    V = np.full(pshape, world.edge_cost)
-    V[inner] = np.where(world.free, np.inf, world.cost)
-    where = np.full(pshape, _BOUNDARY, np.int32)
-    where[inner][world.free] = -1
+    V = np.full(int(np.prod(pshape)), float(world.edge_cost))
+    where = np.full(V.size, _BOUNDARY, np.int32)
+    nfree = _fill(np.ascontiguousarray(world.free).ravel(), np.ascontiguousarray(world.cost, float).ravel(),
+                  np.array(world.shape, np.int64), V, where)
     strides = [int(np.prod(pshape[i + 1:])) for i in range(world.ndim)]
     offs = np.array([o for s in strides for o in (-s, s)], np.int64)
     if running_cost is None or np.ndim(running_cost) == 0:
@@ -61,7 +62,37 @@ def padded(world, running_cost):
     else:
         cost = np.zeros(pshape)
         cost[inner] = np.where(world.free, running_cost, 0.0)
-    return V.ravel(), where.ravel(), offs, cost.ravel(), pshape, inner
+    return V, where, offs, cost.ravel(), pshape, inner, nfree
+
+
+@njit(cache=True)
+def _fill(free, cost, shape, V, where):
+    """Inner cells into the padded ``V`` / ``where`` (free: +inf / −1, boundary: C / −2); nfree."""
+    n = shape.size
+    ps = np.ones(n, np.int64)  # strides of the padded grid
+    for i in range(n - 2, -1, -1):
+        ps[i] = ps[i + 1] * (shape[i + 1] + 2)
+    idx = np.zeros(n, np.int64)
+    p = 0
+    for i in range(n):
+        p += ps[i]  # padded index of inner cell (0, ..., 0)
+    nfree = 0
+    for k in range(free.size):
+        if free[k]:
+            V[p] = math.inf
+            where[p] = -1
+            nfree += 1
+        else:
+            V[p] = cost[k]
+        i = n - 1  # next inner cell in C order
+        idx[i] += 1
+        p += 1
+        while i > 0 and idx[i] == shape[i]:
+            idx[i] = 0
+            p += ps[i - 1] - shape[i] * ps[i]  # back to index 0 on axis i, one up on axis i − 1
+            i -= 1
+            idx[i] += 1
+    return nfree
 
 
 # ------------------------------------------------------------------ local updates (any n)
