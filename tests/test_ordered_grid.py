@@ -181,3 +181,21 @@ def test_padded_grid_layout(shape):
     assert nfree == w.free.sum() and where.dtype == np.int32
     strides = np.array(refV.strides) // refV.itemsize
     assert np.array_equal(offs, np.ravel([(-s, s) for s in strides]))
+
+
+@pytest.mark.parametrize("rule", ["paper", "exact"])
+@pytest.mark.parametrize("with_cost", [False, True])
+def test_scalar_2d_check_is_bitwise_the_nd_check(rule, with_cost):
+    """The 2-D check loop (value, policy, residual) against the n-D one on the same field."""
+    w = random_map(120, 0.3, seed=4)
+    lam = -np.log(0.95)
+    rc = np.random.default_rng(0).uniform(0, 0.003, w.shape) if with_cost else None
+    exact = rule == "exact"
+    V, where, offs, cost, pshape, inner, nfree = _ordered_grid.padded(w, rc)
+    _ordered_grid.grid_pass(V, where, offs, 2, lam, 1.0, cost, exact, nfree)
+    value, policy, res = _ordered_grid.grid_check(V, where, offs, w, lam, cost, exact, pshape, inner)
+    U = np.zeros((V.size, 2))
+    ref = _ordered_grid._check(V, where, offs, 2, lam, 1.0, cost, exact, U)
+    assert res == ref
+    assert np.array_equal(policy, U.reshape(pshape + (2,))[inner])
+    assert np.array_equal(value, V.reshape(pshape)[inner])

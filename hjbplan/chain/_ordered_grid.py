@@ -14,7 +14,7 @@ The queue is an indexed 4-ary heap (keys float64, node ids int32): the front of 
 (~1,600 nodes at 1020²), and a 4-ary heap halves the depth of the binary one. In 2-D the local
 updates are scalar twins of :func:`hjbplan.chain._ordered._local_paper` and ``_local_exact``
 (the same operations in the same order, so the same bits; tests compare them), and the check of
-the paper rule's result (controls and the scaled Bellman residual) is one scalar loop that writes
+the result (controls and the scaled Bellman residual, either rule) is one scalar loop that writes
 the value and the policy straight into the arrays of the world's shape.
 """
 
@@ -24,7 +24,7 @@ import math
 
 import numpy as np
 
-from ._sweep import _exact_theta0, _node_update, njit
+from ._sweep import _exact_rho0, _exact_theta, _exact_theta0, _node_update, njit
 
 __all__ = ["grid_ok", "padded", "grid_pass", "grid_check", "fits"]
 
@@ -469,8 +469,8 @@ def grid_pass(V, where, offs, n, lam, dl, cost, exact, nfree):
 
 # ------------------------------------------------------------------ the check
 @njit(cache=True)
-def _check_paper2(V, where, offs, lam, dl, cost, value, policy):
-    """2-D, paper rule: J into ``value``, the controls into ``policy`` and max|BJ − J|·N/δ.
+def _check2(V, where, offs, lam, dl, cost, exact, value, policy):
+    """2-D: J into ``value``, the rule's controls into ``policy``, and max|BJ − J|·N/δ.
 
     The scalar form of :func:`hjbplan.chain._sweep._node_update` at σ = 0 (the same operations
     in the same order), on the final field: an independent check of the pass, not a by-product.
@@ -498,24 +498,35 @@ def _check_paper2(V, where, offs, lam, dl, cost, value, policy):
                 a1, s1 = d3, 1.0
             else:
                 a1, s1 = d2, -1.0
-            g0 = -a0 if a0 < 0.0 else 0.0
-            g1 = -a1 if a1 < 0.0 else 0.0
-            norm2 = 0.0 + g0 * g0 + g1 * g1
-            if norm2 > 0.0:
-                nrm = math.sqrt(norm2)
-                u0 = g0 / nrm
-                u1 = g1 / nrm
-            elif a1 < a0:
-                u0, u1 = 0.0, 1.0
+            c = cost[0] if scalar else cost[p]
+            if exact:
+                lo_first = a0 <= a1  # the axis with the lower neighbour first
+                dc1, dc2 = (a0, a1) if lo_first else (a1, a0)
+                if c == 0.0 and J0 + dc1 < 0.0:
+                    rho = _exact_rho0(J0 + dc1, dc2 - dc1, lam, dl)
+                    q = math.sqrt(1.0 - 2.0 * rho + 2.0 * rho * rho)
+                    ua, ub = (1.0 - rho) / q, rho / q
+                else:
+                    ua, ub, _ = _exact_theta(dc1, dc2, 0.0, J0, 0.0, lam, dl, c, True)
+                u0, u1 = (ua, ub) if lo_first else (ub, ua)
             else:
-                u0, u1 = 1.0, 0.0
+                g0 = -a0 if a0 < 0.0 else 0.0
+                g1 = -a1 if a1 < 0.0 else 0.0
+                norm2 = 0.0 + g0 * g0 + g1 * g1
+                if norm2 > 0.0:
+                    nrm = math.sqrt(norm2)
+                    u0 = g0 / nrm
+                    u1 = g1 / nrm
+                elif a1 < a0:
+                    u0, u1 = 0.0, 1.0
+                else:
+                    u0, u1 = 1.0, 0.0
             policy[r, cc, 0] = s0 * u0
             policy[r, cc, 1] = s1 * u1
             flow = 0.0 + dl * u0 * a0 + dl * u1 * a1
             N = 0.0 + dl * (0.0 + u0 + u1)
             tau = dl * dl / N
             em1 = math.expm1(-lam * tau)
-            c = cost[0] if scalar else cost[p]
             inc = c * tau + em1 * J0 + (1.0 + em1) * flow / N
             rr = abs(inc) * N
             if not rr <= res:  # NaN propagates
@@ -553,10 +564,10 @@ def _check(V, where, offs, n, lam, dl, cost, exact, U):
 def grid_check(V, where, offs, world, lam: float, cost, exact: bool, pshape, inner):
     """``(value, policy, residual)`` of the finished pass (value and policy of the world's shape)."""
     n = world.ndim
-    if n == 2 and not exact:
+    if n == 2:
         value = np.empty(world.shape)
         policy = np.zeros(world.shape + (2,))
-        res = _check_paper2(V, where, offs, float(lam), float(world.spacing), cost, value, policy)
+        res = _check2(V, where, offs, float(lam), float(world.spacing), cost, bool(exact), value, policy)
         return value, policy, float(res)
     U = np.zeros((V.size, n))
     res = _check(V, where, offs, n, float(lam), float(world.spacing), cost, bool(exact), U)
