@@ -26,10 +26,12 @@ import numpy as np
 __all__ = ["BYTES_PER_CELL", "ENV_CAP", "available_bytes", "memory_budget", "check_memory",
            "human_bytes"]
 
-#: Peak memory per grid cell of a solve, measured on the scaled paper maze (docs/benchmarks.md:
-#: 2040², γ = 0.99, peak RSS over cells: policy iteration ~550 B, harmonic ~390 B), with ~25 %
-#: margin. Scaled by n/2 in n-D.
-BYTES_PER_CELL = {"hjb": 700, "harmonic": 500}
+#: Memory per grid cell that a solve adds to the process (peak RSS over the RSS before it), measured
+#: on the scaled paper maze at γ = 0.99 with int32 stencil indices: policy iteration (σ > 0) 417–451 B
+#: at 1020² (σ = 0.5 the most), harmonic 306 B at 1020² and 272 B at 4080², the σ = 0 ordered pass
+#: 36 B at 1020² and 37 B at 4080² (the pass, its check, value and policy); with ~30 % margin. The
+#: map and the interpreter are already resident and not counted. Scaled by n/2 in n-D.
+BYTES_PER_CELL = {"hjb": 600, "harmonic": 400, "sigma0": 50}
 
 ENV_CAP = "HJBPLAN_MAX_BYTES"
 """Environment variable holding the user's memory cap in bytes (optional)."""
@@ -145,7 +147,9 @@ def memory_budget(cap: int | None = None) -> int | None:
 def check_memory(world, planner: str) -> None:
     """Refuse, before allocating, a solve that would not fit in :func:`memory_budget`.
 
-    Raises MemoryError with the estimate and what to do. Skipped where no limit can be read.
+    ``planner`` is a key of :data:`BYTES_PER_CELL` (``"hjb"``, ``"harmonic"``, ``"sigma0"``: the
+    ordered σ = 0 pass). Raises MemoryError with the estimate and what to do; skipped where no
+    limit can be read.
     """
     need = BYTES_PER_CELL[planner] * max(world.ndim, 2) / 2 * float(np.prod(world.shape))
     have = memory_budget()

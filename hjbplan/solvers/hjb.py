@@ -423,7 +423,7 @@ def _sigma0_direct(world, gamma, control, tol, max_iter, callback, t0) -> Soluti
 
     if not _ordered_ok(world):
         return None
-    check_memory(world, "hjb")
+    check_memory(world, "sigma0")
     fast = solve_sigma0_grid(world, -np.log(gamma), None, control == "exact")
     if fast is None or not fast[2] <= tol:
         return None  # not applicable, or not the fixed point: policy iteration takes over
