@@ -12,7 +12,7 @@ and needs no bounds test, and the pass keeps two arrays per padded cell:
 
 The queue is an indexed 4-ary heap (keys float64, node ids int32): the front of a maze is small
 (~1,600 nodes at 1020²), and a 4-ary heap halves the depth of the binary one. In 2-D the local
-updates are scalar twins of :func:`hjbplan.chain._ordered._local_paper` and ``_local_exact``
+updates are scalar twins of :func:`_local_paper` and :func:`_local_exact`
 (the same operations in the same order, so the same bits; tests compare them), and the check of
 the result (controls and the scaled Bellman residual, either rule) is one scalar loop that writes
 the value and the policy straight into the arrays of the world's shape.
@@ -313,7 +313,12 @@ def _active(J, a0, a1):
 
 @njit(cache=True)
 def local_paper2(a0, a1, c, lam, dl, e1, e2):
-    """:func:`hjbplan.chain._ordered._local_paper` for n = 2 with scalar arguments (same bits)."""
+    """:func:`_local_paper` for n = 2 with scalar arguments (same bits).
+
+    A deliberate twin (reason for the repeat): with two scalars numba keeps the update in
+    registers, ~15 % faster per Newton solve than the array form, which is most of the σ = 0
+    pass; tests/test_ordered_grid.py checks the two agree bit for bit.
+    """
     if a1 < a0:
         amin, a2nd = a1, a0
     else:
@@ -380,7 +385,7 @@ def local_paper2(a0, a1, c, lam, dl, e1, e2):
 
 @njit(cache=True)
 def local_exact2(a0, a1, c, lam, dl, eld):
-    """:func:`hjbplan.chain._ordered._local_exact` for n = 2 (``eld = exp(−λδ)``; same bits)."""
+    """:func:`_local_exact` for n = 2 (``eld = exp(−λδ)``; same bits; a twin like :func:`local_paper2`)."""
     amin = a1 if a1 < a0 else a0
     if not amin < math.inf:
         return math.inf
