@@ -291,7 +291,7 @@ def test_a_grid_too_large_for_memory_is_refused_before_allocation(monkeypatch):
     goal = np.zeros_like(ob)
     goal[0, 0] = True
     w = World(ob, goal)
-    msg = r"needs about 26\.7 MiB .* only 10\.0 MiB is available; coarsen the map"
+    msg = r"needs about 22\.9 MiB .* only 10\.0 MiB is available; coarsen the map"  # 600 B x 200²
     with pytest.raises(MemoryError, match=msg):
         solve_hjb(w, sigma=0.5, gamma=0.9)
     with pytest.raises(MemoryError, match="harmonic"):
