@@ -311,7 +311,12 @@ if limit:
     resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
 from hjbplan.cli import main
 code = main(sys.argv[1:])
-print(json.dumps({"code": code, "maxrss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))
+try:  # this process's own peak: ru_maxrss can carry the parent's peak across a vfork + exec
+    with open("/proc/self/status") as f:
+        peak = next(int(line.split()[1]) for line in f if line.startswith("VmHWM:"))
+except (OSError, StopIteration):
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+print(json.dumps({"code": code, "maxrss_kb": peak}))
 """
 
 
