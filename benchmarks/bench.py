@@ -852,7 +852,7 @@ def write_report(results: list[dict], meta: dict, path: Path) -> str:
     A("## Scaling: fitted exponent of time against cell count")
     A("")
     A("Least-squares slope of log(time) against log(cells) over the sizes measured "
-      "(256² … 2048² where present; the target is ≤ 1.15).")
+      "(256² … 2048² where present; issue 9 asks ≤ 1.1 at every σ).")
     A("")
     A("| map | method | sizes | exponent |")
     A("| --- | --- | --- | --- |")
