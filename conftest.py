@@ -3,7 +3,12 @@
 extra at import time are collected only where that extra is installed."""
 
 import importlib.util
+from pathlib import Path
 
+_ROOT = Path(__file__).parent
 collect_ignore = []
-if importlib.util.find_spec("numba") is None:  # the [fast] extra: numba kernels
-    collect_ignore += ["hjbplan/solvers/_mg_kernels.py", "hjbplan/solvers/_mg_order_kernels.py"]
+if importlib.util.find_spec("numba") is None:  # the [fast] extra: modules that import numba unguarded
+    collect_ignore += [
+        str(p.relative_to(_ROOT)) for p in sorted(_ROOT.glob("hjbplan/**/*.py"))
+        if any(line.startswith(("import numba", "from numba")) for line in p.read_text("utf-8").splitlines())
+    ]

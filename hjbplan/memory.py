@@ -23,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["BYTES_PER_CELL", "ENV_CAP", "available_bytes", "memory_budget", "check_memory",
-           "human_bytes"]
+__all__ = ["BYTES_PER_CELL", "BYTES_PER_CELL_PLAIN", "ENV_CAP", "bytes_per_cell", "available_bytes",
+           "memory_budget", "check_memory", "human_bytes"]
 
 #: Memory per grid cell that a solve adds to the process (peak RSS over the RSS before it), measured
 #: on the scaled paper maze at γ = 0.99 with int32 stencil indices: policy iteration (σ > 0) 417–451 B
@@ -32,6 +32,19 @@ __all__ = ["BYTES_PER_CELL", "ENV_CAP", "available_bytes", "memory_budget", "che
 #: 36 B at 1020² and 37 B at 4080² (the pass, its check, value and policy); with ~30 % margin. The
 #: map and the interpreter are already resident and not counted. Scaled by n/2 in n-D.
 BYTES_PER_CELL = {"hjb": 600, "harmonic": 400, "sigma0": 50}
+
+#: The same without numba (the plain install): the σ = 0 pass runs on heapq and the linear solves on
+#: pyamg, measured at 456 B (σ = 0) and 450 B (harmonic) per cell on the 720² maze; policy iteration
+#: keeps the earlier all-planner figure of 700 B.
+BYTES_PER_CELL_PLAIN = {"hjb": 700, "harmonic": 600, "sigma0": 600}
+
+
+def bytes_per_cell(planner: str) -> int:
+    """The estimate :func:`check_memory` uses for ``planner`` with the installed backend (2-D)."""
+    import importlib.util
+
+    fast = importlib.util.find_spec("numba") is not None
+    return (BYTES_PER_CELL if fast else BYTES_PER_CELL_PLAIN)[planner]
 
 ENV_CAP = "HJBPLAN_MAX_BYTES"
 """Environment variable holding the user's memory cap in bytes (optional)."""
@@ -148,10 +161,10 @@ def check_memory(world, planner: str) -> None:
     """Refuse, before allocating, a solve that would not fit in :func:`memory_budget`.
 
     ``planner`` is a key of :data:`BYTES_PER_CELL` (``"hjb"``, ``"harmonic"``, ``"sigma0"``: the
-    ordered σ = 0 pass). Raises MemoryError with the estimate and what to do; skipped where no
+    ordered σ = 0 pass); the estimate is the installed backend's (:func:`bytes_per_cell`). Raises MemoryError with the estimate and what to do; skipped where no
     limit can be read.
     """
-    need = BYTES_PER_CELL[planner] * max(world.ndim, 2) / 2 * float(np.prod(world.shape))
+    need = bytes_per_cell(planner) * max(world.ndim, 2) / 2 * float(np.prod(world.shape))
     have = memory_budget()
     if have is not None and need > have:
         raise MemoryError(

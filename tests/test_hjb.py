@@ -1,3 +1,5 @@
+import re
+
 import numpy as np
 import pytest
 
@@ -291,7 +293,8 @@ def test_a_grid_too_large_for_memory_is_refused_before_allocation(monkeypatch):
     goal = np.zeros_like(ob)
     goal[0, 0] = True
     w = World(ob, goal)
-    msg = r"needs about 22\.9 MiB .* only 10\.0 MiB is available; coarsen the map"  # 600 B x 200²
+    need = memory.bytes_per_cell("hjb") * 200**2 / 2**20  # 600 B (numba) or 700 B (plain) x 200²
+    msg = rf"needs about {re.escape(f'{need:.1f}')} MiB .* only 10\.0 MiB is available; coarsen the map"
     with pytest.raises(MemoryError, match=msg):
         solve_hjb(w, sigma=0.5, gamma=0.9)
     with pytest.raises(MemoryError, match="harmonic"):

@@ -1,5 +1,6 @@
 """The per-cell memory estimates of hjbplan.memory: the guard uses them, and they bound real solves."""
 
+import importlib.util
 import json
 import subprocess
 import sys
@@ -9,7 +10,7 @@ import numpy as np
 import pytest
 
 from hjbplan import World, solve_harmonic, solve_hjb
-from hjbplan.memory import BYTES_PER_CELL, ENV_CAP
+from hjbplan.memory import BYTES_PER_CELL, ENV_CAP, bytes_per_cell
 
 
 def _open_world(n):
@@ -18,6 +19,8 @@ def _open_world(n):
     return World(np.zeros((n, n), bool), goal)
 
 
+@pytest.mark.skipif(importlib.util.find_spec("numba") is None,
+                    reason="without numba σ = 0 runs through policy iteration's guard (one estimate)")
 def test_the_guard_uses_the_estimate_of_the_solve_that_runs(monkeypatch):
     """A cap between the σ = 0 estimate and the others lets σ = 0 through and refuses the rest."""
     w = _open_world(200)
@@ -68,4 +71,4 @@ def test_a_solve_adds_less_than_its_estimate(planner):
                          check=True, timeout=300)
     r = json.loads(out.stdout.strip().splitlines()[-1])
     per_cell = r["added"] / r["cells"]
-    assert 0 < per_cell <= BYTES_PER_CELL[planner], per_cell
+    assert 0 < per_cell <= bytes_per_cell(planner), per_cell  # the installed backend's estimate
