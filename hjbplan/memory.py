@@ -161,8 +161,8 @@ def check_memory(world, planner: str) -> None:
     """Refuse, before allocating, a solve that would not fit in :func:`memory_budget`.
 
     ``planner`` is a key of :data:`BYTES_PER_CELL` (``"hjb"``, ``"harmonic"``, ``"sigma0"``: the
-    ordered σ = 0 pass); the estimate is the installed backend's (:func:`bytes_per_cell`). Raises MemoryError with the estimate and what to do; skipped where no
-    limit can be read.
+    ordered σ = 0 pass); the estimate is the installed backend's (:func:`bytes_per_cell`). Raises
+    MemoryError with the estimate and what to do; skipped where no limit can be read.
     """
     need = bytes_per_cell(planner) * max(world.ndim, 2) / 2 * float(np.prod(world.shape))
     have = memory_budget()
