@@ -231,3 +231,19 @@ def test_prepare_descent_caches_the_field_descend_uses():
     assert set(descend(sol, starts).fields) == {"log_goal_measure"}
     with pytest.raises(TypeError, match="needs a Solution"):
         prepare_descent(sol.value)
+
+
+def test_goal_measure_refused_beyond_the_memory_budget_keeps_the_value(monkeypatch):
+    # the LU factors' bound (16 B per natural-order fill entry) against the memory budget: over it,
+    # goal_measure says so and the descent keeps J instead of running out of memory
+    import hjbplan.memory as memory
+
+    w = rooms()
+    sol = solve_hjb(w, sigma=2.0, gamma=0.9)
+    st_m = int(np.count_nonzero(w.free))
+    monkeypatch.setattr(memory, "memory_budget", lambda cap=None: 8.0 * st_m * w.shape[1])
+    with pytest.raises(ValueError, match="LU factors .* available; descend the value itself"):
+        goal_measure(sol)
+    assert descent_field(sol).name == "value"
+    monkeypatch.setattr(memory, "memory_budget", lambda cap=None: 32.0 * st_m * w.shape[1])
+    assert goal_measure(sol).shape == w.shape

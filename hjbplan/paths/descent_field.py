@@ -190,12 +190,22 @@ def continue_field(world: World, F: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 def _check_fill(world: World, st, max_fill: float, what: str) -> None:
-    """Refuse a natural-order factorisation whose fill (about m × row length) exceeds ``max_fill``."""
+    """Refuse a natural-order factorisation whose fill (about m × row length) exceeds ``max_fill``
+    or, at 16 bytes per entry (value and index, L and U), the memory budget
+    (:func:`hjbplan.memory.memory_budget`): an upper bound, the fill-reducing order needs less."""
+    from ..memory import human_bytes, memory_budget
+
     band = int(np.prod(world.shape[1:])) if world.ndim > 1 else 1
-    if float(st.m) * band > max_fill:
+    fill = float(st.m) * band
+    if fill > max_fill:
         raise ValueError(
-            f"{what} needs ~{st.m * band:.3g} LU entries on this {world.shape} grid "
+            f"{what} needs ~{fill:.3g} LU entries on this {world.shape} grid "
             f"(limit {max_fill:.3g}); descend the value itself instead")
+    have = memory_budget()
+    if have is not None and 16.0 * fill > have:
+        raise ValueError(
+            f"{what} may need ~{human_bytes(16.0 * fill)} for its LU factors on this {world.shape} "
+            f"grid but only {human_bytes(have)} is available; descend the value itself instead")
 
 
 def _solve_m_matrix(world: World, st, diag, W, rhs, goal_values) -> NDArray[np.float64]:
