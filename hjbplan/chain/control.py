@@ -38,6 +38,7 @@ from .params import ChainParams
 
 __all__ = [
     "ChainParams",
+    "evaluation_system",
     "ControlRule",
     "paper_control",
     "exact_control",
@@ -86,6 +87,22 @@ def chain_weights(
     adv[:, 1::2] = spacing * np.maximum(u, 0.0)
     N = n * sigma * sigma + spacing * np.abs(u).sum(axis=1)
     return adv, N
+
+
+def evaluation_system(st, adv, N, sigma: float, lam: float, spacing: float):
+    """The chain's policy-evaluation matrix for fixed weights (eq. 7–8 in generator form).
+
+    With ``w = σ²/2 + adv`` (m, 2n) and ``τ = δ²/N``: ``e1 = expm1(λτ)``, the diagonal
+    ``N + N·e1 − Σ_{reflecting} w`` (formed without cancellation) and the weights ``W`` (m, 2n) to
+    free neighbours (0 elsewhere; ``st`` the :class:`~hjbplan.stencil.Stencil`). Returns
+    ``(w, e1, diag, W)``: the one copy used by policy evaluation and the goal-hitting measure.
+    """
+    tau = spacing**2 / N
+    e1 = np.expm1(lam * tau)
+    w = 0.5 * sigma**2 + adv
+    diag = N + N * e1 - np.where(st.is_self, w, 0.0).sum(axis=1)
+    W = np.where(st.col >= 0, w, 0.0)
+    return w, e1, diag, W
 
 
 def bellman_rhs(N, flow, J0, p: ChainParams):

@@ -307,7 +307,7 @@ def goal_measure(solution: Solution, *, max_fill: float = 2e8) -> NDArray[np.flo
     >>> bool(np.allclose(goal_measure(sol), -sol.value * World(ob, go).free + go))
     True
     """
-    from ..chain.control import chain_weights
+    from ..chain.control import chain_weights, evaluation_system
 
     if solution.planner != "hjb" or solution.gamma is None or not 0.0 < solution.gamma < 1.0:
         raise ValueError("goal_measure needs an HJB solution with 0 < gamma < 1; got planner "
@@ -321,11 +321,7 @@ def goal_measure(solution: Solution, *, max_fill: float = 2e8) -> NDArray[np.flo
     if not np.all(N > 0):
         raise ValueError("goal_measure needs a unit control on every free node (sigma = 0 and "
                          "a zero policy vector gives the chain no move)")
-    w = 0.5 * sigma * sigma + adv
-    tau = world.spacing**2 / N
-    e1 = np.expm1(-np.log(solution.gamma) * tau)
-    diag = N + N * e1 - np.where(st.is_self, w, 0.0).sum(axis=1)
-    W = np.where(st.col >= 0, w, 0.0)
+    w, _, diag, W = evaluation_system(st, adv, N, sigma, float(-np.log(solution.gamma)), world.spacing)
     wgoal = np.where(world.goal, np.maximum(-np.asarray(world.cost, float), 0.0), 0.0)
     ext = st.extend(wgoal, 0.0)
     rhs = np.where((st.col < 0) & ~st.is_self, w * ext[st.nbr], 0.0).sum(axis=1)

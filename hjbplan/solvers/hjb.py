@@ -35,7 +35,7 @@ from scipy.sparse import csgraph, csr_matrix
 
 from .._deprecate import renamed_keywords
 from .._validate import check_count, check_positive, check_world
-from ..chain.control import ControlRule, improve
+from ..chain.control import ControlRule, evaluation_system, improve
 from ..chain.params import ChainParams
 from ..memory import check_memory
 from ..result import ConvergenceError, IterationInfo, Progress, Solution, Status
@@ -232,12 +232,7 @@ class _Problem:
         """Solve the policy-evaluation system (generator form) for U, with fixed weights."""
         st = self.st
         half = 0.5 * self.sigma**2
-        tau = self.delta**2 / N
-        e1 = np.expm1(self.p.lam * tau)
-        w = half + adv
-        self_w = np.where(st.is_self, w, 0.0).sum(axis=1)
-        diag = N + N * e1 - self_w
-        Wf = np.where(st.col >= 0, w, 0.0)
+        _, e1, diag, Wf = evaluation_system(st, adv, N, self.sigma, self.p.lam, self.delta)
         flow = np.einsum("ij,ij->i", adv, self.dbase)
         if not self.deviation:
             flow = flow + half * self.lap_base

@@ -132,7 +132,7 @@ def compact_col(col, old: Hierarchy | None = None):
         return old.col32
     if col.shape[0] >= np.iinfo(np.int32).max:
         return col
-    return col.astype(np.int32)
+    return np.ascontiguousarray(col, dtype=np.int32)  # the stencil's own array when already int32
 
 
 def _level(indptr, indices, data, diag, dtype) -> Level:
