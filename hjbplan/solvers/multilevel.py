@@ -28,7 +28,9 @@ The scheme (the evidence is in ``docs/architecture.md``, "Multilevel policy iter
   such coarse neighbour takes the nearest one). In the large-σ (deviation) formulation the
   deviation U = J − Φ is prolonged, not J, so that the start keeps its relative precision.
 * Coarse levels are solved to a scaled Bellman residual of ``COARSE_TOL`` (never tighter than the
-  fine tolerance asks), with throw=False: an unconverged coarse level is still a start.
+  fine tolerance asks), with throw=False: an unconverged coarse level is still a start. The
+  residual is absolute, and far from the goals J is tiny (γ^T: ~10⁻⁶ at 1400 steps of γ = 0.99),
+  so a loose coarse tolerance leaves the far regions of a large map unresolved.
 
 Multilevel runs by default (``solve_hjb(multilevel=None)``) on maps of at least ``MIN_CELLS`` free
 nodes, for 0 < σ² ≤ ``MAX_SIGMA2``·δ (the transport-dominated regime, where basin boundaries
@@ -65,8 +67,13 @@ BETA = 0.36
 #: σ_ℓ = 0 (β(δ_ℓ − δ) ≥ σ², every coarse level of σ = 0.5) the fine level started from the
 #: σ = 0 basins and stalled at 2040² (> 300 s); with the floor it takes 4–7 evaluations.
 SIGMA_FLOOR = 0.5
-#: Scaled Bellman residual to which the coarse levels are solved.
-COARSE_TOL = 1e-6
+#: Scaled Bellman residual to which the coarse levels are solved (the fine tolerance asked, if
+#: looser). It was 1e-6: the largest residuals of the fine start were then at nodes with
+#: J ~ −10⁻⁶ (γ^T deep in the maze), where 1e-6 is no precision at all, and the fine level paid a
+#: linear tail of policy iterations to resolve them — maze, σ = 0.5: 7 fine evaluations at 2048²,
+#: 16 at 4096² (σ = 1: 17). At 1e-10 the same 2048² solve takes 4, and the coarse levels did not
+#: cost more (each starts from a better prolonged start); at 1024² both take 4.
+COARSE_TOL = 1e-10
 #: Largest fraction of goal-reaching fine cells that may fall into coarse obstacles.
 MAX_LOST = 0.25
 
