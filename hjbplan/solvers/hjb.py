@@ -74,6 +74,13 @@ DIRECT_FALLBACK_LIMIT = 400_000
 LIN_TOL_CAP = 1e-6
 LIN_TOL_FACTOR = 1e-3
 LIN_TOL_FLOOR = 1e-11
+#: ... but an evaluation whose warm start already meets that tolerance (zero Krylov iterations)
+#: changes nothing, so it is redone at LIN_TOL_REDO × its starting residual (never below
+#: LIN_TOL_MIN): the relative 2-norm floor does not bound the max-norm Bellman residual, and
+#: without the redo random_map(512, 0.3) at σ = 0.5 spent 12 of its 20 evaluations at zero
+#: iterations, the residual creeping from 1.4e-10 to 9.7e-11 by the sweeps alone.
+LIN_TOL_REDO = 1e-2
+LIN_TOL_MIN = 1e-15
 Formulation = Literal["auto", "standard", "deviation"]
 
 
@@ -320,6 +327,9 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
         # inexact (optimistic) policy evaluation: solve only as far as the outer residual needs
         lin_tol = min(LIN_TOL_CAP, max(min(LIN_TOL_FLOOR, 0.1 * tol), LIN_TOL_FACTOR * res))
         U_new, info = prob.evaluate(U, w, N, linear_solver, lin_tol, lin_cache)
+        if info.iterations == 0 and info.residuals and info.residuals[0] > LIN_TOL_MIN:
+            lin_tol = max(LIN_TOL_MIN, LIN_TOL_REDO * info.residuals[0])
+            U_new, info = prob.evaluate(U, w, N, linear_solver, lin_tol, lin_cache)
         out.linear_solver = out.linear_solver or info.method
         if not info.converged:
             out.linear_misses += 1

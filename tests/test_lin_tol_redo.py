@@ -1,0 +1,47 @@
+"""Inexact policy evaluation must make progress: an evaluation whose warm start already meets its
+linear tolerance (zero Krylov iterations) is redone tighter (hjb.LIN_TOL_REDO), so a linear
+tolerance that is loose against the outer (max-norm, scaled Bellman) residual cannot stall PI."""
+
+import numpy as np
+import pytest
+
+from hjbplan.problems import mapgen
+from hjbplan.solvers import hjb
+from hjbplan.solvers.hjb import solve_hjb
+
+try:
+    import numba  # noqa: F401
+
+    SOLVERS = ["multigrid", "amg"]
+except ImportError:  # the plain install: pyamg only
+    SOLVERS = ["amg"]
+
+
+@pytest.fixture
+def loose_evaluations(monkeypatch):
+    # every evaluation asks for a relative residual of 1e-4 only: after the first few the warm
+    # start meets it, and only the redo can bring the Bellman residual to 1e-10
+    monkeypatch.setattr(hjb, "LIN_TOL_CAP", 1e-4)
+    monkeypatch.setattr(hjb, "LIN_TOL_FACTOR", 1e6)
+
+
+@pytest.mark.parametrize("linear_solver", SOLVERS)
+def test_a_met_warm_start_is_redone_until_the_bellman_residual_converges(loose_evaluations,
+                                                                         linear_solver):
+    w = mapgen.random_map(100, 0.3, 0)
+    ref = solve_hjb(w, sigma=0.5, gamma=0.99, linear_solver="direct", multilevel=False,
+                    tol=1e-12)
+    got = solve_hjb(w, sigma=0.5, gamma=0.99, linear_solver=linear_solver, multilevel=False,
+                    max_iter=40, tol=1e-10)
+    assert got.converged and got.residuals[-1] <= 1e-10
+    np.testing.assert_allclose(got.value, ref.value, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("linear_solver", SOLVERS)
+def test_without_the_redo_the_same_solve_stalls(loose_evaluations, monkeypatch, linear_solver):
+    # the control experiment: the redo switched off, the loose evaluations leave PI stuck
+    monkeypatch.setattr(hjb, "LIN_TOL_MIN", np.inf)
+    w = mapgen.random_map(100, 0.3, 0)
+    got = solve_hjb(w, sigma=0.5, gamma=0.99, linear_solver=linear_solver, multilevel=False,
+                    max_iter=40, tol=1e-10, throw=False)
+    assert not got.converged and got.residuals[-1] > 1e-8
