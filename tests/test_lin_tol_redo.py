@@ -1,6 +1,6 @@
-"""Inexact policy evaluation must make progress: an evaluation whose warm start already meets its
-linear tolerance (zero Krylov iterations) is redone tighter (hjb.LIN_TOL_REDO), so a linear
-tolerance that is loose against the outer (max-norm, scaled Bellman) residual cannot stall PI."""
+"""Inexact policy evaluation must make progress: an evaluation at the floor of the linear
+tolerance whose warm start already (nearly) met it is continued tighter (hjb.LIN_TOL_REDO), so a
+floor that is loose against the outer (max-norm, scaled Bellman) residual cannot stall PI."""
 
 import numpy as np
 import pytest
@@ -19,10 +19,11 @@ except ImportError:  # the plain install: pyamg only
 
 @pytest.fixture
 def loose_evaluations(monkeypatch):
-    # every evaluation asks for a relative residual of 1e-4 only: after the first few the warm
-    # start meets it, and only the redo can bring the Bellman residual to 1e-10
+    # the floor of the linear tolerance raised to min(1e-4, 1e6·tol) (every evaluation is at it): after the
+    # first few the warm start meets it, and only the redo can bring the Bellman residual to 1e-11
     monkeypatch.setattr(hjb, "LIN_TOL_CAP", 1e-4)
-    monkeypatch.setattr(hjb, "LIN_TOL_FACTOR", 1e6)
+    monkeypatch.setattr(hjb, "LIN_TOL_FLOOR", 1e-4)
+    monkeypatch.setattr(hjb, "LIN_TOL_BELOW", 1e6)
 
 
 @pytest.mark.parametrize("linear_solver", SOLVERS)
@@ -32,8 +33,8 @@ def test_a_met_warm_start_is_redone_until_the_bellman_residual_converges(loose_e
     ref = solve_hjb(w, sigma=0.5, gamma=0.99, linear_solver="direct", multilevel=False,
                     tol=1e-12)
     got = solve_hjb(w, sigma=0.5, gamma=0.99, linear_solver=linear_solver, multilevel=False,
-                    max_iter=40, tol=1e-10)
-    assert got.converged and got.residuals[-1] <= 1e-10
+                    max_iter=40, tol=1e-11)
+    assert got.converged and got.residuals[-1] <= 1e-11
     np.testing.assert_allclose(got.value, ref.value, rtol=0, atol=1e-9)
 
 

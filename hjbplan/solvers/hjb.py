@@ -66,7 +66,8 @@ MAX_SIGMA = 1e150
 #: grid has at most this many free nodes (a 2-D LU of 4·10⁵ unknowns takes seconds).
 DIRECT_FALLBACK_LIMIT = 400_000
 #: Inexact policy evaluation: each linear solve to relative residual min(LIN_TOL_CAP,
-#: LIN_TOL_FACTOR × the current scaled Bellman residual), never below min(LIN_TOL_FLOOR, tol/10):
+#: LIN_TOL_FACTOR × the current scaled Bellman residual), never below the floor
+#: min(LIN_TOL_FLOOR, LIN_TOL_BELOW·tol):
 #: an evaluation is solved one digit past the outer tolerance and no further. Without the tol
 #: term a fixed 1e-13 floor ran BiCGStab to its 100-iteration cap at the default tol = 1e-10
 #: (540² maze, σ = 50: 1.9 s for one evaluation against 0.1 s), while a fixed 1e-11 floor leaves
@@ -74,11 +75,13 @@ DIRECT_FALLBACK_LIMIT = 400_000
 LIN_TOL_CAP = 1e-6
 LIN_TOL_FACTOR = 1e-3
 LIN_TOL_FLOOR = 1e-11
-#: ... but an evaluation whose warm start already meets that tolerance (zero Krylov iterations)
-#: changes nothing, so it is redone at LIN_TOL_REDO × its starting residual (never below
-#: LIN_TOL_MIN): the relative 2-norm floor does not bound the max-norm Bellman residual, and
-#: without the redo random_map(512, 0.3) at σ = 0.5 spent 12 of its 20 evaluations at zero
-#: iterations, the residual creeping from 1.4e-10 to 9.7e-11 by the sweeps alone.
+LIN_TOL_BELOW = 0.1
+#: ... but an evaluation at that floor whose warm start already (nearly) met it — it cut its
+#: residual less than 10× — changes almost nothing, so it is continued to LIN_TOL_REDO × its
+#: starting residual (never below LIN_TOL_MIN): the relative 2-norm floor does not bound the
+#: max-norm Bellman residual, and without this random_map(512, 0.3) at σ = 0.5 spent 12 of its
+#: 20 evaluations at zero iterations, the residual creeping from 1.4e-10 to 9.7e-11 by the
+#: sweeps alone.
 LIN_TOL_REDO = 1e-2
 LIN_TOL_MIN = 1e-15
 Formulation = Literal["auto", "standard", "deviation"]
@@ -325,11 +328,13 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
         if it == cap:
             break
         # inexact (optimistic) policy evaluation: solve only as far as the outer residual needs
-        lin_tol = min(LIN_TOL_CAP, max(min(LIN_TOL_FLOOR, 0.1 * tol), LIN_TOL_FACTOR * res))
+        floor = min(LIN_TOL_FLOOR, LIN_TOL_BELOW * tol)
+        lin_tol = min(LIN_TOL_CAP, max(floor, LIN_TOL_FACTOR * res))
         U_new, info = prob.evaluate(U, w, N, linear_solver, lin_tol, lin_cache)
-        if info.iterations == 0 and info.residuals and info.residuals[0] > LIN_TOL_MIN:
+        if (lin_tol <= floor and info.converged and info.method != "direct" and info.residuals
+                and info.residuals[-1] > 0.1 * info.residuals[0] > 0.1 * LIN_TOL_MIN):
             lin_tol = max(LIN_TOL_MIN, LIN_TOL_REDO * info.residuals[0])
-            U_new, info = prob.evaluate(U, w, N, linear_solver, lin_tol, lin_cache)
+            U_new, info = prob.evaluate(U_new, w, N, linear_solver, lin_tol, lin_cache)
         out.linear_solver = out.linear_solver or info.method
         if not info.converged:
             out.linear_misses += 1
