@@ -45,12 +45,14 @@ def test_scalar_2d_updates_are_bitwise_the_nd_ones(c, gamma):
     dl = 0.7
     e1, e2 = _ordered_grid._consts(lam, dl)
     eld = math.exp(-lam * dl)
+    X = _ordered_grid.start_table(lam, dl)
+    R = _ordered_grid.rho_table(lam, dl)
     for a0, a1 in _pairs(rng, lam):
         a = np.array([a0, a1])
-        ref_p = _ordered_grid._local_paper(a, 2, c, lam, dl, e1, e2)
-        ref_e = _ordered_grid._local_exact(a, 2, c, lam, dl, e1, e2)
-        got_p = _ordered_grid.local_paper2(a0, a1, c, lam, dl, e1, e2)
-        got_e = _ordered_grid.local_exact2(a0, a1, c, lam, dl, eld)
+        ref_p = _ordered_grid._local_paper(a, 2, c, lam, dl, e1, e2, X)
+        ref_e = _ordered_grid._local_exact(a, 2, c, lam, dl, e1, e2, R)
+        got_p = _ordered_grid.local_paper2(a0, a1, c, lam, dl, e1, e2, X)
+        got_e = _ordered_grid.local_exact2(a0, a1, c, lam, dl, eld, R)
         assert got_p == ref_p or (math.isnan(got_p) and math.isnan(ref_p)), (a0, a1)
         assert got_e == ref_e or (math.isnan(got_e) and math.isnan(ref_e)), (a0, a1)
 
@@ -192,7 +194,8 @@ def test_scalar_2d_check_is_bitwise_the_nd_check(rule, with_cost):
     rc = np.random.default_rng(0).uniform(0, 0.003, w.shape) if with_cost else None
     exact = rule == "exact"
     V, where, offs, cost, pshape, inner, nfree = _ordered_grid.padded(w, rc)
-    _ordered_grid.grid_pass(V, where, offs, 2, lam, 1.0, cost, exact, nfree)
+    table = _ordered_grid.rho_table if exact else _ordered_grid.start_table
+    _ordered_grid.grid_pass(V, where, offs, 2, lam, 1.0, cost, exact, nfree, table(lam, 1.0))
     value, policy, res = _ordered_grid.grid_check(V, where, offs, w, lam, cost, exact, pshape, inner)
     U = np.zeros((V.size, 2))
     ref = _ordered_grid._check(V, where, offs, 2, lam, 1.0, cost, exact, U)

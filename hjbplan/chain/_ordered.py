@@ -36,7 +36,18 @@ import numpy as np
 
 from . import _sweep
 from ._ordered_grid import REOPEN_RTOL as _REOPEN_RTOL
-from ._ordered_grid import _consts, _local_exact, _local_paper, fits, grid_check, grid_ok, grid_pass, padded
+from ._ordered_grid import (
+    _consts,
+    _local_exact,
+    _local_paper,
+    fits,
+    grid_check,
+    grid_ok,
+    grid_pass,
+    padded,
+    rho_table,
+    start_table,
+)
 from ._ordered_grid import pop as _pop
 from ._ordered_grid import push as _push
 from ._sweep import _node_update, njit
@@ -64,12 +75,17 @@ def _gather(k, ext, known, nbr, n, a):
         a[i] = ai
 
 
-@njit(cache=True)
-def _local(k, ext, known, nbr, n, lam, dl, c, exact, a, e1, e2):
+@njit(cache=True, inline="always")
+def _local(k, ext, known, nbr, n, lam, dl, c, exact, a, e1, e2, X):
     _gather(k, ext, known, nbr, n, a)
     if exact:
-        return _local_exact(a, n, c, lam, dl, e1, e2)
-    return _local_paper(a, n, c, lam, dl, e1, e2)
+        return _local_exact(a, n, c, lam, dl, e1, e2, X)
+    return _local_paper(a, n, c, lam, dl, e1, e2, X)
+
+
+def _table(lam, dl, exact):
+    """The rule's table: :func:`hjbplan.chain._ordered_grid.rho_table` or ``start_table``."""
+    return rho_table(lam, dl) if exact else start_table(lam, dl)
 
 
 @njit(cache=True)
@@ -83,7 +99,7 @@ def _axis_changed(q, x, ext, known, nbr, n):
 
 
 @njit(cache=True)
-def _ordered_kernel(ext, known, nbr, free_flat, pos, n, lam, dl, cost, exact):
+def _ordered_kernel(ext, known, nbr, free_flat, pos, n, lam, dl, cost, exact, X):
     e1, e2 = _consts(lam, dl)
     m = free_flat.size
     hv = np.empty(m)
@@ -97,7 +113,7 @@ def _ordered_kernel(ext, known, nbr, free_flat, pos, n, lam, dl, cost, exact):
             q = nbr[k, j]
             if known[q] and ext[q] < 0.0:
                 size = _push(hv, hk, where, size, k, _local(k, ext, known, nbr, n, lam, dl, cost[k],
-                                                            exact, a, e1, e2))
+                                                            exact, a, e1, e2, X))
                 break
     while size > 0:
         v, k, size = _pop(hv, hk, where, size)
@@ -111,7 +127,7 @@ def _ordered_kernel(ext, known, nbr, free_flat, pos, n, lam, dl, cost, exact):
                 continue
             if not _axis_changed(q, x, ext, known, nbr, n):
                 continue
-            vq = _local(q, ext, known, nbr, n, lam, dl, cost[q], exact, a, e1, e2)
+            vq = _local(q, ext, known, nbr, n, lam, dl, cost[q], exact, a, e1, e2, X)
             if done[q]:  # exact rule only: re-queue a finished node whose value falls
                 if vq < ext[free_flat[q]] - _REOPEN_RTOL * abs(ext[free_flat[q]]):
                     size = _push(hv, hk, where, size, q, vq)
@@ -161,11 +177,13 @@ def ordered_pass(world, st, lam: float, cost, exact: bool):
             full = np.zeros(world.shape)
             full.ravel()[st.free_flat] = cost
         V, where, offs, cpad, pshape, inner, _ = padded(world, full if full is not None else float(cost))
-        grid_pass(V, where, offs, st.ndim, float(lam), float(world.spacing), cpad, bool(exact), st.m)
+        grid_pass(V, where, offs, st.ndim, float(lam), float(world.spacing), cpad, bool(exact), st.m,
+                  _table(lam, world.spacing, exact))
         return st.extend(V.reshape(pshape)[inner], world.edge_cost)
     ext, known, pos, c = _prepare(world, st, cost)
     _ordered_kernel(ext, known, np.ascontiguousarray(st.nbr), np.ascontiguousarray(st.free_flat),
-                    pos, st.ndim, float(lam), float(world.spacing), c, bool(exact))
+                    pos, st.ndim, float(lam), float(world.spacing), c, bool(exact),
+                    _table(lam, world.spacing, exact))
     return ext
 
 
@@ -181,6 +199,7 @@ def ordered_pass_numpy(world, st, lam: float, cost, exact: bool):
     free = st.free_flat.tolist()
     n, lam, dl = st.ndim, float(lam), float(world.spacing)
     e1, e2 = _consts(lam, dl)
+    X = _table(lam, dl, exact)
     rule = _py(_local_exact) if exact else _py(_local_paper)
     axes = [(2 * i, 2 * i + 1) for i in range(n)]
     a = [0.0] * n
@@ -193,7 +212,7 @@ def ordered_pass_numpy(world, st, lam: float, cost, exact: bool):
             vp = ext[p] if known[p] else inf
             vq = ext[q] if known[q] else inf
             a[i] = vp if vp < vq else vq
-        return rule(a, n, cost_l[k], lam, dl, e1, e2)
+        return rule(a, n, cost_l[k], lam, dl, e1, e2, X)
 
     m = len(free)
     key = [inf] * m  # current heap key of each free node (inf: not queued)
@@ -268,7 +287,8 @@ def solve_sigma0_grid(world, lam: float, running_cost, exact: bool):
     if not _sweep.AVAILABLE or not grid_ok(world) or (exact and n != 2) or not fits(world):
         return None
     V, where, offs, cost, pshape, inner, nfree = padded(world, running_cost)
-    grid_pass(V, where, offs, n, float(lam), float(world.spacing), cost, bool(exact), nfree)
+    grid_pass(V, where, offs, n, float(lam), float(world.spacing), cost, bool(exact), nfree,
+              _table(lam, world.spacing, exact))
     return grid_check(V, where, offs, world, lam, cost, exact, pshape, inner)
 
 

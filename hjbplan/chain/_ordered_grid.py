@@ -102,15 +102,82 @@ def _consts(lam, dl):
     return math.expm1(-lam * dl), math.expm1(-lam * dl / math.sqrt(2.0))
 
 
+#: intervals of the paper rule's start table (:func:`start_table`); with 2048 the tabulated start
+#: is within ~1e-11 of the root on the benchmark maze and one Newton step finishes every update
+START_INTERVALS = 2048
+#: intervals of the exact rule's table of ρ (:func:`rho_table`): 16 kB, interpolation error ≲ 1e-10
+RHO_INTERVALS = 2048
+NO_TABLE = np.empty(0)  # no table (read-only like the tables: one compiled signature)
+NO_TABLE.flags.writeable = False
+
+
+@njit(cache=True, inline="always")
+def _table_start(amin, a2nd, e1, X):
+    """The tabulated start of the two-axis update (c = 0, amin < 0), or NaN (see :func:`start_table`).
+
+    ``u = (a2nd − amin) / (|amin|·(−e1))`` ∈ [0, 1) is where the second axis lies between the lowest
+    and the 1-D value; the root is ``amin + |amin|·x(u)``, x interpolated linearly in the table.
+    """
+    nt = len(X) - 1
+    u = (a2nd - amin) * nt / (amin * e1)
+    if not (u >= 0.0 and u < nt):  # NaN (underflow) or out of range: no table start
+        return math.nan
+    j = int(u)
+    x = X[j] + (u - j) * (X[j + 1] - X[j])
+    return amin - amin * x
+
+
 @njit(cache=True)
-def _local_paper(a, n, c, lam, dl, e1, e2):
+def _start_table(lam, dl, e1, e2, nt):
+    """``X[j] = 1 + J*`` of the two-axis update at ``a = (−1, −1 + t_j)``, ``t_j = −e1·j/nt``."""
+    X = np.empty(nt + 1)
+    for j in range(nt + 1):
+        t = -e1 * j / nt
+        X[j] = local_paper2(-1.0, -1.0 + t, 0.0, lam, dl, e1, e2, NO_TABLE) + 1.0
+    return X
+
+
+_TABLES: dict = {}
+
+
+def start_table(lam: float, dl: float):
+    """The start table of the paper rule's two-axis update for λ, δ (cached; ``START_INTERVALS`` + 1).
+
+    At c = 0 the local equation is homogeneous of degree one in (a, J) (τ depends on the ratios of
+    the J − a_i only, the average is linear), so its root is ``amin + |amin|·x(u)`` with x a function
+    of ``u = (a2nd − amin)/(|amin|·(1 − e^(−λδ)))`` alone. The table holds x on a uniform grid of u,
+    each entry solved by the update itself from its eikonal start; interpolated linearly it starts
+    Newton within ~1e-11 of the root, so one step (whose size the stopping test still checks)
+    finishes. Built by the numba kernel where numba is installed, else by the same source in
+    Python: both do the same operations in the same order (the same bits).
+    """
+    key = ("paper", float(lam), float(dl))
+    X = _TABLES.get(key)
+    if X is None:
+        e1, e2 = _consts(key[1], key[2])
+        X = _start_table(key[1], key[2], e1, e2, START_INTERVALS)
+        X.flags.writeable = False
+        _cache(key, X)
+    return X
+
+
+def _cache(key, X):
+    if len(_TABLES) >= 16:
+        _TABLES.clear()
+    _TABLES[key] = X
+
+
+@njit(cache=True)
+def _local_paper(a, n, c, lam, dl, e1, e2, X):
     """J(x) at σ = 0 under the paper's rule from the per-axis lower known neighbours ``a`` (n,).
 
     ``a[i] = +inf`` where axis i has no known neighbour; ``e1, e2 = expm1(−λδ), expm1(−λδ/√2)``
-    (:func:`_consts`). Solves ``f(J) = J − F(J) = 0`` with
+    (:func:`_consts`); ``X`` the start table of λ, δ (:func:`start_table`) or an empty array.
+    Solves ``f(J) = J − F(J) = 0`` with
     ``F(J) = c τ + e^(−λτ) Σ u_i a_i / Σ u_i``, ``u ∝ (J − a)^+``, ``τ = δ/Σ u_i`` (eq. 8 at σ = 0):
     the 1-D value along the lowest axis if no other axis lies below it, else Newton steps
-    safeguarded by bisection above the second-lowest a (where f < 0).
+    safeguarded by bisection above the second-lowest a (where f < 0), started from the table
+    where two axes are active and c = 0 (one step then), else from the eikonal form below.
     """
     amin = math.inf
     a2nd = math.inf
@@ -127,8 +194,6 @@ def _local_paper(a, n, c, lam, dl, e1, e2):
         return J  # one active axis: the 1-D value is exact
     lo = a2nd  # f(lo) = lo − (1-D value) < 0
     hi = math.inf
-    # start from the eikonal form of the fixed point, |J − a|_active = δc + avg·expm1(−λτ)δ/τ,
-    # with avg and τ frozen at the axes active at the 1-D value
     k = 0
     sa = 0.0
     sa2 = 0.0
@@ -137,16 +202,22 @@ def _local_paper(a, n, c, lam, dl, e1, e2):
             k += 1
             sa += a[i]
             sa2 += a[i] * a[i]
-    if k == 2:
-        R = dl * c + 0.5 * sa * e2 * math.sqrt(2.0)
-    else:
-        t0 = dl / math.sqrt(k)
-        R = dl * c + (sa / k) * math.expm1(-lam * t0) * dl / t0
-    disc = sa * sa - k * (sa2 - R * R)
-    if disc > 0.0:
-        J0 = (sa + math.sqrt(disc)) / k
-        if lo < J0 < J:
-            J = J0
+    J0 = math.nan
+    if k == 2 and c == 0.0 and amin < 0.0 and len(X) > 1:
+        J0 = _table_start(amin, a2nd, e1, X)
+    if not lo < J0 < J:
+        # start from the eikonal form of the fixed point, |J − a|_active = δc + avg·expm1(−λτ)δ/τ,
+        # with avg and τ frozen at the axes active at the 1-D value
+        if k == 2:
+            R = dl * c + 0.5 * sa * e2 * math.sqrt(2.0)
+        else:
+            t0 = dl / math.sqrt(k)
+            R = dl * c + (sa / k) * math.expm1(-lam * t0) * dl / t0
+        disc = sa * sa - k * (sa2 - R * R)
+        if disc > 0.0:
+            J0 = (sa + math.sqrt(disc)) / k
+    if lo < J0 < J:
+        J = J0
     for _ in range(100):
         k = 0
         s = 0.0
@@ -193,8 +264,12 @@ def _local_paper(a, n, c, lam, dl, e1, e2):
 
 
 @njit(cache=True)
-def _local_exact(a, n, c, lam, dl, e1, e2):
-    """J(x) at σ = 0 under the exact rule (2-D: min over θ; other dimensions: the 1-D value)."""
+def _local_exact(a, n, c, lam, dl, e1, e2, X):
+    """J(x) at σ = 0 under the exact rule (2-D: min over θ; other dimensions: the 1-D value).
+
+    The arguments of :func:`_local_paper`, ``X`` the exact rule's table (:func:`rho_table`) or
+    an empty array.
+    """
     amin = math.inf
     for i in range(n):
         if a[i] < amin:
@@ -204,10 +279,80 @@ def _local_exact(a, n, c, lam, dl, e1, e2):
     J = c * dl + math.exp(-lam * dl) * amin
     if n == 2 and a[0] < math.inf and a[1] < math.inf:
         lo, hi = (a[0], a[1]) if a[0] <= a[1] else (a[1], a[0])
-        Jt = _exact_theta0(lo, hi, lam, dl, c)
+        Jt = _theta0(lo, hi, lam, dl, c, X)
         if Jt < J:
             return Jt
     return J
+
+
+@njit(cache=True, inline="always")
+def _theta0(lo, hi, lam, dl, c, X):
+    """:func:`hjbplan.chain._sweep._exact_theta0` with ρ read from the table ``X`` where it applies.
+
+    At c = 0, lo < 0 the exact rule minimises ``e^(−λδq(ρ))·(lo + ρΔ)`` over ρ, and the minimiser is
+    a function of ``κ = Δ/(λδ|lo|)`` ∈ [0, 1) alone (:func:`rho_table`). The value at a minimiser
+    is insensitive to it to first order: ρ off by ε moves the value by ~φ''·ε²/2 relative
+    (φ = λδq − log(−(lo + ρΔ))), and the table is kept only where that is below 2⁻⁶⁰,
+    so the value is the minimum to below round-off without Newton steps (:func:`rho_table`). Outside
+    the table (c ≠ 0, lo ≥ 0, no table, κ out of range): the function itself.
+    """
+    if c == 0.0 and lo < 0.0 and len(X) > 1:
+        delta = hi - lo
+        if delta + lam * dl * lo >= 0.0:
+            return math.exp(-lam * dl) * lo  # the pure axis: the 1-D value (as _exact_theta0)
+        nt = len(X) - 1
+        u = delta / (lam * dl * -lo) * nt
+        if u >= 0.0 and u < nt:
+            rho = _quadratic(X, u)
+            q = math.sqrt(1.0 - 2.0 * rho + 2.0 * rho * rho)
+            return math.exp(-lam * dl * q) * (lo + rho * delta)  # as _exact_theta0 from its ρ
+    return _exact_theta0(lo, hi, lam, dl, c)
+
+
+@njit(cache=True, inline="always")
+def _quadratic(X, u):
+    """The table X (nodes 0 … nt) at u ∈ [0, nt): the parabola through the nodes j, j + 1, j + 2
+    (j = ⌊u⌋, at most nt − 2: no node past κ = 1, where ρ has a kink)."""
+    j = min(int(u), len(X) - 3)
+    t = u - j
+    x0 = X[j]
+    x1 = X[j + 1]
+    return x0 + t * (x1 - x0) + 0.5 * t * (t - 1.0) * (X[j + 2] - 2.0 * x1 + x0)
+
+
+@njit(cache=True)
+def _rho_table(lam, dl, nt):
+    """``X[j]`` = the exact rule's ρ at ``κ = j/nt`` (A = −1, Δ = κλδ), and the largest error of
+    the interpolation (:func:`_quadratic`) at the quarter points of every interval."""
+    X = np.empty(nt + 1)
+    for j in range(nt + 1):
+        X[j] = _exact_rho0(-1.0, lam * dl * j / nt, lam, dl)
+    err = 0.0
+    for j in range(nt):
+        for k in range(1, 4):
+            u = j + 0.25 * k
+            err = max(err, abs(_quadratic(X, u) - _exact_rho0(-1.0, lam * dl * u / nt, lam, dl)))
+    return X, err
+
+
+def rho_table(lam: float, dl: float):
+    """The exact rule's table of ρ(κ) for λ, δ (cached; ``RHO_INTERVALS`` + 1), or :data:`NO_TABLE`.
+
+    Used only where the value it gives is the minimum to below round-off: with ε the largest
+    interpolation error of ρ (at the midpoints), the value is off by at most
+    ``ε²/2·(2.83·λδ + 4·(λδ)²)`` relative (φ'' = λδq'' + (Δ/P)², q'' ≤ 2√2, Δ/|P| ≤ 2λδ), and the
+    table is kept if that is ≤ 2⁻⁶⁰; else :func:`_theta0` takes the Newton solve every time.
+    """
+    key = ("exact", float(lam), float(dl))
+    X = _TABLES.get(key)
+    if X is None:
+        X, err = _rho_table(key[1], key[2], RHO_INTERVALS)
+        ld = key[1] * key[2]
+        if not 0.5 * err * err * (2.83 * ld + 4.0 * ld * ld) <= 2.0**-60:
+            X = NO_TABLE
+        X.flags.writeable = False
+        _cache(key, X)
+    return X
 
 
 
@@ -230,9 +375,14 @@ def _sift_up(hv, hk, where, i):
 
 
 @njit(cache=True, inline="always")
-def _sift_down(hv, hk, where, i, size):
-    v = hv[i]
-    k = hk[i]
+def _sift_down_hole(hv, hk, where, size):
+    """Refill the hole at the root: the smallest child moves up level by level down to a leaf, and
+    the last element, which the hole is then for, sifts up from there (Floyd's bottom-up order:
+    the last element is a late, large key that belongs near the leaves, so the usual comparison
+    with it on the way down is saved)."""
+    v = hv[size]
+    k = hk[size]
+    i = 0
     while True:
         c = 4 * i + 1
         if c >= size:
@@ -245,15 +395,13 @@ def _sift_down(hv, hk, where, i, size):
             if x < mv:
                 mv = x
                 m = cc
-        if mv >= v:
-            break
         hv[i] = mv
         hk[i] = hk[m]
         where[hk[i]] = i
         i = m
     hv[i] = v
     hk[i] = k
-    where[k] = i
+    _sift_up(hv, hk, where, i)
 
 
 @njit(cache=True, inline="always")
@@ -279,9 +427,7 @@ def pop(hv, hk, where, size):
     where[x] = -1
     size -= 1
     if size > 0:
-        hv[0] = hv[size]
-        hk[0] = hk[size]
-        _sift_down(hv, hk, where, 0, size)
+        _sift_down_hole(hv, hk, where, size)
     return v, x, size
 
 
@@ -311,14 +457,50 @@ def _active(J, a0, a1):
     return k, s, r2, num, sa
 
 
-@njit(cache=True)
-def local_paper2(a0, a1, c, lam, dl, e1, e2):
+@njit(cache=True, inline="always")
+def local_paper2(a0, a1, c, lam, dl, e1, e2, X):
     """:func:`_local_paper` for n = 2 with scalar arguments (same bits).
 
     A deliberate twin (reason for the repeat): with two scalars numba keeps the update in
     registers, ~15 % faster per Newton solve than the array form, which is most of the σ = 0
-    pass; tests/test_ordered_grid.py checks the two agree bit for bit.
+    pass; tests/test_ordered_grid.py checks the two agree bit for bit. The common case (two
+    axes, c = 0, the tabulated start, one Newton step) is written out first, without the loop's
+    bracket bookkeeping: it is that loop's first iteration, operation for operation, and returns
+    only where the loop would return after it; everything else goes to :func:`_paper2_loop`.
     """
+    if a1 < a0:
+        amin, a2nd = a1, a0
+    else:
+        amin, a2nd = a0, a1
+    J = c * dl + e1 * amin + amin  # the 1-D update along the lowest axis (NaN for amin = inf)
+    if a2nd < J and c == 0.0 and amin < 0.0 and len(X) > 1:
+        J0 = _table_start(amin, a2nd, e1, X)
+        if a2nd < J0 < J:
+            g0 = J0 - a0
+            g1 = J0 - a1
+            r2 = 0.0 + g0 * g0 + g1 * g1
+            if r2 > 0.0:
+                s = 0.0 + g0 + g1
+                r = math.sqrt(r2)
+                inv_s = 1.0 / s
+                tau = dl * r * inv_s
+                avg = (0.0 + g0 * a0 + g1 * a1) * inv_s
+                E = math.exp(-lam * tau)
+                f = J0 - (c * tau + E * avg)
+                if f == 0.0:
+                    return J0
+                dtau = dl * (1.0 / r - r * 2 * inv_s * inv_s)
+                den = 1.0 - (c * dtau + E * ((0.0 + a0 + a1 - 2 * avg) * inv_s - lam * dtau * avg))
+                if den > 0.0:
+                    Jn = J0 - f / den
+                    if (a2nd < Jn < J0 if f > 0.0 else J0 < Jn < math.inf) and abs(Jn - J0) <= 1e-9 * abs(Jn):
+                        return Jn
+    return _paper2_loop(a0, a1, c, lam, dl, e1, e2, X)
+
+
+@njit(cache=True)
+def _paper2_loop(a0, a1, c, lam, dl, e1, e2, X):
+    """:func:`local_paper2` in full: the 1-D value, the start, the safeguarded Newton loop."""
     if a1 < a0:
         amin, a2nd = a1, a0
     else:
@@ -341,16 +523,20 @@ def local_paper2(a0, a1, c, lam, dl, e1, e2):
         k += 1
         sa += a1
         sa2 += a1 * a1
-    if k == 2:
-        R = dl * c + 0.5 * sa * e2 * math.sqrt(2.0)
-    else:
-        t0 = dl / math.sqrt(k)
-        R = dl * c + (sa / k) * math.expm1(-lam * t0) * dl / t0
-    disc = sa * sa - k * (sa2 - R * R)
-    if disc > 0.0:
-        J0 = (sa + math.sqrt(disc)) / k
-        if lo < J0 < J:
-            J = J0
+    J0 = math.nan
+    if k == 2 and c == 0.0 and amin < 0.0 and len(X) > 1:
+        J0 = _table_start(amin, a2nd, e1, X)
+    if not lo < J0 < J:
+        if k == 2:
+            R = dl * c + 0.5 * sa * e2 * math.sqrt(2.0)
+        else:
+            t0 = dl / math.sqrt(k)
+            R = dl * c + (sa / k) * math.expm1(-lam * t0) * dl / t0
+        disc = sa * sa - k * (sa2 - R * R)
+        if disc > 0.0:
+            J0 = (sa + math.sqrt(disc)) / k
+    if lo < J0 < J:
+        J = J0
     for _ in range(100):
         k, s, r2, num, sa = _active(J, a0, a1)
         if not r2 > 0.0:
@@ -384,7 +570,7 @@ def local_paper2(a0, a1, c, lam, dl, e1, e2):
 
 
 @njit(cache=True)
-def local_exact2(a0, a1, c, lam, dl, eld):
+def local_exact2(a0, a1, c, lam, dl, eld, X):
     """:func:`_local_exact` for n = 2 (``eld = exp(−λδ)``; same bits; a twin like :func:`local_paper2`)."""
     amin = a1 if a1 < a0 else a0
     if not amin < math.inf:
@@ -392,7 +578,7 @@ def local_exact2(a0, a1, c, lam, dl, eld):
     J = c * dl + eld * amin
     if a0 < math.inf and a1 < math.inf:
         lo, hi = (a0, a1) if a0 <= a1 else (a1, a0)
-        Jt = _exact_theta0(lo, hi, lam, dl, c)
+        Jt = _theta0(lo, hi, lam, dl, c, X)
         if Jt < J:
             return Jt
     return J
@@ -401,9 +587,12 @@ def local_exact2(a0, a1, c, lam, dl, eld):
 
 
 # ------------------------------------------------------------------ the pass
-@njit(cache=True)
-def _glocal(p, V, offs, n, lam, dl, c, exact, a, e1, e2, eld):
-    """The local update at free node p from its known neighbours (unknown ones hold +inf)."""
+@njit(cache=True, inline="always")
+def _glocal(p, V, offs, n, lam, dl, c, exact, a, e1, e2, eld, X):
+    """The local update at free node p from its known neighbours (unknown ones hold +inf).
+
+    Inlined into the pass (a call per update cost ~20 % of the pass at 1020²).
+    """
     if n == 2:
         v1 = V[p + offs[0]]
         v2 = V[p + offs[1]]
@@ -412,20 +601,22 @@ def _glocal(p, V, offs, n, lam, dl, c, exact, a, e1, e2, eld):
         v2 = V[p + offs[3]]
         a1 = v1 if v1 < v2 else v2
         if exact:
-            return local_exact2(a0, a1, c, lam, dl, eld)
-        return local_paper2(a0, a1, c, lam, dl, e1, e2)
+            return local_exact2(a0, a1, c, lam, dl, eld, X)
+        return local_paper2(a0, a1, c, lam, dl, e1, e2, X)
     for i in range(n):
         v1 = V[p + offs[2 * i]]
         v2 = V[p + offs[2 * i + 1]]
         a[i] = v1 if v1 < v2 else v2
     if exact:
-        return _local_exact(a, n, c, lam, dl, e1, e2)
-    return _local_paper(a, n, c, lam, dl, e1, e2)
+        return _local_exact(a, n, c, lam, dl, e1, e2, X)
+    return _local_paper(a, n, c, lam, dl, e1, e2, X)
 
 
 @njit(cache=True)
-def grid_pass(V, where, offs, n, lam, dl, cost, exact, nfree):
+def grid_pass(V, where, offs, n, lam, dl, cost, exact, nfree, X):
     """The ordered pass in place on ``V`` (see the module docstring); nodes reaching no goal get 0.
+
+    ``X``: the rule's table (:func:`start_table`, :func:`rho_table`), or :data:`NO_TABLE`.
 
     The same algorithm as :func:`hjbplan.chain._ordered._ordered_kernel`: a node is finished
     when it leaves the heap; its unfinished neighbours (and, for the exact rule, its finished
@@ -447,7 +638,7 @@ def grid_pass(V, where, offs, n, lam, dl, cost, exact, nfree):
             if V[p + offs[j]] < 0.0:  # next to a goal (unknown nodes hold +inf)
                 c = cost[0] if scalar else cost[p]
                 size = push(hv, hk, where, size, p,
-                            _glocal(p, V, offs, n, lam, dl, c, exact, a, e1, e2, eld))
+                            _glocal(p, V, offs, n, lam, dl, c, exact, a, e1, e2, eld, X))
                 break
     while size > 0:
         v, x, size = pop(hv, hk, where, size)
@@ -461,7 +652,7 @@ def grid_pass(V, where, offs, n, lam, dl, cost, exact, nfree):
                 continue  # known: a boundary node or a finished one
             if V[q + offs[j]] <= v:
                 continue  # x does not change q's lower neighbour along this axis
-            vq = _glocal(q, V, offs, n, lam, dl, cost[0] if scalar else cost[q], exact, a, e1, e2, eld)
+            vq = _glocal(q, V, offs, n, lam, dl, cost[0] if scalar else cost[q], exact, a, e1, e2, eld, X)
             if V[q] < inf:  # exact rule only: re-queue a finished node whose value falls
                 if vq < V[q] - REOPEN_RTOL * abs(V[q]):
                     size = push(hv, hk, where, size, q, vq)
