@@ -621,13 +621,27 @@ def grid_pass(V, where, offs, n, lam, dl, cost, exact, nfree, X):
     The same algorithm as :func:`hjbplan.chain._ordered._ordered_kernel`: a node is finished
     when it leaves the heap; its unfinished neighbours (and, for the exact rule, its finished
     free neighbours, re-queued if they fall by more than round-off) are re-evaluated unless the
-    new value does not change their lower neighbour along that axis.
+    new value does not change their lower neighbour along that axis. The body is compiled once
+    per rule for 2-D grids with one running cost (the rule, n and the cost a constant there: the
+    branches on them cost ~10 % of the pass) and once in general.
     """
+    scalar = cost.size == 1
+    if n == 2 and scalar:
+        if exact:
+            _pass(V, where, offs, 2, lam, dl, cost, True, True, nfree, X)
+        else:
+            _pass(V, where, offs, 2, lam, dl, cost, False, True, nfree, X)
+    else:
+        _pass(V, where, offs, n, lam, dl, cost, exact, scalar, nfree, X)
+
+
+@njit(cache=True, inline="always")
+def _pass(V, where, offs, n, lam, dl, cost, exact, scalar, nfree, X):
+    """The body of :func:`grid_pass` (inlined there with constant n, rule and cost kind)."""
     e1, e2 = _consts(lam, dl)
     eld = math.exp(-lam * dl)
     hv = np.empty(nfree)
     hk = np.empty(nfree, np.int32)
-    scalar = cost.size == 1
     inf = math.inf
     size = 0
     a = np.empty(n)
