@@ -202,3 +202,146 @@ def test_scalar_2d_check_is_bitwise_the_nd_check(rule, with_cost):
     assert res == ref
     assert np.array_equal(policy, U.reshape(pshape + (2,))[inner])
     assert np.array_equal(value, V.reshape(pshape)[inner])
+
+
+# ------------------------------------------------------------------ the start tables
+def _paper_root(a0, a1, lam, dl):
+    """The paper rule's two-axis local equation at c = 0 by bisection (written here, no Newton).
+
+    J = e^(−λτ)·Σ g_i a_i / Σ g_i, g_i = J − a_i, τ = δ|g|/Σ g, on (max(a0, a1), 1-D value).
+    """
+    lo, hi = max(a0, a1), math.exp(-lam * dl) * min(a0, a1)
+
+    def f(J):
+        g0, g1 = J - a0, J - a1
+        s = g0 + g1
+        tau = dl * math.hypot(g0, g1) / s
+        return J - math.exp(-lam * tau) * (g0 * a0 + g1 * a1) / s
+
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if f(mid) > 0:
+            hi = mid
+        else:
+            lo = mid
+    return 0.5 * (lo + hi)
+
+
+@pytest.mark.parametrize("gamma, dl", [(0.99, 1.0), (0.9, 0.3), (0.5, 1.0)])
+def test_paper_start_table_lands_next_to_the_root_and_one_step_finishes(gamma, dl):
+    """The tabulated start is the root to ≲ 1e-8 (3e-10 at γ = 0.99; any scale: the equation is
+    homogeneous at c = 0), and the update from it is the root to round-off, as without the table."""
+    lam = -math.log(gamma)
+    e1, e2 = _ordered_grid._consts(lam, dl)
+    X = _ordered_grid.start_table(lam, dl)
+    rng = np.random.default_rng(1)
+    for _ in range(300):
+        a0 = -math.exp(rng.uniform(-200.0, 0.0))  # −γ^T over many scales
+        a1 = a0 * (1.0 + e1 * rng.uniform(0.0, 1.0))  # the second axis below the 1-D value
+        if rng.random() < 0.5:
+            a0, a1 = a1, a0
+        ref = _paper_root(a0, a1, lam, dl)
+        start = _ordered_grid._table_start(min(a0, a1), max(a0, a1), e1, X)
+        assert abs(start - ref) <= 1e-8 * abs(ref)
+        got = _ordered_grid.local_paper2(a0, a1, 0.0, lam, dl, e1, e2, X)
+        old = _ordered_grid.local_paper2(a0, a1, 0.0, lam, dl, e1, e2, _ordered_grid.NO_TABLE)
+        assert abs(got - ref) <= 1e-15 * abs(ref)  # a few ulp: f itself rounds at that level
+        assert abs(got - old) <= 1e-15 * abs(ref)
+
+
+def _exact_min(lo, hi, lam, dl):
+    """min over ρ ∈ [0, ½] of e^(−λδq(ρ))·(lo + ρ(hi − lo)), q = √(1 − 2ρ + 2ρ²), by golden
+    section (the objective is unimodal there), and the pure axis ρ = 0: written here."""
+    def G(r):
+        return math.exp(-lam * dl * math.sqrt(1 - 2 * r + 2 * r * r)) * (lo + r * (hi - lo))
+
+    a, b = 0.0, 0.5
+    k = (math.sqrt(5.0) - 1.0) / 2.0
+    for _ in range(120):
+        c, d = b - k * (b - a), a + k * (b - a)
+        if G(c) < G(d):
+            b = d
+        else:
+            a = c
+    return min(G(0.0), G(0.5 * (a + b)))
+
+
+@pytest.mark.parametrize("gamma, dl", [(0.99, 1.0), (0.97, 0.5), (0.5, 1.0)])
+def test_exact_rho_table_gives_the_minimum(gamma, dl):
+    """The exact rule's value from the tabulated ρ is the minimum over θ to round-off (the value is
+    flat in ρ at the minimiser), and equals the Newton solve of _sweep._exact_theta0 to 2 ulp."""
+    lam = -math.log(gamma)
+    R = _ordered_grid.rho_table(lam, dl)
+    assert len(R) == _ordered_grid.RHO_INTERVALS + 1
+    rng = np.random.default_rng(2)
+    for _ in range(300):
+        lo = -math.exp(rng.uniform(-200.0, 0.0))
+        hi = lo + rng.uniform(0.0, 1.1) * lam * dl * -lo  # κ ∈ [0, 1.1): past 1 the pure axis
+        got = _ordered_grid._theta0(lo, hi, lam, dl, 0.0, R)
+        assert abs(got - _sweep._exact_theta0(lo, hi, lam, dl, 0.0)) <= 4.5e-16 * abs(lo)
+        assert abs(got - _exact_min(lo, hi, lam, dl)) <= 4.5e-16 * abs(lo)
+
+
+def test_rho_table_is_refused_where_interpolation_is_too_coarse():
+    """At λδ ≈ 20 the quadratic table misses ρ by ~1e-8, too much for the value: no table, and
+    the exact rule's update is then the Newton solve itself."""
+    lam, dl = -math.log(0.001), 3.0
+    assert len(_ordered_grid.rho_table(lam, dl)) == 0
+    assert len(_ordered_grid.rho_table(-math.log(0.99), 1.0)) > 0
+    lo, hi = -0.3, -0.3 + 0.4 * lam * dl * 0.3
+    assert _ordered_grid._theta0(lo, hi, lam, dl, 0.0, _ordered_grid.rho_table(lam, dl)) == \
+        _sweep._exact_theta0(lo, hi, lam, dl, 0.0)
+
+
+@pytest.mark.parametrize("rule", ["paper", "exact"])
+def test_pass_with_tables_agrees_with_the_pass_without(rule):
+    """On the benchmark maze (240², γ = 0.99) the tables move no value by more than 1e-14 (the
+    updates they start differ in the last bits only), and the result's Bellman residual under
+    the vectorised rule stays at round-off."""
+    w = scaled(paper_maze(), 4)
+    lam = -np.log(0.99)
+    exact = rule == "exact"
+    out = []
+    for table in ((_ordered_grid.rho_table if exact else _ordered_grid.start_table)(lam, 1.0),
+                  _ordered_grid.NO_TABLE):
+        V, where, offs, cost, pshape, inner, nfree = _ordered_grid.padded(w, None)
+        _ordered_grid.grid_pass(V, where, offs, 2, lam, 1.0, cost, exact, nfree, table)
+        out.append(V.reshape(pshape)[inner])
+    assert np.max(np.abs(out[0] - out[1])) <= 1e-14
+    st = build_stencil(w)
+    ext = st.extend(out[0], w.edge_cost)
+    _, _, _, inc = _improve(st.differences(ext), ext[st.free_flat], rule, 0.0, lam, 1.0, 0.0)
+    assert np.max(np.abs(inc)) < 1e-15
+
+
+def test_heap_pops_in_key_order_with_decreases():
+    """The indexed 4-ary heap (push, lower a key, pop) against sorting, keys with ties."""
+    rng = np.random.default_rng(4)
+    m = 3000
+    hv, hk = np.empty(m), np.empty(m, np.int32)
+    where = np.full(m, -1, np.int32)
+    key = np.round(rng.uniform(0, 50, m))  # many ties
+    size = 0
+    for k in range(m):
+        size = _heap_push(hv, hk, where, size, k, key[k])
+    low = rng.choice(m, 800, replace=False)
+    key[low] -= rng.uniform(0, 30, 800)
+    for k in low:
+        size = _heap_push(hv, hk, where, size, int(k), key[k])
+        size = _heap_push(hv, hk, where, size, int(k), key[k] + 1.0)  # a higher key: no change
+    got = []
+    while size:
+        v, k, size = _heap_pop(hv, hk, where, size)
+        assert v == key[k] and where[k] == -1
+        got.append(v)
+    assert len(got) == m and np.array_equal(got, np.sort(key))
+
+
+@_sweep.njit
+def _heap_push(hv, hk, where, size, k, v):
+    return _ordered_grid.push(hv, hk, where, size, k, v)
+
+
+@_sweep.njit
+def _heap_pop(hv, hk, where, size):
+    return _ordered_grid.pop(hv, hk, where, size)
