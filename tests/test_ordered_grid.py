@@ -345,3 +345,17 @@ def _heap_push(hv, hk, where, size, k, v):
 @_sweep.njit
 def _heap_pop(hv, hk, where, size):
     return _ordered_grid.pop(hv, hk, where, size)
+
+
+def test_paper_rule_is_bitwise_the_same_in_all_three_passes():
+    """Padded grid (numba), stencil tables (numba) and heapq: the same updates from the same
+    tables in the same causal order, so the paper rule's values agree bit for bit."""
+    w = scaled(paper_maze(), 3)
+    st = build_stencil(w)
+    lam = -np.log(0.99)
+    grid = _ordered.solve_sigma0_grid(w, lam, None, False)[0][w.free]
+    ext, known, pos, c = _ordered._prepare(w, st, 0.0)
+    _ordered._ordered_kernel(ext, known, np.ascontiguousarray(st.nbr), np.ascontiguousarray(st.free_flat),
+                             pos, 2, lam, 1.0, c, False, _ordered_grid.start_table(lam, 1.0))
+    heap = _ordered.ordered_pass_numpy(w, st, lam, 0.0, False)[st.free_flat]
+    assert np.array_equal(grid, ext[st.free_flat]) and np.array_equal(grid, heap)
