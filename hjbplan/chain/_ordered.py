@@ -5,7 +5,8 @@ depends on the node's own value only through the control rule, so J can be compu
 front from the goals outward, like a shortest path:
 
 * the paper's rule uses only neighbours lower than J(x) (``u_i ∝ (J − a_i)^+``), so the local
-  equation — solved for J(x) by Newton's method on ``J − F(J) = 0`` over the active axes — is
+  equation — solved for J(x) by Newton's method on ``J − F(J) = 0`` over the active axes, from a
+  tabulated start (:func:`hjbplan.chain._ordered_grid.start_table`) — is
   *causal*: one pass in increasing order of J is the exact fixed point;
 * the exact rule minimises over θ a right-hand side that does not contain J(x) at all, but may
   draw on a neighbour slightly *above* J(x) (a diagonal step saves time, worth more than the

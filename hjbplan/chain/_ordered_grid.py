@@ -11,11 +11,22 @@ and needs no bounds test, and the pass keeps two arrays per padded cell:
   boundary node (the exact rule re-evaluates finished free nodes, never boundary ones).
 
 The queue is an indexed 4-ary heap (keys float64, node ids int32): the front of a maze is small
-(~1,600 nodes at 1020²), and a 4-ary heap halves the depth of the binary one. In 2-D the local
-updates are scalar twins of :func:`_local_paper` and :func:`_local_exact`
+(~1,600 nodes at 1020²), and a 4-ary heap halves the depth of the binary one. New keys arrive in
+increasing order and lowered ones barely move, so nearly all of the queue's work is the pop; it
+refills the root bottom-up (Floyd). In 2-D the local updates are scalar twins of
+:func:`_local_paper` and :func:`_local_exact`
 (the same operations in the same order, so the same bits; tests compare them), and the check of
 the result (controls and the scaled Bellman residual, either rule) is one scalar loop that writes
 the value and the policy straight into the arrays of the world's shape.
+
+**Start tables.** At c = 0 both rules' two-axis local problems are homogeneous of degree one in
+the neighbour values, so their solutions are one function of one ratio per λδ, tabulated once
+(:func:`start_table`, :func:`rho_table`; cached). The paper rule's root is interpolated to
+~1e-10 and one Newton step of the same safeguarded iteration finishes it (before: 2.5 steps per
+update from the eikonal start); the exact rule's minimiser ρ is interpolated to ~1e-10, and the
+value at it is the minimum to below round-off, since the value is flat in ρ there (before: ~3
+Newton steps in ρ). On the 1020² maze at γ = 0.99 the pass moves no value by more than 1.3e-15
+against the untabulated updates, and the Bellman residual stays at 3e-16.
 """
 
 from __future__ import annotations
