@@ -359,3 +359,19 @@ def test_paper_rule_is_bitwise_the_same_in_all_three_passes():
                              pos, 2, lam, 1.0, c, False, _ordered_grid.start_table(lam, 1.0))
     heap = _ordered.ordered_pass_numpy(w, st, lam, 0.0, False)[st.free_flat]
     assert np.array_equal(grid, ext[st.free_flat]) and np.array_equal(grid, heap)
+
+
+def test_exact_check_with_the_table_is_the_check_without():
+    """The exact rule's check reads ρ from the table: the controls move by ≲ 1e-9 and the scaled
+    Bellman residual (at round-off) by far less than the residual itself; without a table it is
+    bitwise the n-D check (test_scalar_2d_check_is_bitwise_the_nd_check)."""
+    w = scaled(paper_maze(), 4)
+    lam = -np.log(0.99)
+    R = _ordered_grid.rho_table(lam, 1.0)
+    V, where, offs, cost, pshape, inner, nfree = _ordered_grid.padded(w, None)
+    _ordered_grid.grid_pass(V, where, offs, 2, lam, 1.0, cost, True, nfree, R)
+    v1, p1, r1 = _ordered_grid.grid_check(V, where, offs, w, lam, cost, True, pshape, inner, R)
+    v0, p0, r0 = _ordered_grid.grid_check(V, where, offs, w, lam, cost, True, pshape, inner)
+    assert np.array_equal(v1, v0)
+    assert np.max(np.abs(p1 - p0)) <= 1e-9 and np.max(np.abs(p1 - p0)) > 0  # the table was used
+    assert r1 < 1e-15 and abs(r1 - r0) <= 2e-16

@@ -288,9 +288,9 @@ def solve_sigma0_grid(world, lam: float, running_cost, exact: bool):
     if not _sweep.AVAILABLE or not grid_ok(world) or (exact and n != 2) or not fits(world):
         return None
     V, where, offs, cost, pshape, inner, nfree = padded(world, running_cost)
-    grid_pass(V, where, offs, n, float(lam), float(world.spacing), cost, bool(exact), nfree,
-              _table(lam, world.spacing, exact))
-    return grid_check(V, where, offs, world, lam, cost, exact, pshape, inner)
+    table = _table(lam, world.spacing, exact)
+    grid_pass(V, where, offs, n, float(lam), float(world.spacing), cost, bool(exact), nfree, table)
+    return grid_check(V, where, offs, world, lam, cost, exact, pshape, inner, table)
 
 
 @njit(cache=True)

@@ -298,26 +298,40 @@ def _local_exact(a, n, c, lam, dl, e1, e2, X):
 
 @njit(cache=True, inline="always")
 def _theta0(lo, hi, lam, dl, c, X):
-    """:func:`hjbplan.chain._sweep._exact_theta0` with ρ read from the table ``X`` where it applies.
+    """:func:`hjbplan.chain._sweep._exact_theta0` with ρ by :func:`_rho0` (the table ``X``).
 
-    At c = 0, lo < 0 the exact rule minimises ``e^(−λδq(ρ))·(lo + ρΔ)`` over ρ, and the minimiser is
-    a function of ``κ = Δ/(λδ|lo|)`` ∈ [0, 1) alone (:func:`rho_table`). The value at a minimiser
-    is insensitive to it to first order: ρ off by ε moves the value by ~φ''·ε²/2 relative
-    (φ = λδq − log(−(lo + ρΔ))), and the table is kept only where that is below 2⁻⁶⁰,
-    so the value is the minimum to below round-off without Newton steps (:func:`rho_table`). Outside
-    the table (c ≠ 0, lo ≥ 0, no table, κ out of range): the function itself.
+    The same operations as that function, with :func:`_rho0` for its ``_exact_rho0``: the same
+    bits without a table.
     """
-    if c == 0.0 and lo < 0.0 and len(X) > 1:
-        delta = hi - lo
-        if delta + lam * dl * lo >= 0.0:
-            return math.exp(-lam * dl) * lo  # the pure axis: the 1-D value (as _exact_theta0)
-        nt = len(X) - 1
-        u = delta / (lam * dl * -lo) * nt
-        if u >= 0.0 and u < nt:
-            rho = _quadratic(X, u)
-            q = math.sqrt(1.0 - 2.0 * rho + 2.0 * rho * rho)
-            return math.exp(-lam * dl * q) * (lo + rho * delta)  # as _exact_theta0 from its ρ
+    if c == 0.0 and lo < 0.0:
+        rho = _rho0(lo, hi - lo, lam, dl, X)
+        if rho == 0.0:
+            return math.exp(-lam * dl) * lo  # the pure axis: the 1-D value
+        q = math.sqrt(1.0 - 2.0 * rho + 2.0 * rho * rho)
+        return math.exp(-lam * dl * q) * (lo + rho * (hi - lo))
     return _exact_theta0(lo, hi, lam, dl, c)
+
+
+@njit(cache=True, inline="always")
+def _rho0(A, delta, lam, dl, X):
+    """:func:`hjbplan.chain._sweep._exact_rho0` (A < 0) read from the table ``X`` where it has one.
+
+    At c = 0 the exact rule minimises ``e^(−λδq(ρ))·(A + ρΔ)`` over ρ, and the minimiser is a
+    function of ``κ = Δ/(λδ|A|)`` ∈ [0, 1) alone (:func:`rho_table`; κ ≥ 1: the pure axis, ρ = 0,
+    decided as _exact_rho0 decides it). The value at a minimiser is insensitive to it to first
+    order: ρ off by ε moves the value by ~φ''·ε²/2 relative (φ = λδq − log(−(A + ρΔ))), and the
+    table is kept only where that is below 2⁻⁶⁰, so the value is the minimum to below round-off
+    without Newton steps; the controls (1 − ρ, ρ)/q are off by ≲ 1e-10. Without a table, or κ out
+    of its range: _exact_rho0 itself.
+    """
+    if len(X) > 1:
+        if delta + lam * dl * A >= 0.0:
+            return 0.0
+        nt = len(X) - 1
+        u = delta / (lam * dl * -A) * nt
+        if u >= 0.0 and u < nt:
+            return _quadratic(X, u)
+    return _exact_rho0(A, delta, lam, dl)
 
 
 @njit(cache=True, inline="always")
@@ -690,11 +704,12 @@ def _pass(V, where, offs, n, lam, dl, cost, exact, scalar, nfree, X):
 
 # ------------------------------------------------------------------ the check
 @njit(cache=True)
-def _check2(V, where, offs, lam, dl, cost, exact, value, policy):
+def _check2(V, where, offs, lam, dl, cost, exact, value, policy, X):
     """2-D: J into ``value``, the rule's controls into ``policy``, and max|BJ − J|·N/δ.
 
     The scalar form of :func:`hjbplan.chain._sweep._node_update` at σ = 0 (the same operations
-    in the same order), on the final field: an independent check of the pass, not a by-product.
+    in the same order; the exact rule's ρ by :func:`_rho0` from the table ``X``, the same bits
+    with :data:`NO_TABLE`), on the final field: an independent check of the pass, not a by-product.
     """
     H, W = value.shape
     W2 = W + 2
@@ -724,7 +739,7 @@ def _check2(V, where, offs, lam, dl, cost, exact, value, policy):
                 lo_first = a0 <= a1  # the axis with the lower neighbour first
                 dc1, dc2 = (a0, a1) if lo_first else (a1, a0)
                 if c == 0.0 and J0 + dc1 < 0.0:
-                    rho = _exact_rho0(J0 + dc1, dc2 - dc1, lam, dl)
+                    rho = _rho0(J0 + dc1, dc2 - dc1, lam, dl, X)
                     q = math.sqrt(1.0 - 2.0 * rho + 2.0 * rho * rho)
                     ua, ub = (1.0 - rho) / q, rho / q
                 else:
@@ -782,13 +797,17 @@ def _check(V, where, offs, n, lam, dl, cost, exact, U):
     return res / dl
 
 
-def grid_check(V, where, offs, world, lam: float, cost, exact: bool, pshape, inner):
-    """``(value, policy, residual)`` of the finished pass (value and policy of the world's shape)."""
+def grid_check(V, where, offs, world, lam: float, cost, exact: bool, pshape, inner, X=NO_TABLE):
+    """``(value, policy, residual)`` of the finished pass (value and policy of the world's shape).
+
+    ``X``: the exact rule's :func:`rho_table` for its controls (2-D), or :data:`NO_TABLE`.
+    """
     n = world.ndim
     if n == 2:
         value = np.empty(world.shape)
         policy = np.zeros(world.shape + (2,))
-        res = _check2(V, where, offs, float(lam), float(world.spacing), cost, bool(exact), value, policy)
+        res = _check2(V, where, offs, float(lam), float(world.spacing), cost, bool(exact), value, policy,
+                      X if exact else NO_TABLE)
         return value, policy, float(res)
     U = np.zeros((V.size, n))
     res = _check(V, where, offs, n, float(lam), float(world.spacing), cost, bool(exact), U)
