@@ -25,8 +25,9 @@ the neighbour values, so their solutions are one function of one ratio per λδ,
 ~1e-10 and one Newton step of the same safeguarded iteration finishes it (before: 2.5 steps per
 update from the eikonal start); the exact rule's minimiser ρ is interpolated to ~1e-10, and the
 value at it is the minimum to below round-off, since the value is flat in ρ there (before: ~3
-Newton steps in ρ). On the 1020² maze at γ = 0.99 the pass moves no value by more than 1.3e-15
-against the untabulated updates, and the Bellman residual stays at 3e-16.
+Newton steps in ρ); the check reads the exact rule's controls from the same table. On the
+1020² maze at γ = 0.99 the pass moves no value by more than 1.7e-15 against the untabulated
+updates, and the Bellman residual stays at 2–3e-16.
 """
 
 from __future__ import annotations
