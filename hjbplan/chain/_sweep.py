@@ -36,10 +36,18 @@ except ImportError:  # pragma: no cover
         return wrap(a[0]) if a and callable(a[0]) else wrap
 
 
-#: the coarse scan of control._exact_2d: 5 angles on [0, π/4] (cosines and sines precomputed)
+#: the coarse scan of control._exact_2d: 5 angles θ_j = jπ/16 on [0, π/4] (cosines and sines
+#: precomputed), and their half-angle tangents t_j = tan(θ_j/2), the variable of the Newton steps
 _SCAN_T = np.linspace(0.0, 0.25 * np.pi, 5)
 _SCAN_C = np.cos(_SCAN_T)
 _SCAN_S = np.sin(_SCAN_T)
+_SCAN_H = np.tan(0.5 * _SCAN_T)
+_SCAN_W2 = 2.0 / (1.0 + _SCAN_H**2)  # dθ/dt there
+#: Newton steps in t stop once a step is below this: the error after it is ~ step² (quadratic
+#: convergence), far below the round-off of the objective's minimiser (~1e-8, it is flat there)
+_NEWTON_TOL = 1e-7
+#: at most this many Newton (or bisection) steps
+_NEWTON_MAX = 12
 
 
 @njit(cache=True)
@@ -53,30 +61,102 @@ def _obj2cs(ct, st, dc1, dc2, L, J0, sig2, lam, dl, c):
 
 
 @njit(cache=True)
-def _obj2_d(theta, dc1, dc2, L, J0, sig2, lam, dl, c):
-    """First and second θ-derivatives of the objective (as control._objective_2d)."""
-    ct = math.cos(theta)
-    st = math.sin(theta)
-    N = 2.0 * sig2 + dl * (ct + st)
-    iN = 1.0 / N
-    mm = lam * dl * dl
-    h = c * dl * dl
-    E = math.exp(-mm * iN)
-    qt = L + dl * (dc1 * ct + dc2 * st)
-    Np = dl * (ct - st)
-    Npp = -dl * (ct + st)
-    qp = dl * (-dc1 * st + dc2 * ct)
-    qpp = -dl * (dc1 * ct + dc2 * st)
-    iN2 = iN * iN
-    iN3 = iN2 * iN
-    Pp = J0 * E * mm * iN2 - h * iN2
-    Ppp = J0 * E * (mm * mm * iN2 * iN2 - 2.0 * mm * iN3) + 2.0 * h * iN3
-    g1 = E * (mm * iN3 - iN2)
-    g2 = E * (mm * mm * iN3 * iN2 - 4.0 * mm * iN2 * iN2 + 2.0 * iN3)
-    g0 = E * iN
-    F1 = Pp * Np + g1 * Np * qt + g0 * qp
-    F2 = Ppp * Np * Np + Pp * Npp + g2 * Np * Np * qt + g1 * Npp * qt + 2.0 * g1 * Np * qp + g0 * qpp
-    return F1, F2
+def _psi2(ct, st, dc1, dc2, L, J0, sig2, lam, dl, c):
+    """The stationarity function of the 2-D objective and its θ-derivative at u = (ct, st).
+
+    With S = u_1 + u_2, T = dc1·u_1 + dc2·u_2, M = 1/N = 1/(2σ² + δS) and E = e^(−λδ²M), the
+    objective G = cδ²M + (E − 1)J0 + EM(L + δT) has G_θ = δME·ψ with ``ψ = T_θ − M·S_θ·P``,
+    ``P = cδ²/E − λδ²J0 + (L + δT)(1 − λδ²M)``: ψ has the sign of G_θ and the same roots, and
+    without a running cost (c = 0) no exponential at all. Returns ``(ψ, dψ/dθ)``.
+    """
+    S = ct + st
+    R = ct - st  # S_θ (and R_θ = −S)
+    T = dc1 * ct + dc2 * st
+    V = dc2 * ct - dc1 * st  # T_θ (and T_θθ = −T)
+    M = 1.0 / (2.0 * sig2 + dl * S)
+    ld2 = lam * dl * dl
+    A = L + dl * T
+    B = 1.0 - ld2 * M
+    H = c * dl * dl * math.exp(ld2 * M) if c > 0.0 else 0.0
+    P = H - ld2 * J0 + A * B
+    Mt = -dl * M * M * R
+    Pt = (H - A) * ld2 * Mt + dl * V * B
+    return V - M * R * P, -T - Mt * R * P + M * S * P - M * R * Pt
+
+
+@njit(cache=True)
+def _newton_t(t, lo, hi, dc1, dc2, L, J0, sig2, lam, dl, c):
+    """Safeguarded Newton steps on ψ in t = tan(θ/2) inside the bracket [lo, hi] from ``t``.
+
+    u = ((1 − t²), 2t)/(1 + t²) is rational in t (no cos/sin) and dθ/dt = 2/(1 + t²). A step
+    that leaves the bracket, or one where dψ/dt <= 0, is replaced by bisection; the bracket
+    keeps ψ(lo) <= 0 < ψ(hi), so the iteration ends at a minimum of G, not a maximum.
+    """
+    for _ in range(_NEWTON_MAX):
+        w = 1.0 / (1.0 + t * t)
+        F1, F2 = _psi2((1.0 - t * t) * w, 2.0 * t * w, dc1, dc2, L, J0, sig2, lam, dl, c)
+        if F1 > 0:
+            hi = t
+        else:
+            lo = t
+        F2 *= 2.0 * w
+        tn = t - F1 / F2 if F2 > 0 else -1.0
+        if not (lo <= tn <= hi):
+            tn = 0.5 * (lo + hi)
+            if hi - lo < 1e-15:
+                return tn
+        elif abs(tn - t) < _NEWTON_TOL:
+            return tn
+        t = tn
+    return t
+
+
+@njit(cache=True)
+def _scan_g(dc1, dc2, L, J0, sig2, lam, dl, c):
+    """The vectorised form's scan: G at the 5 angles; returns the best index j, G there, and the
+    Newton start in t: the vertex of the parabola through the best point and its neighbours
+    (where it is convex and inside the bracket t_j−1 .. t_j+1, else t_j)."""
+    f0 = _obj2cs(_SCAN_C[0], _SCAN_S[0], dc1, dc2, L, J0, sig2, lam, dl, c)
+    f1 = _obj2cs(_SCAN_C[1], _SCAN_S[1], dc1, dc2, L, J0, sig2, lam, dl, c)
+    f2 = _obj2cs(_SCAN_C[2], _SCAN_S[2], dc1, dc2, L, J0, sig2, lam, dl, c)
+    f3 = _obj2cs(_SCAN_C[3], _SCAN_S[3], dc1, dc2, L, J0, sig2, lam, dl, c)
+    f4 = _obj2cs(_SCAN_C[4], _SCAN_S[4], dc1, dc2, L, J0, sig2, lam, dl, c)
+    fs = (f0, f1, f2, f3, f4)
+    jb = 0
+    fb = f0
+    for j in range(1, 5):
+        if fs[j] < fb:
+            fb = fs[j]
+            jb = j
+    lo = _SCAN_H[jb - 1] if jb > 0 else 0.0
+    hi = _SCAN_H[jb + 1] if jb < 4 else _SCAN_H[4]
+    jm = min(max(jb, 1), 3)
+    x0, x1, x2 = _SCAN_H[jm - 1], _SCAN_H[jm], _SCAN_H[jm + 1]
+    y0, y1, y2 = fs[jm - 1], fs[jm], fs[jm + 1]
+    num = (x1 - x0) * (x1 - x0) * (y1 - y2) - (x1 - x2) * (x1 - x2) * (y1 - y0)
+    den = (x1 - x0) * (y1 - y2) - (x1 - x2) * (y1 - y0)
+    t = _SCAN_H[jb]
+    if den < 0.0:  # den = −(x1 − x0)(x2 − x1)(x2 − x0)·curvature: a convex parabola
+        tv = x1 - 0.5 * num / den
+        if lo <= tv <= hi:
+            t = tv
+    return jb, fb, t
+
+
+@njit(cache=True)
+def _inverse_hermite(x0, x1, y0, y1, g0, g1):
+    """The root of ψ on [x0, x1] (ψ(x0) = y0 <= 0 < y1 = ψ(x1), slopes g0, g1 there) by cubic
+    Hermite interpolation of the inverse function x(ψ) at ψ = 0; the secant root where a slope
+    is not positive (the inverse is not monotone there)."""
+    dy = y1 - y0
+    s = -y0 / dy
+    if not (g0 > 0.0 and g1 > 0.0):
+        return x0 + s * (x1 - x0)
+    s2 = s * s
+    s3 = s2 * s
+    x = ((2.0 * s3 - 3.0 * s2 + 1.0) * x0 + (s3 - 2.0 * s2 + s) * dy / g0
+         + (3.0 * s2 - 2.0 * s3) * x1 + (s3 - s2) * dy / g1)
+    return min(max(x, x0), x1)
 
 
 @njit(cache=True)
@@ -86,42 +166,60 @@ def _exact_theta(dc1, dc2, L, J0, sig2, lam, dl, c, paper):
     ``dc1, dc2`` are the lower differences per axis, ``L`` the diffusion term σ²/2·Σd; ``paper``
     adds the paper's direction as a candidate (it needs the differences to J(x) itself).
 
-    The scalar twin of control._exact_2d: a 5-point scan, safeguarded Newton steps inside the
-    best bracket, then the best of the Newton point, the scan's best and the paper's direction.
+    The scalar twin of control._exact_2d (tests compare them, and both with dense scans over θ),
+    on the same 5 scan angles θ_j = jπ/16, cheaper in three ways:
+
+    * the scan reads the sign of G_θ (of :func:`_psi2`, rational without a running cost) at the
+      5 angles instead of G itself. Where it shows one minimum (G_θ > 0 at θ = 0, or one change
+      from − to +, or G_θ <= 0 at π/4) that is the bracket: the minimum itself at an end, else
+      the interval [θ_k, θ_k+1] of the change. Elsewhere (several minima) it takes the
+      vectorised form's path: the best of 5 values of G and the bracket θ_j ± π/16 around it.
+    * Newton steps (:func:`_newton_t`) in the half-angle tangent t = tan(θ/2), started at the
+      secant root of the bracket (or the vertex of the parabola through the 3 best values), on
+      ψ = G_θ/(δME), whose roots are those of G_θ: one division-only evaluation per step.
+    * the Newton point, the scan's best (multi-minimum path) and the paper's direction are then
+      compared by G as in the vectorised form.
     """
-    q4 = 0.25 * math.pi
-    jb = 0
-    fb = _obj2cs(_SCAN_C[0], _SCAN_S[0], dc1, dc2, L, J0, sig2, lam, dl, c)
-    for j in range(1, 5):
-        f = _obj2cs(_SCAN_C[j], _SCAN_S[j], dc1, dc2, L, J0, sig2, lam, dl, c)
-        if f < fb:
-            fb = f
-            jb = j
-    best = _SCAN_T[jb]
-    h = _SCAN_T[1]
-    lo = max(best - h, 0.0)
-    hi = min(best + h, q4)
-    t = best
-    for _ in range(12):
-        F1, F2 = _obj2_d(t, dc1, dc2, L, J0, sig2, lam, dl, c)
-        if F1 > 0:
-            hi = t
+    p0, q0 = _psi2(_SCAN_C[0], _SCAN_S[0], dc1, dc2, L, J0, sig2, lam, dl, c)
+    p1, q1 = _psi2(_SCAN_C[1], _SCAN_S[1], dc1, dc2, L, J0, sig2, lam, dl, c)
+    p2, q2 = _psi2(_SCAN_C[2], _SCAN_S[2], dc1, dc2, L, J0, sig2, lam, dl, c)
+    p3, q3 = _psi2(_SCAN_C[3], _SCAN_S[3], dc1, dc2, L, J0, sig2, lam, dl, c)
+    p4, q4 = _psi2(_SCAN_C[4], _SCAN_S[4], dc1, dc2, L, J0, sig2, lam, dl, c)
+    qs = (q0, q1, q2, q3, q4)
+    ps = (p0, p1, p2, p3, p4)
+    nmin = 0
+    k = -1
+    if p0 > 0.0:
+        nmin += 1
+    if p4 <= 0.0:
+        nmin += 1
+        k = 4
+    for j in range(4):
+        if ps[j] <= 0.0 < ps[j + 1]:
+            nmin += 1
+            k = j
+    if nmin == 1:
+        if p0 > 0.0:
+            t = 0.0
+        elif k == 4:
+            t = _SCAN_H[4]
         else:
-            lo = t
-        tn = t - F1 / F2 if F2 > 0 else -1.0
-        if not (lo <= tn <= hi):
-            tn = 0.5 * (lo + hi)
-            if hi - lo < 1e-15:
-                t = tn
-                break
-        elif abs(tn - t) < 1e-9:  # a Newton step this small leaves an error below round-off
-            t = tn
-            break
-        t = tn
-    ct, st = math.cos(t), math.sin(t)
-    ft = _obj2cs(ct, st, dc1, dc2, L, J0, sig2, lam, dl, c)
-    if not ft <= fb:
-        ct, st, ft = _SCAN_C[jb], _SCAN_S[jb], fb
+            lo, hi = _SCAN_H[k], _SCAN_H[k + 1]
+            t0 = _inverse_hermite(lo, hi, ps[k], ps[k + 1], qs[k] * _SCAN_W2[k],
+                                  qs[k + 1] * _SCAN_W2[k + 1])
+            t = _newton_t(t0, lo, hi, dc1, dc2, L, J0, sig2, lam, dl, c)
+        w = 1.0 / (1.0 + t * t)
+        ct, st = (1.0 - t * t) * w, 2.0 * t * w
+        ft = _obj2cs(ct, st, dc1, dc2, L, J0, sig2, lam, dl, c)
+    else:
+        jb, fb, t0 = _scan_g(dc1, dc2, L, J0, sig2, lam, dl, c)
+        t = _newton_t(t0, _SCAN_H[jb - 1] if jb > 0 else 0.0,
+                      _SCAN_H[jb + 1] if jb < 4 else _SCAN_H[4], dc1, dc2, L, J0, sig2, lam, dl, c)
+        w = 1.0 / (1.0 + t * t)
+        ct, st = (1.0 - t * t) * w, 2.0 * t * w
+        ft = _obj2cs(ct, st, dc1, dc2, L, J0, sig2, lam, dl, c)
+        if not ft <= fb:
+            ct, st, ft = _SCAN_C[jb], _SCAN_S[jb], fb
     if paper and dc1 < 0.0:  # the paper's direction u ∝ (−dc1, max(−dc2, 0)); at dc1 >= 0 it is θ = 0,
         g2 = -dc2 if dc2 < 0.0 else 0.0  # never better than the scan's best
         gn = math.sqrt(dc1 * dc1 + g2 * g2)
@@ -297,13 +395,113 @@ def _improve_all(base_ext, u_ext, nbr, free_flat, n, sig2, lam, dl, cost, exact,
         inc_out[k] = inc
 
 
+@njit(cache=True)
+def _node2(dm0, dp0, dm1, dp1, J0, L, sig2, lam, dl, c, exact):
+    """2-D form of :func:`_node_update` in scalar locals: the differences to x ∓ e_0, x ∓ e_1 and
+    the diffusion term ``L`` = σ²/2·Σd. Returns ``(|u_0|, |u_1|, sign_0, sign_1, BJ − J, N)``.
+
+    The paper's rule is the generic update's arithmetic operation for operation (bit-identical);
+    the exact rule returns the objective value of :func:`_exact_theta` at its minimiser as BJ − J.
+    """
+    if dp0 <= dm0:
+        a0, s0 = dp0, 1.0
+    else:
+        a0, s0 = dm0, -1.0
+    if dp1 <= dm1:
+        a1, s1 = dp1, 1.0
+    else:
+        a1, s1 = dm1, -1.0
+    if exact:
+        first = a0 <= a1  # the axis with the lower neighbour first
+        dc1, dc2 = (a0, a1) if first else (a1, a0)
+        if sig2 == 0.0 and c == 0.0 and J0 + dc1 < 0.0:
+            rho = _exact_rho0(J0 + dc1, dc2 - dc1, lam, dl)
+            q = math.sqrt(1.0 - 2.0 * rho + 2.0 * rho * rho)
+            v1, v2 = (1.0 - rho) / q, rho / q
+        else:
+            v1, v2, G = _exact_theta(dc1, dc2, L, J0, sig2, lam, dl, c, True)
+            u0, u1 = (v1, v2) if first else (v2, v1)
+            return u0, u1, s0, s1, G, 2.0 * sig2 + dl * (v1 + v2)
+        u0, u1 = (v1, v2) if first else (v2, v1)
+    else:
+        g0 = -a0 if a0 < 0.0 else 0.0
+        g1 = -a1 if a1 < 0.0 else 0.0
+        norm2 = g0 * g0 + g1 * g1
+        if norm2 > 0.0:
+            nrm = math.sqrt(norm2)
+            u0, u1 = g0 / nrm, g1 / nrm
+        elif a1 < a0:
+            u0, u1 = 0.0, 1.0
+        else:
+            u0, u1 = 1.0, 0.0
+    flow = dl * u0 * a0 + dl * u1 * a1
+    N = 2.0 * sig2 + dl * (u0 + u1)
+    tau = dl * dl / N
+    em1 = math.expm1(-lam * tau)
+    return u0, u1, s0, s1, c * tau + em1 * J0 + (1.0 + em1) * (L + flow) / N, N
+
+
+@njit(cache=True)
+def _improve2(base_ext, u_ext, nbr, free_flat, sig2, lam, dl, cost, cstride, exact, deviation,
+              u_out, adv_out, N_out, inc_out):
+    """2-D :func:`_improve_all` (scalar locals; the running cost is ``cost[k·cstride]``)."""
+    for k in range(free_flat.size):
+        x = free_flat[k]
+        b0 = base_ext[x]
+        v0 = u_ext[x]
+        q0, q1, q2, q3 = nbr[k, 0], nbr[k, 1], nbr[k, 2], nbr[k, 3]
+        e0 = u_ext[q0] - v0
+        e1 = u_ext[q1] - v0
+        e2 = u_ext[q2] - v0
+        e3 = u_ext[q3] - v0
+        d0 = (base_ext[q0] - b0) + e0
+        d1 = (base_ext[q1] - b0) + e1
+        d2 = (base_ext[q2] - b0) + e2
+        d3 = (base_ext[q3] - b0) + e3
+        s = (e0 + e1 + e2 + e3) if deviation else (d0 + d1 + d2 + d3)
+        ua0, ua1, s0, s1, inc, N = _node2(d0, d1, d2, d3, b0 + v0, 0.5 * sig2 * s, sig2, lam, dl,
+                                          cost[k * cstride], exact)
+        u_out[k, 0] = s0 * ua0
+        u_out[k, 1] = s1 * ua1
+        if s0 > 0:
+            adv_out[k, 0] = 0.0
+            adv_out[k, 1] = dl * ua0
+        else:
+            adv_out[k, 0] = dl * ua0
+            adv_out[k, 1] = 0.0
+        if s1 > 0:
+            adv_out[k, 2] = 0.0
+            adv_out[k, 3] = dl * ua1
+        else:
+            adv_out[k, 2] = dl * ua1
+            adv_out[k, 3] = 0.0
+        N_out[k] = N
+        inc_out[k] = inc
+
+
+def _cost_array(cost, m):
+    """The running cost as ``(array, stride)``: a scalar is one element read at stride 0."""
+    c = np.asarray(cost, dtype=float)
+    if c.ndim == 0:
+        return c.reshape(1), 0
+    return np.ascontiguousarray(np.broadcast_to(c, (m,))), 1
+
+
 def improve_all(base_ext, u_ext, st, sigma, lam, spacing, cost, exact: bool, deviation: bool):
-    """numba fast path of ``_Problem.step`` (all nodes): returns ``(u, adv, N, inc)``."""
+    """numba fast path of ``_Problem.step`` (all nodes): returns ``(u, adv, N, inc)``.
+
+    2-D grids take the scalar kernel :func:`_improve2`, other dimensions the generic one.
+    """
     m, n = st.m, st.ndim
     u = np.empty((m, n))
     adv = np.empty((m, 2 * n))
     N = np.empty(m)
     inc = np.empty(m)
+    if n == 2:
+        c, cstride = _cost_array(cost, m)
+        _improve2(base_ext, u_ext, st.nbr, st.free_flat, float(sigma) ** 2, float(lam),
+                  float(spacing), c, cstride, bool(exact), bool(deviation), u, adv, N, inc)
+        return u, adv, N, inc
     c = np.broadcast_to(np.asarray(cost, float), (m,))
     _improve_all(base_ext, u_ext, st.nbr, st.free_flat, n, float(sigma) ** 2, float(lam),
                  float(spacing), np.ascontiguousarray(c), bool(exact), bool(deviation), u, adv, N, inc)
@@ -327,18 +525,46 @@ def _sweeps(ext, order, nbr, free_flat, n, sig2, lam, dl, cost, exact, nsweeps, 
                     break
 
 
+@njit(cache=True)
+def _sweeps2(ext, order, nbr, free_flat, sig2, lam, dl, cost, cstride, exact, nsweeps, local):
+    """2-D :func:`_sweeps` (scalar locals; the running cost is ``cost[k·cstride]``)."""
+    for _ in range(nsweeps):
+        for kk in range(order.size):
+            k = order[kk]
+            x = free_flat[k]
+            q0, q1, q2, q3 = nbr[k, 0], nbr[k, 1], nbr[k, 2], nbr[k, 3]
+            c = cost[k * cstride]
+            for _l in range(local):
+                J0 = ext[x]
+                d0 = ext[q0] - J0
+                d1 = ext[q1] - J0
+                d2 = ext[q2] - J0
+                d3 = ext[q3] - J0
+                inc = _node2(d0, d1, d2, d3, J0, 0.5 * sig2 * (d0 + d1 + d2 + d3), sig2, lam, dl,
+                             c, exact)[4]
+                ext[x] += inc
+                if abs(inc) < 1e-16:
+                    break
+
+
 def upwind_sweeps(ext, st, sigma, lam, spacing, cost, exact: bool, nsweeps: int = 2,
                   local: int = 4) -> None:
     """Run ``nsweeps`` upwind-ordered Gauss–Seidel sweeps in place on the extended vector ``ext``.
 
     ``ext`` holds J on every node plus the edge slot (see :class:`hjbplan.stencil.Stencil`);
-    ``cost`` is the running cost per free node (m,). Standard formulation only (small σ).
+    ``cost`` is the running cost, a number or one per free node (m,). Standard formulation only
+    (small σ). 2-D grids take the scalar kernel :func:`_sweeps2`, other dimensions the generic one.
     """
     order = np.argsort(ext[st.free_flat], kind="stable").astype(np.int64)
+    if st.ndim == 2:
+        c, cstride = _cost_array(cost, st.m)
+        _sweeps2(ext, order, st.nbr, st.free_flat, float(sigma) ** 2, float(lam), float(spacing),
+                 c, cstride, bool(exact), int(nsweeps), int(local))
+        return
     c = np.broadcast_to(np.asarray(cost, float), (st.m,)).copy()
     _sweeps(ext, order, np.ascontiguousarray(st.nbr), np.ascontiguousarray(st.free_flat),
-            st.ndim, float(sigma) ** 2, float(lam), float(spacing), c, bool(exact) and st.ndim == 2,
-            int(nsweeps), int(local))
+            st.ndim, float(sigma) ** 2, float(lam), float(spacing), c, False, int(nsweeps),
+            int(local))  # the exact rule outside 2-D sweeps with the paper's (callers skip it)
 
 
 def ordered_upwind(world, st, lam: float, cost, exact: bool):

@@ -1,0 +1,202 @@
+"""The 2-D scalar kernels of hjbplan.chain._sweep against naive references written here.
+
+* ``_exact_theta`` (the exact rule's angle search) against a dense brute-force scan over θ;
+* ``_improve2`` / ``_sweeps2`` (2-D kernels) against the generic n-D kernels and against a
+  Gauss–Seidel sweep done node by node with the vectorised rule of hjbplan.chain.control.
+"""
+
+import numpy as np
+import pytest
+
+from hjbplan import World
+from hjbplan.chain import _sweep
+from hjbplan.chain.control import improve
+from hjbplan.chain.params import ChainParams
+from hjbplan.stencil import build_stencil
+
+pytestmark = pytest.mark.skipif(not _sweep.AVAILABLE, reason="numba not installed")
+
+
+def _objective(theta, dc1, dc2, L, J0, sig2, lam, dl, c):
+    """BJ − J for u = (cos θ, sin θ) towards the lower neighbours (eq. 8 in difference form),
+    and the sum of the magnitudes of its three terms (the scale of its round-off)."""
+    ct, st = np.cos(theta), np.sin(theta)
+    N = 2.0 * sig2 + dl * (ct + st)
+    tau = dl * dl / N
+    parts = (c * tau, np.expm1(-lam * tau) * J0, np.exp(-lam * tau) * (L + dl * (dc1 * ct + dc2 * st)) / N)
+    return parts[0] + parts[1] + parts[2], sum(np.abs(p) for p in parts)
+
+
+def _dense_min(args):
+    """min over θ ∈ [0, π/4]: a 20001-point scan, then golden-section search to 1e-13 rad around
+    its best point (the objective is smooth, so nothing is missed below the scan's step)."""
+    th = np.linspace(0.0, np.pi / 4, 20001)
+    G, _ = _objective(th, *args)
+    j = int(np.argmin(G))
+    lo, hi = th[max(j - 1, 0)], th[min(j + 1, th.size - 1)]
+    r = (np.sqrt(5.0) - 1.0) / 2.0
+    while hi - lo > 1e-13:
+        x1, x2 = hi - r * (hi - lo), lo + r * (hi - lo)
+        if _objective(x1, *args)[0] <= _objective(x2, *args)[0]:
+            hi = x2
+        else:
+            lo = x1
+    return min(G[j], _objective(0.5 * (lo + hi), *args)[0])
+
+
+def _random_cases(rng, k):
+    """Lower differences dc1 <= dc2 with the diffusion term, J0 and the chain parameters, over
+    wide ranges (log-uniform scales; about half without a running cost)."""
+    out = []
+    for _ in range(k):
+        lu = lambda a, b: 10 ** rng.uniform(a, b)  # noqa: E731
+        d = rng.normal(size=4) * lu(-3, 1)
+        a = np.minimum(d[0::2], d[1::2])
+        dc1, dc2 = float(a.min()), float(a.max())
+        if rng.uniform() < 0.1:
+            dc2 = dc1  # a tie between the axes
+        sig2 = float(rng.choice([0.0, lu(-3, 2)]))
+        c = float(rng.choice([0.0, lu(-3, 1)]))
+        out.append((dc1, dc2, 0.5 * sig2 * float(d.sum()), float(rng.normal() * lu(-2, 1)), sig2,
+                    lu(-3, 0.5), lu(-1, 0.5), c))
+    return out
+
+
+#: instances where G has more than one local minimum on [0, π/4] at the scan's resolution (found by
+#: a random search with large λ and diffusion terms): they take the G-value scan's path
+MULTI = [
+    (-2.41850357e-02, -2.03793326e-02, 1.34384341e-01, 5.68133650e-03, 6.70420881, 7.52217169,
+     9.91945732, 0.0),
+    (-4.87590154e-01, -4.32071084e-01, 1.90867625, 5.63230151e-02, 2.94951728, 6.40053204,
+     2.57778457, 1.19724017e-03),
+    (-5.46603560e-01, -5.32750467e-01, 6.29073509, 6.95424933e-03, 0.632214777, 2.53644140,
+     1.08643152, 0.0),
+    (-2.94484615e01, -2.69852032e01, 5.30903930e01, 2.32618838e01, 3.78895579, 0.312056635,
+     8.62005337, 0.0),
+]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_exact_theta_is_the_dense_minimum(seed):
+    rng = np.random.default_rng(seed)
+    cases = _random_cases(rng, 150) + (MULTI if seed == 0 else [])
+    for args in cases:
+        ct, st, G = _sweep._exact_theta(*args, False)
+        assert ct >= st >= 0.0 and abs(ct * ct + st * st - 1.0) < 1e-15
+        theta = np.arctan2(st, ct)
+        Gt, scale = _objective(theta, *args)
+        assert G == pytest.approx(Gt, abs=1e-15 * scale)  # the value returned is G(θ) there
+        best = _dense_min(args)
+        assert G <= best + 1e-15 * scale, (args, G, best)
+
+
+def test_the_multi_minimum_instances_have_several_minima():
+    """MULTI above exercises the scan-by-values path: its objectives really have two minima."""
+    th = np.linspace(0.0, np.pi / 4, 2001)
+    for args in MULTI:
+        G, _ = _objective(th, *args)
+        interior = np.sum((G[1:-1] < G[:-2]) & (G[1:-1] < G[2:]))
+        assert interior + (G[0] < G[1]) + (G[-1] < G[-2]) >= 2
+
+
+def _world(kind, shape=(13, 17)):
+    rng = np.random.default_rng(7)
+    ob = rng.uniform(size=shape) < 0.2
+    goal = np.zeros(shape, bool)
+    goal[3, 4] = goal[10, 12] = True
+    ob[goal] = False
+    if kind == "periodic":
+        return World(ob, goal, spacing=0.8, periodic=(True, False))
+    if kind == "reflecting":
+        return World(ob, goal, spacing=0.8, edge_reflecting=True)
+    return World(ob, goal, spacing=0.8)
+
+
+def _field(w, st, rng):
+    J = np.where(w.free, rng.uniform(-1.0, 0.3, size=w.shape), w.cost)
+    return st.extend(J, w.edge_cost)
+
+
+@pytest.mark.parametrize("kind", ["plain", "periodic", "reflecting"])
+@pytest.mark.parametrize("rule", ["paper", "exact"])
+@pytest.mark.parametrize("sigma", [0.0, 0.6])
+def test_improve2_equals_generic_and_vectorised(kind, rule, sigma):
+    w = _world(kind)
+    st = build_stencil(w)
+    rng = np.random.default_rng(1)
+    base = _field(w, st, rng)
+    uext = np.zeros(st.size + 1)
+    uext[st.free_flat] = rng.uniform(-0.2, 0.2, st.m)
+    lam, dl, exact = -np.log(0.9), 0.8, rule == "exact"
+    cost = rng.uniform(0, 0.3, st.m)
+    for deviation in (False, True):
+        outs = []
+        for kernel in ("2d", "generic"):
+            u, adv, N, inc = (np.empty((st.m, 2)), np.empty((st.m, 4)), np.empty(st.m),
+                              np.empty(st.m))
+            if kernel == "2d":
+                _sweep._improve2(base, uext, st.nbr, st.free_flat, sigma**2, lam, dl, cost, 1, exact,
+                                 deviation, u, adv, N, inc)
+            else:
+                _sweep._improve_all(base, uext, st.nbr, st.free_flat, 2, sigma**2, lam, dl, cost,
+                                    exact, deviation, u, adv, N, inc)
+            outs.append((u, adv, N, inc))
+        if rule == "paper":  # the same operations in the same order
+            for a, b in zip(*outs, strict=True):
+                np.testing.assert_array_equal(a, b)
+        else:  # BJ − J is the angle search's own value of the objective there
+            for a, b in zip(*outs, strict=True):
+                np.testing.assert_allclose(a, b, atol=1e-15, rtol=1e-14)
+        # and the vectorised rule of chain.control
+        ext = base + uext
+        d = st.differences(ext)
+        dU = uext[st.nbr] - uext[st.free_flat][:, None]
+        ref = improve(d, ext[st.free_flat], rule, ChainParams(sigma, lam, dl, cost),
+                      dU.sum(axis=1) if deviation else None)
+        u, adv, N, inc = outs[0]
+        tol = 1e-7 if exact else 1e-14  # the exact rule's minimiser is flat to ~1e-8
+        np.testing.assert_allclose(u, ref[0], atol=tol)
+        np.testing.assert_allclose(adv, ref[1], atol=tol)
+        np.testing.assert_allclose(N, ref[2], rtol=tol)
+        np.testing.assert_allclose(inc, ref[3], atol=1e-14)
+
+
+def _naive_sweeps(ext, st, order, sigma, lam, dl, cost, rule, nsweeps):
+    """Gauss–Seidel in ``order``, one node at a time with the vectorised rule (the slow way)."""
+    ext = ext.copy()
+    for _ in range(nsweeps):
+        for k in order:
+            d = ext[st.nbr[k]] - ext[st.free_flat[k]]
+            p = ChainParams(sigma, lam, dl, np.array([cost[k]]))
+            inc = improve(d[None], ext[st.free_flat[k : k + 1]], rule, p)[3]
+            ext[st.free_flat[k]] += inc[0]
+    return ext
+
+
+@pytest.mark.parametrize("kind", ["plain", "periodic", "reflecting"])
+@pytest.mark.parametrize("rule", ["paper", "exact"])
+def test_sweeps2_equal_generic_and_a_naive_sweep(kind, rule):
+    w = _world(kind)
+    st = build_stencil(w)
+    rng = np.random.default_rng(2)
+    ext0 = _field(w, st, rng)
+    sigma, lam, dl, exact = 0.5, -np.log(0.9), 0.8, rule == "exact"
+    cost = rng.uniform(0, 0.2, st.m)
+    order = np.argsort(ext0[st.free_flat], kind="stable").astype(np.int64)
+    a, b = ext0.copy(), ext0.copy()
+    _sweep._sweeps2(a, order, st.nbr, st.free_flat, sigma**2, lam, dl, cost, 1, exact, 2, 1)
+    _sweep._sweeps(b, order, st.nbr, st.free_flat, 2, sigma**2, lam, dl, cost, exact, 2, 1)
+    if rule == "paper":
+        np.testing.assert_array_equal(a, b)
+    else:
+        np.testing.assert_allclose(a, b, atol=1e-15, rtol=0)
+    ref = _naive_sweeps(ext0, st, order, sigma, lam, dl, cost, rule, 2)
+    np.testing.assert_allclose(a, ref, atol=1e-13, rtol=0)
+    assert np.max(np.abs(a - ext0)) > 1e-3  # the sweeps did change the field
+    # a scalar running cost (stride 0) is the same as the array of it
+    c, cs = _sweep._cost_array(0.1, st.m)
+    x, y = ext0.copy(), ext0.copy()
+    _sweep._sweeps2(x, order, st.nbr, st.free_flat, sigma**2, lam, dl, c, cs, exact, 1, 3)
+    _sweep._sweeps2(y, order, st.nbr, st.free_flat, sigma**2, lam, dl, np.full(st.m, 0.1), 1,
+                    exact, 1, 3)
+    np.testing.assert_array_equal(x, y)
