@@ -17,14 +17,17 @@ from hjbplan.stencil import build_stencil
 pytestmark = pytest.mark.skipif(not _sweep.AVAILABLE, reason="numba not installed")
 
 
-def _objective(theta, dc1, dc2, L, J0, sig2, lam, dl, c):
-    """BJ − J for u = (cos θ, sin θ) towards the lower neighbours (eq. 8 in difference form),
-    and the sum of the magnitudes of its three terms (the scale of its round-off)."""
-    ct, st = np.cos(theta), np.sin(theta)
+def _objective(theta, dc1, dc2, L, J0, sig2, lam, dl, c, cs=None):
+    """BJ − J for u = (cos θ, sin θ) (or ``cs`` = (u_1, u_2)) towards the lower neighbours (eq. 8
+    in difference form), and the sum of the magnitudes of its terms (the scale of its round-off)."""
+    ct, st = (np.cos(theta), np.sin(theta)) if cs is None else cs
     N = 2.0 * sig2 + dl * (ct + st)
     tau = dl * dl / N
-    parts = (c * tau, np.expm1(-lam * tau) * J0, np.exp(-lam * tau) * (L + dl * (dc1 * ct + dc2 * st)) / N)
-    return parts[0] + parts[1] + parts[2], sum(np.abs(p) for p in parts)
+    E = np.exp(-lam * tau)
+    G = c * tau + np.expm1(-lam * tau) * J0 + E * (L + dl * (dc1 * ct + dc2 * st)) / N
+    scale = (np.abs(c * tau) + np.abs(np.expm1(-lam * tau) * J0)
+             + E * (np.abs(L) + dl * (np.abs(dc1) * ct + np.abs(dc2) * st)) / N)
+    return G, scale
 
 
 def _dense_min(args):
@@ -83,8 +86,7 @@ def test_exact_theta_is_the_dense_minimum(seed):
     for args in cases:
         ct, st, G = _sweep._exact_theta(*args, False)
         assert ct >= st >= 0.0 and abs(ct * ct + st * st - 1.0) < 1e-15
-        theta = np.arctan2(st, ct)
-        Gt, scale = _objective(theta, *args)
+        Gt, scale = _objective(None, *args, cs=(ct, st))
         assert G == pytest.approx(Gt, abs=1e-15 * scale)  # the value returned is G(θ) there
         best = _dense_min(args)
         assert G <= best + 1e-15 * scale, (args, G, best)
@@ -200,3 +202,4 @@ def test_sweeps2_equal_generic_and_a_naive_sweep(kind, rule):
     _sweep._sweeps2(y, order, st.nbr, st.free_flat, sigma**2, lam, dl, np.full(st.m, 0.1), 1,
                     exact, 1, 3)
     np.testing.assert_array_equal(x, y)
+

@@ -36,6 +36,47 @@ except ImportError:  # pragma: no cover
         return wrap(a[0]) if a and callable(a[0]) else wrap
 
 
+def _make_prefetch():
+    """``prefetch(a, i)``: a hint to the CPU to fetch the cache line of ``a[i]`` (a 2-D ``a``:
+    the start of row i), as LLVM's ``llvm.prefetch`` intrinsic; it never faults and has no effect
+    on any result. Without numba a no-op."""
+    if not AVAILABLE:  # pragma: no cover
+        return lambda a, i: None
+    from llvmlite import ir
+    from numba import types
+    from numba.core import cgutils
+    from numba.extending import intrinsic
+
+    @intrinsic
+    def prefetch(typingctx, arr, idx):
+        if not isinstance(arr, types.Array) or not isinstance(idx, types.Integer):
+            return None
+
+        def codegen(context, builder, signature, args):
+            aryty = signature.args[0]
+            ary = context.make_array(aryty)(context, builder, args[0])
+            ptr = cgutils.get_item_pointer(context, builder, aryty, ary,
+                                           [args[1]] + [ir.Constant(args[1].type, 0)] * (aryty.ndim - 1),
+                                           wraparound=False)
+            i8p, i32 = ir.IntType(8).as_pointer(), ir.IntType(32)
+            fn = cgutils.get_or_insert_function(
+                builder.module, ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32]), "llvm.prefetch.p0i8")
+            # read, high temporal locality, data cache
+            builder.call(fn, [builder.bitcast(ptr, i8p), i32(0), i32(3), i32(1)])
+            return context.get_dummy_value()
+
+        return types.void(arr, idx), codegen
+
+    return prefetch
+
+
+_prefetch = _make_prefetch()
+#: the sweeps in value order jump across the map: they prefetch the data of the node this many
+#: places ahead in the order (its row of ``nbr`` twice as far ahead), which hides most of the
+#: cache misses (1024² maze: 0.30 → 0.18 s for 2 sweeps, memory order 0.15 s)
+PREFETCH_AHEAD = 8
+
+
 #: the coarse scan of control._exact_2d: 5 angles θ_j = jπ/16 on [0, π/4] (cosines and sines
 #: precomputed), and their half-angle tangents t_j = tan(θ_j/2), the variable of the Newton steps
 _SCAN_T = np.linspace(0.0, 0.25 * np.pi, 5)
@@ -43,9 +84,11 @@ _SCAN_C = np.cos(_SCAN_T)
 _SCAN_S = np.sin(_SCAN_T)
 _SCAN_H = np.tan(0.5 * _SCAN_T)
 _SCAN_W2 = 2.0 / (1.0 + _SCAN_H**2)  # dθ/dt there
-#: Newton steps in t stop once a step is below this: the error after it is ~ step² (quadratic
-#: convergence), far below the round-off of the objective's minimiser (~1e-8, it is flat there)
-_NEWTON_TOL = 1e-7
+#: Newton steps in t stop once a step is below this: convergence is quadratic, so the error left
+#: is ~ (ψ''/2ψ')·step² ~ 1e-10, below the round-off of the minimiser itself (~1e-8: G is flat
+#: there; 1024² maze, σ = 0.5 and 1: the controls agree with a 1e-13 stop to 2e-8, G to 4e-17).
+#: From the inverse-Hermite start this is one step at almost every node.
+_NEWTON_TOL = 1e-5
 #: at most this many Newton (or bisection) steps
 _NEWTON_MAX = 12
 
@@ -528,8 +571,19 @@ def _sweeps(ext, order, nbr, free_flat, n, sig2, lam, dl, cost, exact, nsweeps, 
 @njit(cache=True)
 def _sweeps2(ext, order, nbr, free_flat, sig2, lam, dl, cost, cstride, exact, nsweeps, local):
     """2-D :func:`_sweeps` (scalar locals; the running cost is ``cost[k·cstride]``)."""
+    m = order.size
+    D = PREFETCH_AHEAD
     for _ in range(nsweeps):
-        for kk in range(order.size):
+        for kk in range(m):
+            if kk + 2 * D < m:
+                k2 = order[kk + 2 * D]
+                _prefetch(nbr, k2)
+                _prefetch(free_flat, k2)
+            if kk + D < m:
+                k1 = order[kk + D]
+                _prefetch(ext, free_flat[k1])
+                _prefetch(ext, nbr[k1, 0])
+                _prefetch(ext, nbr[k1, 1])
             k = order[kk]
             x = free_flat[k]
             q0, q1, q2, q3 = nbr[k, 0], nbr[k, 1], nbr[k, 2], nbr[k, 3]

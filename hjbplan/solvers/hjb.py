@@ -248,9 +248,8 @@ class _Problem:
         from ..chain._sweep import upwind_sweeps
 
         ext = self.st.extend(self.full(U), self.world.edge_cost)
-        cost = self.c if np.ndim(self.c) else np.full(self.st.m, float(self.c))
-        upwind_sweeps(ext, self.st, self.sigma, self.p.lam, self.delta, cost, self.control == "exact",
-                      nsweeps, local=1)
+        upwind_sweeps(ext, self.st, self.sigma, self.p.lam, self.delta, self.c,
+                      self.control == "exact", nsweeps, local=1)
         return ext[self.st.free_flat] - self.base0
 
     def full(self, U):
