@@ -10,8 +10,13 @@ front per iteration. Policy iteration calls this between evaluations (``hjb.py``
 never decide convergence, the Bellman residual does.
 
 The arithmetic is the same as :mod:`hjbplan.chain.control` in scalar form (tests compare the
-kernels with the vectorised update). Without numba, :data:`AVAILABLE` is False and callers skip
-sweeps. The σ = 0 ordered pass is in :mod:`hjbplan.chain._ordered` (with a NumPy twin).
+kernels with the vectorised update). 2-D grids take kernels in scalar locals (:func:`_node2`,
+:func:`_improve2`, :func:`_sweeps2`; the paper rule bit-identical to the generic n-D kernels,
+which serve the other dimensions); the sweeps prefetch the data of the nodes a few places ahead
+in the value order, whose jumps across the map otherwise cost a cache miss per neighbour. The
+exact rule's angle search (:func:`_exact_theta`) finds the minimiser of the vectorised form's
+scan without trigonometry (see there). Without numba, :data:`AVAILABLE` is False and callers
+skip sweeps. The σ = 0 ordered pass is in :mod:`hjbplan.chain._ordered` (with a NumPy twin).
 """
 
 from __future__ import annotations
@@ -217,9 +222,11 @@ def _exact_theta(dc1, dc2, L, J0, sig2, lam, dl, c, paper):
       from − to +, or G_θ <= 0 at π/4) that is the bracket: the minimum itself at an end, else
       the interval [θ_k, θ_k+1] of the change. Elsewhere (several minima) it takes the
       vectorised form's path: the best of 5 values of G and the bracket θ_j ± π/16 around it.
-    * Newton steps (:func:`_newton_t`) in the half-angle tangent t = tan(θ/2), started at the
-      secant root of the bracket (or the vertex of the parabola through the 3 best values), on
-      ψ = G_θ/(δME), whose roots are those of G_θ: one division-only evaluation per step.
+    * Newton steps (:func:`_newton_t`) in the half-angle tangent t = tan(θ/2) on ψ = G_θ/(δME),
+      whose roots are those of G_θ: one evaluation without exp, cos or sin per step. They start
+      at the root of the cubic Hermite interpolant of the inverse of ψ on the bracket (from ψ and
+      ψ' at its ends; multi-minimum path: the vertex of the parabola through the 3 best values),
+      close enough that one step meets the stopping rule at almost every node.
     * the Newton point, the scan's best (multi-minimum path) and the paper's direction are then
       compared by G as in the vectorised form.
     """
