@@ -350,7 +350,7 @@ def _factor(free, system, rng, **kw):
 
 
 @pytest.mark.skipif(not mg.numba_available(), reason="the multigrid cycle needs numba")
-@pytest.mark.parametrize("maps, bound", [("walls", 0.2), ("maze", 0.095)])
+@pytest.mark.parametrize("maps, bound", [("walls", 0.23), ("maze", 0.125)])
 def test_laplace_convergence_factor_is_flat_with_size(maps, bound):
     from hjbplan.problems.mapgen import long_maze
 
@@ -362,7 +362,10 @@ def test_laplace_convergence_factor_is_flat_with_size(maps, bound):
         info = _factor(free, laplace_system, rng)
         assert info.method == "cg+mg" and info.hierarchy.n_levels >= 3
         facs.append(info.convergence_factor)
-    assert max(facs) <= bound  # measured 0.180 / 0.172 (walls), 0.079 / 0.083 (maze)
+    # measured 0.194 / 0.210 (walls; 0.180 / 0.172 with the lexicographic fine sweep of the
+    # stencil form: the red–black grid sweep is a slightly weaker smoother next to 1-cell walls),
+    # 0.109 / 0.112 (long_maze, 3-cell corridors; 0.079 / 0.083 lexicographic)
+    assert max(facs) <= bound
     assert facs[1] <= facs[0] + 0.02  # 16x the unknowns, the same factor
 
 

@@ -9,6 +9,7 @@ unknown; ``col`` may be int32.
 
 from __future__ import annotations
 
+import numpy as np
 from numba import njit
 
 __all__: list[str] = []  # private module
@@ -146,3 +147,165 @@ def stencil_residual_restrict(diag, W, col, x, b, agg, rc):  # pragma: no cover 
     rc[:] = 0.0
     for i in range(W.shape[0]):
         rc[agg[i]] += _row_residual(diag, W, col, x, b, i)
+
+
+# --------------------------------------------------------------------------- red–black grid level
+# The finest level of the unit 5-point Laplacian (the harmonic system: diag 4, weight 1 on every
+# link between free cells, no periodic wrap) on its padded grid, the two colours stored apart:
+# ``v[c, k, h]`` is cell (k, j = 2h + (k + c) % 2) of the grid padded by one cell on each side
+# (c = 0 red, 1 black; rows 0 and ny + 1 and the cells off the grid hold 0 in every vector). Each
+# row of one colour then reads its four neighbours at unit stride in the other colour, so a
+# half-sweep is a straight vectorised loop with no dependency chain and no branch: no ``col``,
+# ``W`` or ``diag`` is read at all. ``q`` (same layout) is 1/4 on the free cells, 0 elsewhere,
+# so ``q · (b + Σ neighbours)`` keeps every non-free cell at 0. Only the red cells of the
+# aggregate map ``aggR[k, h]`` are used (see :func:`rb_forward_restrict`).
+@njit(cache=True, inline="always")
+def _rb_update(out, q, b, c, up, dn, left, n):  # pragma: no cover - compiled
+    """out = q (b + the four neighbours); ``left``: the row's west/east neighbours in the other
+    colour are c[h - 1], c[h] (else c[h], c[h + 1])."""
+    if left:
+        for h in range(1, n):
+            out[h] = q[h] * (b[h] + c[h - 1] + c[h] + up[h] + dn[h])
+    else:
+        for h in range(n - 1):
+            out[h] = q[h] * (b[h] + c[h] + c[h + 1] + up[h] + dn[h])
+
+
+@njit(cache=True, inline="always")
+def _rb_nsum(out, c, up, dn, left, n):  # pragma: no cover - compiled
+    """out = the sum of the four neighbours (in the other colour; see :func:`_rb_update`)."""
+    if left:
+        for h in range(1, n):
+            out[h] = c[h - 1] + c[h] + up[h] + dn[h]
+    else:
+        for h in range(n - 1):
+            out[h] = c[h] + c[h + 1] + up[h] + dn[h]
+
+
+@njit(cache=True)
+def rb_forward_restrict(q, b, x, aggR, rc, tmp):  # pragma: no cover - compiled
+    """x = one red–black Gauss–Seidel sweep from x = 0 (red, then black) and rc = Pᵀ(b − A x).
+
+    After it the black residual is 0 and the red one is the sum of the black neighbours (b − 4x
+    is exactly 0 on a red cell: x = b/4), so only red cells are restricted. One pass down the
+    rows: red row k, black row k − 1 (its red neighbours are final), restriction of red row k − 2
+    (its black neighbours are final). ``tmp``: a work row of ``q.shape[2]``.
+    """
+    ny2, n = q.shape[1], q.shape[2]
+    rc[:] = 0.0
+    xr, xb = x[0], x[1]
+    for k in range(1, ny2 + 1):
+        if k <= ny2 - 2:
+            qk, bk, xk = q[0, k], b[0, k], xr[k]
+            for h in range(n):
+                xk[h] = qk[h] * bk[h]
+        kb = k - 1
+        if 1 <= kb <= ny2 - 2:
+            _rb_update(xb[kb], q[1, kb], b[1, kb], xr[kb], xr[kb - 1], xr[kb + 1], kb % 2 == 1, n)
+        kr = k - 2
+        if 1 <= kr <= ny2 - 2:
+            _rb_nsum(tmp, xb[kr], xb[kr - 1], xb[kr + 1], kr % 2 == 0, n)
+            qk, ak = q[0, kr], aggR[kr]
+            for h in range(n):
+                rc[ak[h]] += (4.0 * qk[h]) * tmp[h]
+
+
+@njit(cache=True)
+def rb_backward_matvec(q, b, x, aggR, xc, y, tmp):  # pragma: no cover - compiled
+    """x += P xc, then one red–black sweep in the reverse colour order (black, then red), and
+    y = A x, in one pass down the rows.
+
+    The black half-sweep overwrites every black cell from its red neighbours, so the coarse
+    correction is added to the red cells only (the result is the same). Row k: prolongation to
+    red row k, black row k − 1, red row k − 2 with its product, the product of black row k − 3.
+    """
+    ny2, n = q.shape[1], q.shape[2]
+    xr, xb = x[0], x[1]
+    for k in range(1, ny2 + 2):
+        if k <= ny2 - 2:
+            qk, ak, xk = q[0, k], aggR[k], xr[k]
+            for h in range(n):
+                xk[h] += (4.0 * qk[h]) * xc[ak[h]]
+        kb = k - 1
+        if 1 <= kb <= ny2 - 2:
+            _rb_update(xb[kb], q[1, kb], b[1, kb], xr[kb], xr[kb - 1], xr[kb + 1], kb % 2 == 1, n)
+        kr = k - 2
+        if 1 <= kr <= ny2 - 2:
+            _rb_nsum(tmp, xb[kr], xb[kr - 1], xb[kr + 1], kr % 2 == 0, n)
+            qk, bk, xk, yk = q[0, kr], b[0, kr], xr[kr], y[0, kr]
+            for h in range(n):
+                xi = qk[h] * (bk[h] + tmp[h])
+                xk[h] = xi
+                yk[h] = (4.0 * qk[h]) * (4.0 * xi - tmp[h])
+        ky = k - 3
+        if 1 <= ky <= ny2 - 2:
+            _rb_nsum(tmp, xr[ky], xr[ky - 1], xr[ky + 1], ky % 2 == 1, n)
+            qk, xk, yk = q[1, ky], xb[ky], y[1, ky]
+            for h in range(n):
+                yk[h] = (4.0 * qk[h]) * (4.0 * xk[h] - tmp[h])
+
+
+@njit(cache=True)
+def rb_residual_norm(q, b, x, r, tmp):  # pragma: no cover - compiled
+    """r = b − A x on the red–black grid (0 off the free cells); return ||r||²."""
+    ny2, n = q.shape[1], q.shape[2]
+    acc = 0.0
+    for c in range(2):
+        xo = x[1 - c]
+        for k in range(1, ny2 - 1):
+            _rb_nsum(tmp, xo[k], xo[k - 1], xo[k + 1], (k + c) % 2 == 0, n)
+            qk, bk, xk, rk = q[c, k], b[c, k], x[c, k], r[c, k]
+            for h in range(n):
+                v = (4.0 * qk[h]) * (bk[h] - 4.0 * xk[h] + tmp[h])
+                rk[h] = v
+                acc += v * v
+    return acc
+
+
+@njit(cache=True)
+def rb_layout(free, diag, W, col, agg):  # pragma: no cover - compiled
+    """The red–black grid of a stencil-form operator on the 2-D grid ``free`` (ny, nx), if it is
+    the unit 5-point Laplacian: diag 4, ``col`` the plain (non-periodic) grid neighbours among the
+    free cells, weight 1 on each. Returns ``(ok, pos, q, aggR)``: the flat red–black position of
+    each unknown, q = 1/4 on the free cells (else 0), ``agg`` (level 0 → 1) on the red cells
+    (aggregate 0 elsewhere, where q = 0 multiplies it away); empty arrays when not ``ok``.
+    """
+    ny, nx = free.shape
+    m = diag.shape[0]
+    ny2 = ny + 2
+    n = (nx + 3) // 2
+    idx = np.full(ny * nx, -1, np.int64)
+    i = 0
+    for k in range(ny):
+        for j in range(nx):
+            if free[k, j]:
+                idx[k * nx + j] = i
+                i += 1
+    bad = (np.zeros(0, np.int64), np.zeros((2, 0, 0)), np.zeros((0, 0), np.int32))
+    if i != m or W.shape[1] != 4:
+        return (False,) + bad
+    pos = np.empty(m, np.int64)
+    q = np.zeros((2, ny2, n))
+    aggR = np.zeros((ny2, n), np.int32)
+    for k in range(ny):
+        for j in range(nx):
+            i = idx[k * nx + j]
+            if i < 0:
+                continue
+            if diag[i] != 4.0:
+                return (False,) + bad
+            for d in range(4):
+                kk = k + (d == 1) - (d == 0)
+                jj = j + (d == 3) - (d == 2)
+                e = -1
+                if 0 <= kk < ny and 0 <= jj < nx:
+                    e = idx[kk * nx + jj]
+                if col[i, d] != e or (e >= 0 and W[i, d] != 1.0):
+                    return (False,) + bad
+            c = (k + j) % 2  # padded (k + 1, j + 1): the same parity
+            h = (j + 1) // 2
+            pos[i] = (c * ny2 + k + 1) * n + h
+            q[c, k + 1, h] = 0.25
+            if c == 0:
+                aggR[k + 1, h] = agg[i]
+    return True, pos, q, aggR

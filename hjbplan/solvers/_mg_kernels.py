@@ -14,6 +14,10 @@ from numba import njit
 
 from hjbplan.solvers._mg_fine_kernels import (  # noqa: F401 - the fine level, one namespace
     fcg_direction,
+    rb_backward_matvec,
+    rb_forward_restrict,
+    rb_layout,
+    rb_residual_norm,
     stencil_gs_backward,
     stencil_gs_backward_matvec,
     stencil_gs_forward_restrict,

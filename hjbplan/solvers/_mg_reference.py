@@ -365,3 +365,94 @@ def stencil_box_aggregate(W, col, coords, cshape):
     indptr, indices, data = stencil_to_csr(np.ones(m), W, col)
     # a link counts when it carries weight in either direction, as in the kernel
     return box_aggregate(indptr, indices, data, coords, cshape)
+
+
+# --------------------------------------------------------------------------- red–black grid level
+def _rb_index(shape):
+    """(colour, row, column) → column of the padded grid: J = 2h + (k + c) % 2."""
+    _, ny2, n = shape
+    c = np.arange(2)[:, None, None]
+    k = np.arange(ny2)[None, :, None]
+    h = np.arange(n)[None, None, :]
+    return np.broadcast_to(k, shape), 2 * h + (k + c) % 2
+
+
+def _rb_full(v):
+    """The red–black array ``v`` (2, ny2, n) as the padded grid (ny2, 2n)."""
+    K, J = _rb_index(v.shape)
+    g = np.zeros((v.shape[1], 2 * v.shape[2]), v.dtype)
+    g[K, J] = v
+    return g
+
+
+def _rb_nbsum(g):
+    s = np.zeros_like(g)
+    s[1:] += g[:-1]
+    s[:-1] += g[1:]
+    s[:, 1:] += g[:, :-1]
+    s[:, :-1] += g[:, 1:]
+    return s
+
+
+def _rb_back(g, shape):
+    K, J = _rb_index(shape)
+    return g[K, J]
+
+
+def _rb_colour(shape):
+    """The black cells of the padded grid."""
+    _, ny2, n = shape
+    return (np.arange(ny2)[:, None] + np.arange(2 * n)[None, :]) % 2 == 1
+
+
+def rb_forward_restrict(q, b, x, aggR, rc, tmp):
+    G, B = _rb_full(q), _rb_full(b)
+    black = _rb_colour(q.shape)
+    X = np.where(black, 0.0, G * B)
+    X = np.where(black, G * (B + _rb_nbsum(X)), X)
+    x[...] = _rb_back(X, q.shape)
+    r = 4.0 * q[0] * _rb_back(_rb_nbsum(np.where(black, X, 0.0)), q.shape)[0]
+    rc[:] = 0.0
+    np.add.at(rc, aggR.ravel(), r.ravel())
+
+
+def rb_backward_matvec(q, b, x, aggR, xc, y, tmp):
+    G, B = _rb_full(q), _rb_full(b)
+    black = _rb_colour(q.shape)
+    x[0] += 4.0 * q[0] * xc[aggR]
+    X = _rb_full(x)
+    X = np.where(black, G * (B + _rb_nbsum(X)), X)
+    X = np.where(black, X, G * (B + _rb_nbsum(X)))
+    x[...] = _rb_back(X, q.shape)
+    y[...] = _rb_back(4.0 * G * (4.0 * X - _rb_nbsum(X)), q.shape)
+
+
+def rb_residual_norm(q, b, x, r, tmp):
+    G, B, X = _rb_full(q), _rb_full(b), _rb_full(x)
+    r[...] = _rb_back(4.0 * G * (B - 4.0 * X + _rb_nbsum(X)), q.shape)
+    return float(np.sum(r * r))
+
+
+def rb_layout(free, diag, W, col, agg):
+    ny, nx = free.shape
+    m = diag.shape[0]
+    ny2, n = ny + 2, (nx + 3) // 2
+    bad = (False, np.zeros(0, np.int64), np.zeros((2, 0, 0)), np.zeros((0, 0), np.int32))
+    idx = np.full((ny, nx), -1, np.int64)
+    idx[free] = np.arange(np.count_nonzero(free))
+    if np.count_nonzero(free) != m or W.shape[1] != 4 or np.any(diag != 4.0):
+        return bad
+    pad = np.pad(idx, 1, constant_values=-1)
+    kk, jj = np.nonzero(free)
+    expect = np.stack([pad[kk, jj + 1], pad[kk + 2, jj + 1], pad[kk + 1, jj], pad[kk + 1, jj + 2]], 1)
+    if np.any(col != expect) or np.any(W[expect >= 0] != 1.0):
+        return bad
+    c = (kk + jj) % 2
+    h = (jj + 1) // 2
+    pos = (c * ny2 + kk + 1) * n + h
+    q = np.zeros((2, ny2, n))
+    q.ravel()[pos] = 0.25
+    aggR = np.zeros((ny2, n), np.int32)
+    red = c == 0
+    aggR[kk[red] + 1, h[red]] = agg[red]
+    return True, pos, q, aggR

@@ -25,6 +25,7 @@ import numpy as np
 from hjbplan.result import Status
 
 from .. import linalg
+from .grid import RedBlackFine
 
 __all__: list[str] = []
 
@@ -124,6 +125,14 @@ def two_grid(K, h, lvl, fine, b, x, y=None):
     when ``y`` is given."""
     nxt = h.levels[lvl]
     bc, xc = nxt.vec("b"), nxt.vec("x")
+    if isinstance(fine, RedBlackFine) and lvl == 0:  # the red–black grid (flat vectors)
+        shp = fine.q.shape
+        b3, x3 = b.reshape(shp), x.reshape(shp)
+        K.rb_forward_restrict(fine.q, b3, x3, fine.aggR, bc, fine.tmp)
+        _coarse_solve(K, h, 1, bc, xc)
+        y3 = (np.zeros(shp) if y is None else y).reshape(shp)
+        K.rb_backward_matvec(fine.q, b3, x3, fine.aggR, xc, y3, fine.tmp)
+        return
     if lvl == 0:  # the fine sweep and the restriction of its residual in one pass
         _, W, col, invdiag = fine
         K.stencil_gs_forward_restrict(invdiag, W, col, x, b, h.aggs[0], bc)
@@ -165,6 +174,10 @@ def precondition(K, h, fine, r, z, y=None, rmax=None) -> bool:
 # The vector updates are fused kernels working in place: no temporaries inside the iteration.
 def _true_residual(K, fine, x, b, r, bnorm) -> float:
     """r = b − A x in float64; return ||r|| / ||b|| (recomputed, so no recurrence drift)."""
+    if isinstance(fine, RedBlackFine):
+        shp = fine.q.shape
+        rr = K.rb_residual_norm(fine.q, b.reshape(shp), x.reshape(shp), r.reshape(shp), fine.tmp)
+        return float(np.sqrt(rr) / bnorm)
     diag, W, col, _ = fine
     return float(np.sqrt(K.stencil_residual_norm(diag, W, col, x, b, r)) / bnorm)
 
@@ -172,15 +185,18 @@ def _true_residual(K, fine, x, b, r, bnorm) -> float:
 def fcg(K, h, fine, b, x, tol, max_iter, bnorm, res):
     """Flexible preconditioned CG (truncated to one previous direction) on the stencil operator.
 
-    ``fine`` = (diag, W, col, invdiag): the stencil form (``col`` may be int32) and 1 / diag.
+    ``fine`` = (diag, W, col, invdiag): the stencil form (``col`` may be int32) and 1 / diag, or a
+    :class:`~.grid.RedBlackFine` (then every vector is a flat red–black grid vector, and the
+    preconditioner always returns the product, so the stencil form is never needed).
     """
-    diag, W, col, _ = fine
-    r = np.empty_like(b)
+    diag, W, col, _ = (None,) * 4 if isinstance(fine, RedBlackFine) else fine
+    # zeros, not empty: the red–black kernels never write the grid's padding cells
+    r = np.zeros_like(b)
     res.append(_true_residual(K, fine, x, b, r, bnorm))
     if res[-1] <= tol:
         return Status.CONVERGED, 0
-    z = np.empty_like(b)
-    y = np.empty_like(b)
+    z = np.zeros_like(b)
+    y = np.zeros_like(b)
     p = np.zeros_like(b)
     q = np.zeros_like(b)
     it = 0

@@ -13,7 +13,7 @@ from hjbplan.result import Status
 
 from .. import linalg
 from ..linalg import LinearInfo, LinearSolveError, as_vector, failure_message, validate_stencil
-from . import cycle
+from . import cycle, grid
 from . import hierarchy as hierarchy_module
 from .hierarchy import Hierarchy
 
@@ -174,9 +174,16 @@ def solve_stencil(
         h = hierarchy_build(shape, free, diag, W, col, symmetric, getattr(old, "aggs", None), fine[2])
     if h.symmetric != symmetric or h.col_src is not col:
         h = Hierarchy(**{**h.__dict__, "symmetric": symmetric, "col32": fine[2], "col_src": col})
+    rb = grid.red_black_fine(K, shape, free, diag, W, fine[2], h.aggs[0]) if (
+        symmetric and h.levels) else None
     t1 = time.perf_counter()
     res: list[float] = []
-    if symmetric:
+    if rb is not None:  # the unit 5-point Laplacian: the finest level on its red–black grid
+        xg = rb.scatter(x)
+        status, it = cycle.fcg(K, h, rb, rb.scatter(b), xg, tol, max_iter, bnorm, res)
+        x = rb.gather(xg)
+        method = "cg+mg"
+    elif symmetric:
         status, it = cycle.fcg(K, h, fine, b, x, tol, max_iter, bnorm, res)
         method = "cg+mg"
     else:
