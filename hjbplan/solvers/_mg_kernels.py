@@ -291,6 +291,84 @@ def gs_backward_matvec(indptr, indices, data, invdiag, tpos, x, b, y):  # pragma
                 y[j] += data[tpos[p]] * xi
 
 
+# --------------------------------------------------------------------------- ELL coarse levels
+# A coarse level whose rows have at most ``w`` off-diagonal entries (every level-1 operator of a
+# 2-D 5-point stencil has at most 4: see hierarchy.py) is also stored as ELL: ``ecol[i, s]`` the
+# column of slot s, ``ea[i, s]`` its entry a_ij, ``eat[i, s]`` the transposed entry a_ji (the same
+# array for a symmetric level); an unused slot points at the row itself with entry 0. The sweeps
+# then have a fixed trip count and no branch (a row's entries above or below the diagonal are
+# selected by multiplying with 0/1), and read no ``indptr`` or ``tpos``.
+@njit(cache=True)
+def ell_from_csr(indptr, indices, data, tpos, width):  # pragma: no cover - compiled
+    """(ok, ecol, ea, eat) of a CSR level (``tpos``: csr_transpose_positions, complete); ok is
+    False (and the arrays empty) when some row has more than ``width`` off-diagonal entries.
+    The slots keep the CSR order of the off-diagonal entries."""
+    n = indptr.shape[0] - 1
+    ecol = np.empty((n, width), np.int32)
+    ea = np.zeros((n, width), data.dtype)
+    eat = np.zeros((n, width), data.dtype)
+    for i in range(n):
+        s = 0
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            if j == i:
+                continue
+            if s == width:
+                return False, ecol[:0], ea[:0], eat[:0]
+            ecol[i, s] = j
+            ea[i, s] = data[p]
+            eat[i, s] = data[tpos[p]]
+            s += 1
+        for t in range(s, width):
+            ecol[i, t] = i
+    return True, ecol, ea, eat
+
+
+@njit(cache=True)
+def ell_forward_zero_restrict(ecol, ea, eat, invdiag, x, b, agg, rc):  # pragma: no cover
+    """x = one forward Gauss–Seidel sweep from x = 0 and rc = Pᵀ(b − A x) (as
+    :func:`gs_forward_zero_restrict`) on an ELL level."""
+    n, w = ecol.shape
+    zero = x.dtype.type(0.0)
+    for i in range(n):
+        x[i] = zero
+    rc[:] = 0.0
+    for i in range(n):
+        s = b[i]
+        for t in range(w):  # the entries above i (and the unused slots) meet x = 0
+            s -= ea[i, t] * x[ecol[i, t]]
+        xi = s * invdiag[i]
+        x[i] = xi
+        for t in range(w):
+            j = ecol[i, t]
+            lower = x.dtype.type(1.0) if j < i else zero
+            rc[agg[j]] -= lower * eat[i, t] * xi
+
+
+@njit(cache=True)
+def ell_backward_matvec(ecol, ea, eat, diag, invdiag, x, b, y):  # pragma: no cover - compiled
+    """One backward Gauss–Seidel sweep on x (in place) and y = A x of the swept x (as
+    :func:`gs_backward_matvec`) on an ELL level; ``diag`` the diagonal (1 / invdiag)."""
+    n, w = ecol.shape
+    zero = x.dtype.type(0.0)
+    one = x.dtype.type(1.0)
+    for t in range(n):
+        i = n - 1 - t
+        s = b[i]
+        part = zero
+        for u in range(w):
+            j = ecol[i, u]
+            ax = ea[i, u] * x[j]
+            s -= ax
+            part += (one if j > i else zero) * ax
+        xi = s * invdiag[i]
+        x[i] = xi
+        y[i] = part + diag[i] * xi
+        for u in range(w):
+            j = ecol[i, u]
+            y[j] += (one if j > i else zero) * eat[i, u] * xi
+
+
 # --------------------------------------------------------------------------- setup
 @njit(cache=True)
 def _find(parent, i):  # pragma: no cover - compiled

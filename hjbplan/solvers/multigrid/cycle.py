@@ -43,6 +43,10 @@ def _smooth_down_restrict(K, h, lvl, x, b, bc):
     """Coarse level ``lvl``: x = forward sweep from 0 on b, bc = Pᵀ(b − A x) (fused where the
     level has its transpose positions)."""
     lv = h.levels[lvl - 1]
+    if lv.ell is not None:
+        ecol, ea, eat, _ = lv.ell
+        K.ell_forward_zero_restrict(ecol, ea, eat, lv.invdiag, x, b, h.aggs[lvl], bc)
+        return
     if lv.tpos is not None:
         K.gs_forward_zero_restrict(lv.indptr, lv.indices, lv.data, lv.invdiag, lv.tpos, x, b,
                                    h.aggs[lvl], bc)
@@ -61,6 +65,10 @@ def _smooth_up(K, h, lvl, fine, x, b, y=None):
             K.stencil_gs_backward_matvec(diag, invdiag, W, col, x, b, y)
         return
     lv = h.levels[lvl - 1]
+    if lv.ell is not None:
+        ecol, ea, eat, dg = lv.ell
+        K.ell_backward_matvec(ecol, ea, eat, dg, lv.invdiag, x, b, lv.vec("y") if y is None else y)
+        return
     if y is not None and lv.tpos is not None:
         K.gs_backward_matvec(lv.indptr, lv.indices, lv.data, lv.invdiag, lv.tpos, x, b, y)
         return

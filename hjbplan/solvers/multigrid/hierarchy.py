@@ -26,6 +26,10 @@ from .. import linalg
 __all__ = ["Hierarchy", "build", "COARSE_SIZE"]
 
 COARSE_SIZE = 1500  # solve directly below this many unknowns
+#: Off-diagonal entries per row of an ELL coarse level. A level-1 aggregate of a 2-D 5-point
+#: stencil (a connected piece of a 2×2 box) has at most one neighbouring aggregate per side (the
+#: two cells of the next box along a side are adjacent, so one piece), hence at most 4.
+ELL_WIDTH = 4
 _MAX_LEVELS = 40
 
 
@@ -41,6 +45,9 @@ class Level:
     #: position of each entry's transpose (None unless the pattern is structurally symmetric);
     #: with it the sweeps fuse the restriction and the product (``gs_*_restrict/_matvec``)
     tpos: NDArray[np.int32] | None = None
+    #: the level as ELL (``ell_from_csr``: columns, entries, transposed entries, diagonal) when
+    #: every row has at most ``ELL_WIDTH`` off-diagonal entries, else None; the sweeps then use it
+    ell: tuple | None = None
 
     @property
     def n(self) -> int:
@@ -57,6 +64,7 @@ class Level:
     def nbytes(self) -> int:
         arrs = [self.indptr, self.indices, self.data, self.invdiag, *self.work.values()]
         arrs += [] if self.tpos is None else [self.tpos]
+        arrs += [] if self.ell is None else list(self.ell)
         return int(sum(a.nbytes for a in arrs))
 
 
@@ -138,10 +146,17 @@ def compact_col(col, old: Hierarchy | None = None):
 def _level(indptr, indices, data, diag, dtype) -> Level:
     with np.errstate(divide="ignore"):
         inv = np.where(diag != 0, 1.0 / np.where(diag != 0, diag, 1.0), 0.0)
-    tpos, complete = linalg.kernels().csr_transpose_positions(indptr, indices)
+    K = linalg.kernels()
+    tpos, complete = K.csr_transpose_positions(indptr, indices)
     tpos = tpos if complete else None
-    return Level(indptr, indices, np.ascontiguousarray(data, dtype=dtype),
-                 np.ascontiguousarray(inv, dtype=dtype), tpos=tpos)
+    data = np.ascontiguousarray(data, dtype=dtype)
+    ell = None
+    if tpos is not None:
+        ok, ecol, ea, eat = K.ell_from_csr(indptr, indices, data, tpos, ELL_WIDTH)
+        if ok:
+            ell = (ecol, ea, eat, np.ascontiguousarray(diag, dtype=dtype))
+            tpos = None  # the ELL sweeps do not need it
+    return Level(indptr, indices, data, np.ascontiguousarray(inv, dtype=dtype), tpos=tpos, ell=ell)
 
 
 def _coarse_factor(lv: Level):

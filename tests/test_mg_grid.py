@@ -1,0 +1,204 @@
+"""The red–black grid finest level and the ELL coarse levels of the multigrid, each kernel against
+its NumPy twin and against a naive loop written here, and the solve that uses them against an
+independently assembled Laplace system.
+
+The red–black sweep written here is the textbook one: every free cell of one colour (index sum
+even: red) from the assembled matrix, then every cell of the other colour.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse.linalg as spla
+
+from hjbplan.solvers import _mg_reference as R
+from tests.test_multigrid import laplace_system, naive_csr, naive_stencil, thin_wall_mask
+
+K = pytest.importorskip("hjbplan.solvers._mg_kernels", reason="numba (the 'fast' extra) not installed")
+
+
+def _unit_laplacian(shape, seed):
+    rng = np.random.default_rng(seed)
+    free = thin_wall_mask(shape, rng)
+    diag, W, col, rhs = laplace_system(free, rng=rng)
+    return free, diag, W, col, rhs, rng
+
+
+def _aggregates(free, m, rng):
+    """Some aggregate map of the unknowns (any map: the kernels must not assume the boxes)."""
+    nc = max(1, m // 3)
+    return rng.integers(0, nc, size=m).astype(np.int32), nc
+
+
+def _rb_sweep(A, x, b, colours, order):
+    """Gauss–Seidel over the unknowns of each colour in ``order``, one colour at a time."""
+    A = A.toarray()
+    for c in order:
+        for i in np.flatnonzero(colours == c):
+            x[i] += (b[i] - A[i] @ x) / A[i, i]
+
+
+@pytest.mark.parametrize("shape", [(17, 22), (20, 15)])  # an odd width pads one column more
+def test_red_black_kernels_against_naive_sweeps(shape):
+    free, diag, W, col, _, rng = _unit_laplacian(shape, 1)
+    m = diag.size
+    A = naive_csr(diag, W, col)
+    agg, nc = _aggregates(free, m, rng)
+    ok, pos, q, aggR = K.rb_layout(free, diag, W, col.astype(np.int32), agg)
+    assert ok
+    kk, jj = np.nonzero(free)
+    colours = (kk + jj) % 2
+    b = rng.normal(size=m)
+    xc = rng.normal(size=nc)
+    # naive: red then black from zero, the restricted residual; then prolongation, black, red
+    x1 = np.zeros(m)
+    _rb_sweep(A, x1, b, colours, (0, 1))
+    rc_ref = np.bincount(agg, weights=b - A @ x1, minlength=nc)
+    x2 = x1 + xc[agg]
+    _rb_sweep(A, x2, b, colours, (1, 0))
+    for M in (K, R):
+        bg = np.zeros(q.size)
+        bg[pos] = b
+        bg = bg.reshape(q.shape)
+        xg = np.zeros(q.shape)
+        rc = np.full(nc, np.nan)
+        tmp = np.zeros(q.shape[2])
+        M.rb_forward_restrict(q, bg, xg, aggR, rc, tmp)
+        np.testing.assert_allclose(xg.ravel()[pos], x1, rtol=1e-13, atol=1e-13)
+        np.testing.assert_allclose(rc, rc_ref, rtol=1e-12, atol=1e-12)
+        assert np.count_nonzero(xg) == np.count_nonzero(xg.ravel()[pos])  # 0 off the free cells
+        y = np.zeros(q.shape)
+        M.rb_backward_matvec(q, bg, xg, aggR, xc, y, tmp)
+        np.testing.assert_allclose(xg.ravel()[pos], x2, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(y.ravel()[pos], A @ x2, rtol=1e-12, atol=1e-12)
+        assert np.count_nonzero(y) == np.count_nonzero(y.ravel()[pos])
+        r = np.full(q.shape, np.nan)
+        r[:, 0], r[:, -1] = 0.0, 0.0  # the padding rows are never written (the callers zero them)
+        rr = M.rb_residual_norm(q, bg, xg, r, tmp)
+        np.testing.assert_allclose(r.ravel()[pos], b - A @ x2, rtol=1e-12, atol=1e-12)
+        assert rr == pytest.approx(np.sum((b - A @ x2) ** 2), rel=1e-12)
+
+
+def test_red_black_layout_only_for_the_unit_laplacian():
+    free, diag, W, col, _, rng = _unit_laplacian((12, 14), 2)
+    agg = np.zeros(diag.size, np.int32)
+    for M in (K, R):
+        ok, pos, q, aggR = M.rb_layout(free, diag, W, col, agg)
+        assert ok
+        kk, jj = np.nonzero(free)
+        # the position of unknown i is its padded cell (k + 1, j + 1) in its colour's array
+        c, rem = np.divmod(pos, q.shape[1] * q.shape[2])
+        k, h = np.divmod(rem, q.shape[2])
+        np.testing.assert_array_equal(c, (kk + jj) % 2)
+        np.testing.assert_array_equal(k, kk + 1)
+        np.testing.assert_array_equal(2 * h + (k + c) % 2, jj + 1)
+        assert np.count_nonzero(q) == diag.size and set(np.unique(q)) == {0.0, 0.25}
+        d2 = diag.copy()
+        d2[3] = 3.0  # a reflecting wall next to one cell
+        assert not M.rb_layout(free, d2, W, col, agg)[0]
+        W2 = W.copy()
+        W2[np.flatnonzero(col[:, 3] >= 0)[0], 3] = 0.5  # a weighted link
+        assert not M.rb_layout(free, diag, W2, col, agg)[0]
+        colp, _ = naive_stencil(free, periodic=(1,))  # the wrap is not a grid neighbour
+        assert not M.rb_layout(free, diag, W, colp, agg)[0]
+
+
+def _ell_level(seed, symmetric):
+    """A coarse CSR level (float32, as the hierarchy stores it) of a 2-D problem, its ELL form."""
+    from hjbplan.solvers.multigrid import setup_hierarchy
+    from tests.test_multigrid import hjb_system
+
+    rng = np.random.default_rng(seed)
+    free = thin_wall_mask((90, 100), rng)
+    if symmetric:
+        diag, W, col, _ = laplace_system(free, rng=rng)
+    else:
+        diag, W, col, _ = hjb_system(free, 0.7, rng=rng)
+    h = setup_hierarchy(free.shape, free, diag, W, col, symmetric=symmetric)
+    lv = h.levels[0]
+    assert lv.ell is not None  # level 1 of a 2-D 5-point stencil: at most 4 neighbours a row
+    return h, lv, rng
+
+
+@pytest.mark.parametrize("symmetric", [True, False])
+def test_ell_sweeps_against_csr_and_twin(symmetric):
+    h, lv, rng = _ell_level(3, symmetric)
+    ecol, ea, eat, dg = lv.ell
+    n = lv.n
+    A = naive_csr_from(lv)
+    tpos, complete = K.csr_transpose_positions(lv.indptr, lv.indices)
+    assert complete
+    for M in (K, R):
+        ok, c2, a2, t2 = M.ell_from_csr(lv.indptr, lv.indices, lv.data, tpos, 4)
+        assert ok
+        np.testing.assert_array_equal(c2, ecol)
+        np.testing.assert_array_equal(a2, ea)
+        np.testing.assert_array_equal(t2, eat)
+    agg = h.aggs[1]
+    nc = int(agg.max()) + 1
+    b = rng.normal(size=n)
+    Ad = A.toarray()
+    D = np.diag(Ad)
+    xf = np.zeros(n)  # naive forward sweep from zero
+    for i in range(n):
+        xf[i] = (b[i] - Ad[i, :i] @ xf[:i]) / D[i]
+    rc_ref = np.bincount(agg, weights=b - Ad @ xf, minlength=nc)
+    x0 = rng.normal(size=n)
+    xb = x0.copy()  # naive backward sweep
+    for i in range(n - 1, -1, -1):
+        xb[i] += (b[i] - Ad[i] @ xb) / D[i]
+    for M in (K, R):
+        x = np.full(n, np.nan, np.float32)
+        rc = np.full(nc, np.nan, np.float32)
+        M.ell_forward_zero_restrict(ecol, ea, eat, lv.invdiag, x, b.astype(np.float32), agg, rc)
+        np.testing.assert_allclose(x, xf, rtol=2e-5, atol=2e-5)
+        np.testing.assert_allclose(rc, rc_ref, rtol=2e-4, atol=2e-4)
+        x = x0.astype(np.float32)
+        y = np.full(n, np.nan, np.float32)
+        M.ell_backward_matvec(ecol, ea, eat, dg, lv.invdiag, x, b.astype(np.float32), y)
+        np.testing.assert_allclose(x, xb, rtol=2e-4, atol=2e-4)
+        np.testing.assert_allclose(y, Ad @ x.astype(float), rtol=2e-4, atol=2e-4)
+
+
+def naive_csr_from(lv):
+    import scipy.sparse as sp
+
+    return sp.csr_matrix((lv.data.astype(float), lv.indices, lv.indptr), shape=(lv.n, lv.n))
+
+
+def test_ell_rejects_a_wide_row():
+    indptr = np.array([0, 6, 8, 10, 12, 14, 16], np.int64)  # row 0 has 5 off-diagonal entries
+    indices = np.array([0, 1, 2, 3, 4, 5, 1, 0, 2, 0, 3, 0, 4, 0, 5, 0], np.int32)
+    data = np.ones(16, np.float32)
+    tpos, complete = K.csr_transpose_positions(indptr, indices)
+    assert complete
+    for M in (K, R):
+        assert not M.ell_from_csr(indptr, indices, data, tpos, 4)[0]
+        assert M.ell_from_csr(indptr, indices, data, tpos, 5)[0]
+
+
+def test_harmonic_solve_on_the_red_black_grid(monkeypatch):
+    """A map large enough for the multigrid path takes the red–black grid and the ELL levels,
+    and meets 1e-10 against a Laplace system assembled by the benchmark's own code."""
+    from benchmarks.bench import build_world, laplace_system as assembled
+    from hjbplan import solve_harmonic
+    from hjbplan.solvers.multigrid import grid, solve
+
+    taken = []
+    real = grid.red_black_fine
+
+    def spy(*a, **k):
+        out = real(*a, **k)
+        taken.append(out is not None)
+        return out
+
+    monkeypatch.setattr(solve.grid, "red_black_fine", spy)
+    world = build_world("maze", 240)[0]
+    sol = solve_harmonic(world, tol=1e-10, linear_solver="multigrid")
+    assert taken == [True]
+    A, b, ff = assembled(world)
+    x = sol.value.ravel()[ff]
+    assert np.linalg.norm(b - A @ x) <= 1e-10 * np.linalg.norm(b)
+    ref = spla.spsolve(A.tocsc(), b)
+    assert np.max(np.abs(x - ref)) <= 1e-8 * np.max(np.abs(ref))
