@@ -179,9 +179,10 @@ def test_ell_rejects_a_wide_row():
 
 
 def test_harmonic_solve_on_the_red_black_grid(monkeypatch):
-    """A map large enough for the multigrid path takes the red–black grid and the ELL levels,
+    """A map large enough for the multigrid path takes the red–black grids and the ELL levels,
     and meets 1e-10 against a Laplace system assembled by the benchmark's own code."""
-    from benchmarks.bench import build_world, laplace_system as assembled
+    from benchmarks.bench import build_world
+    from benchmarks.bench import laplace_system as assembled
     from hjbplan import solve_harmonic
     from hjbplan.solvers.multigrid import grid, solve
 
@@ -194,11 +195,98 @@ def test_harmonic_solve_on_the_red_black_grid(monkeypatch):
         return out
 
     monkeypatch.setattr(solve.grid, "red_black_fine", spy)
+    real_coarse = grid.red_black_coarse
+
+    def spy_coarse(*a, **k):
+        out = real_coarse(*a, **k)
+        taken.append(out is not None)
+        return out
+
+    monkeypatch.setattr(solve.grid, "red_black_coarse", spy_coarse)
     world = build_world("maze", 240)[0]
     sol = solve_harmonic(world, tol=1e-10, linear_solver="multigrid")
-    assert taken == [True]
+    assert taken == [True, True]  # the finest level and level 1 on red–black grids
     A, b, ff = assembled(world)
     x = sol.value.ravel()[ff]
     assert np.linalg.norm(b - A @ x) <= 1e-10 * np.linalg.norm(b)
     ref = spla.spsolve(A.tocsc(), b)
     assert np.max(np.abs(x - ref)) <= 1e-8 * np.max(np.abs(ref))
+
+
+def _blocky(shape, seed):
+    """A free mask of whole 2×2 blocks (no box can split): its level 1 is a box grid."""
+    rng = np.random.default_rng(seed)
+    blocks = rng.random(((shape[0] + 1) // 2, (shape[1] + 1) // 2)) > 0.25
+    return np.kron(blocks, np.ones((2, 2), bool))[: shape[0], : shape[1]]
+
+
+def test_weighted_red_black_level_against_naive_sweeps():
+    """Level 1 of a map with no split box on its red–black box grid: the layout holds the CSR
+    level's entries, and the sweeps equal a naive red–black sweep of that matrix."""
+    from hjbplan.solvers.multigrid import setup_hierarchy
+
+    free = _blocky((90, 101), 4)
+    diag, W, col, _ = laplace_system(free)
+    h = setup_hierarchy(free.shape, free, diag, W, col, symmetric=True)
+    assert len(h.levels) >= 2
+    lv = h.levels[0]
+    A1 = naive_csr_from(lv).toarray()
+    n1 = lv.n
+    outs = [M.rbw_layout(free, h.aggs[0], n1, lv.indptr, lv.indices, lv.data, h.aggs[1])
+            for M in (K, R)]
+    assert outs[0][0] and outs[1][0]
+    for a, b in zip(outs[0][1:], outs[1][1:]):
+        np.testing.assert_array_equal(a, b)
+    _, pos1, wts, dg, invd, aggR2 = outs[0]
+    # the grid's operator is the CSR level: rebuild A1 from the layout
+    shp = invd.shape
+    c, rem = np.divmod(pos1, shp[1] * shp[2])
+    k, hh = np.divmod(rem, shp[2])
+    np.testing.assert_allclose(dg[c, k, hh], np.diag(A1), rtol=1e-6)
+    assert np.count_nonzero(dg) == n1
+    colours = c
+    agg2 = h.aggs[1]
+    nc2 = int(agg2.max()) + 1
+    rng = np.random.default_rng(5)
+    b = rng.normal(size=n1)
+    xc = rng.normal(size=nc2)
+    x1 = np.zeros(n1)
+    _rb_sweep_dense(A1, x1, b, colours, (0, 1))
+    rc_ref = np.bincount(agg2, weights=b - A1 @ x1, minlength=nc2)
+    x2 = x1 + xc[agg2]
+    _rb_sweep_dense(A1, x2, b, colours, (1, 0))
+    for M in (K, R):
+        bg = np.zeros(invd.size, np.float32)
+        bg[pos1] = b
+        bg = bg.reshape(shp)
+        xg = np.zeros(shp, np.float32)
+        rc = np.full(nc2, np.nan, np.float32)
+        tmp = np.zeros(shp[2], np.float32)
+        M.rbw_forward_restrict(wts, invd, bg, xg, aggR2, rc, tmp)
+        np.testing.assert_allclose(xg.ravel()[pos1], x1, rtol=1e-4, atol=1e-5)
+        np.testing.assert_allclose(rc, rc_ref, rtol=1e-4, atol=1e-4)
+        y = np.zeros(shp, np.float32)
+        M.rbw_backward_matvec(wts, dg, invd, bg, xg, aggR2, xc.astype(np.float32), y, tmp)
+        np.testing.assert_allclose(xg.ravel()[pos1], x2, rtol=1e-4, atol=1e-4)
+        np.testing.assert_allclose(y.ravel()[pos1], A1 @ x2, rtol=1e-4, atol=1e-4)
+        assert np.count_nonzero(xg) == np.count_nonzero(xg.ravel()[pos1])  # empty boxes stay 0
+
+
+def _rb_sweep_dense(A, x, b, colours, order):
+    for c in order:
+        for i in np.flatnonzero(colours == c):
+            x[i] += (b[i] - A[i] @ x) / A[i, i]
+
+
+def test_weighted_layout_refuses_split_boxes():
+    from hjbplan.solvers.multigrid import setup_hierarchy
+
+    free = _blocky((90, 101), 6)
+    free[10:12, 10:12] = [[True, False], [False, True]]  # one box split into a diagonal pair
+    free[9, 10:12] = free[12, 10:12] = True
+    diag, W, col, _ = laplace_system(free)
+    h = setup_hierarchy(free.shape, free, diag, W, col, symmetric=True)
+    lv = h.levels[0]
+    for M in (K, R):
+        assert not M.rbw_layout(free, h.aggs[0], lv.n, lv.indptr, lv.indices, lv.data,
+                                h.aggs[1])[0]

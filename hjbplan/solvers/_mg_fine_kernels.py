@@ -309,3 +309,153 @@ def rb_layout(free, diag, W, col, agg):  # pragma: no cover - compiled
             if c == 0:
                 aggR[k + 1, h] = agg[i]
     return True, pos, q, aggR
+
+
+# --------------------------------------------------------------------------- weighted red–black level
+# Level 1 of the unit Laplacian when no 2×2 box splits (the aggregates are the boxes): a 5-point
+# operator with weights on the coarse grid, in the same red–black layout (float32, as every
+# coarse level). ``wts[d, c, k, h]``: the weight −a_IJ of the link to the neighbour above, below,
+# left, right (d = 0..3); ``dg`` the diagonal, ``invd`` 1/dg (0 on empty boxes, whose weights
+# are 0 too, so they stay 0 and read as 0). ``agg[k, h]``: the level-2 aggregate of red cell
+# (k, h). Same passes as the unit-weight kernels above.
+@njit(cache=True, inline="always")
+def _rbw_nsum(out, wn, ws, ww, we, c, up, dn, left, n):  # pragma: no cover - compiled
+    """out = the weighted sum of the four neighbours; the end cell the loop skips (padding) gets
+    0 (no q = 0 masks it here)."""
+    if left:
+        out[0] = 0.0
+        for h in range(1, n):
+            out[h] = wn[h] * up[h] + ws[h] * dn[h] + ww[h] * c[h - 1] + we[h] * c[h]
+    else:
+        out[n - 1] = 0.0
+        for h in range(n - 1):
+            out[h] = wn[h] * up[h] + ws[h] * dn[h] + ww[h] * c[h] + we[h] * c[h + 1]
+
+
+@njit(cache=True)
+def rbw_forward_restrict(wts, invd, b, x, agg, rc, tmp):  # pragma: no cover - compiled
+    """:func:`rb_forward_restrict` with weights (the black residual, rounding only, is dropped)."""
+    ny2, n = invd.shape[1], invd.shape[2]
+    rc[:] = 0.0
+    xr, xb = x[0], x[1]
+    for k in range(1, ny2 + 1):
+        if k <= ny2 - 2:
+            qk, bk, xk = invd[0, k], b[0, k], xr[k]
+            for h in range(n):
+                xk[h] = qk[h] * bk[h]
+        kb = k - 1
+        if 1 <= kb <= ny2 - 2:
+            _rbw_nsum(tmp, wts[0, 1, kb], wts[1, 1, kb], wts[2, 1, kb], wts[3, 1, kb], xr[kb],
+                      xr[kb - 1], xr[kb + 1], kb % 2 == 1, n)
+            qk, bk, xk = invd[1, kb], b[1, kb], xb[kb]
+            for h in range(n):
+                xk[h] = qk[h] * (bk[h] + tmp[h])
+        kr = k - 2
+        if 1 <= kr <= ny2 - 2:
+            _rbw_nsum(tmp, wts[0, 0, kr], wts[1, 0, kr], wts[2, 0, kr], wts[3, 0, kr], xb[kr],
+                      xb[kr - 1], xb[kr + 1], kr % 2 == 0, n)
+            ak = agg[kr]
+            for h in range(n):
+                rc[ak[h]] += tmp[h]
+
+
+@njit(cache=True)
+def rbw_backward_matvec(wts, dg, invd, b, x, agg, xc, y, tmp):  # pragma: no cover - compiled
+    """:func:`rb_backward_matvec` with weights: x += P xc (red cells), black then red, y = A x."""
+    ny2, n = invd.shape[1], invd.shape[2]
+    xr, xb = x[0], x[1]
+    for k in range(1, ny2 + 2):
+        if k <= ny2 - 2:
+            ak, xk = agg[k], xr[k]
+            for h in range(n):
+                xk[h] += xc[ak[h]]
+        kb = k - 1
+        if 1 <= kb <= ny2 - 2:
+            _rbw_nsum(tmp, wts[0, 1, kb], wts[1, 1, kb], wts[2, 1, kb], wts[3, 1, kb], xr[kb],
+                      xr[kb - 1], xr[kb + 1], kb % 2 == 1, n)
+            qk, bk, xk = invd[1, kb], b[1, kb], xb[kb]
+            for h in range(n):
+                xk[h] = qk[h] * (bk[h] + tmp[h])
+        kr = k - 2
+        if 1 <= kr <= ny2 - 2:
+            _rbw_nsum(tmp, wts[0, 0, kr], wts[1, 0, kr], wts[2, 0, kr], wts[3, 0, kr], xb[kr],
+                      xb[kr - 1], xb[kr + 1], kr % 2 == 0, n)
+            qk, dk, bk, xk, yk = invd[0, kr], dg[0, kr], b[0, kr], xr[kr], y[0, kr]
+            for h in range(n):
+                xi = qk[h] * (bk[h] + tmp[h])
+                xk[h] = xi
+                yk[h] = dk[h] * xi - tmp[h]
+        ky = k - 3
+        if 1 <= ky <= ny2 - 2:
+            _rbw_nsum(tmp, wts[0, 1, ky], wts[1, 1, ky], wts[2, 1, ky], wts[3, 1, ky], xr[ky],
+                      xr[ky - 1], xr[ky + 1], ky % 2 == 1, n)
+            dk, xk, yk = dg[1, ky], xb[ky], y[1, ky]
+            for h in range(n):
+                yk[h] = dk[h] * xk[h] - tmp[h]
+
+
+@njit(cache=True)
+def rbw_layout(free, agg, nc, indptr, indices, data, agg2):  # pragma: no cover - compiled
+    """Level 1 (CSR ``indptr, indices, data`` over the aggregates ``agg`` of the unknowns of the
+    2-D grid ``free``) on its red–black box grid, if every aggregate is a whole 2×2 box (no box
+    split) and every link joins side neighbours. Returns ``(ok, pos1, wts, dg, invd, aggR2)``:
+    the flat red–black position of each level-1 node, the weights, the diagonal and its inverse,
+    and ``agg2`` (level 1 → 2) on the red cells."""
+    ny, nx = free.shape
+    by, bx = (ny + 1) // 2, (nx + 1) // 2
+    ny2, n = by + 2, (bx + 3) // 2
+    dt = data.dtype
+    bad = (np.zeros(0, np.int64), np.zeros((4, 2, 0, 0), dt), np.zeros((2, 0, 0), dt),
+           np.zeros((2, 0, 0), dt), np.zeros((0, 0), np.int32))
+    box = np.full((by, bx), -1, np.int64)
+    bk_of = np.full(nc, -1, np.int64)
+    bj_of = np.full(nc, -1, np.int64)
+    i = 0
+    for k in range(ny):
+        for j in range(nx):
+            if not free[k, j]:
+                continue
+            a = agg[i]
+            i += 1
+            bk, bj = k // 2, j // 2
+            if box[bk, bj] < 0:
+                if bk_of[a] >= 0:  # one aggregate over two boxes: not the box aggregation
+                    return (False,) + bad
+                box[bk, bj] = a
+                bk_of[a] = bk
+                bj_of[a] = bj
+            elif box[bk, bj] != a:  # a split box
+                return (False,) + bad
+    pos1 = np.empty(nc, np.int64)
+    wts = np.zeros((4, 2, ny2, n), dt)
+    dg = np.zeros((2, ny2, n), dt)
+    invd = np.zeros((2, ny2, n), dt)
+    aggR2 = np.zeros((ny2, n), np.int32)
+    for a in range(nc):
+        kk, jj = bk_of[a] + 1, bj_of[a] + 1
+        c = (kk + jj) % 2
+        h = jj // 2
+        pos1[a] = (c * ny2 + kk) * n + h
+        if c == 0:
+            aggR2[kk, h] = agg2[a]
+        for p in range(indptr[a], indptr[a + 1]):
+            b2 = indices[p]
+            if b2 == a:
+                dg[c, kk, h] += data[p]
+                continue
+            dk, dj = bk_of[b2] - bk_of[a], bj_of[b2] - bj_of[a]
+            d = -1
+            if dk == -1 and dj == 0:
+                d = 0
+            elif dk == 1 and dj == 0:
+                d = 1
+            elif dk == 0 and dj == -1:
+                d = 2
+            elif dk == 0 and dj == 1:
+                d = 3
+            if d < 0:
+                return (False,) + bad
+            wts[d, c, kk, h] -= data[p]
+        if dg[c, kk, h] > 0:
+            invd[c, kk, h] = 1.0 / dg[c, kk, h]
+    return True, pos1, wts, dg, invd, aggR2

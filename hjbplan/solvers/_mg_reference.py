@@ -498,3 +498,79 @@ def ell_backward_matvec(ecol, ea, eat, diag, invdiag, x, b, y):
     indptr, indices, data = _ell_csr(ecol, ea, diag)
     gs_backward(indptr, indices, data, invdiag, x, b, 1)
     y[:] = _csr(indptr, indices, data) @ x
+
+
+# --------------------------------------------------------------------------- weighted red–black level
+def _rbw_nbsum(wts, g):
+    """Σ_d w_d · (neighbour d of each cell) on the padded grid (weights as full grids)."""
+    s = np.zeros_like(g)
+    s[1:] += wts[0][1:] * g[:-1]
+    s[:-1] += wts[1][:-1] * g[1:]
+    s[:, 1:] += wts[2][:, 1:] * g[:, :-1]
+    s[:, :-1] += wts[3][:, :-1] * g[:, 1:]
+    return s
+
+
+def rbw_forward_restrict(wts, invd, b, x, agg, rc, tmp):
+    Wf = [_rb_full(w) for w in wts]
+    Q, B = _rb_full(invd), _rb_full(b)
+    black = _rb_colour(invd.shape)
+    X = np.where(black, 0, Q * B).astype(x.dtype)
+    X = np.where(black, Q * (B + _rbw_nbsum(Wf, X)), X).astype(x.dtype)
+    x[...] = _rb_back(X, invd.shape)
+    r = _rb_back(_rbw_nbsum(Wf, np.where(black, X, 0).astype(x.dtype)), invd.shape)[0]
+    rc[:] = 0.0
+    np.add.at(rc, agg.ravel(), r.ravel())
+
+
+def rbw_backward_matvec(wts, dg, invd, b, x, agg, xc, y, tmp):
+    Wf = [_rb_full(w) for w in wts]
+    Q, B, D = _rb_full(invd), _rb_full(b), _rb_full(dg)
+    black = _rb_colour(invd.shape)
+    x[0] += xc[agg]
+    X = _rb_full(x)
+    X = np.where(black, Q * (B + _rbw_nbsum(Wf, X)), X).astype(x.dtype)
+    X = np.where(black, X, Q * (B + _rbw_nbsum(Wf, X))).astype(x.dtype)
+    x[...] = _rb_back(X, invd.shape)
+    y[...] = _rb_back(D * X - _rbw_nbsum(Wf, X), invd.shape)
+
+
+def rbw_layout(free, agg, nc, indptr, indices, data, agg2):
+    ny, nx = free.shape
+    by, bx = (ny + 1) // 2, (nx + 1) // 2
+    ny2, n = by + 2, (bx + 3) // 2
+    dt = data.dtype
+    bad = (False, np.zeros(0, np.int64), np.zeros((4, 2, 0, 0), dt), np.zeros((2, 0, 0), dt),
+           np.zeros((2, 0, 0), dt), np.zeros((0, 0), np.int32))
+    kk, jj = np.nonzero(free)
+    boxflat = (kk // 2) * bx + jj // 2
+    # every aggregate in one box, every box one aggregate
+    first = np.full(nc, -1, np.int64)
+    first[agg[::-1]] = boxflat[::-1]
+    if np.any(first[agg] != boxflat):
+        return bad
+    owner = np.full(by * bx, -1, np.int64)
+    owner[boxflat] = agg
+    if np.any(owner[boxflat] != agg):
+        return bad
+    bk, bj = first // bx + 1, first % bx + 1
+    c = (bk + bj) % 2
+    h = bj // 2
+    pos1 = (c * ny2 + bk) * n + h
+    rows = _rows(indptr)
+    dk, dj = bk[indices] - bk[rows], bj[indices] - bj[rows]
+    d = np.select([(dk == -1) & (dj == 0), (dk == 1) & (dj == 0), (dk == 0) & (dj == -1),
+                   (dk == 0) & (dj == 1), (dk == 0) & (dj == 0)], [0, 1, 2, 3, 4], -1)
+    if np.any(d < 0) or np.any((d == 4) != (indices == rows)):
+        return bad
+    wts = np.zeros((4, 2, ny2, n), dt)
+    dg = np.zeros((2, ny2, n), dt)
+    off = d < 4
+    np.add.at(wts, (d[off], c[rows[off]], bk[rows[off]], h[rows[off]]), -data[off])
+    np.add.at(dg, (c[rows[~off]], bk[rows[~off]], h[rows[~off]]), data[~off])
+    invd = np.zeros_like(dg)
+    np.divide(1.0, dg, out=invd, where=dg > 0)
+    aggR2 = np.zeros((ny2, n), np.int32)
+    red = c == 0
+    aggR2[bk[red], h[red]] = agg2[red]
+    return True, pos1, wts, dg, invd, aggR2

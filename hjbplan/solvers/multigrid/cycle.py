@@ -141,6 +141,16 @@ def two_grid(K, h, lvl, fine, b, x, y=None):
         y3 = (np.zeros(shp) if y is None else y).reshape(shp)
         K.rb_backward_matvec(fine.q, b3, x3, fine.aggR, xc, y3, fine.tmp)
         return
+    lv = h.levels[lvl - 1] if lvl else None
+    if lv is not None and lv.grid is not None:  # level 1 on its red–black box grid
+        wts, dg, invd, agg2, tmp = lv.grid
+        shp = invd.shape
+        b3, x3 = b.reshape(shp), x.reshape(shp)
+        K.rbw_forward_restrict(wts, invd, b3, x3, agg2, bc, tmp)
+        _coarse_solve(K, h, lvl + 1, bc, xc)
+        y3 = (lv.vec("y") if y is None else y).reshape(shp)
+        K.rbw_backward_matvec(wts, dg, invd, b3, x3, agg2, xc, y3, tmp)
+        return
     if lvl == 0:  # the fine sweep and the restriction of its residual in one pass
         _, W, col, invdiag = fine
         K.stencil_gs_forward_restrict(invdiag, W, col, x, b, h.aggs[0], bc)

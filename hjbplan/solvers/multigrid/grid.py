@@ -18,12 +18,12 @@ two fine sweeps of an iteration 14 → 6 ms.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["RedBlackFine", "red_black_fine"]
+__all__ = ["RedBlackFine", "red_black_fine", "red_black_coarse"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -71,3 +71,27 @@ def red_black_fine(K, shape, free, diag, W, col, agg) -> RedBlackFine | None:
     if not ok:
         return None
     return RedBlackFine(pos, q, aggR, np.zeros(q.shape[2]))
+
+
+def red_black_coarse(K, h, rb: RedBlackFine, shape, free):
+    """Level 1 on its red–black box grid too, when the aggregates of the finest level are whole
+    2×2 boxes (no box split by a diagonal pair of cells: the benchmark maze, open rooms, 3-cell
+    corridors): returns ``(hc, rb1)``, a copy of the hierarchy whose level 1 is the weighted
+    red–black grid (``rbw_*`` kernels) and the finest level restricting into it; else None.
+
+    The copy lives only inside the solve (``info.hierarchy`` stays ``h``, whose level 1 is the
+    CSR/ELL one that any finest level can use).
+    """
+    from .hierarchy import Hierarchy
+
+    if len(h.levels) < 2 or len(shape) != 2:
+        return None
+    lv = h.levels[0]
+    ok, pos1, wts, dg, invd, aggR2 = K.rbw_layout(np.asarray(free).reshape(shape), h.aggs[0],
+                                                  lv.n, lv.indptr, lv.indices, lv.data, h.aggs[1])
+    if not ok:
+        return None
+    glv = replace(lv, work={}, grid=(wts, dg, invd, aggR2, np.zeros(invd.shape[2], invd.dtype)),
+                  vsize=int(invd.size))
+    hc = Hierarchy(**{**h.__dict__, "levels": (glv,) + tuple(h.levels[1:])})
+    return hc, replace(rb, aggR=pos1[rb.aggR].astype(np.int32))

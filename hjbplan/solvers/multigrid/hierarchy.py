@@ -48,6 +48,12 @@ class Level:
     #: the level as ELL (``ell_from_csr``: columns, entries, transposed entries, diagonal) when
     #: every row has at most ``ELL_WIDTH`` off-diagonal entries, else None; the sweeps then use it
     ell: tuple | None = None
+    #: the level on its red–black box grid (``rbw_layout``: weights, diagonal, 1/diagonal, the
+    #: next level's aggregates of the red cells, a work row), set only inside a solve whose
+    #: finest level is red–black (:func:`.grid.red_black_coarse`); its vectors then have
+    #: ``vsize`` entries (the grid's cells) instead of ``n``
+    grid: tuple | None = None
+    vsize: int | None = None
 
     @property
     def n(self) -> int:
@@ -57,7 +63,8 @@ class Level:
         """A work vector of this level (allocated once, reused by every cycle)."""
         v = self.work.get(name)
         if v is None:
-            v = self.work[name] = np.zeros(self.n, self.data.dtype)
+            v = self.work[name] = np.zeros(self.n if self.vsize is None else self.vsize,
+                                           self.data.dtype)
         return v
 
     @property

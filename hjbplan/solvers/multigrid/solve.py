@@ -179,8 +179,9 @@ def solve_stencil(
     t1 = time.perf_counter()
     res: list[float] = []
     if rb is not None:  # the unit 5-point Laplacian: the finest level on its red–black grid
-        xg = rb.scatter(x)
-        status, it = cycle.fcg(K, h, rb, rb.scatter(b), xg, tol, max_iter, bnorm, res)
+        hc, rbc = grid.red_black_coarse(K, h, rb, shape, free) or (h, rb)
+        xg = rbc.scatter(x)
+        status, it = cycle.fcg(K, hc, rbc, rbc.scatter(b), xg, tol, max_iter, bnorm, res)
         x = rb.gather(xg)
         method = "cg+mg"
     elif symmetric:
