@@ -235,7 +235,7 @@ def test_weighted_red_black_level_against_naive_sweeps():
     outs = [M.rbw_layout(free, h.aggs[0], n1, lv.indptr, lv.indices, lv.data, h.aggs[1])
             for M in (K, R)]
     assert outs[0][0] and outs[1][0]
-    for a, b in zip(outs[0][1:], outs[1][1:]):
+    for a, b in zip(outs[0][1:], outs[1][1:], strict=True):
         np.testing.assert_array_equal(a, b)
     _, pos1, wts, dg, invd, aggR2 = outs[0]
     # the grid's operator is the CSR level: rebuild A1 from the layout
