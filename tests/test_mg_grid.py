@@ -232,12 +232,15 @@ def test_weighted_red_black_level_against_naive_sweeps():
     lv = h.levels[0]
     A1 = naive_csr_from(lv).toarray()
     n1 = lv.n
-    outs = [M.rbw_layout(free, h.aggs[0], n1, lv.indptr, lv.indices, lv.data, h.aggs[1])
+    coords = np.argwhere(free).astype(np.int32)  # C order: the unknowns' order
+    shape = np.array(free.shape, np.int64)
+    outs = [M.rbw_layout(coords, shape, h.aggs[0], n1, lv.indptr, lv.indices, lv.data, h.aggs[1])
             for M in (K, R)]
     assert outs[0][0] and outs[1][0]
     for a, b in zip(outs[0][1:], outs[1][1:], strict=True):
         np.testing.assert_array_equal(a, b)
-    _, pos1, wts, dg, invd, aggR2 = outs[0]
+    _, pos1, wts, dg, invd, aggR2, ccoords = outs[0]
+    np.testing.assert_array_equal(ccoords[h.aggs[0]], coords // 2)  # each node's box
     # the grid's operator is the CSR level: rebuild A1 from the layout
     shp = invd.shape
     c, rem = np.divmod(pos1, shp[1] * shp[2])
@@ -287,6 +290,7 @@ def test_weighted_layout_refuses_split_boxes():
     diag, W, col, _ = laplace_system(free)
     h = setup_hierarchy(free.shape, free, diag, W, col, symmetric=True)
     lv = h.levels[0]
+    coords = np.argwhere(free).astype(np.int32)
     for M in (K, R):
-        assert not M.rbw_layout(free, h.aggs[0], lv.n, lv.indptr, lv.indices, lv.data,
-                                h.aggs[1])[0]
+        assert not M.rbw_layout(coords, np.array(free.shape, np.int64), h.aggs[0], lv.n,
+                                lv.indptr, lv.indices, lv.data, h.aggs[1])[0]

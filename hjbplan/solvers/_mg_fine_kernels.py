@@ -395,37 +395,33 @@ def rbw_backward_matvec(wts, dg, invd, b, x, agg, xc, y, tmp):  # pragma: no cov
 
 
 @njit(cache=True)
-def rbw_layout(free, agg, nc, indptr, indices, data, agg2):  # pragma: no cover - compiled
-    """Level 1 (CSR ``indptr, indices, data`` over the aggregates ``agg`` of the unknowns of the
-    2-D grid ``free``) on its red–black box grid, if every aggregate is a whole 2×2 box (no box
-    split) and every link joins side neighbours. Returns ``(ok, pos1, wts, dg, invd, aggR2)``:
-    the flat red–black position of each level-1 node, the weights, the diagonal and its inverse,
-    and ``agg2`` (level 1 → 2) on the red cells."""
-    ny, nx = free.shape
+def rbw_layout(coords, shape, agg, nc, indptr, indices, data, agg2):  # pragma: no cover - compiled
+    """Level ℓ + 1 (CSR ``indptr, indices, data`` over the aggregates ``agg`` of the nodes of
+    level ℓ, whose grid coordinates are ``coords`` (n, 2) on a grid of ``shape``) on its red–black
+    box grid, if every aggregate is one whole 2×2 box (no box split) and every link joins side
+    neighbours. Returns ``(ok, pos1, wts, dg, invd, aggR2, ccoords)``: the flat red–black position
+    of each node of level ℓ + 1, the weights, the diagonal and its inverse, ``agg2`` (level
+    ℓ + 1 → ℓ + 2) on the red cells, and the box coordinates of the level-(ℓ + 1) nodes."""
+    ny, nx = shape[0], shape[1]
     by, bx = (ny + 1) // 2, (nx + 1) // 2
     ny2, n = by + 2, (bx + 3) // 2
     dt = data.dtype
     bad = (np.zeros(0, np.int64), np.zeros((4, 2, 0, 0), dt), np.zeros((2, 0, 0), dt),
-           np.zeros((2, 0, 0), dt), np.zeros((0, 0), np.int32))
+           np.zeros((2, 0, 0), dt), np.zeros((0, 0), np.int32), np.zeros((0, 2), np.int32))
     box = np.full((by, bx), -1, np.int64)
-    bk_of = np.full(nc, -1, np.int64)
-    bj_of = np.full(nc, -1, np.int64)
-    i = 0
-    for k in range(ny):
-        for j in range(nx):
-            if not free[k, j]:
-                continue
-            a = agg[i]
-            i += 1
-            bk, bj = k // 2, j // 2
-            if box[bk, bj] < 0:
-                if bk_of[a] >= 0:  # one aggregate over two boxes: not the box aggregation
-                    return (False,) + bad
-                box[bk, bj] = a
-                bk_of[a] = bk
-                bj_of[a] = bj
-            elif box[bk, bj] != a:  # a split box
+    ccoords = np.full((nc, 2), -1, np.int32)
+    for i in range(coords.shape[0]):
+        a = agg[i]
+        bk, bj = coords[i, 0] // 2, coords[i, 1] // 2
+        if box[bk, bj] < 0:
+            if ccoords[a, 0] >= 0:  # one aggregate over two boxes: not the box aggregation
                 return (False,) + bad
+            box[bk, bj] = a
+            ccoords[a, 0] = bk
+            ccoords[a, 1] = bj
+        elif box[bk, bj] != a:  # a split box
+            return (False,) + bad
+    bk_of, bj_of = ccoords[:, 0], ccoords[:, 1]
     pos1 = np.empty(nc, np.int64)
     wts = np.zeros((4, 2, ny2, n), dt)
     dg = np.zeros((2, ny2, n), dt)
@@ -458,4 +454,4 @@ def rbw_layout(free, agg, nc, indptr, indices, data, agg2):  # pragma: no cover 
             wts[d, c, kk, h] -= data[p]
         if dg[c, kk, h] > 0:
             invd[c, kk, h] = 1.0 / dg[c, kk, h]
-    return True, pos1, wts, dg, invd, aggR2
+    return True, pos1, wts, dg, invd, aggR2, ccoords

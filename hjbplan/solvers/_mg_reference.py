@@ -535,14 +535,14 @@ def rbw_backward_matvec(wts, dg, invd, b, x, agg, xc, y, tmp):
     y[...] = _rb_back(D * X - _rbw_nbsum(Wf, X), invd.shape)
 
 
-def rbw_layout(free, agg, nc, indptr, indices, data, agg2):
-    ny, nx = free.shape
+def rbw_layout(coords, shape, agg, nc, indptr, indices, data, agg2):
+    ny, nx = int(shape[0]), int(shape[1])
     by, bx = (ny + 1) // 2, (nx + 1) // 2
     ny2, n = by + 2, (bx + 3) // 2
     dt = data.dtype
     bad = (False, np.zeros(0, np.int64), np.zeros((4, 2, 0, 0), dt), np.zeros((2, 0, 0), dt),
-           np.zeros((2, 0, 0), dt), np.zeros((0, 0), np.int32))
-    kk, jj = np.nonzero(free)
+           np.zeros((2, 0, 0), dt), np.zeros((0, 0), np.int32), np.zeros((0, 2), np.int32))
+    kk, jj = coords[:, 0].astype(np.int64), coords[:, 1].astype(np.int64)
     boxflat = (kk // 2) * bx + jj // 2
     # every aggregate in one box, every box one aggregate
     first = np.full(nc, -1, np.int64)
@@ -573,4 +573,5 @@ def rbw_layout(free, agg, nc, indptr, indices, data, agg2):
     aggR2 = np.zeros((ny2, n), np.int32)
     red = c == 0
     aggR2[bk[red], h[red]] = agg2[red]
-    return True, pos1, wts, dg, invd, aggR2
+    ccoords = np.stack([first // bx, first % bx], 1).astype(np.int32)
+    return True, pos1, wts, dg, invd, aggR2, ccoords

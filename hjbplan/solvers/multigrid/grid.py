@@ -74,24 +74,37 @@ def red_black_fine(K, shape, free, diag, W, col, agg) -> RedBlackFine | None:
 
 
 def red_black_coarse(K, h, rb: RedBlackFine, shape, free):
-    """Level 1 on its red–black box grid too, when the aggregates of the finest level are whole
-    2×2 boxes (no box split by a diagonal pair of cells: the benchmark maze, open rooms, 3-cell
-    corridors): returns ``(hc, rb1)``, a copy of the hierarchy whose level 1 is the weighted
-    red–black grid (``rbw_*`` kernels) and the finest level restricting into it; else None.
+    """The coarse levels on their red–black box grids too, from level 1 down while the
+    aggregates of the level above are whole 2×2 boxes (no box split by a diagonal pair: the
+    benchmark maze, open rooms, 3-cell corridors) and the level is not the last (LU) one:
+    returns ``(hc, rb1)``, a copy of the hierarchy whose first levels are weighted red–black grids
+    (``rbw_*`` kernels) and the finest level restricting into the first of them; else None.
 
-    The copy lives only inside the solve (``info.hierarchy`` stays ``h``, whose level 1 is the
-    CSR/ELL one that any finest level can use).
+    The copy lives only inside the solve (``info.hierarchy`` stays ``h``, whose levels are the
+    CSR/ELL ones that any finest level can use).
     """
     from .hierarchy import Hierarchy
 
     if len(h.levels) < 2 or len(shape) != 2:
         return None
-    lv = h.levels[0]
-    ok, pos1, wts, dg, invd, aggR2 = K.rbw_layout(np.asarray(free).reshape(shape), h.aggs[0],
-                                                  lv.n, lv.indptr, lv.indices, lv.data, h.aggs[1])
-    if not ok:
+    coords = K.free_coords(np.asarray(free).ravel(), np.array(shape, np.int64))
+    gshape = np.array(shape, np.int64)
+    grids = []  # (pos, wts, dg, invd, aggR to the next level) per grid level
+    for lvl in range(len(h.levels) - 1):
+        lv = h.levels[lvl]
+        ok, pos, wts, dg, invd, aggn, coords = K.rbw_layout(
+            coords, gshape, h.aggs[lvl], lv.n, lv.indptr, lv.indices, lv.data, h.aggs[lvl + 1])
+        if not ok:
+            break
+        grids.append((pos, wts, dg, invd, aggn))
+        gshape = (gshape + 1) // 2
+    if not grids:
         return None
-    glv = replace(lv, work={}, grid=(wts, dg, invd, aggR2, np.zeros(invd.shape[2], invd.dtype)),
-                  vsize=int(invd.size))
-    hc = Hierarchy(**{**h.__dict__, "levels": (glv,) + tuple(h.levels[1:])})
-    return hc, replace(rb, aggR=pos1[rb.aggR].astype(np.int32))
+    levels = list(h.levels)
+    for lvl, (_, wts, dg, invd, aggn) in enumerate(grids):
+        if lvl + 1 < len(grids):  # the next level is a grid too: restrict to its positions
+            aggn = grids[lvl + 1][0][aggn].astype(np.int32)
+        levels[lvl] = replace(h.levels[lvl], work={}, vsize=int(invd.size), grid=(
+            wts, dg, invd, aggn, np.zeros(invd.shape[2], invd.dtype)))
+    hc = Hierarchy(**{**h.__dict__, "levels": tuple(levels)})
+    return hc, replace(rb, aggR=grids[0][0][rb.aggR].astype(np.int32))
