@@ -274,14 +274,16 @@ def rb_layout(free, diag, W, col, agg):  # pragma: no cover - compiled
     m = diag.shape[0]
     ny2 = ny + 2
     n = (nx + 3) // 2
-    idx = np.full(ny * nx, -1, np.int64)
+    bad = (np.zeros(0, np.int64), np.zeros((2, 0, 0)), np.zeros((0, 0), np.int32))
+    if m >= 2**31 - 1:  # int32 unknown indices (col is int32 here anyway)
+        return (False,) + bad
+    idx = np.full(ny * nx, -1, np.int32)
     i = 0
     for k in range(ny):
         for j in range(nx):
             if free[k, j]:
                 idx[k * nx + j] = i
                 i += 1
-    bad = (np.zeros(0, np.int64), np.zeros((2, 0, 0)), np.zeros((0, 0), np.int32))
     if i != m or W.shape[1] != 4:
         return (False,) + bad
     pos = np.empty(m, np.int64)

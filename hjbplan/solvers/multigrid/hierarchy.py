@@ -161,6 +161,8 @@ def _level(indptr, indices, data, diag, dtype) -> Level:
     if tpos is not None:
         ok, ecol, ea, eat = K.ell_from_csr(indptr, indices, data, tpos, ELL_WIDTH)
         if ok:
+            if np.array_equal(ea, eat):  # a symmetric level: one array for both
+                eat = ea
             ell = (ecol, ea, eat, np.ascontiguousarray(diag, dtype=dtype))
             tpos = None  # the ELL sweeps do not need it
     return Level(indptr, indices, data, np.ascontiguousarray(inv, dtype=dtype), tpos=tpos, ell=ell)

@@ -158,7 +158,8 @@ def solve_stencil(
                       info.message)
 
     K = linalg.kernels()
-    fine = (diag, W, hierarchy_module.compact_col(col, hierarchy), 1.0 / diag)
+    # 1 / diag only where a stencil-form sweep needs it (not on the red–black grid path)
+    fine = (diag, W, hierarchy_module.compact_col(col, hierarchy), None if symmetric else 1.0 / diag)
     if not symmetric:
         out = _advection_paths(K, fine, b, x, initial, tol, max_iter, bnorm)
         if out is not None:
@@ -185,6 +186,7 @@ def solve_stencil(
         x = rb.gather(xg)
         method = "cg+mg"
     elif symmetric:
+        fine = fine[:3] + (1.0 / diag,)
         status, it = cycle.fcg(K, h, fine, b, x, tol, max_iter, bnorm, res)
         method = "cg+mg"
     else:
