@@ -294,3 +294,22 @@ def test_weighted_layout_refuses_split_boxes():
     for M in (K, R):
         assert not M.rbw_layout(coords, np.array(free.shape, np.int64), h.aggs[0], lv.n,
                                 lv.indptr, lv.indices, lv.data, h.aggs[1])[0]
+
+
+@pytest.mark.parametrize("family", ["room", "longmaze", "random"])
+def test_harmonic_on_odd_maps_with_and_without_box_grids(family):
+    """Odd-sized maps (one padding column more), with coarse box grids on some levels (room,
+    long_maze) or none (random_map's clutter splits boxes): 1e-10 against the assembled system."""
+    from benchmarks.bench import laplace_system as assembled
+    from hjbplan import solve_harmonic
+    from hjbplan.problems import mapgen
+
+    world = {"room": lambda: mapgen.open_room(201, walls=3, seed=0),
+             "longmaze": lambda: mapgen.long_maze(203, 3, seed=0),
+             "random": lambda: mapgen.random_map(199, 0.3, seed=0)}[family]()
+    sol = solve_harmonic(world, tol=1e-10, linear_solver="multigrid")
+    A, b, ff = assembled(world)
+    x = sol.value.ravel()[ff]
+    assert np.linalg.norm(b - A @ x) <= 1e-10 * np.linalg.norm(b)
+    ref = spla.spsolve(A.tocsc(), b)
+    assert np.max(np.abs(x - ref)) <= 1e-8 * np.max(np.abs(ref))

@@ -15,7 +15,14 @@ Algorithm
   plain geometric multigrid fail on mazes). Interpolation is piecewise constant on the
   aggregates and the coarse operators are Galerkin, ``A_c = Pᵀ A P``. The finest operator is
   applied matrix-free from the stencil form (no CSR copy); the coarse levels are stored in
-  float32 (the cycle is only a preconditioner; every outer residual is float64).
+  float32 (the cycle is only a preconditioner; every outer residual is float64), as ELL (fixed
+  4 slots, branch-free sweeps) where no row has more than 4 neighbours (every level 1 in 2-D).
+* **Red–black grids** (:mod:`.grid`). When the operator is the unit 2-D 5-point Laplacian (the
+  harmonic system without reflecting walls or periodic axes) the finest level lives on its padded
+  grid, the two colours stored apart, smoothed by symmetric red–black Gauss–Seidel (vectorised
+  half-sweeps, no ``col``/``W``/``diag`` read), and every coarse level whose aggregates are whole
+  2×2 boxes of the level above (no box split by a diagonal pair of cells) on its weighted
+  red–black box grid too.
 * **Cycle** (:mod:`.cycle`). Forward Gauss–Seidel down, backward up, and a **K-cycle** on the
   coarse levels (two Krylov-accelerated coarse visits per level), which keeps the iteration
   count flat with grid size; the coarsest level (≤ 1500 unknowns) is solved by sparse LU.
