@@ -365,3 +365,213 @@ def stencil_box_aggregate(W, col, coords, cshape):
     indptr, indices, data = stencil_to_csr(np.ones(m), W, col)
     # a link counts when it carries weight in either direction, as in the kernel
     return box_aggregate(indptr, indices, data, coords, cshape)
+
+
+# --------------------------------------------------------------------------- red–black grid level
+def _rb_index(shape):
+    """(colour, row, column) → column of the padded grid: J = 2h + (k + c) % 2."""
+    _, ny2, n = shape
+    c = np.arange(2)[:, None, None]
+    k = np.arange(ny2)[None, :, None]
+    h = np.arange(n)[None, None, :]
+    return np.broadcast_to(k, shape), 2 * h + (k + c) % 2
+
+
+def _rb_full(v):
+    """The red–black array ``v`` (2, ny2, n) as the padded grid (ny2, 2n)."""
+    K, J = _rb_index(v.shape)
+    g = np.zeros((v.shape[1], 2 * v.shape[2]), v.dtype)
+    g[K, J] = v
+    return g
+
+
+def _rb_nbsum(g):
+    s = np.zeros_like(g)
+    s[1:] += g[:-1]
+    s[:-1] += g[1:]
+    s[:, 1:] += g[:, :-1]
+    s[:, :-1] += g[:, 1:]
+    return s
+
+
+def _rb_back(g, shape):
+    K, J = _rb_index(shape)
+    return g[K, J]
+
+
+def _rb_colour(shape):
+    """The black cells of the padded grid."""
+    _, ny2, n = shape
+    return (np.arange(ny2)[:, None] + np.arange(2 * n)[None, :]) % 2 == 1
+
+
+def rb_forward_restrict(q, b, x, aggR, rc, tmp):
+    G, B = _rb_full(q), _rb_full(b)
+    black = _rb_colour(q.shape)
+    X = np.where(black, 0.0, G * B)
+    X = np.where(black, G * (B + _rb_nbsum(X)), X)
+    x[...] = _rb_back(X, q.shape)
+    r = 4.0 * q[0] * _rb_back(_rb_nbsum(np.where(black, X, 0.0)), q.shape)[0]
+    rc[:] = 0.0
+    np.add.at(rc, aggR.ravel(), r.ravel())
+
+
+def rb_backward_matvec(q, b, x, aggR, xc, y, tmp):
+    G, B = _rb_full(q), _rb_full(b)
+    black = _rb_colour(q.shape)
+    x[0] += 4.0 * q[0] * xc[aggR]
+    X = _rb_full(x)
+    X = np.where(black, G * (B + _rb_nbsum(X)), X)
+    X = np.where(black, X, G * (B + _rb_nbsum(X)))
+    x[...] = _rb_back(X, q.shape)
+    y[...] = _rb_back(4.0 * G * (4.0 * X - _rb_nbsum(X)), q.shape)
+
+
+def rb_residual_norm(q, b, x, r, tmp):
+    G, B, X = _rb_full(q), _rb_full(b), _rb_full(x)
+    r[...] = _rb_back(4.0 * G * (B - 4.0 * X + _rb_nbsum(X)), q.shape)
+    return float(np.sum(r * r))
+
+
+def rb_layout(free, diag, W, col, agg):
+    ny, nx = free.shape
+    m = diag.shape[0]
+    ny2, n = ny + 2, (nx + 3) // 2
+    bad = (False, np.zeros(0, np.int64), np.zeros((2, 0, 0)), np.zeros((0, 0), np.int32))
+    idx = np.full((ny, nx), -1, np.int64)
+    idx[free] = np.arange(np.count_nonzero(free))
+    if np.count_nonzero(free) != m or W.shape[1] != 4 or np.any(diag != 4.0):
+        return bad
+    pad = np.pad(idx, 1, constant_values=-1)
+    kk, jj = np.nonzero(free)
+    expect = np.stack([pad[kk, jj + 1], pad[kk + 2, jj + 1], pad[kk + 1, jj], pad[kk + 1, jj + 2]], 1)
+    if np.any(col != expect) or np.any(W[expect >= 0] != 1.0):
+        return bad
+    c = (kk + jj) % 2
+    h = (jj + 1) // 2
+    pos = (c * ny2 + kk + 1) * n + h
+    q = np.zeros((2, ny2, n))
+    q.ravel()[pos] = 0.25
+    aggR = np.zeros((ny2, n), np.int32)
+    red = c == 0
+    aggR[kk[red] + 1, h[red]] = agg[red]
+    return True, pos, q, aggR
+
+
+# --------------------------------------------------------------------------- ELL coarse levels
+def ell_from_csr(indptr, indices, data, tpos, width):
+    n = indptr.shape[0] - 1
+    rows = _rows(indptr)
+    off = indices != rows
+    cnt = np.bincount(rows[off], minlength=n)
+    if n and cnt.max(initial=0) > width:
+        return False, np.empty((0, width), np.int32), np.zeros((0, width), data.dtype), np.zeros(
+            (0, width), data.dtype)
+    ecol = np.repeat(np.arange(n, dtype=np.int32)[:, None], width, axis=1)
+    ea = np.zeros((n, width), data.dtype)
+    eat = np.zeros((n, width), data.dtype)
+    r = rows[off]
+    slot = np.arange(r.size) - np.repeat(np.cumsum(cnt) - cnt, cnt)  # CSR order within the row
+    ecol[r, slot] = indices[off]
+    ea[r, slot] = data[off]
+    eat[r, slot] = data[tpos[off]]
+    return True, ecol, ea, eat
+
+
+def _ell_csr(ecol, ea, diag):
+    """The CSR (diagonal first in each row) of an ELL level, its transpose positions and 1/diag."""
+    n, w = ecol.shape
+    indptr = np.arange(0, (w + 1) * n + 1, w + 1, dtype=np.int64)
+    indices = np.concatenate([np.arange(n, dtype=np.int32)[:, None], ecol], axis=1).ravel()
+    data = np.concatenate([diag[:, None].astype(ea.dtype), ea], axis=1).ravel()
+    return indptr, indices.astype(np.int32), data
+
+
+def ell_forward_zero_restrict(ecol, ea, eat, invdiag, x, b, agg, rc):
+    indptr, indices, data = _ell_csr(ecol, ea, 1.0 / invdiag)
+    gs_forward_zero(indptr, indices, data, invdiag, x, b)
+    rc[:] = 0.0
+    np.add.at(rc, agg, b - _csr(indptr, indices, data) @ x)
+
+
+def ell_backward_matvec(ecol, ea, eat, diag, invdiag, x, b, y):
+    indptr, indices, data = _ell_csr(ecol, ea, diag)
+    gs_backward(indptr, indices, data, invdiag, x, b, 1)
+    y[:] = _csr(indptr, indices, data) @ x
+
+
+# --------------------------------------------------------------------------- weighted red–black level
+def _rbw_nbsum(wts, g):
+    """Σ_d w_d · (neighbour d of each cell) on the padded grid (weights as full grids)."""
+    s = np.zeros_like(g)
+    s[1:] += wts[0][1:] * g[:-1]
+    s[:-1] += wts[1][:-1] * g[1:]
+    s[:, 1:] += wts[2][:, 1:] * g[:, :-1]
+    s[:, :-1] += wts[3][:, :-1] * g[:, 1:]
+    return s
+
+
+def rbw_forward_restrict(wts, invd, b, x, agg, rc, tmp):
+    Wf = [_rb_full(w) for w in wts]
+    Q, B = _rb_full(invd), _rb_full(b)
+    black = _rb_colour(invd.shape)
+    X = np.where(black, 0, Q * B).astype(x.dtype)
+    X = np.where(black, Q * (B + _rbw_nbsum(Wf, X)), X).astype(x.dtype)
+    x[...] = _rb_back(X, invd.shape)
+    r = _rb_back(_rbw_nbsum(Wf, np.where(black, X, 0).astype(x.dtype)), invd.shape)[0]
+    rc[:] = 0.0
+    np.add.at(rc, agg.ravel(), r.ravel())
+
+
+def rbw_backward_matvec(wts, dg, invd, b, x, agg, xc, y, tmp):
+    Wf = [_rb_full(w) for w in wts]
+    Q, B, D = _rb_full(invd), _rb_full(b), _rb_full(dg)
+    black = _rb_colour(invd.shape)
+    x[0] += xc[agg]
+    X = _rb_full(x)
+    X = np.where(black, Q * (B + _rbw_nbsum(Wf, X)), X).astype(x.dtype)
+    X = np.where(black, X, Q * (B + _rbw_nbsum(Wf, X))).astype(x.dtype)
+    x[...] = _rb_back(X, invd.shape)
+    y[...] = _rb_back(D * X - _rbw_nbsum(Wf, X), invd.shape)
+
+
+def rbw_layout(coords, shape, agg, nc, indptr, indices, data, agg2):
+    ny, nx = int(shape[0]), int(shape[1])
+    by, bx = (ny + 1) // 2, (nx + 1) // 2
+    ny2, n = by + 2, (bx + 3) // 2
+    dt = data.dtype
+    bad = (False, np.zeros(0, np.int64), np.zeros((4, 2, 0, 0), dt), np.zeros((2, 0, 0), dt),
+           np.zeros((2, 0, 0), dt), np.zeros((0, 0), np.int32), np.zeros((0, 2), np.int32))
+    kk, jj = coords[:, 0].astype(np.int64), coords[:, 1].astype(np.int64)
+    boxflat = (kk // 2) * bx + jj // 2
+    # every aggregate in one box, every box one aggregate
+    first = np.full(nc, -1, np.int64)
+    first[agg[::-1]] = boxflat[::-1]
+    if np.any(first[agg] != boxflat):
+        return bad
+    owner = np.full(by * bx, -1, np.int64)
+    owner[boxflat] = agg
+    if np.any(owner[boxflat] != agg):
+        return bad
+    bk, bj = first // bx + 1, first % bx + 1
+    c = (bk + bj) % 2
+    h = bj // 2
+    pos1 = (c * ny2 + bk) * n + h
+    rows = _rows(indptr)
+    dk, dj = bk[indices] - bk[rows], bj[indices] - bj[rows]
+    d = np.select([(dk == -1) & (dj == 0), (dk == 1) & (dj == 0), (dk == 0) & (dj == -1),
+                   (dk == 0) & (dj == 1), (dk == 0) & (dj == 0)], [0, 1, 2, 3, 4], -1)
+    if np.any(d < 0) or np.any((d == 4) != (indices == rows)):
+        return bad
+    wts = np.zeros((4, 2, ny2, n), dt)
+    dg = np.zeros((2, ny2, n), dt)
+    off = d < 4
+    np.add.at(wts, (d[off], c[rows[off]], bk[rows[off]], h[rows[off]]), -data[off])
+    np.add.at(dg, (c[rows[~off]], bk[rows[~off]], h[rows[~off]]), data[~off])
+    invd = np.zeros_like(dg)
+    np.divide(1.0, dg, out=invd, where=dg > 0)
+    aggR2 = np.zeros((ny2, n), np.int32)
+    red = c == 0
+    aggR2[bk[red], h[red]] = agg2[red]
+    ccoords = np.stack([first // bx, first % bx], 1).astype(np.int32)
+    return True, pos1, wts, dg, invd, aggR2, ccoords

@@ -13,7 +13,7 @@ from hjbplan.result import Status
 
 from .. import linalg
 from ..linalg import LinearInfo, LinearSolveError, as_vector, failure_message, validate_stencil
-from . import cycle
+from . import cycle, grid
 from . import hierarchy as hierarchy_module
 from .hierarchy import Hierarchy
 
@@ -158,7 +158,8 @@ def solve_stencil(
                       info.message)
 
     K = linalg.kernels()
-    fine = (diag, W, hierarchy_module.compact_col(col, hierarchy), 1.0 / diag)
+    # 1 / diag only where a stencil-form sweep needs it (not on the red–black grid path)
+    fine = (diag, W, hierarchy_module.compact_col(col, hierarchy), None if symmetric else 1.0 / diag)
     if not symmetric:
         out = _advection_paths(K, fine, b, x, initial, tol, max_iter, bnorm)
         if out is not None:
@@ -174,9 +175,18 @@ def solve_stencil(
         h = hierarchy_build(shape, free, diag, W, col, symmetric, getattr(old, "aggs", None), fine[2])
     if h.symmetric != symmetric or h.col_src is not col:
         h = Hierarchy(**{**h.__dict__, "symmetric": symmetric, "col32": fine[2], "col_src": col})
+    rb = grid.red_black_fine(K, shape, free, diag, W, fine[2], h.aggs[0]) if (
+        symmetric and h.levels) else None
     t1 = time.perf_counter()
     res: list[float] = []
-    if symmetric:
+    if rb is not None:  # the unit 5-point Laplacian: the finest level on its red–black grid
+        hc, rbc = grid.red_black_coarse(K, h, rb, shape, free) or (h, rb)
+        xg = rbc.scatter(x)
+        status, it = cycle.fcg(K, hc, rbc, rbc.scatter(b), xg, tol, max_iter, bnorm, res)
+        x = rb.gather(xg)
+        method = "cg+mg"
+    elif symmetric:
+        fine = fine[:3] + (1.0 / diag,)
         status, it = cycle.fcg(K, h, fine, b, x, tol, max_iter, bnorm, res)
         method = "cg+mg"
     else:
