@@ -78,12 +78,13 @@ LIN_TOL_FLOOR = 1e-11
 LIN_TOL_BELOW = 0.1
 #: ... but an evaluation at that floor whose warm start already (nearly) met it — it cut its
 #: residual less than 10× — changes almost nothing, so it is continued to LIN_TOL_REDO × its
-#: starting residual (never below LIN_TOL_MIN): the relative 2-norm floor does not bound the
+#: starting residual (only where that is ≥ LIN_TOL_MIN, within reach of float64 Krylov
+#: iterations): the relative 2-norm floor does not bound the
 #: max-norm Bellman residual, and without this random_map(512, 0.3) at σ = 0.5 spent 12 of its
 #: 20 evaluations at zero iterations, the residual creeping from 1.4e-10 to 9.7e-11 by the
 #: sweeps alone.
 LIN_TOL_REDO = 1e-2
-LIN_TOL_MIN = 1e-15
+LIN_TOL_MIN = 1e-14
 Formulation = Literal["auto", "standard", "deviation"]
 
 
@@ -331,9 +332,14 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
         lin_tol = min(LIN_TOL_CAP, max(floor, LIN_TOL_FACTOR * res))
         U_new, info = prob.evaluate(U, w, N, linear_solver, lin_tol, lin_cache)
         if (lin_tol <= floor and info.converged and info.method != "direct" and info.residuals
-                and info.residuals[-1] > 0.1 * info.residuals[0] > 0.1 * LIN_TOL_MIN):
-            lin_tol = max(LIN_TOL_MIN, LIN_TOL_REDO * info.residuals[0])
-            U_new, info = prob.evaluate(U_new, w, N, linear_solver, lin_tol, lin_cache)
+                and info.residuals[-1] > 0.1 * info.residuals[0]
+                and LIN_TOL_REDO * info.residuals[0] >= LIN_TOL_MIN):
+            # the warm start nearly met the floor: continue from the result (its info stands: it
+            # met its tolerance; the continuation is kept where it lowered the residual)
+            U_more, more = prob.evaluate(U_new, w, N, linear_solver,
+                                         LIN_TOL_REDO * info.residuals[0], lin_cache)
+            if more.residuals and more.residuals[-1] < info.residuals[-1]:
+                U_new = U_more
         out.linear_solver = out.linear_solver or info.method
         if not info.converged:
             out.linear_misses += 1
