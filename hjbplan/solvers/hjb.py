@@ -76,15 +76,17 @@ LIN_TOL_CAP = 1e-6
 LIN_TOL_FACTOR = 1e-3
 LIN_TOL_FLOOR = 1e-11
 LIN_TOL_BELOW = 0.1
-#: ... but an evaluation at that floor whose warm start already (nearly) met it — it cut its
-#: residual less than 10× — changes almost nothing, so it is continued to LIN_TOL_REDO × its
-#: starting residual (only where that is ≥ LIN_TOL_MIN, within reach of float64 Krylov
-#: iterations): the relative 2-norm floor does not bound the
+#: ... but an evaluation at that floor whose warm start already met it (zero Krylov iterations)
+#: changes nothing, so it is continued to LIN_TOL_REDO × its starting residual (only where that
+#: is ≥ LIN_TOL_MIN, and for at most LIN_TOL_REDO_ITERS iterations: near the attainable accuracy
+#: BiCGStab stalls — a continuation after one iteration ran 100 iterations at 3e-12 on the
+#: incremental benchmark's σ = 50 map, 7 s): the relative 2-norm floor does not bound the
 #: max-norm Bellman residual, and without this random_map(512, 0.3) at σ = 0.5 spent 12 of its
 #: 20 evaluations at zero iterations, the residual creeping from 1.4e-10 to 9.7e-11 by the
 #: sweeps alone.
 LIN_TOL_REDO = 1e-2
 LIN_TOL_MIN = 1e-14
+LIN_TOL_REDO_ITERS = 30
 Formulation = Literal["auto", "standard", "deviation"]
 
 
@@ -239,7 +241,7 @@ class _Problem:
         """Scaled Bellman residual max|BJ − J|·N/δ (= δ × the HJB residual; ≥ max|BJ − J|)."""
         return float(np.max(np.abs(inc) * N, initial=0.0)) / self.delta
 
-    def evaluate(self, U, adv, N, linear_solver, tol, cache=None):
+    def evaluate(self, U, adv, N, linear_solver, tol, cache=None, max_iter=100):
         """Solve the policy-evaluation system (generator form) for U, with fixed weights."""
         st = self.st
         half = 0.5 * self.sigma**2
@@ -251,7 +253,7 @@ class _Problem:
         scale = half + self.delta
         return solve_stencil_system(
             st.shape, self.world.free, diag / scale, Wf / scale, st.col, rhs / scale, initial=U,
-            tol=tol, linear_solver=linear_solver, cache=cache, max_iter=100,
+            tol=tol, linear_solver=linear_solver, cache=cache, max_iter=max_iter,
         )
 
     def sweep(self, U, nsweeps):
@@ -331,13 +333,14 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
         floor = min(LIN_TOL_FLOOR, LIN_TOL_BELOW * tol)
         lin_tol = min(LIN_TOL_CAP, max(floor, LIN_TOL_FACTOR * res))
         U_new, info = prob.evaluate(U, w, N, linear_solver, lin_tol, lin_cache)
-        if (lin_tol <= floor and info.converged and info.method != "direct" and info.residuals
-                and info.residuals[-1] > 0.1 * info.residuals[0]
+        if (lin_tol <= floor and info.converged and info.iterations == 0
+                and info.method != "direct" and info.residuals
                 and LIN_TOL_REDO * info.residuals[0] >= LIN_TOL_MIN):
-            # the warm start nearly met the floor: continue from the result (its info stands: it
-            # met its tolerance; the continuation is kept where it lowered the residual)
+            # the warm start already met the floor: continue (its info stands: it met its
+            # tolerance; the continuation, capped, is kept where it lowered the residual)
             U_more, more = prob.evaluate(U_new, w, N, linear_solver,
-                                         LIN_TOL_REDO * info.residuals[0], lin_cache)
+                                         LIN_TOL_REDO * info.residuals[0], lin_cache,
+                                         max_iter=LIN_TOL_REDO_ITERS)
             if more.residuals and more.residuals[-1] < info.residuals[-1]:
                 U_new = U_more
         out.linear_solver = out.linear_solver or info.method
