@@ -180,6 +180,30 @@ def _cache(key, X):
 
 
 @njit(cache=True)
+def _newton_start(J, lo, k, sa, sa2, amin, a2nd, c, lam, dl, e1, e2, X):
+    """The start of the paper rule's Newton loop in (lo, J), or ``J`` (the 1-D value) itself.
+
+    ``k`` axes are active at the 1-D value J, ``sa``/``sa2`` the sum of their a and a².
+    With two active axes and c = 0 the table's root (:func:`_table_start`); else the eikonal form
+    of the fixed point, |J − a|_active = δc + avg·expm1(−λτ)δ/τ, with avg and τ frozen at the
+    axes active at the 1-D value. Shared by :func:`_local_paper` and :func:`_paper2_loop`.
+    """
+    J0 = math.nan
+    if k == 2 and c == 0.0 and amin < 0.0 and len(X) > 1:
+        J0 = _table_start(amin, a2nd, e1, X)
+    if not lo < J0 < J:
+        if k == 2:
+            R = dl * c + 0.5 * sa * e2 * math.sqrt(2.0)
+        else:
+            t0 = dl / math.sqrt(k)
+            R = dl * c + (sa / k) * math.expm1(-lam * t0) * dl / t0
+        disc = sa * sa - k * (sa2 - R * R)
+        if disc > 0.0:
+            J0 = (sa + math.sqrt(disc)) / k
+    return J0 if lo < J0 < J else J
+
+
+@njit(cache=True)
 def _local_paper(a, n, c, lam, dl, e1, e2, X):
     """J(x) at σ = 0 under the paper's rule from the per-axis lower known neighbours ``a`` (n,).
 
@@ -214,22 +238,7 @@ def _local_paper(a, n, c, lam, dl, e1, e2, X):
             k += 1
             sa += a[i]
             sa2 += a[i] * a[i]
-    J0 = math.nan
-    if k == 2 and c == 0.0 and amin < 0.0 and len(X) > 1:
-        J0 = _table_start(amin, a2nd, e1, X)
-    if not lo < J0 < J:
-        # start from the eikonal form of the fixed point, |J − a|_active = δc + avg·expm1(−λτ)δ/τ,
-        # with avg and τ frozen at the axes active at the 1-D value
-        if k == 2:
-            R = dl * c + 0.5 * sa * e2 * math.sqrt(2.0)
-        else:
-            t0 = dl / math.sqrt(k)
-            R = dl * c + (sa / k) * math.expm1(-lam * t0) * dl / t0
-        disc = sa * sa - k * (sa2 - R * R)
-        if disc > 0.0:
-            J0 = (sa + math.sqrt(disc)) / k
-    if lo < J0 < J:
-        J = J0
+    J = _newton_start(J, lo, k, sa, sa2, amin, a2nd, c, lam, dl, e1, e2, X)
     for _ in range(100):
         k = 0
         s = 0.0
@@ -549,20 +558,7 @@ def _paper2_loop(a0, a1, c, lam, dl, e1, e2, X):
         k += 1
         sa += a1
         sa2 += a1 * a1
-    J0 = math.nan
-    if k == 2 and c == 0.0 and amin < 0.0 and len(X) > 1:
-        J0 = _table_start(amin, a2nd, e1, X)
-    if not lo < J0 < J:
-        if k == 2:
-            R = dl * c + 0.5 * sa * e2 * math.sqrt(2.0)
-        else:
-            t0 = dl / math.sqrt(k)
-            R = dl * c + (sa / k) * math.expm1(-lam * t0) * dl / t0
-        disc = sa * sa - k * (sa2 - R * R)
-        if disc > 0.0:
-            J0 = (sa + math.sqrt(disc)) / k
-    if lo < J0 < J:
-        J = J0
+    J = _newton_start(J, lo, k, sa, sa2, amin, a2nd, c, lam, dl, e1, e2, X)
     for _ in range(100):
         k, s, r2, num, sa = _active(J, a0, a1)
         if not r2 > 0.0:

@@ -491,6 +491,18 @@ def _node2(dm0, dp0, dm1, dp1, J0, L, sig2, lam, dl, c, exact):
     return u0, u1, s0, s1, c * tau + em1 * J0 + (1.0 + em1) * (L + flow) / N, N
 
 
+@njit(cache=True, inline="always")
+def _advect(adv_out, k, j, sign, w):
+    """Advective weight ``w`` = δ|u_i| on the column of the neighbour u points to (j = 2i: x − e_i
+    when sign < 0, j + 1 = x + e_i when sign > 0), 0 on the other."""
+    if sign > 0:
+        adv_out[k, j] = 0.0
+        adv_out[k, j + 1] = w
+    else:
+        adv_out[k, j] = w
+        adv_out[k, j + 1] = 0.0
+
+
 @njit(cache=True)
 def _improve2(base_ext, u_ext, nbr, free_flat, sig2, lam, dl, cost, cstride, exact, deviation,
               u_out, adv_out, N_out, inc_out):
@@ -513,18 +525,8 @@ def _improve2(base_ext, u_ext, nbr, free_flat, sig2, lam, dl, cost, cstride, exa
                                           cost[k * cstride], exact)
         u_out[k, 0] = s0 * ua0
         u_out[k, 1] = s1 * ua1
-        if s0 > 0:
-            adv_out[k, 0] = 0.0
-            adv_out[k, 1] = dl * ua0
-        else:
-            adv_out[k, 0] = dl * ua0
-            adv_out[k, 1] = 0.0
-        if s1 > 0:
-            adv_out[k, 2] = 0.0
-            adv_out[k, 3] = dl * ua1
-        else:
-            adv_out[k, 2] = dl * ua1
-            adv_out[k, 3] = 0.0
+        _advect(adv_out, k, 0, s0, dl * ua0)
+        _advect(adv_out, k, 2, s1, dl * ua1)
         N_out[k] = N
         inc_out[k] = inc
 

@@ -334,6 +334,22 @@ def _rbw_nsum(out, wn, ws, ww, we, c, up, dn, left, n):  # pragma: no cover - co
             out[h] = wn[h] * up[h] + ws[h] * dn[h] + ww[h] * c[h] + we[h] * c[h + 1]
 
 
+@njit(cache=True, inline="always")
+def _rbw_row_sum(out, wts, colour, k, xo, n):  # pragma: no cover - compiled
+    """:func:`_rbw_nsum` for row k of ``colour`` (1 black, 0 red) over the other colour ``xo``."""
+    _rbw_nsum(out, wts[0, colour, k], wts[1, colour, k], wts[2, colour, k], wts[3, colour, k],
+              xo[k], xo[k - 1], xo[k + 1], (k + colour) % 2 == 0, n)
+
+
+@njit(cache=True, inline="always")
+def _rbw_black(tmp, wts, invd, b, xr, xb, kb, n):  # pragma: no cover - compiled
+    """The weighted Gauss–Seidel update of black row kb from the red rows (tmp: their sum)."""
+    _rbw_row_sum(tmp, wts, 1, kb, xr, n)
+    qk, bk, xk = invd[1, kb], b[1, kb], xb[kb]
+    for h in range(n):
+        xk[h] = qk[h] * (bk[h] + tmp[h])
+
+
 @njit(cache=True)
 def rbw_forward_restrict(wts, invd, b, x, agg, rc, tmp):  # pragma: no cover - compiled
     """:func:`rb_forward_restrict` with weights (the black residual, rounding only, is dropped)."""
@@ -347,15 +363,10 @@ def rbw_forward_restrict(wts, invd, b, x, agg, rc, tmp):  # pragma: no cover - c
                 xk[h] = qk[h] * bk[h]
         kb = k - 1
         if 1 <= kb <= ny2 - 2:
-            _rbw_nsum(tmp, wts[0, 1, kb], wts[1, 1, kb], wts[2, 1, kb], wts[3, 1, kb], xr[kb],
-                      xr[kb - 1], xr[kb + 1], kb % 2 == 1, n)
-            qk, bk, xk = invd[1, kb], b[1, kb], xb[kb]
-            for h in range(n):
-                xk[h] = qk[h] * (bk[h] + tmp[h])
+            _rbw_black(tmp, wts, invd, b, xr, xb, kb, n)
         kr = k - 2
         if 1 <= kr <= ny2 - 2:
-            _rbw_nsum(tmp, wts[0, 0, kr], wts[1, 0, kr], wts[2, 0, kr], wts[3, 0, kr], xb[kr],
-                      xb[kr - 1], xb[kr + 1], kr % 2 == 0, n)
+            _rbw_row_sum(tmp, wts, 0, kr, xb, n)
             ak = agg[kr]
             for h in range(n):
                 rc[ak[h]] += tmp[h]
@@ -373,15 +384,10 @@ def rbw_backward_matvec(wts, dg, invd, b, x, agg, xc, y, tmp):  # pragma: no cov
                 xk[h] += xc[ak[h]]
         kb = k - 1
         if 1 <= kb <= ny2 - 2:
-            _rbw_nsum(tmp, wts[0, 1, kb], wts[1, 1, kb], wts[2, 1, kb], wts[3, 1, kb], xr[kb],
-                      xr[kb - 1], xr[kb + 1], kb % 2 == 1, n)
-            qk, bk, xk = invd[1, kb], b[1, kb], xb[kb]
-            for h in range(n):
-                xk[h] = qk[h] * (bk[h] + tmp[h])
+            _rbw_black(tmp, wts, invd, b, xr, xb, kb, n)
         kr = k - 2
         if 1 <= kr <= ny2 - 2:
-            _rbw_nsum(tmp, wts[0, 0, kr], wts[1, 0, kr], wts[2, 0, kr], wts[3, 0, kr], xb[kr],
-                      xb[kr - 1], xb[kr + 1], kr % 2 == 0, n)
+            _rbw_row_sum(tmp, wts, 0, kr, xb, n)
             qk, dk, bk, xk, yk = invd[0, kr], dg[0, kr], b[0, kr], xr[kr], y[0, kr]
             for h in range(n):
                 xi = qk[h] * (bk[h] + tmp[h])
@@ -389,8 +395,7 @@ def rbw_backward_matvec(wts, dg, invd, b, x, agg, xc, y, tmp):  # pragma: no cov
                 yk[h] = dk[h] * xi - tmp[h]
         ky = k - 3
         if 1 <= ky <= ny2 - 2:
-            _rbw_nsum(tmp, wts[0, 1, ky], wts[1, 1, ky], wts[2, 1, ky], wts[3, 1, ky], xr[ky],
-                      xr[ky - 1], xr[ky + 1], ky % 2 == 1, n)
+            _rbw_row_sum(tmp, wts, 1, ky, xr, n)
             dk, xk, yk = dg[1, ky], xb[ky], y[1, ky]
             for h in range(n):
                 yk[h] = dk[h] * xk[h] - tmp[h]
