@@ -89,19 +89,27 @@ def chain_weights(
     return adv, N
 
 
-def evaluation_system(st, adv, N, sigma: float, lam: float, spacing: float):
+def evaluation_system(st, adv, N, sigma: float, lam: float, spacing: float, *,
+                      weights: bool = True):
     """The chain's policy-evaluation matrix for fixed weights (eq. 7–8 in generator form).
 
     With ``w = σ²/2 + adv`` (m, 2n) and ``τ = δ²/N``: ``e1 = expm1(λτ)``, the diagonal
     ``N + N·e1 − Σ_{reflecting} w`` (formed without cancellation) and the weights ``W`` (m, 2n) to
     free neighbours (0 elsewhere; ``st`` the :class:`~hjbplan.stencil.Stencil`). Returns
     ``(w, e1, diag, W)``: the one copy used by policy evaluation and the goal-hitting measure.
+    ``weights=False`` returns None for ``w``: then W is the only (m, 2n) array made (the
+    reflecting self-weights are summed over the rows that have one).
     """
     tau = spacing**2 / N
     e1 = np.expm1(lam * tau)
-    w = 0.5 * sigma**2 + adv
-    diag = N + N * e1 - np.where(st.is_self, w, 0.0).sum(axis=1)
-    W = np.where(st.col >= 0, w, 0.0)
+    del tau
+    W = 0.5 * sigma**2 + adv  # w, made W in place below
+    diag = N + N * e1
+    rows = np.flatnonzero(st.is_self.any(axis=1))
+    if rows.size:
+        diag[rows] -= np.where(st.is_self[rows], W[rows], 0.0).sum(axis=1)
+    w = W.copy() if weights else None
+    np.putmask(W, st.col < 0, 0.0)
     return w, e1, diag, W
 
 

@@ -198,16 +198,25 @@ class _Problem:
                 phi = solve_harmonic(world, tol=1e-12, throw=False).value
                 source = "the computed harmonic potential Φ"
             check_potential(world, st, phi, source=source)  # U is defined against Φ
-            self.base = np.array(phi, dtype=float)
+            base = phi
         else:
-            self.base = np.array(world.cost, dtype=float)
-            self.base.ravel()[st.free_flat] = 0.0
-        ext = st.extend(self.base, world.edge_cost)
+            base = np.array(world.cost, dtype=float)
+            base.ravel()[st.free_flat] = 0.0
+        ext = st.extend(base, world.edge_cost)
+        del base
         self.base_ext = ext
-        self.dbase = st.differences(ext)
+        self.base = ext[: st.size].reshape(world.shape)  # a view: one copy of the base field
         self.base0 = ext[st.free_flat]
-        self.lap_base = self.dbase.sum(axis=1)
+        # Σ_j (base_j − base_0), one neighbour column at a time: the (m, 2n) differences of the
+        # base are not kept (at 4096² they are 0.4 GB; the numba kernels read base_ext directly)
+        self.lap_base = np.zeros(st.m)
+        for j in range(2 * st.ndim):
+            self.lap_base += self._dbase(j)
         self._uext = np.zeros(st.size + 1)
+
+    def _dbase(self, j):
+        """Column ``j`` of the base differences ``base_ext[nbr[:, j]] − base0``, shape (m,)."""
+        return self.base_ext[self.st.nbr[:, j]] - self.base0
 
     def diffs(self, U):
         """Differences d (m, 2n), values J0 (m,) and diffusion sums of J = base + U.
@@ -218,7 +227,7 @@ class _Problem:
         st = self.st
         self._uext[st.free_flat] = U
         dU = self._uext[st.nbr] - U[:, None]
-        d = self.dbase + dU
+        d = self.st.differences(self.base_ext) + dU
         dsum = dU.sum(axis=1) if self.deviation else d.sum(axis=1)
         return d, self.base0 + U, dsum
 
@@ -241,18 +250,33 @@ class _Problem:
         """Scaled Bellman residual max|BJ − J|·N/δ (= δ × the HJB residual; ≥ max|BJ − J|)."""
         return float(np.max(np.abs(inc) * N, initial=0.0)) / self.delta
 
-    def evaluate(self, U, adv, N, linear_solver, tol, cache=None, max_iter=100):
-        """Solve the policy-evaluation system (generator form) for U, with fixed weights."""
-        st = self.st
+    def system(self, adv, N):
+        """The policy-evaluation system (generator form) for fixed weights, scaled by
+        ``σ²/2 + δ``: ``(diag, W, rhs)``, with W the only (m, 2n) array made beside the
+        caller's ``adv`` (the base flow is summed one neighbour column at a time; at 4096²
+        each (m, 2n) float64 temporary is 0.4 GB).
+        """
         half = 0.5 * self.sigma**2
-        _, e1, diag, Wf = evaluation_system(st, adv, N, self.sigma, self.p.lam, self.delta)
-        flow = np.einsum("ij,ij->i", adv, self.dbase)
+        _, e1, diag, W = evaluation_system(self.st, adv, N, self.sigma, self.p.lam, self.delta,
+                                           weights=False)
+        flow = np.zeros(self.st.m)
+        for j in range(adv.shape[1]):
+            flow += adv[:, j] * self._dbase(j)
         if not self.deviation:
-            flow = flow + half * self.lap_base
+            flow += half * self.lap_base
         rhs = self.c * self.delta**2 * (1.0 + e1) - N * e1 * self.base0 + flow
+        del flow, e1
         scale = half + self.delta
+        diag /= scale
+        W /= scale
+        rhs /= scale
+        return diag, W, rhs
+
+    def evaluate(self, U, system, linear_solver, tol, cache=None, max_iter=100):
+        """Solve a policy-evaluation ``system`` (from :meth:`system`) for U, warm from ``U``."""
+        diag, W, rhs = system
         return solve_stencil_system(
-            st.shape, self.world.free, diag / scale, Wf / scale, st.col, rhs / scale, initial=U,
+            self.st.shape, self.world.free, diag, W, self.st.col, rhs, initial=U,
             tol=tol, linear_solver=linear_solver, cache=cache, max_iter=max_iter,
         )
 
@@ -317,11 +341,12 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
         nsweeps = NSWEEPS
     if nsweeps and not ordered:
         U = prob.sweep(U, nsweeps)
-    out = _Outcome(U, np.zeros((st.m, world.ndim)), [], Status.MAX_ITERATIONS, 0)
+    out = _Outcome(U, np.zeros((0, world.ndim)), [], Status.MAX_ITERATIONS, 0)  # u set below
     lin_cache: dict = {}
     for it in range(cap + 1):
         u, w, N, inc = prob.step(U)
         res = prob.residual(N, inc)
+        del inc
         if _record(out, res, it, tol, cap, "policy", callback):
             break
         if _stagnated(out.hist):
@@ -332,13 +357,17 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
         # inexact (optimistic) policy evaluation: solve only as far as the outer residual needs
         floor = min(LIN_TOL_FLOOR, LIN_TOL_BELOW * tol)
         lin_tol = min(LIN_TOL_CAP, max(floor, LIN_TOL_FACTOR * res))
-        U_new, info = prob.evaluate(U, w, N, linear_solver, lin_tol, lin_cache)
+        system = prob.system(w, N)
+        # the weights live on in the system; free the rest for the solve (the policy u is kept
+        # from the last step only: every exit from this loop comes right after a step)
+        u = w = N = None
+        U_new, info = prob.evaluate(U, system, linear_solver, lin_tol, lin_cache)
         if (lin_tol <= floor and info.converged and info.iterations == 0
                 and info.method != "direct" and info.residuals
                 and LIN_TOL_REDO * info.residuals[0] >= LIN_TOL_MIN):
             # the warm start already met the floor: continue (its info stands: it met its
             # tolerance; the continuation, capped, is kept where it lowered the residual)
-            U_more, more = prob.evaluate(U_new, w, N, linear_solver,
+            U_more, more = prob.evaluate(U_new, system, linear_solver,
                                          LIN_TOL_REDO * info.residuals[0], lin_cache,
                                          max_iter=LIN_TOL_REDO_ITERS)
             if more.residuals and more.residuals[-1] < info.residuals[-1]:
@@ -350,10 +379,11 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
             # Bellman residual decides convergence); one that did not is redone directly
             stalled = not (info.residuals and info.residuals[-1] <= 0.1 * info.residuals[0])
             if stalled and info.method != "direct" and st.m <= DIRECT_FALLBACK_LIMIT:
-                U_new, _ = prob.evaluate(U, w, N, "direct", lin_tol)
+                U_new, _ = prob.evaluate(U, system, "direct", lin_tol)
                 if "direct" not in out.linear_solver:
                     out.linear_solver += " (direct where it missed)"
         U = U_new
+        del system, U_new
         if nsweeps:
             U = prob.sweep(U, nsweeps)
     out.U, out.u, out.iterations = U, u, len(out.hist) - 1
@@ -578,6 +608,7 @@ def solve_hjb(
     prob = _prepare(world, sigma, gamma, control, running_cost, form, harmonic)
     if iteration == "policy":
         U, ordered = _start(prob, initial, levels=levels, tol=tol, linear_solver=linear_solver)
+        levels = None  # the coarse worlds and their stencils: not needed by the fine solve
         cap = 100 if max_iter is None else int(max_iter)
         out = _policy_iteration(prob, U, ordered=ordered, tol=tol, cap=cap,
                                 linear_solver=linear_solver, callback=callback)
