@@ -27,16 +27,20 @@ __all__ = ["BYTES_PER_CELL", "BYTES_PER_CELL_PLAIN", "ENV_CAP", "bytes_per_cell"
            "memory_budget", "check_memory", "human_bytes"]
 
 #: Memory per grid cell that a solve adds to the process (peak RSS over the RSS before it), measured
-#: on the scaled paper maze at γ = 0.99 with int32 stencil indices: policy iteration (σ > 0) 417–451 B
-#: at 1020² (σ = 0.5 the most), harmonic 306 B at 1020² and 272 B at 4080², the σ = 0 ordered pass
-#: 36 B at 1020² and 37 B at 4080² (the pass, its check, value and policy); with ~30 % margin. The
-#: map and the interpreter are already resident and not counted. Scaled by n/2 in n-D.
-BYTES_PER_CELL = {"hjb": 600, "harmonic": 400, "sigma0": 50}
+#: on the scaled paper maze at γ = 0.99 with int32 stencil indices: policy iteration (σ > 0) 247–267 B
+#: at 1020² (σ = 0.5 the most; 417–451 B before policy iteration stopped keeping five (m, 2n)
+#: float64 arrays) and 266 B at 720², harmonic 306 B at 1020² and 272 B at 4080² (199 B at 720²
+#: since the red–black fine level), the σ = 0 ordered pass 36 B at 1020² and 37 B at 4080² (the
+#: pass, its check, value and policy); with ~30 % margin. The map and the interpreter are already
+#: resident and not counted. Scaled by n/2 in n-D.
+BYTES_PER_CELL = {"hjb": 350, "harmonic": 400, "sigma0": 50}
 
 #: The same without numba (the plain install): the σ = 0 pass runs on heapq and the linear solves on
 #: pyamg, measured at 456 B (σ = 0) and 450 B (harmonic) per cell on the 720² maze; policy iteration
-#: keeps the earlier all-planner figure of 700 B.
-BYTES_PER_CELL_PLAIN = {"hjb": 700, "harmonic": 600, "sigma0": 600}
+#: at σ = 0.5 834 B per free cell there (pyamg's Ruge–Stüben hierarchy of the nonsymmetric
+#: evaluation matrix and GMRES's up to 101 Householder vectors; σ = 1 414 B, σ = 50 216 B): the
+#: earlier all-planner figure of 700 B was below it.
+BYTES_PER_CELL_PLAIN = {"hjb": 1100, "harmonic": 600, "sigma0": 600}
 
 
 def bytes_per_cell(planner: str) -> int:

@@ -293,7 +293,7 @@ def test_a_grid_too_large_for_memory_is_refused_before_allocation(monkeypatch):
     goal = np.zeros_like(ob)
     goal[0, 0] = True
     w = World(ob, goal)
-    need = memory.bytes_per_cell("hjb") * 200**2 / 2**20  # 600 B (numba) or 700 B (plain) x 200²
+    need = memory.bytes_per_cell("hjb") * 200**2 / 2**20  # 350 B (numba) or 1100 B (plain) x 200²
     msg = rf"needs about {re.escape(f'{need:.1f}')} MiB .* only 10\.0 MiB is available; coarsen the map"
     with pytest.raises(MemoryError, match=msg):
         solve_hjb(w, sigma=0.5, gamma=0.9)

@@ -50,8 +50,9 @@ def rss(key):
                 return int(line.split()[1]) * 1024
 
 planner = sys.argv[1]
-solve = ((lambda w: solve_hjb(w, sigma=0.0, gamma=0.99)) if planner == "sigma0"
-         else (lambda w: solve_harmonic(w)))
+solve = {"sigma0": lambda w: solve_hjb(w, sigma=0.0, gamma=0.99),
+         "hjb": lambda w: solve_hjb(w, sigma=0.5, gamma=0.99),
+         "harmonic": lambda w: solve_harmonic(w)}[planner]
 solve(scaled(paper_maze(), 2))  # numba kernels compiled or loaded from the cache
 w = scaled(paper_maze(), 12)  # 720 x 720
 w.free
@@ -64,7 +65,7 @@ print(json.dumps({"added": rss("VmHWM") - base, "cells": int(np.prod(w.shape))})
 
 
 @pytest.mark.skipif(not Path("/proc/self/clear_refs").exists(), reason="needs Linux /proc")
-@pytest.mark.parametrize("planner", ["sigma0", "harmonic"])
+@pytest.mark.parametrize("planner", ["sigma0", "harmonic", "hjb"])
 def test_a_solve_adds_less_than_its_estimate(planner):
     """Peak RSS added by a 720² maze solve (VmHWM after clear_refs) against BYTES_PER_CELL."""
     out = subprocess.run([sys.executable, "-c", _CHILD, planner], capture_output=True, text=True,
