@@ -618,7 +618,7 @@ def upwind_sweeps(ext, st, sigma, lam, spacing, cost, exact: bool, nsweeps: int 
     ``cost`` is the running cost, a number or one per free node (m,). Standard formulation only
     (small σ). 2-D grids take the scalar kernel :func:`_sweeps2`, other dimensions the generic one.
     """
-    order = np.argsort(ext[st.free_flat], kind="stable").astype(np.int64)
+    order = np.argsort(ext[st.free_flat]).astype(np.int64)  # introsort: 4× the stable sort
     if st.ndim == 2:
         c, cstride = _cost_array(cost, st.m)
         _sweeps2(ext, order, st.nbr, st.free_flat, float(sigma) ** 2, float(lam), float(spacing),
