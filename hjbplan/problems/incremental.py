@@ -37,9 +37,14 @@ from scipy import ndimage
 from ..result import Solution
 from ..solvers.harmonic import solve_harmonic
 from ..solvers.hjb import solve_hjb
+from ..solvers.persistent import HarmonicState
 from ..world import World
 
 __all__ = ["IncrementalPlanner", "SolveRecord"]
+
+#: A warm solve on a kept hierarchy that needs more Krylov iterations than this (and than the
+#: state's first solve) rebuilds the hierarchy for the current free cells before the next solve.
+REBUILD_ITERATIONS = 12
 
 
 @dataclass(frozen=True)
@@ -116,6 +121,8 @@ class IncrementalPlanner:
         self.options = dict(options)
         self._solution: Solution | None = None
         self._solved_world: World | None = None
+        self._state: HarmonicState | None = None  # the persistent harmonic solver (Φ or J)
+        self._phi_state: HarmonicState | None = None  # Φ of the deviation formulation
         self.history: list[SolveRecord] = []
 
     # ------------------------------------------------------------------ state
@@ -237,8 +244,13 @@ class IncrementalPlanner:
         iters = 0
         if self.planner == "harmonic":
             prev = self._solution
-            init = None if prev is None else self._warm_field(prev.world, prev.value, world)
-            sol = solve_harmonic(world, initial=init, **self.options)
+            opts = self._persistent_options()
+            sol = None
+            if opts is not None:
+                sol = self._persistent_solve("_state", world, prev, lambda p: p.value, **opts)
+            if sol is None:
+                init = None if prev is None else self._warm_field(prev.world, prev.value, world)
+                sol = solve_harmonic(world, initial=init, **self.options)
             iters = sol.iterations
         else:
             # Deviation formulation (σ² ≥ δ): warm-start Φ^δ too, from the previous Φ = J − U
@@ -247,8 +259,12 @@ class IncrementalPlanner:
             if prev is not None:
                 init = self._warm_field(prev.world, prev.value, world)
                 if prev.deviation is not None:
-                    phi_init = self._warm_field(prev.world, prev.value - prev.deviation, world)
-                    phi = solve_harmonic(world, initial=phi_init, tol=1e-12, throw=False)
+                    phi = self._persistent_solve("_phi_state", world, prev,
+                                                 lambda p: p.value - p.deviation, tol=1e-12,
+                                                 throw=False)
+                    if phi is None:
+                        phi_init = self._warm_field(prev.world, prev.value - prev.deviation, world)
+                        phi = solve_harmonic(world, initial=phi_init, tol=1e-12, throw=False)
             sol = solve_hjb(world, sigma=self.sigma, gamma=self.gamma,
                             running_cost=self._running_cost, initial=init, harmonic=phi,
                             **self.options)
@@ -256,6 +272,45 @@ class IncrementalPlanner:
         self._solution = sol
         self._solved_world = world
         self.history.append(SolveRecord(warm, iters, time.perf_counter() - t0, changed))
+        return sol
+
+    def _persistent_options(self) -> dict | None:
+        """The options of the persistent harmonic path, or None when ``self.options`` asks for
+        something it does not do (relaxation, another linear solver): then solve cold."""
+        o = self.options
+        if set(o) - {"tol", "max_iter", "throw", "callback", "linear_solver", "iteration"}:
+            return None
+        if o.get("iteration", "linear") != "linear" or o.get("linear_solver", "auto") not in (
+                "auto", "multigrid"):
+            return None
+        return {k: o[k] for k in ("tol", "max_iter", "throw", "callback") if k in o}
+
+    def _persistent_solve(self, attr: str, world: World, prev: Solution | None, field,
+                          **opts) -> Solution | None:
+        """Solve the harmonic system of ``world`` on the kept :class:`HarmonicState` in
+        ``self.<attr>`` (built, or rebuilt for the current free cells, when it does not cover
+        ``world`` or its last solve needed more iterations than its first); None where the
+        persistent path does not apply. ``field(prev)``: the previous harmonic field, the warm
+        start of a new state."""
+        st: HarmonicState | None = getattr(self, attr, None)
+        if st is None or st.rebuild or not st.covers(world):
+            st = HarmonicState.build(world) if HarmonicState.applies(world) else None
+            setattr(self, attr, st)
+            if st is None:
+                return None
+            if prev is not None:
+                init = self._warm_field(prev.world, field(prev), world)
+                if init is not None:
+                    st.set_field(init)
+        try:
+            sol = st.solution(world, **opts)
+        except Exception:
+            setattr(self, attr, None)  # its field is not a solution: start the next one afresh
+            raise
+        if st.first_iterations == 0:
+            st.first_iterations = max(sol.iterations, 1)
+        elif sol.iterations > max(st.first_iterations, REBUILD_ITERATIONS):
+            st.rebuild = True  # the kept aggregates fit the map badly now: rebuild next time
         return sol
 
     def cold_solve(self) -> Solution:

@@ -200,23 +200,35 @@ def _true_residual(K, fine, x, b, r, bnorm) -> float:
     return float(np.sqrt(K.stencil_residual_norm(diag, W, col, x, b, r)) / bnorm)
 
 
-def fcg(K, h, fine, b, x, tol, max_iter, bnorm, res):
+def _work_vectors(b, work, names):
+    """Work vectors like ``b``: zeros, or kept in ``work`` (a dict) across calls. Zeros, not
+    empty: the red–black kernels never write the grid's padding cells, so a kept vector stays 0
+    there (and every other entry is overwritten before it is read)."""
+    if work is None:
+        return [np.zeros_like(b) for _ in names]
+    out = []
+    for nm in names:
+        v = work.get(nm)
+        if v is None or v.shape != b.shape:
+            v = work[nm] = np.zeros_like(b)
+        out.append(v)
+    return out
+
+
+def fcg(K, h, fine, b, x, tol, max_iter, bnorm, res, work=None):
     """Flexible preconditioned CG (truncated to one previous direction) on the stencil operator.
 
     ``fine`` = (diag, W, col, invdiag): the stencil form (``col`` may be int32) and 1 / diag, or a
     :class:`~.grid.RedBlackFine` (then every vector is a flat red–black grid vector, and the
     preconditioner always returns the product, so the stencil form is never needed).
+    ``work``: a dict that keeps the five work vectors across calls (a persistent solver state;
+    allocating and first touching them costs about as much as an iteration at 1024²).
     """
     diag, W, col, _ = (None,) * 4 if isinstance(fine, RedBlackFine) else fine
-    # zeros, not empty: the red–black kernels never write the grid's padding cells
-    r = np.zeros_like(b)
+    r, z, y, p, q = _work_vectors(b, work, ("r", "z", "y", "p", "q"))
     res.append(_true_residual(K, fine, x, b, r, bnorm))
     if res[-1] <= tol:
         return Status.CONVERGED, 0
-    z = np.zeros_like(b)
-    y = np.zeros_like(b)
-    p = np.zeros_like(b)
-    q = np.zeros_like(b)
     it = 0
     pq = beta = 0.0
     rmax = None

@@ -23,7 +23,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["RedBlackFine", "red_black_fine", "red_black_coarse"]
+__all__ = ["RedBlackFine", "red_black_fine", "red_black_coarse", "red_black_coarse_layout"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -74,6 +74,12 @@ def red_black_fine(K, shape, free, diag, W, col, agg) -> RedBlackFine | None:
 
 
 def red_black_coarse(K, h, rb: RedBlackFine, shape, free):
+    """See :func:`red_black_coarse_layout` (this form drops the positions)."""
+    out = red_black_coarse_layout(K, h, rb, shape, free)
+    return None if out is None else out[:2]
+
+
+def red_black_coarse_layout(K, h, rb: RedBlackFine, shape, free):
     """The coarse levels on their red–black box grids too, from level 1 down while the
     aggregates of the level above are whole 2×2 boxes (no box split by a diagonal pair: the
     benchmark maze, open rooms, 3-cell corridors) and the level is not the last (LU) one:
@@ -81,7 +87,9 @@ def red_black_coarse(K, h, rb: RedBlackFine, shape, free):
     (``rbw_*`` kernels) and the finest level restricting into the first of them; else None.
 
     The copy lives only inside the solve (``info.hierarchy`` stays ``h``, whose levels are the
-    CSR/ELL ones that any finest level can use).
+    CSR/ELL ones that any finest level can use). The third item lists, per grid level, the flat
+    red–black position of each of its nodes (what a caller that edits the weights in place,
+    :mod:`hjbplan.solvers.persistent`, needs to find a node).
     """
     from .hierarchy import Hierarchy
 
@@ -107,4 +115,5 @@ def red_black_coarse(K, h, rb: RedBlackFine, shape, free):
         levels[lvl] = replace(h.levels[lvl], work={}, vsize=int(invd.size), grid=(
             wts, dg, invd, aggn, np.zeros(invd.shape[2], invd.dtype)))
     hc = Hierarchy(**{**h.__dict__, "levels": tuple(levels)})
-    return hc, replace(rb, aggR=grids[0][0][rb.aggR].astype(np.int32))
+    return (hc, replace(rb, aggR=grids[0][0][rb.aggR].astype(np.int32)),
+            [g[0] for g in grids])
