@@ -47,6 +47,11 @@ from ..stencil import build_stencil
 from ..world import World
 from . import linalg
 
+try:  # numba (the 'fast' extra)
+    from . import _persistent_kernels as _PK
+except ImportError:  # pragma: no cover - the plain install
+    _PK = None
+
 __all__ = ["HarmonicState", "rb_slices", "to_red_black", "from_red_black"]
 
 
@@ -132,7 +137,7 @@ def _set_inverse(inv, d, idx):
 def _apply_csr(lv, I, J, V) -> None:
     """``A[I, J] += V`` in a CSR level (the entries exist: the support's pattern holds every
     link of a subset of its cells); the diagonal also into ``invdiag``."""
-    for i, j, v in zip(I.tolist(), J.tolist(), V.tolist()):
+    for i, j, v in zip(I.tolist(), J.tolist(), V.tolist(), strict=True):
         p0, p1 = lv.indptr[i], lv.indptr[i + 1]
         p = p0 + int(np.flatnonzero(lv.indices[p0:p1] == j)[0])
         lv.data[p] += v
@@ -143,7 +148,7 @@ def _apply_csr(lv, I, J, V) -> None:
 
 def _apply_ell(lv, I, J, V) -> None:
     ecol, ea, eat, dg = lv.ell
-    for i, j, v in zip(I.tolist(), J.tolist(), V.tolist()):
+    for i, j, v in zip(I.tolist(), J.tolist(), V.tolist(), strict=True):
         if i == j:
             dg[i] += v
             lv.invdiag[i] = 1.0 / dg[i] if dg[i] != 0 else 0.0
@@ -456,8 +461,6 @@ class HarmonicState:
         :meth:`local_solve` around the edit, :meth:`solve`; the result is what
         :func:`~hjbplan.solvers.harmonic.solve_harmonic` returns for ``world`` (same equations,
         same tolerance on the same relative residual, same policy rule)."""
-        from .harmonic import _policy
-
         t0 = time.perf_counter()
         box = self.update(world)
         if local and box is not None:
@@ -471,9 +474,7 @@ class HarmonicState:
             status = Status.STAGNATED
         if callback is not None:
             callback(IterationInfo(iters, hist[-1], tol, cap, "harmonic"))
-        value = self.value()
-        policy = _policy(world, self.stencil, value)  # the support's stencil ⊇ the free cells
-        policy[~world.free] = 0.0
+        value, policy = self.value_policy()
         sol = Solution(world=world, planner="harmonic", value=value, policy=policy,
                        iterations=iters, residuals=tuple(float(r) for r in hist), status=status,
                        iteration="linear", linear_solver="cg+mg", tol=tol,
@@ -493,6 +494,22 @@ class HarmonicState:
         field of a solution computed elsewhere)."""
         v = np.where(self.world.free, np.nan_to_num(np.asarray(value, dtype=float)), 0.0)
         to_red_black(v, self.x)
+
+    def value_policy(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The full field (:meth:`value`) and its paper-rule policy, as
+        :func:`~hjbplan.solvers.harmonic.solve_harmonic` computes them (the grid kernel
+        ``_persistent_kernels.grid_policy``, bit for bit the stencil kernel's result)."""
+        w = self.world
+        if _PK is None:  # pragma: no cover - the state is built only with numba
+            from .harmonic import _policy
+
+            value = self.value()
+            return value, _policy(w, build_stencil(w), value)
+        value = np.empty(self.shape)
+        _PK.field_from_red_black(self.x, w.free, w.cost, value)
+        policy = np.empty(self.shape + (2,))
+        _PK.grid_policy(value, float(w.edge_cost), w.free, policy)
+        return value, policy
 
     def value(self) -> NDArray[np.float64]:
         """The full field of the current map: Φ on the free cells, C on the others."""
