@@ -90,7 +90,11 @@ def test_grid_policy_is_the_stencil_policy_bit_for_bit():
 
     w = walls_map(60, seed=3)
     value = solve_harmonic(w).value
-    value[20, 20:30] = value[20, 19]  # flat stretches: ties and exact zeros
+    value[20, 20:30] = value[20, 19]  # a flat stretch: exact zeros
+    for k, j in ((30, 30), (40, 12)):  # equal descents both ways along an axis: a tie
+        assert w.free[k, j - 1:j + 2].all()
+        value[k, j + 1] = value[k, j - 1]
+        value[k, j] = value[k, j - 1] + 1e-3
     st = build_stencil(w)
     ref = _policy_numpy(w, st, st.extend(value, w.edge_cost), np.zeros(w.shape + (2,)))
     pol = np.empty(w.shape + (2,))
