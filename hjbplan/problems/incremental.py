@@ -8,17 +8,28 @@ from the previous value instead of from scratch:
 * cells that stay free start from their previous value;
 * cells that became free (a removed obstacle or goal) start from the value of the nearest
   previously free cell (their old boundary cost C would be a poor guess);
-* the harmonic planner passes that field as ``solve_harmonic(initial=...)``; the optimal-control
-  planner as ``solve_hjb(initial=...)``; in the deviation formulation (σ² ≥ δ) the harmonic
-  potential Φ^δ is re-solved too, warm-started from the previous Φ = J − U, and handed to
+* the harmonic planner keeps a :class:`~hjbplan.solvers.persistent.HarmonicState` (2-D maps
+  without reflecting walls or periodic axes, above the direct solver's size, numba installed):
+  every cell an unknown on a fixed red–black layout (obstacle and goal cells are identity rows),
+  one multigrid hierarchy built once and updated in place for the edited cells (its Galerkin
+  levels on the same aggregates), a local exact solve in a window around the edit, then flexible
+  CG on the kept hierarchy from the previous Φ. No stencil, system or hierarchy is built per
+  solve. Freeing a cell that was not free when the hierarchy was built, or a warm solve that
+  needs more than ``REBUILD_ITERATIONS`` Krylov iterations, rebuilds it. Elsewhere it passes
+  the warm field as ``solve_harmonic(initial=...)``;
+* the optimal-control planner passes the warm field as ``solve_hjb(initial=...)``; in the
+  deviation formulation (σ² ≥ δ) the harmonic potential Φ^δ is re-solved on its own kept
+  :class:`~hjbplan.solvers.persistent.HarmonicState` (tolerance 1e-12) and handed to
   ``solve_hjb(harmonic=...)``.
 
 The result is the same fixed point as a cold solve of the final map, to the solver's tolerance
-(the warm start changes the iterations, not the equations; ``tests/test_incremental.py`` checks
-this property over random update sequences). What a warm start saves depends on the solver: for
-policy iteration it saves policy-improvement rounds, for Krylov/multigrid solves only Krylov
-iterations — the multigrid hierarchy is rebuilt on every solve, because the solvers keep it only
-within one call (see ``benchmarks/bench_incremental.py``; measured warm/cold 0.65–1.0).
+(the warm start and the kept hierarchy change the iterations, not the equations: the Krylov
+iteration stops on the true float64 residual of the current map; ``tests/test_incremental.py``
+and ``tests/test_incremental_persistent.py`` check this over update sequences). What it saves:
+measured by ``benchmarks/bench_incremental.py`` at 1024² (a 12 × 12 block added), the harmonic
+warm re-solve is 6 flexible-CG iterations and no set-up, ~0.2× a cold solve; for σ > 0 policy
+iteration still runs its evaluations with a hierarchy built per ``solve_hjb`` call (the hooks it
+would need are in ``docs/incremental.md``), ~0.55–0.8× a cold solve.
 
 Updates are validated at once (a cell cannot be goal and obstacle; the world must keep a goal);
 an invalid update raises ``ValueError`` and leaves the planner unchanged.
@@ -34,7 +45,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 
-from ..result import Solution
+from ..result import ConvergenceError, Solution
 from ..solvers.harmonic import solve_harmonic
 from ..solvers.hjb import solve_hjb
 from ..solvers.persistent import HarmonicState
@@ -45,11 +56,16 @@ __all__ = ["IncrementalPlanner", "SolveRecord"]
 #: A warm solve on a kept hierarchy that needs more Krylov iterations than this (and than the
 #: state's first solve) rebuilds the hierarchy for the current free cells before the next solve.
 REBUILD_ITERATIONS = 12
+#: Cells added on each side of an edit's bounding box for the window solve of the
+#: optimal-control planner at σ² < δ (:meth:`IncrementalPlanner._window_solve`).
+WINDOW = 32
 
 
 @dataclass(frozen=True)
 class SolveRecord:
-    """One solve of an :class:`IncrementalPlanner`: whether it was warm, iterations, seconds."""
+    """One solve of an :class:`IncrementalPlanner`: whether it was warm, iterations (Krylov
+    iterations for the harmonic planner; policy evaluations for the optimal-control planner, those
+    of the window solve around the edit included), seconds."""
 
     warm: bool
     iterations: int
@@ -121,6 +137,7 @@ class IncrementalPlanner:
         self.options = dict(options)
         self._solution: Solution | None = None
         self._solved_world: World | None = None
+        self._solved_running_cost = running_cost
         self._state: HarmonicState | None = None  # the persistent harmonic solver (Φ or J)
         self._phi_state: HarmonicState | None = None  # Φ of the deviation formulation
         self.history: list[SolveRecord] = []
@@ -258,6 +275,8 @@ class IncrementalPlanner:
             prev = self._solution
             if prev is not None:
                 init = self._warm_field(prev.world, prev.value, world)
+                if init is not None and self.sigma**2 < world.spacing:
+                    init, iters = self._window_solve(prev.world, world, init)
                 if prev.deviation is not None:
                     phi = self._persistent_solve("_phi_state", world, prev,
                                                  lambda p: p.value - p.deviation, tol=1e-12,
@@ -271,8 +290,88 @@ class IncrementalPlanner:
             iters += sol.iterations
         self._solution = sol
         self._solved_world = world
+        self._solved_running_cost = self._running_cost
         self.history.append(SolveRecord(warm, iters, time.perf_counter() - t0, changed))
         return sol
+
+    def _edit_box(self, old: World, new: World) -> tuple[slice, ...] | None:
+        """Slices of the bounding box of the cells whose role, terminal cost or reflection
+        changed between ``old`` and ``new``; None when none did or the edit is not local (edge,
+        spacing or running cost changed)."""
+        if (old.shape != new.shape or old.edge_cost != new.edge_cost
+                or old.edge_reflecting != new.edge_reflecting or old.spacing != new.spacing
+                or self._running_cost is not self._solved_running_cost):
+            return None
+        diff = ((old.obstacle != new.obstacle) | (old.goal != new.goal)
+                | ((old.cost != new.cost) & new.boundary)
+                | (np.asarray(old.reflecting) != np.asarray(new.reflecting)))
+        if not diff.any():
+            return None
+        box = []
+        for ax in range(new.ndim):
+            hit = np.flatnonzero(diff.any(axis=tuple(a for a in range(new.ndim) if a != ax)))
+            box.append(slice(int(hit[0]), int(hit[-1]) + 1))
+        return tuple(box)
+
+    def _window_solve(self, old: World, new: World,
+                      init: NDArray[np.float64]) -> tuple[NDArray[np.float64], int]:
+        """The warm field with the Bellman equation solved exactly in a window around the edit,
+        and the policy evaluations that took (0 when skipped).
+
+        The window is the edited cells' bounding box widened by ``WINDOW`` cells; its free cells
+        are solved by :func:`solve_hjb` on the cropped world whose one-cell ring outside the
+        window holds the warm field as Dirichlet data (the free ring cells become goals with
+        terminal cost = the warm value: a chain that leaves the window pays what the warm field
+        says there). Where σ² < δ the value change of a local edit stays within a few tens of
+        cells (γ = 0.95, 1024² benchmark map: the global policy iteration then needs 0
+        evaluations instead of 4), so the global solve that follows only checks the Bellman
+        residual. Only a start: the global solve decides convergence, on the whole map. Skipped
+        (the warm field returned unchanged) for non-local edits, periodic axes, windows over a
+        quarter of the map, or when the cropped problem cannot be posed or solved.
+        """
+        if any(new.periodic):
+            return init, 0
+        box = self._edit_box(old, new)
+        if box is None:
+            return init, 0
+        win = tuple(slice(max(b.start - WINDOW - 1, 0), min(b.stop + WINDOW + 1, n))
+                    for b, n in zip(box, new.shape, strict=True))
+        cells = int(np.prod([w.stop - w.start for w in win]))
+        if cells * 4 > int(np.prod(new.shape)):
+            return init, 0
+        ring = np.zeros(tuple(w.stop - w.start for w in win), bool)
+        for ax, (w, n) in enumerate(zip(win, new.shape, strict=True)):
+            idx = [slice(None)] * new.ndim
+            if w.start > 0:
+                idx[ax] = 0
+                ring[tuple(idx)] = True
+            if w.stop < n:
+                idx[ax] = -1
+                ring[tuple(idx)] = True
+        ob, go = new.obstacle[win], np.array(new.goal[win])
+        cost = np.array(new.cost[win], dtype=float)
+        edge = ring & ~ob & ~go
+        go |= edge
+        cost[edge] = init[win][edge]
+        rc = self._running_cost
+        if rc is not None and np.ndim(rc) > 0:
+            rc = np.asarray(rc, dtype=float)[win]
+        opts = {k: v for k, v in self.options.items() if k not in ("callback", "throw", "tol")}
+        try:
+            sub_world = World(ob, go, spacing=new.spacing, cost=cost, edge_cost=new.edge_cost,
+                              reflecting=np.asarray(new.reflecting)[win],
+                              edge_reflecting=new.edge_reflecting)
+            sub = solve_hjb(sub_world, sigma=self.sigma, gamma=self.gamma, running_cost=rc,
+                            initial=init[win], throw=False,
+                            tol=0.1 * self.options.get("tol", 1e-10), **opts)
+        except (ValueError, ConvergenceError, MemoryError):
+            return init, 0
+        if not np.all(np.isfinite(sub.value)):
+            return init, 0
+        out = np.array(init)
+        inner = ~ring & sub_world.free
+        out[win][inner] = sub.value[inner]
+        return out, int(sub.iterations)
 
     def _persistent_options(self) -> dict | None:
         """The options of the persistent harmonic path, or None when ``self.options`` asks for
