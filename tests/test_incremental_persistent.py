@@ -17,8 +17,7 @@ from hjbplan.problems.incremental import IncrementalPlanner
 from hjbplan.solvers import linalg
 from hjbplan.solvers.harmonic import _policy_numpy, _system_numpy, relative_residual, solve_harmonic
 from hjbplan.solvers.hjb import bellman_residual, solve_hjb
-from hjbplan.solvers.persistent import (HarmonicState, boundary_rhs, from_red_black, rb_shape,
-                                        to_red_black)
+from hjbplan.solvers.persistent import HarmonicState, boundary_rhs, from_red_black, rb_shape, to_red_black
 from hjbplan.stencil import build_stencil
 from hjbplan.world import World
 
@@ -280,3 +279,36 @@ def test_without_numba_the_planner_falls_back_with_the_same_answer(monkeypatch):
     assert relative_residual(p.world, build_stencil(p.world), warm.value) <= 1e-11
     if ref is not None:
         assert np.max(np.abs(warm.value - ref)) <= 1e-10
+
+
+# ----------------------------------------------------------------------------- σ² < δ: the window
+def _check_hjb(p: IncrementalPlanner, running_cost=None):
+    warm = p.solution
+    assert bellman_residual(warm, running_cost=running_cost) <= 1e-10
+    cold = solve_hjb(p.world.replace(), sigma=p.sigma, gamma=p.gamma, running_cost=running_cost)
+    assert np.max(np.abs(warm.value - cold.value)) <= 1e-8
+    return warm
+
+
+@pytest.mark.parametrize("costmap", [False, True])
+def test_window_solve_makes_the_warm_start_converged(costmap):
+    w = walls_map(160)
+    rc = np.random.default_rng(4).random(w.shape) * 0.01 if costmap else None
+    p = IncrementalPlanner(w, planner="hjb", sigma=0.5, gamma=0.95, running_cost=rc)
+    prev = p.solve()
+    b1 = block(w.shape, 80, 50, 12) & ~w.goal
+    p.add_obstacle(b1)
+    warm = _check_hjb(p, rc)
+    # the windowed start needs fewer global evaluations than the plain warm start (4 here)
+    plain = solve_hjb(p.world, sigma=0.5, gamma=0.95, running_cost=rc,
+                      initial=p._warm_field(prev.world, prev.value, p.world))
+    assert p.history[-1].iterations > warm.iterations  # the window's evaluations are counted
+    assert warm.iterations <= plain.iterations - 2
+    p.remove_obstacle(b1)
+    _check_hjb(p, rc)
+    p.add_goal(block(w.shape, 30, 30, 3))
+    _check_hjb(p, rc)
+    C = np.array(p.world.cost)
+    C[p.world.obstacle & (np.arange(160)[:, None] < 60)] = 3.0
+    p.set_costs(C)  # a large edit: no window (the global iteration does it)
+    _check_hjb(p, rc)
