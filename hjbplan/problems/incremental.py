@@ -288,6 +288,12 @@ class IncrementalPlanner:
                             running_cost=self._running_cost, initial=init, harmonic=phi,
                             **self.options)
             iters += sol.iterations
+            if sol.deviation is not None and self._phi_state is None:
+                # keep Φ's solver state from now on (built once, here, not in the next re-solve)
+                st = HarmonicState.build(world) if HarmonicState.applies(world) else None
+                if st is not None:
+                    st.set_field(sol.value - sol.deviation)
+                self._phi_state = st
         self._solution = sol
         self._solved_world = world
         self._solved_running_cost = self._running_cost
