@@ -6,8 +6,15 @@ of obstacle is added in the middle. We time (a) the planner's warm re-solve
 cold solve of the changed map, for the harmonic planner and σ ∈ {0.5, 50} (γ = 0.95), and print
 the ratio warm / cold and the largest difference of the two values.
 
+The planner's warm path (``docs/incremental.md``): the harmonic planner re-solves on a kept
+solver state (one multigrid hierarchy updated in place, no stencil built); at σ² < δ the
+optimal-control planner first solves a window around the edit; in the deviation form Φ is
+re-solved on a kept state. ``warm_iters`` counts all of it (the window's policy evaluations
+included). The cold solve is ``IncrementalPlanner.cold_solve`` on the same world: it builds its
+stencil itself (the warm path no longer leaves one cached on the world).
+
 Run: ``python benchmarks/bench_incremental.py [--size 1024] [--repeat 1]``. The first solve
-also compiles the numba kernels; it is not timed.
+also compiles the numba kernels and builds the planner's state; it is not timed.
 """
 
 from __future__ import annotations
@@ -64,13 +71,14 @@ def run(size: int, repeat: int) -> list[dict]:
                 t0 = time.perf_counter()
                 warm = p.solve()
                 warm_t.append(time.perf_counter() - t0)
+                warm_iters = p.history[-1].iterations
                 t0 = time.perf_counter()
                 cold = p.cold_solve()
                 cold_t.append(time.perf_counter() - t0)
                 p.remove_obstacle(change)
                 p.solve()
             row.update(warm_s=min(warm_t), cold_s=min(cold_t), ratio=min(warm_t) / min(cold_t),
-                       warm_iters=warm.iterations, cold_iters=cold.iterations,
+                       warm_iters=warm_iters, cold_iters=cold.iterations,
                        max_diff=float(np.max(np.abs(warm.value - cold.value))))
         except Exception as e:  # report, don't hide: a solver failure is a result too
             row["error"] = f"{type(e).__name__}: {e}"
