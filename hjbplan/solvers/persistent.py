@@ -364,7 +364,8 @@ class HarmonicState:
             if I.size == 0:
                 return
             lv = h.levels[lvl - 1]
-            _apply_csr(lv, I, J, V)
+            if (lv.grid is None and lv.ell is None) or lvl == L:
+                _apply_csr(lv, I, J, V)  # (a grid or ELL level's CSR is not read after the build)
             if lv.grid is not None:
                 _apply_grid(lv, self.positions[lvl - 1], I, J, V)
             elif lv.ell is not None:
