@@ -12,18 +12,20 @@ none of that changes. :class:`HarmonicState` keeps it:
   the numbering and the pattern never change; an edit rewrites ``q``, ``b`` and ``x`` on the
   edited cells and their neighbours only (a window around the edit), not the whole grid.
 * **One hierarchy, built once for a support pattern S** (the free cells when it was built) and
-  kept while the free cells stay inside S. After obstacles are added its coarse levels are
-  stale (they still see the old free cells); they are used only as a preconditioner, and the
-  outer flexible CG checks the true float64 residual ``‖b − AΦ‖₂/‖b‖₂`` of the *current* map,
-  so the converged answer is the current map's (a stale preconditioner can only cost
-  iterations). A cell freed outside S, or a solve that needs many more iterations than the
-  hierarchy's first solve, rebuilds it for the current free cells.
+  kept while the free cells stay inside S. An edit inside S updates it in place to the Galerkin
+  hierarchy of the new free cells on the same aggregates (:meth:`HarmonicState.update`: the
+  Galerkin product is linear, so the change of level 1 is carried down through the aggregates
+  and added into each level's storage; the coarsest level is factorised again). It is only a
+  preconditioner either way: the outer flexible CG stops on the true float64 residual
+  ``‖b − AΦ‖₂/‖b‖₂`` of the *current* map. A cell freed outside S, or a solve that needs more
+  iterations than the owner allows (``IncrementalPlanner``: ``REBUILD_ITERATIONS``), rebuilds it
+  for the current free cells.
 * **Warm start and a local solve.** The previous Φ is kept on the grid; cells that became
   obstacles or goals are zeroed, newly freed cells start from the nearest previously free
   value. Before the global iterations, the warm-start residual (concentrated around the edit)
   is removed by an exact sparse solve in a window around the edited cells with the field
-  outside held fixed; the global flexible CG then starts from a residual that is small and
-  smooth.
+  outside held fixed; the global flexible CG (its work vectors kept too) then starts from it.
+  Value and policy are read off the red–black vector by a grid kernel (no stencil is built).
 
 It applies where the cold solver's red–black path does: a 2-D world without reflecting walls
 or periodic axes, more than :data:`hjbplan.solvers.linalg.DIRECT_LIMIT` free cells, and numba
@@ -116,7 +118,7 @@ def boundary_rhs(world: World, k0: int, k1: int, j0: int, j1: int) -> NDArray[np
 
 
 # ----------------------------------------------------------------------------- level edits
-def _sum_entries(I, J, V):
+def _sum_entries(I, J, V):  # I, J int64 (the key I·n + J)
     """(I, J, v) with duplicate (I, J) pairs summed and zero sums dropped."""
     if I.size == 0:
         return I, J, V
@@ -200,11 +202,8 @@ class HarmonicState:
         cells (0 elsewhere).
     world : World
         The map ``q``, ``b`` and ``x`` describe.
-    stencil :
-        The stencil of the world the hierarchy was built on (its ``nbr`` is geometric without
-        reflecting walls, so the policy of any free pattern inside ``support`` reads it).
     first_iterations : int
-        Iterations of the solve right after the build (the rebuild criterion compares with it).
+        Iterations of the first solve on it (the owner's rebuild criterion compares with it).
     """
 
     shape: tuple[int, int]
@@ -215,13 +214,11 @@ class HarmonicState:
     b: NDArray[np.float64]
     x: NDArray[np.float64]
     world: World
-    stencil: object
     #: the level-1 aggregate of each support cell (−1 elsewhere)
-    agg_grid: NDArray[np.int64] | None = None
+    agg_grid: NDArray[np.int32] | None = None
     #: per red–black grid level, the flat position of each node (``red_black_coarse_layout``)
     positions: list | None = None
     first_iterations: int = 0
-    solves: int = 0
     work: dict | None = None
     #: set by the owner when the kept hierarchy should be rebuilt before the next solve
     rebuild: bool = False
@@ -263,10 +260,16 @@ class HarmonicState:
         shp = rb_shape(world.shape)
         b = np.zeros(shp)
         to_red_black(boundary_rhs(world, 0, world.shape[0], 0, world.shape[1]), b)
-        agg_grid = np.full(world.shape, -1, np.int64)
+        agg_grid = np.full(world.shape, -1, np.int32)
         agg_grid.ravel()[st.free_flat] = h.aggs[0]
+        # keep nothing of the stencil form (the red–black cycle never reads col) nor the
+        # unknowns' positions (every vector here is a grid vector)
+        from .multigrid.hierarchy import Hierarchy
+
+        hc = Hierarchy(**{**hc.__dict__, "col32": None, "col_src": None})
+        rbc = grid.RedBlackFine(np.zeros(0, np.int64), rbc.q, rbc.aggR, rbc.tmp)
         return cls(shape=tuple(world.shape), support=np.array(free), hc=hc, rb_support=rbc,
-                   q=rbc.q.copy(), b=b, x=np.zeros(shp), world=world, stencil=st,
+                   q=rbc.q.copy(), b=b, x=np.zeros(shp), world=world,
                    agg_grid=agg_grid, positions=positions)
 
     def covers(self, world: World) -> bool:
@@ -337,7 +340,7 @@ class HarmonicState:
         a0, a1, c0, c1 = max(k0 - 1, 0), min(k1 + 1, ny), max(j0 - 1, 0), min(j1 + 1, nx)
         of = old_free[a0:a1, c0:c1].astype(np.int64)
         nf = new_free[a0:a1, c0:c1].astype(np.int64)
-        ag = self.agg_grid[a0:a1, c0:c1]
+        ag = self.agg_grid[a0:a1, c0:c1].astype(np.int64)
         d = nf - of
         t = d != 0
         Is, Js, Vs = [ag[t]], [ag[t]], [4.0 * d[t]]
@@ -453,7 +456,6 @@ class HarmonicState:
                                work=self.work)
         if not np.all(np.isfinite(res)):
             self.work = None
-        self.solves += 1
         return status, it
 
     def solution(self, world: World, *, tol: float = 1e-12, max_iter: int | None = None,
