@@ -312,3 +312,22 @@ def test_window_solve_makes_the_warm_start_converged(costmap):
     C[p.world.obstacle & (np.arange(160)[:, None] < 60)] = 3.0
     p.set_costs(C)  # a large edit: no window (the global iteration does it)
     _check_hjb(p, rc)
+
+
+@needs_numba
+def test_a_solve_over_the_iteration_limit_rebuilds_the_state(monkeypatch):
+    import hjbplan.problems.incremental as inc
+
+    w = walls_map(160)
+    p = IncrementalPlanner(w)
+    p.solve()
+    state = p._state
+    monkeypatch.setattr(inc, "REBUILD_ITERATIONS", 1)
+    state.first_iterations = 1  # any warm solve now counts as "too many iterations"
+    b1 = block(w.shape, 80, 50, 12) & ~w.goal
+    p.add_obstacle(b1)
+    _check_harmonic(p)
+    assert p._state is state and state.rebuild  # flagged, rebuilt before the next solve
+    p.remove_obstacle(b1)
+    _check_harmonic(p)
+    assert p._state is not state and not p._state.rebuild
