@@ -244,13 +244,17 @@ class IncrementalPlanner:
             init = np.where(newly, nearest, init)
         return np.where(new.free, init, new.cost)
 
+    @staticmethod
+    def _edited(old: World, new: World) -> NDArray[np.bool_]:
+        """The cells whose role, terminal cost (on boundary cells) or reflection changed."""
+        return ((old.obstacle != new.obstacle) | (old.goal != new.goal)
+                | ((old.cost != new.cost) & new.boundary)
+                | (np.asarray(old.reflecting) != np.asarray(new.reflecting)))
+
     def _changed(self, new: World) -> int:
         if self._solved_world is None:
             return int(np.prod(new.shape))
-        old = self._solved_world
-        diff = (old.obstacle != new.obstacle) | (old.goal != new.goal) | (
-            (old.cost != new.cost) & new.boundary) | (old.reflecting != new.reflecting)
-        return int(diff.sum())
+        return int(self._edited(self._solved_world, new).sum())
 
     def solve(self) -> Solution:
         """Solve the current world, warm-started from the previous solution if there is one."""
@@ -308,9 +312,7 @@ class IncrementalPlanner:
                 or old.edge_reflecting != new.edge_reflecting or old.spacing != new.spacing
                 or self._running_cost is not self._solved_running_cost):
             return None
-        diff = ((old.obstacle != new.obstacle) | (old.goal != new.goal)
-                | ((old.cost != new.cost) & new.boundary)
-                | (np.asarray(old.reflecting) != np.asarray(new.reflecting)))
+        diff = self._edited(old, new)
         if not diff.any():
             return None
         box = []

@@ -235,14 +235,22 @@ def solve_harmonic(
         residuals=tuple(float(r) for r in hist), status=status, iteration=iteration,
         linear_solver=used_linear, solve_time=time.perf_counter() - t0, tol=tol,
     )
-    if not (np.isfinite(sol.residual) and np.all(np.isfinite(x))):
+    return checked(sol, bool(np.all(np.isfinite(x))), throw)
+
+
+def checked(sol: Solution, finite: bool, throw: bool) -> Solution:
+    """``sol``, or the :class:`ConvergenceError` a harmonic solve raises: always for a NaN or
+    infinite residual or value (``finite`` False), and with ``throw`` when it did not converge.
+    The one copy of those messages (``solve_harmonic`` and the persistent state of
+    :mod:`hjbplan.solvers.persistent`)."""
+    if not (np.isfinite(sol.residual) and finite):
         raise ConvergenceError(  # whatever `throw` says: a NaN field is never a result
             f"harmonic solve produced a NaN or infinite residual/value ({sol.residual!r:.80}): the "
             "system overflowed float64; rescale the costs", sol)
-    if throw and status is not Status.CONVERGED:
+    if throw and sol.status is not Status.CONVERGED:
         raise ConvergenceError(
             f"harmonic solve did not converge: {sol.message}. Residual reached "
-            f"{sol.residual:.3g} > tol {tol:.3g}.", sol)
+            f"{sol.residual:.3g} > tol {sol.tol:.3g}.", sol)
     return sol
 
 

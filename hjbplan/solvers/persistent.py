@@ -44,10 +44,11 @@ import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 from scipy import ndimage
 
-from ..result import ConvergenceError, IterationInfo, Solution, Status
+from ..result import IterationInfo, Solution, Status
 from ..stencil import build_stencil
 from ..world import World
 from . import linalg
+from .harmonic import checked
 
 try:  # numba (the 'fast' extra)
     from . import _persistent_kernels as _PK
@@ -482,15 +483,7 @@ class HarmonicState:
                        iterations=iters, residuals=tuple(float(r) for r in hist), status=status,
                        iteration="linear", linear_solver="cg+mg", tol=tol,
                        solve_time=time.perf_counter() - t0)
-        if not (np.isfinite(sol.residual) and np.all(np.isfinite(value))):
-            raise ConvergenceError(
-                f"harmonic solve produced a NaN or infinite residual/value ({sol.residual!r:.80}): "
-                "the system overflowed float64; rescale the costs", sol)
-        if throw and status is not Status.CONVERGED:
-            raise ConvergenceError(
-                f"harmonic solve did not converge: {sol.message}. Residual reached "
-                f"{sol.residual:.3g} > tol {tol:.3g}.", sol)
-        return sol
+        return checked(sol, bool(np.all(np.isfinite(value))), throw)
 
     def set_field(self, value: NDArray[np.float64]) -> None:
         """Start the next solve from the full field ``value`` (its free cells; e.g. the warm
