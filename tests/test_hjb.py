@@ -312,8 +312,8 @@ def test_large_sigma_refuses_an_inaccurate_harmonic_potential(small_world, monke
     # U = J − Φ is defined against the exact Φ^δ: a Φ solve that stopped early must not pass silently
     import hjbplan.solvers.hjb as hjb_mod
 
-    real = hjb_mod.solve_harmonic
-    monkeypatch.setattr(hjb_mod, "solve_harmonic",
-                        lambda w, **kw: real(w, iteration="jacobi", max_iter=2, throw=False))
+    real = hjb_mod.linear_potential
+    monkeypatch.setattr(hjb_mod, "linear_potential", lambda w, st, **kw: real(
+        w, st, **{**kw, "linear_solver": "amg", "max_iter": 1}))
     with pytest.raises(ConvergenceError, match="harmonic potential"):
         solve_hjb(small_world, sigma=10.0, gamma=0.9)

@@ -198,7 +198,6 @@ def solve_harmonic(
     check_memory(world, "harmonic")
     st = build_stencil(world)
     check_well_posed(world, st)
-    diag, W, rhs, _ = _system(world, st)
     x0 = np.zeros(st.m)
     if initial is not None:
         init = np.asarray(initial, dtype=float)
@@ -210,14 +209,12 @@ def solve_harmonic(
         raise ValueError(f"iteration must be 'linear', 'jacobi' or 'gauss-seidel'; got {iteration!r}")
     if iteration != "linear":
         cap = max_iter if max_iter is not None else 1_000_000
+        diag, W, rhs, _ = _system(world, st)
         x, hist, status = _relax(st, diag, W, rhs, x0, tol, cap, iteration == "gauss-seidel", callback)
         iters = len(hist)
     else:
-        x, info = solve_stencil_system(
-            world.shape, world.free, diag, W, st.col, rhs, initial=x0, tol=tol,
-            linear_solver=linear_solver,
-            symmetric=True, max_iter=max_iter or 500,
-        )
+        x, info = linear_potential(world, st, tol=tol, initial=x0, linear_solver=linear_solver,
+                                   max_iter=max_iter or 500)
         hist = info.residuals
         iters = info.iterations
         used_linear = info.method
@@ -236,6 +233,18 @@ def solve_harmonic(
         linear_solver=used_linear, solve_time=time.perf_counter() - t0, tol=tol,
     )
     return checked(sol, bool(np.all(np.isfinite(x))), throw)
+
+
+def linear_potential(world: World, st: Stencil, *, tol: float, initial=None,
+                     linear_solver: LinearMethod = "auto", max_iter: int = 500, cache=None):
+    """Φ^δ on the free nodes by one linear solve of the harmonic system, and its LinearInfo
+    (no validation: ``solve_harmonic`` and the deviation formulation of ``solve_hjb`` call it).
+    ``cache``: a dict that receives the multigrid hierarchy of the system (``"hierarchy"``),
+    which ``solve_hjb`` reuses as the preconditioner of its evaluations at large σ."""
+    diag, W, rhs, _ = _system(world, st)
+    return solve_stencil_system(world.shape, world.free, diag, W, st.col, rhs, initial=initial,
+                                tol=tol, linear_solver=linear_solver, symmetric=True,
+                                max_iter=max_iter, cache=cache)
 
 
 def checked(sol: Solution, finite: bool, throw: bool) -> Solution:

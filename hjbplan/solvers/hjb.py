@@ -41,7 +41,7 @@ from ..memory import check_memory
 from ..result import ConvergenceError, IterationInfo, Progress, Solution, Status
 from ..stencil import Stencil, build_stencil, check_well_posed
 from ..world import World
-from .harmonic import check_potential, red_black, solve_harmonic
+from .harmonic import check_potential, linear_potential, red_black
 from .linalg import LinearMethod, solve_stencil_system
 
 __all__ = ["solve_hjb", "bellman_residual", "HJBIteration"]
@@ -54,6 +54,13 @@ SWEEP_SIGMA2 = 25.0
 #: Upwind sweeps per call, before the first evaluation and after each (1 doubles the evaluations
 #: of 2040² σ = 0.5 from a coarse start, docs/multilevel.md).
 NSWEEPS = 2
+#: Policy evaluations at σ² >= LAPLACE_SIGMA2·δ are preconditioned by the multigrid of the
+#: Laplace system (Φ's, kept from its solve) instead of a hierarchy built per evaluation: the
+#: system is σ²/2 times the Laplacian up to a relative ~2δ/σ². On the 1020² maze it wins from
+#: σ = 10 (σ² = 100δ: 5–11 BiCGStab iterations, 0.21–0.44 s per evaluation against 0.36–0.73 s)
+#: and loses at σ = 5 (18–38 iterations); a solve it does not finish in LAPLACE_MAX_ITER
+#: iterations goes on with the evaluation system's own hierarchy.
+LAPLACE_SIGMA2 = 50.0
 #: ``formulation="auto"`` takes the deviation U = J − Φ for σ² ≥ δ, except where the multilevel
 #: start runs and σ² <= DEVIATION_SIGMA2·δ: there J − Φ is not small against J (the deviation buys
 #: no precision), the coarse solution replaces Φ as the start, and Φ would cost a Laplace solve to
@@ -192,12 +199,18 @@ class _Problem:
         self.control, self.c, self.deviation = control, running_cost, deviation
         self.delta = world.spacing
         self.p = ChainParams(sigma, -np.log(gamma), world.spacing, running_cost)
+        self._laplace_h = None  # the hierarchy of Φ's system (see laplace_preconditioner)
         if deviation:
-            source = "harmonic"
             if phi is None:
-                phi = solve_harmonic(world, tol=1e-12, throw=False).value
-                source = "the computed harmonic potential Φ"
-            check_potential(world, st, phi, source=source)  # U is defined against Φ
+                cache: dict = {}
+                x, info = linear_potential(world, st, tol=1e-12, cache=cache)
+                self._laplace_h = cache.get("hierarchy")
+                phi = np.array(world.cost, dtype=float)
+                phi.ravel()[st.free_flat] = x
+                if not info.converged:  # U is defined against Φ
+                    check_potential(world, st, phi, source="the computed harmonic potential Φ")
+            else:
+                check_potential(world, st, phi, source="harmonic")
             base = phi
         else:
             base = np.array(world.cost, dtype=float)
@@ -213,6 +226,25 @@ class _Problem:
         for j in range(2 * st.ndim):
             self.lap_base += self._dbase(j)
         self._uext = np.zeros(st.size + 1)
+
+    def laplace_preconditioner(self, linear_solver):
+        """The preconditioner of this solve's evaluations by the Laplace system's multigrid
+        (:class:`~hjbplan.solvers.multigrid.LaplacePreconditioner`, reusing Φ's hierarchy), or
+        None where it does not apply: σ² < ``LAPLACE_SIGMA2``·δ, no numba, or a system that
+        the linear solver does not give to the multigrid (small grids go to the direct solver)."""
+        from . import linalg
+
+        method = linear_solver or "auto"
+        h, self._laplace_h = self._laplace_h, None
+        if (self.sigma**2 < LAPLACE_SIGMA2 * self.delta or method not in ("auto", "multigrid")
+                or not linalg.numba_available()
+                or (method == "auto" and self.st.m <= linalg.DIRECT_LIMIT)):
+            return None
+        from .harmonic import _system
+        from .multigrid import LaplacePreconditioner
+
+        diag, W, _, _ = _system(self.world, self.st)
+        return LaplacePreconditioner(self.world.shape, self.world.free, diag, W, self.st.col, h)
 
     def _dbase(self, j):
         """Column ``j`` of the base differences ``base_ext[nbr[:, j]] − base0``, shape (m,)."""
@@ -357,6 +389,8 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
         # inexact (optimistic) policy evaluation: solve only as far as the outer residual needs
         floor = min(LIN_TOL_FLOOR, LIN_TOL_BELOW * tol)
         lin_tol = min(LIN_TOL_CAP, max(floor, LIN_TOL_FACTOR * res))
+        if "laplace" not in lin_cache:
+            lin_cache["laplace"] = prob.laplace_preconditioner(linear_solver)
         system = prob.system(w, N)
         # the weights live on in the system; free the rest for the solve (the policy u is kept
         # from the last step only: every exit from this loop comes right after a step)

@@ -396,6 +396,8 @@ def solve_stencil_system(
     cache : dict, optional
         A dict the caller keeps between calls on the same grid (e.g. across policy
         iterations): the multigrid keeps its aggregates there and refreshes only the weights.
+        A :class:`~hjbplan.solvers.multigrid.LaplacePreconditioner` the caller puts under
+        ``"laplace"`` is tried first on nonsymmetric systems (multigrid path only).
 
     Returns
     -------
@@ -428,6 +430,7 @@ def solve_stencil_system(
         x, info = multigrid.solve_stencil(
             shape, free, diag, W, col, rhs, initial=initial, tol=tol, max_iter=max_iter,
             symmetric=symmetric, hierarchy=hier, reuse="values", throw=False, check=False,
+            preconditioner=cache.get("laplace") if cache is not None else None,
         )
         if cache is not None:
             cache["hierarchy"] = info.hierarchy

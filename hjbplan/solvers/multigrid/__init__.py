@@ -42,7 +42,7 @@ so in ``info.message``; without pyamg too, to a sparse direct solve.
 
 from ..linalg import LinearInfo, LinearSolveError, numba_available, stencil_csr
 from .hierarchy import Hierarchy
-from .solve import precompile, setup_hierarchy, solve_stencil
+from .solve import LaplacePreconditioner, precompile, setup_hierarchy, solve_stencil
 
 #: Deprecated name of :class:`~hjbplan.solvers.linalg.LinearInfo` (one result type now).
 SolveInfo = LinearInfo
@@ -61,6 +61,7 @@ def stencil_matrix(shape, free, diag, W, col):
 
 __all__ = [
     "Hierarchy",
+    "LaplacePreconditioner",
     "LinearInfo",
     "LinearSolveError",
     "solve_stencil",

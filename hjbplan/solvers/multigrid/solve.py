@@ -17,7 +17,12 @@ from . import cycle, grid
 from . import hierarchy as hierarchy_module
 from .hierarchy import Hierarchy
 
-__all__ = ["solve_stencil", "setup_hierarchy", "precompile"]
+__all__ = ["solve_stencil", "setup_hierarchy", "precompile", "LaplacePreconditioner"]
+
+#: Krylov iterations allowed to a solve preconditioned by a :class:`LaplacePreconditioner` before
+#: the operator's own hierarchy takes over (from the iterate reached, where it is better). On the
+#: 1020² maze policy evaluations at σ² ≥ 50δ take 3–11; at σ = 5 (σ² = 25δ) 18–38.
+LAPLACE_MAX_ITER = 30
 
 
 def _is_symmetric(W, col) -> bool:
@@ -54,6 +59,7 @@ def solve_stencil(
     reuse: Literal["all", "values"] = "all",
     throw: bool = True,
     check: bool = True,
+    preconditioner: "LaplacePreconditioner | None" = None,
 ) -> tuple[NDArray[np.float64], LinearInfo]:
     """Solve ``A x = rhs`` for a stencil-form M-matrix (see :mod:`hjbplan.solvers.linalg`).
 
@@ -91,6 +97,11 @@ def solve_stencil(
     check : bool
         Validate the inputs (one pass over each array). Callers that built the stencil
         themselves may pass ``False``.
+    preconditioner : LaplacePreconditioner, optional
+        Nonsymmetric operators only: try BiCGStab preconditioned by it first (no setup; up to
+        :data:`LAPLACE_MAX_ITER` iterations), and build or refresh ``hierarchy`` only when that
+        does not converge. For operators close to a multiple of the Laplacian (policy
+        evaluation at σ² ≫ δ).
 
     Returns
     -------
@@ -130,8 +141,11 @@ def solve_stencil(
             "pass hierarchy=None to build a new one"
         )
     bnorm = float(np.linalg.norm(b))
+    lead_it, lead_res = 0, []  # a Laplace-preconditioned attempt that handed over
 
     def finish(x, status, iterations, res, method, backend, h, t_setup, t_solve, message=""):
+        iterations += lead_it
+        res = lead_res + list(res)
         msg = message or failure_message(status, res[-1], tol, iterations)
         info = LinearInfo(method, iterations, tuple(float(v) for v in res), status, backend, h,
                           t_setup, t_solve, float(tol), msg)
@@ -160,6 +174,20 @@ def solve_stencil(
     K = linalg.kernels()
     # 1 / diag only where a stencil-form sweep needs it (not on the red–black grid path)
     fine = (diag, W, hierarchy_module.compact_col(col, hierarchy), None if symmetric else 1.0 / diag)
+    if preconditioner is not None and not symmetric:
+        if preconditioner.m != m:
+            raise ValueError(f"preconditioner was built for {preconditioner.m} unknowns, not {m}")
+        x1, lres = x.copy(), []
+        t1 = time.perf_counter()
+        status, it = cycle.bicgstab(K, preconditioner, fine, b, x1, tol,
+                                    min(max_iter, LAPLACE_MAX_ITER), bnorm, lres)
+        if status is Status.CONVERGED:
+            return finish(x1, status, it, lres, "bicgstab+laplace-mg", "numba", hierarchy,
+                          t1 - t0, time.perf_counter() - t1)
+        if lres[-1] < lres[0]:  # keep the progress; the operator's own hierarchy goes on
+            x = x1
+        lead_it, lead_res = it, lres
+        max_iter = max(1, max_iter - it)
     if not symmetric:
         out = _advection_paths(K, fine, b, x, initial, tol, max_iter, bnorm)
         if out is not None:
@@ -194,6 +222,51 @@ def solve_stencil(
                                     b, x, tol, max_iter, bnorm, res)
         method = "bicgstab+mg"
     return finish(x, status, it, res, method, "numba", h, t1 - t0, time.perf_counter() - t1)
+
+
+class LaplacePreconditioner:
+    """z = M r, one K-cycle of the multigrid of a symmetric operator L (the harmonic system of
+    the same grid), as the preconditioner of nonsymmetric systems A close to a multiple of L.
+
+    A policy-evaluation system at σ² ≫ δ is σ²/2 times the Laplacian plus the advective weights
+    δ·u^± and the discount, a relative perturbation ~2δ/σ²: BiCGStab preconditioned by the
+    Laplacian's cycle converges in as few iterations as with A's own hierarchy (1020² maze,
+    σ = 50: 3–6 per evaluation against 3–7; σ = 10⁶: 4–6 against 3–8), with no setup per
+    evaluation and the cheaper cycle of the red–black grid levels (docs/architecture.md).
+
+    ``hierarchy``: L's hierarchy from its own solve (``info.hierarchy``), or None to build it.
+    The arrays of L are read here and not kept where L is the unit 2-D Laplacian (its
+    red–black grid form needs none of them).
+    """
+
+    def __init__(self, shape, free, diag, W, col, hierarchy: Hierarchy | None = None):
+        K = linalg.kernels()
+        shape, free, diag, W, col = validate_stencil(shape, free, diag, W, col, False)
+        h = hierarchy
+        if h is None or h.backend != "numba" or h.m != diag.shape[0]:
+            h = hierarchy_build(shape, free, diag, W, col, True)
+        col32 = hierarchy_module.compact_col(col, h)
+        self.K, self.m = K, int(diag.shape[0])
+        rb = grid.red_black_fine(K, shape, free, diag, W, col32, h.aggs[0]) if h.levels else None
+        if rb is not None:
+            h, rb = grid.red_black_coarse(K, h, rb, shape, free) or (h, rb)
+            self.fine = rb
+            self._r, self._z, self._y = (np.zeros(rb.size) for _ in range(3))
+        else:
+            self.fine = (diag, W, col32, 1.0 / diag)
+        self.h = h
+
+    def __call__(self, r, z, y=None) -> bool:
+        """z = M r (z overwritten); never fills ``y`` (returns False: the caller multiplies by
+        its own operator)."""
+        if isinstance(self.fine, grid.RedBlackFine):
+            pos = self.fine.pos
+            self._r[pos] = r
+            cycle.precondition(self.K, self.h, self.fine, self._r, self._z, self._y)
+            z[:] = self._z[pos]
+        else:
+            cycle.precondition(self.K, self.h, self.fine, r, z)
+        return False
 
 
 def hierarchy_build(shape, free, diag, W, col, symmetric, aggs=None, col32=None) -> Hierarchy:
