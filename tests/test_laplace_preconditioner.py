@@ -13,12 +13,11 @@ from hjbplan.experiments.paper_maze import paper_maze  # noqa: E402
 from hjbplan.problems import mapgen  # noqa: E402
 from hjbplan.solvers import hjb, linalg  # noqa: E402
 from hjbplan.solvers import multigrid as mg  # noqa: E402
-from hjbplan.solvers.hjb import bellman_residual, solve_hjb  # noqa: E402
 from hjbplan.solvers.harmonic import solve_harmonic  # noqa: E402
+from hjbplan.solvers.hjb import bellman_residual, solve_hjb  # noqa: E402
 from hjbplan.solvers.multigrid import grid as mg_grid  # noqa: E402
 from hjbplan.solvers.multigrid import solve as mg_solve  # noqa: E402
-from tests.test_multigrid import (check_against_direct, hjb_system, laplace_system,  # noqa: E402
-                                  thin_wall_mask)
+from tests.test_multigrid import check_against_direct, hjb_system, laplace_system, thin_wall_mask  # noqa: E402
 
 
 @pytest.mark.parametrize("sigma", [10.0, 50.0, 1e6])

@@ -44,6 +44,11 @@ from ..world import World
 from .harmonic import check_potential, linear_potential, red_black
 from .linalg import LinearMethod, solve_stencil_system
 
+try:  # numba (the 'fast' extra): the evaluation system in one pass; system_numpy is its twin
+    from . import _hjb_kernels as _SK
+except ImportError:  # pragma: no cover - the plain install
+    _SK = None
+
 __all__ = ["solve_hjb", "bellman_residual", "HJBIteration"]
 
 HJBIteration = Literal["policy", "jacobi", "gauss-seidel"]
@@ -284,10 +289,22 @@ class _Problem:
 
     def system(self, adv, N):
         """The policy-evaluation system (generator form) for fixed weights, scaled by
-        ``σ²/2 + δ``: ``(diag, W, rhs)``, with W the only (m, 2n) array made beside the
-        caller's ``adv`` (the base flow is summed one neighbour column at a time; at 4096²
-        each (m, 2n) float64 temporary is 0.4 GB).
+        ``σ²/2 + δ``: ``(diag, W, rhs)``. With numba W is the caller's ``adv``, overwritten
+        (one pass, no (m, 2n) array made); without, W is the only (m, 2n) array made beside
+        ``adv`` (the base flow is summed one neighbour column at a time; at 4096² each (m, 2n)
+        float64 temporary is 0.4 GB).
         """
+        if _SK is not None:  # one pass; W is written over adv (tests/test_hjb_system_kernel.py)
+            st = self.st
+            c = np.atleast_1d(np.asarray(self.c, dtype=np.float64))
+            diag, rhs = _SK.scaled_system(adv, N, st.nbr, st.col, st.is_self, self.base_ext,
+                                          self.base0, self.lap_base, c, float(self.sigma),
+                                          float(self.p.lam), float(self.delta), self.deviation)
+            return diag, adv, rhs
+        return self.system_numpy(adv, N)
+
+    def system_numpy(self, adv, N):
+        """The NumPy twin of :meth:`system` (``adv`` is left as it is)."""
         half = 0.5 * self.sigma**2
         _, e1, diag, W = evaluation_system(self.st, adv, N, self.sigma, self.p.lam, self.delta,
                                            weights=False)

@@ -59,7 +59,7 @@ def solve_stencil(
     reuse: Literal["all", "values"] = "all",
     throw: bool = True,
     check: bool = True,
-    preconditioner: "LaplacePreconditioner | None" = None,
+    preconditioner: LaplacePreconditioner | None = None,
 ) -> tuple[NDArray[np.float64], LinearInfo]:
     """Solve ``A x = rhs`` for a stencil-form M-matrix (see :mod:`hjbplan.solvers.linalg`).
 

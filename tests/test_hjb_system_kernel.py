@@ -1,0 +1,54 @@
+"""The numba kernel of the scaled policy-evaluation system (hjbplan.solvers._hjb_kernels) against
+its NumPy twin ``_Problem.system_numpy``, on worlds with reflecting walls, periodic axes, running
+costs, both formulations and 1-D to 3-D stencils."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("numba")
+
+from hjbplan.solvers import hjb  # noqa: E402
+from hjbplan.stencil import build_stencil  # noqa: E402
+from hjbplan.world import World  # noqa: E402
+
+
+def world(shape, seed, periodic=False, reflecting=False):
+    rng = np.random.default_rng(seed)
+    ob = rng.random(shape) < 0.15
+    go = np.zeros(shape, bool)
+    go.ravel()[rng.choice(ob.size, 3, replace=False)] = True
+    ob &= ~go
+    kw = {}
+    if periodic:
+        kw["periodic"] = (True,) + (False,) * (len(shape) - 1)
+    if reflecting:
+        kw["reflecting"] = ob & (rng.random(shape) < 0.7)  # obstacle cells that reflect
+    return World(ob, go, spacing=0.5, **kw)
+
+
+CASES = [((40,), 0, {}), ((24, 30), 1, {}), ((24, 30), 2, dict(periodic=True)),
+         ((24, 30), 3, dict(reflecting=True)), ((8, 9, 10), 4, {})]
+
+
+@pytest.mark.parametrize("shape, seed, kw", CASES)
+@pytest.mark.parametrize("sigma", [0.0, 0.3, 1.0, 50.0])
+@pytest.mark.parametrize("cost", [False, True])
+def test_kernel_matches_the_numpy_twin(shape, seed, kw, sigma, cost):
+    w = world(shape, seed, **kw)
+    st = build_stencil(w)
+    rng = np.random.default_rng(seed + 10)
+    c = rng.random(st.m) * 0.3 if cost else 0.0
+    deviation = sigma**2 >= w.spacing
+    prob = hjb._Problem(w, st, sigma, 0.9, "paper", c, deviation)
+    U = rng.normal(scale=0.1, size=st.m)
+    _, adv, N, _ = prob.step(U)
+    adv = np.array(adv)
+    d0, W0, r0 = prob.system_numpy(adv, N)
+    d1, W1, r1 = prob.system(adv.copy(), N)
+    np.testing.assert_allclose(d1, d0, rtol=1e-15, atol=0)
+    np.testing.assert_allclose(W1, W0, rtol=1e-15, atol=0)
+    np.testing.assert_allclose(r1, r0, rtol=1e-14, atol=1e-15 * np.max(np.abs(r0)))
+    if kw.get("reflecting"):  # the reflecting self-weights really left the diagonal
+        assert st.is_self.any()
