@@ -110,6 +110,20 @@ def matvec(indptr, indices, data, x, y):  # pragma: no cover - compiled
 
 # --------------------------------------------------------------------------- vector ops
 @njit(cache=True)
+def scatter(pos, v, g):  # pragma: no cover - compiled
+    """g[pos] = v (a flat grid vector from one value per unknown; the other entries kept)."""
+    for i in range(pos.shape[0]):
+        g[pos[i]] = v[i]
+
+
+@njit(cache=True)
+def gather(pos, g, v):  # pragma: no cover - compiled
+    """v = g[pos] (the unknowns' values of a flat grid vector)."""
+    for i in range(pos.shape[0]):
+        v[i] = g[pos[i]]
+
+
+@njit(cache=True)
 def dot(a, b):  # pragma: no cover - compiled
     """a . b with four running sums (a fixed order, so deterministic; not one long add chain)."""
     n = a.shape[0]

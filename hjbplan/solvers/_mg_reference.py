@@ -111,6 +111,14 @@ def matvec(indptr, indices, data, x, y):
 
 
 # --------------------------------------------------------------------------- vector ops
+def scatter(pos, v, g):
+    g[pos] = v
+
+
+def gather(pos, g, v):
+    v[:] = g[pos]
+
+
 def dot(a, b):
     return float(np.dot(a, b))
 

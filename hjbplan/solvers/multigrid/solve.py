@@ -261,9 +261,9 @@ class LaplacePreconditioner:
         its own operator)."""
         if isinstance(self.fine, grid.RedBlackFine):
             pos = self.fine.pos
-            self._r[pos] = r
+            self.K.scatter(pos, r, self._r)
             cycle.precondition(self.K, self.h, self.fine, self._r, self._z, self._y)
-            z[:] = self._z[pos]
+            self.K.gather(pos, self._z, z)
         else:
             cycle.precondition(self.K, self.h, self.fine, r, z)
         return False
