@@ -191,3 +191,30 @@ def test_a_given_harmonic_potential_is_used_by_the_fine_level(spy):
     a = solve_hjb(w, sigma=1e4, gamma=0.99, harmonic=phi, multilevel=True)
     b = solve_hjb(w, sigma=1e4, gamma=0.99, multilevel=False)
     np.testing.assert_allclose(a.deviation, b.deviation, rtol=0, atol=1e-10 * np.abs(b.deviation).max())
+
+
+def test_coarse_levels_above_the_lu_size_take_the_multigrid(monkeypatch):
+    # 180² maze: its 90² level (~6,000 free nodes) is below linalg.DIRECT_LIMIT but above
+    # COARSE_MULTIGRID_MIN, so its evaluations go to the multigrid; the 45² level to LU
+    from hjbplan.solvers import hjb as hjb_mod
+    from hjbplan.solvers import linalg
+
+    if not linalg.numba_available():
+        pytest.skip("numba not installed")
+    seen = []
+    orig = hjb_mod._policy_iteration
+
+    def spy_pi(prob, U, **kw):
+        out = orig(prob, U, **kw)
+        seen.append((prob.st.m, kw["linear_solver"], out.linear_solver))
+        return out
+
+    monkeypatch.setattr(hjb_mod, "_policy_iteration", spy_pi)
+    w = mapgen.scaled(paper_maze(), 3)
+    got = solve_hjb(w, sigma=1.0, gamma=0.99, multilevel=True, tol=1e-11)
+    ref = solve_hjb(w, sigma=1.0, gamma=0.99, multilevel=False, linear_solver="direct", tol=1e-11)
+    coarse = seen[:-2]  # the two fine solves come last
+    assert any(ml.COARSE_MULTIGRID_MIN <= m <= linalg.DIRECT_LIMIT and ls == "multigrid"
+               and used.startswith("bicgstab") for m, ls, used in coarse)
+    assert all(ls == "auto" or ls is None for m, ls, _ in coarse if m < ml.COARSE_MULTIGRID_MIN)
+    np.testing.assert_allclose(got.value, ref.value, rtol=0, atol=1e-9)

@@ -74,6 +74,11 @@ SIGMA_FLOOR = 0.5
 #: 16 at 4096² (σ = 1: 17). At 1e-10 the same 2048² solve takes 4, and the coarse levels did not
 #: cost more (each starts from a better prolonged start); at 1024² both take 4.
 COARSE_TOL = 1e-10
+#: Coarse levels of at least this many free nodes solve their evaluations by the multigrid even
+#: below ``linalg.DIRECT_LIMIT`` (the 12,401-node level of the 1020² maze: 7 sparse LU
+#: factorisations of ~30 ms each; 1024² maze, whole solve, best of 3: σ = 1 3.28 → 2.84 s,
+#: σ = 0.5 3.15 → 3.03 s).
+COARSE_MULTIGRID_MIN = 5_000
 #: Largest fraction of goal-reaching fine cells that may fall into coarse obstacles.
 MAX_LOST = 0.25
 
@@ -259,6 +264,19 @@ def _to_U(prob, coarse: World, field, deviation_field: bool) -> NDArray[np.float
     return v - prob.base0  # a coarse J: against the fine Φ (deviation) or the zero base (standard)
 
 
+def _level_solver(lp, linear_solver):
+    """The linear solver of a coarse level: with the default, the multigrid from
+    ``COARSE_MULTIGRID_MIN`` free nodes (with numba) instead of sparse LU up to
+    ``linalg.DIRECT_LIMIT``: a coarse level solves 4–7 evaluations of one sparsity pattern, which
+    the multigrid's kept hierarchy serves with no setup while LU refactors each time."""
+    from . import linalg
+
+    if ((linear_solver or "auto") == "auto" and linalg.numba_available()
+            and COARSE_MULTIGRID_MIN <= lp.st.m <= linalg.DIRECT_LIMIT):
+        return "multigrid"
+    return linear_solver
+
+
 def coarse_start(prob, *, tol: float, linear_solver, levels=None) -> NDArray[np.float64] | None:
     """Solve the hierarchy coarse-to-fine; return the fine start U, or None (no usable level).
 
@@ -283,7 +301,7 @@ def coarse_start(prob, *, tol: float, linear_solver, levels=None) -> NDArray[np.
             else:
                 U, ordered = _to_U(lp, *prev), False
             out = _policy_iteration(lp, U, ordered=ordered, tol=ctol, cap=100,
-                                    linear_solver=linear_solver, callback=None)
+                                    linear_solver=_level_solver(lp, linear_solver), callback=None)
             if not np.all(np.isfinite(out.U)):
                 return None
             field = np.zeros(world.shape)
