@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from typing import Literal
 
 import numpy as np
@@ -250,6 +251,12 @@ class LaplacePreconditioner:
         rb = grid.red_black_fine(K, shape, free, diag, W, col32, h.aggs[0]) if h.levels else None
         if rb is not None:
             h, rb = grid.red_black_coarse(K, h, rb, shape, free) or (h, rb)
+            # the levels on their box grids need none of their CSR/ELL form (~35 B per fine cell)
+            h = Hierarchy(**{**h.__dict__, "levels": tuple(
+                lv if lv.grid is None else replace(
+                    lv, indices=np.empty(0, lv.indices.dtype), data=np.empty(0, lv.data.dtype),
+                    tpos=None, ell=None)
+                for lv in h.levels)})
             self.fine = rb
             self._r, self._z, self._y = (np.zeros(rb.size) for _ in range(3))
         else:
