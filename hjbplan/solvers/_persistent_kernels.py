@@ -14,14 +14,6 @@ from numba import njit
 __all__: list[str] = []  # private module
 
 
-@njit(cache=True, inline="always")
-def _axis(dm, dp):  # pragma: no cover - compiled
-    """(a, sign) of one axis as in ``harmonic_policy``: the lower neighbour difference."""
-    if dp <= dm:
-        return dp, 1.0
-    return dm, -1.0
-
-
 @njit(cache=True)
 def field_from_red_black(x, free, cost, value):  # pragma: no cover - compiled
     """value = x (red–black layout, cell (k, j) at ``x[(k + j) % 2, k + 1, (j + 1) // 2]``) on
@@ -36,11 +28,36 @@ def field_from_red_black(x, free, cost, value):  # pragma: no cover - compiled
 
 
 @njit(cache=True, inline="always")
-def _at(value, k, j, edge):  # pragma: no cover - compiled
-    ny, nx = value.shape
-    if 0 <= k < ny and 0 <= j < nx:
-        return value[k, j]
-    return edge
+def _cell_policy(v, vm0, vp0, vm1, vp1):  # pragma: no cover - compiled
+    """The paper's rule at one free cell of value ``v`` from its four neighbour values (lower
+    and upper along axis 0, then axis 1): the unit control ``(p0, p1)``, in exactly the
+    operations of ``harmonic_policy`` (so bit for bit its result)."""
+    dm0 = vm0 - v
+    dp0 = vp0 - v
+    dm1 = vm1 - v
+    dp1 = vp1 - v
+    if dm0 == 0.0 and dp0 == 0.0 and dm1 == 0.0 and dp1 == 0.0:
+        return 0.0, 0.0
+    # per axis the lower neighbour difference a and the direction s towards it
+    if dp0 <= dm0:
+        a0, s0 = dp0, 1.0
+    else:
+        a0, s0 = dm0, -1.0
+    if dp1 <= dm1:
+        a1, s1 = dp1, 1.0
+    else:
+        a1, s1 = dm1, -1.0
+    g0 = max(-a0, 0.0)
+    g1 = max(-a1, 0.0)
+    norm2 = 0.0
+    norm2 += g0 * g0
+    norm2 += g1 * g1
+    norm = np.sqrt(norm2)
+    if norm > 0:
+        return s0 * g0 / norm, s1 * g1 / norm
+    if a1 < a0:  # no descending neighbour: the least ascending axis
+        return 0.0, s1
+    return s0, 0.0
 
 
 @njit(cache=True)
@@ -49,7 +66,8 @@ def grid_policy(value, edge, free, policy):  # pragma: no cover - compiled
     walls or periodic axes: ``value`` (ny, nx) the field, ``edge`` the value beyond the array
     edge (``edge_cost``), ``free`` (ny, nx) the free cells; ``policy`` (ny, nx, 2) is written
     (zero off the free cells and where every difference is exactly zero). Axis 0 is the row
-    axis."""
+    axis. (One bounds test per neighbour, on its own axis: half the time of a generic
+    in-grid test per neighbour at 1024².)"""
     ny, nx = free.shape
     for k in range(ny):
         for j in range(nx):
@@ -57,29 +75,10 @@ def grid_policy(value, edge, free, policy):  # pragma: no cover - compiled
                 policy[k, j, 0] = 0.0
                 policy[k, j, 1] = 0.0
                 continue
-            v = value[k, j]
-            dm0 = _at(value, k - 1, j, edge) - v
-            dp0 = _at(value, k + 1, j, edge) - v
-            dm1 = _at(value, k, j - 1, edge) - v
-            dp1 = _at(value, k, j + 1, edge) - v
-            if dm0 == 0.0 and dp0 == 0.0 and dm1 == 0.0 and dp1 == 0.0:
-                policy[k, j, 0] = 0.0
-                policy[k, j, 1] = 0.0
-                continue
-            a0, s0 = _axis(dm0, dp0)
-            a1, s1 = _axis(dm1, dp1)
-            g0 = max(-a0, 0.0)
-            g1 = max(-a1, 0.0)
-            norm2 = 0.0
-            norm2 += g0 * g0
-            norm2 += g1 * g1
-            norm = np.sqrt(norm2)
-            if norm > 0:
-                policy[k, j, 0] = s0 * g0 / norm
-                policy[k, j, 1] = s1 * g1 / norm
-            elif a1 < a0:  # no descending neighbour: the least ascending axis
-                policy[k, j, 0] = 0.0
-                policy[k, j, 1] = s1
-            else:
-                policy[k, j, 0] = s0
-                policy[k, j, 1] = 0.0
+            vm0 = value[k - 1, j] if k > 0 else edge
+            vp0 = value[k + 1, j] if k < ny - 1 else edge
+            vm1 = value[k, j - 1] if j > 0 else edge
+            vp1 = value[k, j + 1] if j < nx - 1 else edge
+            p0, p1 = _cell_policy(value[k, j], vm0, vp0, vm1, vp1)
+            policy[k, j, 0] = p0
+            policy[k, j, 1] = p1
