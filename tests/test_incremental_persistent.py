@@ -331,3 +331,30 @@ def test_a_solve_over_the_iteration_limit_rebuilds_the_state(monkeypatch):
     p.remove_obstacle(b1)
     _check_harmonic(p)
     assert p._state is not state and not p._state.rebuild
+
+
+# ----------------------------------------------------------------------------- as a preconditioner
+@needs_numba
+@pytest.mark.parametrize("sigma", [10.0, 50.0, 1e6])
+def test_kept_hierarchy_preconditions_evaluation_systems_of_the_edited_map(sigma):
+    from hjbplan.solvers import multigrid as mg
+    from tests.test_multigrid import check_against_direct, hjb_system, laplace_system
+
+    w = walls_map(160)
+    state = HarmonicState.build(w)
+    # an edit inside the support (the hierarchy updated in place, not rebuilt)
+    w2 = w.replace(obstacle=w.obstacle | (block(w.shape, 80, 50, 12) & ~w.goal))
+    state.solution(w2)
+    prec = state.laplace_preconditioner()
+    free = w2.free
+    assert prec.m == int(free.sum()) < int(w.free.sum())
+    diag, W, col, rhs = hjb_system(free, sigma)
+    x, info = check_against_direct(w2.shape, free, diag, W, col, rhs, symmetric=False,
+                                   preconditioner=prec)
+    assert info.method == "bicgstab+laplace-mg"
+    # about as good as the Laplacian's own hierarchy built for the edited map
+    Ld, LW, _, _ = laplace_system(free)
+    fresh = mg.LaplacePreconditioner(w2.shape, free, Ld, LW, col)
+    _, ref = check_against_direct(w2.shape, free, diag, W, col, rhs, symmetric=False,
+                                  preconditioner=fresh)
+    assert info.iterations <= ref.iterations + 2

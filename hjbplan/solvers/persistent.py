@@ -55,7 +55,7 @@ try:  # numba (the 'fast' extra)
 except ImportError:  # pragma: no cover - the plain install
     _PK = None
 
-__all__ = ["HarmonicState", "rb_slices", "to_red_black", "from_red_black"]
+__all__ = ["HarmonicState", "LaplaceOnState", "rb_slices", "to_red_black", "from_red_black"]
 
 
 # ----------------------------------------------------------------------------- layout
@@ -485,6 +485,12 @@ class HarmonicState:
                        solve_time=time.perf_counter() - t0)
         return checked(sol, bool(np.all(np.isfinite(value))), throw)
 
+    def laplace_preconditioner(self) -> LaplaceOnState:
+        """The kept hierarchy as the preconditioner of nonsymmetric systems on the free cells of
+        :attr:`world` (the interface of
+        :class:`~hjbplan.solvers.multigrid.LaplacePreconditioner`): see :class:`LaplaceOnState`."""
+        return LaplaceOnState(self)
+
     def set_field(self, value: NDArray[np.float64]) -> None:
         """Start the next solve from the full field ``value`` (its free cells; e.g. the warm
         field of a solution computed elsewhere)."""
@@ -512,3 +518,42 @@ class HarmonicState:
         w = self.world
         v = from_red_black(self.x, self.shape)
         return np.where(w.free, v, w.cost)
+
+
+class LaplaceOnState:
+    """z = M r, one K-cycle of a :class:`HarmonicState`'s kept hierarchy, for systems on the
+    free cells of the state's current map (unknowns in ``stencil.free_flat`` order).
+
+    The interface of :class:`~hjbplan.solvers.multigrid.LaplacePreconditioner` (``m`` and a call
+    ``(r, z, y) -> False``), so ``multigrid.solve_stencil(preconditioner=...)`` takes it for a
+    policy-evaluation system at σ² ≫ δ: ``r`` is scattered onto the free cells of the red–black
+    grid (0 on every other cell), the state's cycle (boundary cells are identity rows there)
+    runs on it, and ``z`` is read back on the free cells. That is ``Eᵀ M E`` with ``E`` the
+    embedding of the free cells and ``M`` the state's (symmetric positive definite) cycle: a
+    valid preconditioner of the free-cell Laplacian, with no hierarchy built. Valid until the
+    state moves to another map (:meth:`HarmonicState.update`).
+    """
+
+    def __init__(self, state: HarmonicState):
+        from .multigrid import grid
+
+        ny, nx = state.shape
+        shp = state.q.shape
+        k, j = np.nonzero(state.world.free)  # C order: the stencil's free_flat order
+        self.pos = ((k + j) % 2) * (shp[1] * shp[2]) + (k + 1) * shp[2] + (j + 1) // 2
+        self.m = int(self.pos.size)
+        self.h = state.hc
+        self.fine = grid.RedBlackFine(state.rb_support.pos, state.q, state.rb_support.aggR,
+                                      state.rb_support.tmp)
+        self.K = linalg.kernels()
+        self._r, self._z, self._y = (np.zeros(state.q.size) for _ in range(3))
+
+    def __call__(self, r, z, y=None) -> bool:
+        """z = M r (z overwritten); never fills ``y`` (returns False: the caller multiplies by
+        its own operator)."""
+        from .multigrid import cycle
+
+        self._r[self.pos] = r
+        cycle.precondition(self.K, self.h, self.fine, self._r, self._z, self._y)
+        z[:] = self._z[self.pos]
+        return False
