@@ -269,9 +269,11 @@ class HarmonicState:
 
         hc = Hierarchy(**{**hc.__dict__, "col32": None, "col_src": None})
         rbc = grid.RedBlackFine(np.zeros(0, np.int64), rbc.q, rbc.aggR, rbc.tmp)
-        return cls(shape=tuple(world.shape), support=np.array(free), hc=hc, rb_support=rbc,
-                   q=rbc.q.copy(), b=b, x=np.zeros(shp), world=world,
-                   agg_grid=agg_grid, positions=positions)
+        state = cls(shape=tuple(world.shape), support=np.array(free), hc=hc, rb_support=rbc,
+                    q=rbc.q.copy(), b=b, x=np.zeros(shp), world=world,
+                    agg_grid=agg_grid, positions=positions)
+        state._refactor_coarsest()  # the symmetric-mode LU from the first solve on
+        return state
 
     def covers(self, world: World) -> bool:
         """Whether ``world`` can be solved on this state (same grid, free cells inside the
@@ -387,7 +389,13 @@ class HarmonicState:
         d = A.diagonal()
         if np.any(d == 0):
             A = A + sp.diags((d == 0).astype(float))
-        object.__setattr__(h, "coarse_lu", spla.splu(A.tocsc()))
+        # the level is symmetric positive definite: a symmetric-mode LU (minimum degree on
+        # A + Aᵀ, diagonal pivots) has a third fewer entries than the default one at 1024²
+        # (coarsest 1041 unknowns: factor 1.5 against 1.6 ms, each of the ~14 solves per
+        # iteration 53 against 76 µs)
+        lu = spla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                       options={"SymmetricMode": True})
+        object.__setattr__(h, "coarse_lu", lu)
 
     # ------------------------------------------------------------------ solving
     def local_solve(self, box) -> None:
