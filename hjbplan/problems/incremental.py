@@ -27,9 +27,12 @@ The result is the same fixed point as a cold solve of the final map, to the solv
 iteration stops on the true float64 residual of the current map; ``tests/test_incremental.py``
 and ``tests/test_incremental_persistent.py`` check this over update sequences). What it saves:
 measured by ``benchmarks/bench_incremental.py`` at 1024² (a 12 × 12 block added), the harmonic
-warm re-solve is 6 flexible-CG iterations and no set-up, ~0.2× a cold solve; for σ > 0 policy
-iteration still runs its evaluations with a hierarchy built per ``solve_hjb`` call (the hooks it
-would need are in ``docs/incremental.md``), ~0.55–0.8× a cold solve.
+warm re-solve is 6 flexible-CG iterations and no set-up, 0.16–0.20× a cold solve; at σ = 0.5
+the window solve leaves the global policy iteration nothing to do (~0.1×); at σ = 50 policy
+iteration still needs 4 evaluations from the warm start, ~0.6–0.8× a cold solve (what would
+change that, and the hook that would hand the kept Φ state's hierarchy to the evaluations as
+their preconditioner, :meth:`~hjbplan.solvers.persistent.HarmonicState.laplace_preconditioner`,
+are in ``docs/incremental.md``).
 
 Updates are validated at once (a cell cannot be goal and obstacle; the world must keep a goal);
 an invalid update raises ``ValueError`` and leaves the planner unchanged.

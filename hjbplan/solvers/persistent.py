@@ -26,6 +26,10 @@ none of that changes. :class:`HarmonicState` keeps it:
   is removed by an exact sparse solve in a window around the edited cells with the field
   outside held fixed; the global flexible CG (its work vectors kept too) then starts from it.
   Value and policy are read off the red–black vector by a grid kernel (no stencil is built).
+* **As a preconditioner.** :meth:`HarmonicState.laplace_preconditioner` hands the kept
+  hierarchy to nonsymmetric systems on the current free cells (:class:`LaplaceOnState`, the
+  interface of :class:`~hjbplan.solvers.multigrid.LaplacePreconditioner`): the policy
+  evaluations of σ² ≫ δ, without a Laplace hierarchy built per solve.
 
 It applies where the cold solver's red–black path does: a 2-D world without reflecting walls
 or periodic axes, more than :data:`hjbplan.solvers.linalg.DIRECT_LIMIT` free cells, and numba
@@ -543,9 +547,8 @@ class LaplaceOnState:
     """
 
     def __init__(self, state: HarmonicState):
-        from .multigrid import grid
+        from .multigrid import cycle, grid
 
-        ny, nx = state.shape
         shp = state.q.shape
         k, j = np.nonzero(state.world.free)  # C order: the stencil's free_flat order
         self.pos = ((k + j) % 2) * (shp[1] * shp[2]) + (k + 1) * shp[2] + (j + 1) // 2
@@ -554,14 +557,13 @@ class LaplaceOnState:
         self.fine = grid.RedBlackFine(state.rb_support.pos, state.q, state.rb_support.aggR,
                                       state.rb_support.tmp)
         self.K = linalg.kernels()
+        self._precondition = cycle.precondition
         self._r, self._z, self._y = (np.zeros(state.q.size) for _ in range(3))
 
     def __call__(self, r, z, y=None) -> bool:
         """z = M r (z overwritten); never fills ``y`` (returns False: the caller multiplies by
         its own operator)."""
-        from .multigrid import cycle
-
         self._r[self.pos] = r
-        cycle.precondition(self.K, self.h, self.fine, self._r, self._z, self._y)
+        self._precondition(self.K, self.h, self.fine, self._r, self._z, self._y)
         z[:] = self._z[self.pos]
         return False
