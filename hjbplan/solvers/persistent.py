@@ -26,6 +26,10 @@ none of that changes. :class:`HarmonicState` keeps it:
   is removed by an exact sparse solve in a window around the edited cells with the field
   outside held fixed; the global flexible CG (its work vectors kept too) then starts from it.
   Value and policy are read off the red–black vector by a grid kernel (no stencil is built).
+* **As a preconditioner.** :meth:`HarmonicState.laplace_preconditioner` hands the kept
+  hierarchy to nonsymmetric systems on the current free cells (:class:`LaplaceOnState`, the
+  interface of :class:`~hjbplan.solvers.multigrid.LaplacePreconditioner`): the policy
+  evaluations of σ² ≫ δ, without a Laplace hierarchy built per solve.
 
 It applies where the cold solver's red–black path does: a 2-D world without reflecting walls
 or periodic axes, more than :data:`hjbplan.solvers.linalg.DIRECT_LIMIT` free cells, and numba
@@ -55,7 +59,7 @@ try:  # numba (the 'fast' extra)
 except ImportError:  # pragma: no cover - the plain install
     _PK = None
 
-__all__ = ["HarmonicState", "rb_slices", "to_red_black", "from_red_black"]
+__all__ = ["HarmonicState", "LaplaceOnState", "rb_slices", "to_red_black", "from_red_black"]
 
 
 # ----------------------------------------------------------------------------- layout
@@ -269,9 +273,11 @@ class HarmonicState:
 
         hc = Hierarchy(**{**hc.__dict__, "col32": None, "col_src": None})
         rbc = grid.RedBlackFine(np.zeros(0, np.int64), rbc.q, rbc.aggR, rbc.tmp)
-        return cls(shape=tuple(world.shape), support=np.array(free), hc=hc, rb_support=rbc,
-                   q=rbc.q.copy(), b=b, x=np.zeros(shp), world=world,
-                   agg_grid=agg_grid, positions=positions)
+        state = cls(shape=tuple(world.shape), support=np.array(free), hc=hc, rb_support=rbc,
+                    q=rbc.q.copy(), b=b, x=np.zeros(shp), world=world,
+                    agg_grid=agg_grid, positions=positions)
+        state._refactor_coarsest()  # the symmetric-mode LU from the first solve on
+        return state
 
     def covers(self, world: World) -> bool:
         """Whether ``world`` can be solved on this state (same grid, free cells inside the
@@ -387,7 +393,13 @@ class HarmonicState:
         d = A.diagonal()
         if np.any(d == 0):
             A = A + sp.diags((d == 0).astype(float))
-        object.__setattr__(h, "coarse_lu", spla.splu(A.tocsc()))
+        # the level is symmetric positive definite: a symmetric-mode LU (minimum degree on
+        # A + Aᵀ, diagonal pivots) has a third fewer entries than the default one at 1024²
+        # (coarsest 1041 unknowns: factor 1.5 against 1.6 ms, each of the ~14 solves per
+        # iteration 53 against 76 µs)
+        lu = spla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                       options={"SymmetricMode": True})
+        object.__setattr__(h, "coarse_lu", lu)
 
     # ------------------------------------------------------------------ solving
     def local_solve(self, box) -> None:
@@ -485,6 +497,12 @@ class HarmonicState:
                        solve_time=time.perf_counter() - t0)
         return checked(sol, bool(np.all(np.isfinite(value))), throw)
 
+    def laplace_preconditioner(self) -> LaplaceOnState:
+        """The kept hierarchy as the preconditioner of nonsymmetric systems on the free cells of
+        :attr:`world` (the interface of
+        :class:`~hjbplan.solvers.multigrid.LaplacePreconditioner`): see :class:`LaplaceOnState`."""
+        return LaplaceOnState(self)
+
     def set_field(self, value: NDArray[np.float64]) -> None:
         """Start the next solve from the full field ``value`` (its free cells; e.g. the warm
         field of a solution computed elsewhere)."""
@@ -512,3 +530,40 @@ class HarmonicState:
         w = self.world
         v = from_red_black(self.x, self.shape)
         return np.where(w.free, v, w.cost)
+
+
+class LaplaceOnState:
+    """z = M r, one K-cycle of a :class:`HarmonicState`'s kept hierarchy, for systems on the
+    free cells of the state's current map (unknowns in ``stencil.free_flat`` order).
+
+    The interface of :class:`~hjbplan.solvers.multigrid.LaplacePreconditioner` (``m`` and a call
+    ``(r, z, y) -> False``), so ``multigrid.solve_stencil(preconditioner=...)`` takes it for a
+    policy-evaluation system at σ² ≫ δ: ``r`` is scattered onto the free cells of the red–black
+    grid (0 on every other cell), the state's cycle (boundary cells are identity rows there)
+    runs on it, and ``z`` is read back on the free cells. That is ``Eᵀ M E`` with ``E`` the
+    embedding of the free cells and ``M`` the state's (symmetric positive definite) cycle: a
+    valid preconditioner of the free-cell Laplacian, with no hierarchy built. Valid until the
+    state moves to another map (:meth:`HarmonicState.update`).
+    """
+
+    def __init__(self, state: HarmonicState):
+        from .multigrid import cycle, grid
+
+        shp = state.q.shape
+        k, j = np.nonzero(state.world.free)  # C order: the stencil's free_flat order
+        self.pos = ((k + j) % 2) * (shp[1] * shp[2]) + (k + 1) * shp[2] + (j + 1) // 2
+        self.m = int(self.pos.size)
+        self.h = state.hc
+        self.fine = grid.RedBlackFine(state.rb_support.pos, state.q, state.rb_support.aggR,
+                                      state.rb_support.tmp)
+        self.K = linalg.kernels()
+        self._precondition = cycle.precondition
+        self._r, self._z, self._y = (np.zeros(state.q.size) for _ in range(3))
+
+    def __call__(self, r, z, y=None) -> bool:
+        """z = M r (z overwritten); never fills ``y`` (returns False: the caller multiplies by
+        its own operator)."""
+        self._r[self.pos] = r
+        self._precondition(self.K, self.h, self.fine, self._r, self._z, self._y)
+        z[:] = self._z[self.pos]
+        return False
