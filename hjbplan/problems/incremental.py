@@ -291,8 +291,12 @@ class IncrementalPlanner:
                     if phi is None:
                         phi_init = self._warm_field(prev.world, prev.value - prev.deviation, world)
                         phi = solve_harmonic(world, initial=phi_init, tol=1e-12, throw=False)
+            # Φ from the kept state: its hierarchy also preconditions the evaluations (σ² ≥ 50δ)
+            kept = self._phi_state if (phi is not None and self._phi_state is not None
+                                       and self._phi_state.world is world) else None
             sol = solve_hjb(world, sigma=self.sigma, gamma=self.gamma,
                             running_cost=self._running_cost, initial=init, harmonic=phi,
+                            _laplace=None if kept is None else kept.laplace_preconditioner(),
                             **self.options)
             iters += sol.iterations
             if sol.deviation is not None and self._phi_state is None:

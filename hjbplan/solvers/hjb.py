@@ -245,6 +245,9 @@ class _Problem:
                 or not linalg.numba_available()
                 or (method == "auto" and self.st.m <= linalg.DIRECT_LIMIT)):
             return None
+        given = getattr(self, "laplace_given", None)
+        if given is not None and given.m == self.st.m:
+            return given
         from .harmonic import _system
         from .multigrid import LaplacePreconditioner
 
@@ -572,6 +575,7 @@ def solve_hjb(
     callback: Progress | None = None,
     throw: bool = True,
     multilevel: bool | None = None,
+    _laplace=None,
 ) -> Solution:
     """Solve for the optimal-control value function J_σ^δ of eq. (7)–(8).
 
@@ -622,6 +626,11 @@ def solve_hjb(
         least :data:`hjbplan.solvers.multilevel.MIN_CELLS` free cells with σ² ≤ 25δ (there
         policy iteration is otherwise slow: 10–50 evaluations on 500²–1000² mazes). The fixed
         point is the same; only the number of fine policy evaluations changes.
+    _laplace : private
+        A preconditioner of the Laplacian on this world's free cells (the interface of
+        :class:`~hjbplan.solvers.multigrid.LaplacePreconditioner`) for the evaluations at
+        σ² ≥ ``LAPLACE_SIGMA2``·δ instead of one built here: the incremental planner passes its
+        kept Φ state's (:class:`~hjbplan.solvers.persistent.LaplaceOnState`).
 
     Returns
     -------
@@ -657,6 +666,7 @@ def solve_hjb(
     if form == "auto" and levels and sigma**2 <= DEVIATION_SIGMA2 * world.spacing:
         form = "standard"  # the coarse start replaces Φ as the start, and Φ costs a Laplace solve
     prob = _prepare(world, sigma, gamma, control, running_cost, form, harmonic)
+    prob.laplace_given = _laplace
     if iteration == "policy":
         U, ordered = _start(prob, initial, levels=levels, tol=tol, linear_solver=linear_solver)
         levels = None  # the coarse worlds and their stencils: not needed by the fine solve
