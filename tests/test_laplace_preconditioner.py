@@ -51,6 +51,21 @@ def test_an_unfinished_preconditioned_solve_hands_over(monkeypatch):
     assert info.iterations == len(info.residuals) - 2 >= 3
 
 
+def test_a_solve_stalled_at_round_off_is_not_handed_over():
+    # below the attainable accuracy the Laplace-preconditioned solve stagnates near round-off:
+    # returned as it is (no hierarchy of the operator built), not handed over
+    shape = (70, 64)
+    free = thin_wall_mask(shape, np.random.default_rng(6))
+    diag, W, col, rhs = hjb_system(free, 50.0)
+    Ld, LW, _, _ = laplace_system(free)
+    prec = mg.LaplacePreconditioner(shape, free, Ld, LW, col)
+    x, info = mg.solve_stencil(shape, free, diag, W, col, rhs, tol=1e-17, symmetric=False,
+                               preconditioner=prec, throw=False)
+    assert info.method == "bicgstab+laplace-mg" and info.hierarchy is None
+    assert info.status.name == "STAGNATED" and info.iterations < mg_solve.LAPLACE_MAX_ITER
+    assert info.residual <= 1e-13
+
+
 def test_a_preconditioner_of_another_size_is_refused():
     free = thin_wall_mask((40, 40), np.random.default_rng(5))
     diag, W, col, rhs = hjb_system(free, 50.0)

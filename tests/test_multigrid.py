@@ -257,6 +257,22 @@ def test_non_convergence_is_reported():
     assert err.value.info.iterations == 2
 
 
+def test_a_tolerance_below_round_off_stops_as_stagnated():
+    # BiCGStab below its attainable accuracy: stopped after cycle.STAGNATION_WINDOW iterations
+    # without a new lowest residual, not after max_iter
+    from hjbplan.solvers.multigrid import cycle
+
+    free = thin_wall_mask((64, 64), np.random.default_rng(13))
+    diag, W, col, rhs = hjb_system(free, 0.7)
+    x, info = solve_stencil(free.shape, free, diag, W, col, rhs, tol=1e-17, max_iter=400,
+                            symmetric=False, throw=False)
+    assert info.status is Status.STAGNATED and not info.converged
+    assert info.iterations < 400 - cycle.STAGNATION_WINDOW
+    assert info.residual <= 1e-13  # it got to round-off before it stopped
+    A = naive_csr(diag, W, col)
+    assert np.linalg.norm(rhs - A @ x) <= 1e-12 * np.linalg.norm(rhs)
+
+
 def test_singular_operator_is_a_clear_error():
     """A region closed by reflecting walls with no Dirichlet node and no absorption."""
     free = np.ones((40, 40), bool)

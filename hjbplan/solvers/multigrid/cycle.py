@@ -253,9 +253,21 @@ def fcg(K, h, fine, b, x, tol, max_iter, bnorm, res, work=None):
             return Status.MAX_ITERATIONS, it
 
 
+#: BiCGStab stops as STAGNATED after this many iterations without a new lowest residual: near
+#: the attainable accuracy (float32 coarse levels, round-off in the products; ~2e-11 relative at
+#: 4096²) its residual wanders instead of falling (4096² maze, σ = 50: 100 iterations between
+#: 1.5e-11 and 4.5e-10 for a tolerance of 1e-11, 91 s of a 136 s solve).
+STAGNATION_WINDOW = 10
+#: ... or after this many times the recurrence residual met the tolerance but the recomputed one
+#: did not (the recurrence has drifted below what the arithmetic attains).
+FALSE_CONVERGENCE = 3
+
+
 def bicgstab(K, precond, fine, b, x, tol, max_iter, bnorm, res):
     """Right-preconditioned BiCGStab (restarted on breakdown) on the stencil operator (``fine``
-    as in :func:`fcg`). ``precond(r, z, y)``: z = M r; returns True when it also set y = A z."""
+    as in :func:`fcg`). ``precond(r, z, y)``: z = M r; returns True when it also set y = A z.
+    Stops as STAGNATED after ``STAGNATION_WINDOW`` iterations without a new lowest residual, or
+    once the recurrence residual has met ``tol`` ``FALSE_CONVERGENCE`` times without the true one."""
     diag, W, col, _ = fine
     r = np.empty_like(b)
     res.append(_true_residual(K, fine, x, b, r, bnorm))
@@ -271,6 +283,7 @@ def bicgstab(K, precond, fine, b, x, tol, max_iter, bnorm, res):
     rho = alpha = omega = 1.0
     it = 0
     restarts = 0
+    best, since, false = res[-1], 0, 0
     while it < max_iter:
         it += 1
         rho_new = K.dot(rhat, r)
@@ -306,6 +319,15 @@ def bicgstab(K, precond, fine, b, x, tol, max_iter, bnorm, res):
             res[-1] = _true_residual(K, fine, x, b, r, bnorm)
             if res[-1] <= tol:
                 return Status.CONVERGED, it
+            false += 1
+            if false >= FALSE_CONVERGENCE:
+                return Status.STAGNATED, it
+        if res[-1] < best:
+            best, since = res[-1], 0
+        else:
+            since += 1
+            if since >= STAGNATION_WINDOW:
+                return Status.STAGNATED, it
     return Status.MAX_ITERATIONS, it
 
 

@@ -24,6 +24,10 @@ __all__ = ["solve_stencil", "setup_hierarchy", "precompile", "LaplacePreconditio
 #: the operator's own hierarchy takes over (from the iterate reached, where it is better). On the
 #: 1020² maze policy evaluations at σ² ≥ 50δ take 3–11; at σ = 5 (σ² = 25δ) 18–38.
 LAPLACE_MAX_ITER = 30
+#: A Laplace-preconditioned solve that stagnates (``cycle.STAGNATION_WINDOW``) after reaching
+#: this relative residual has met the round-off floor, not a weak preconditioner: it is returned
+#: as it is (STAGNATED) instead of being handed to the operator's own hierarchy.
+LAPLACE_ROUNDOFF = 1e-8
 
 
 def _is_symmetric(W, col) -> bool:
@@ -182,7 +186,9 @@ def solve_stencil(
         t1 = time.perf_counter()
         status, it = cycle.bicgstab(K, preconditioner, fine, b, x1, tol,
                                     min(max_iter, LAPLACE_MAX_ITER), bnorm, lres)
-        if status is Status.CONVERGED:
+        if status is Status.CONVERGED or (status is Status.STAGNATED
+                                          and min(lres) <= LAPLACE_ROUNDOFF):
+            # converged, or stalled at the attainable accuracy (no other cycle goes below it)
             return finish(x1, status, it, lres, "bicgstab+laplace-mg", "numba", hierarchy,
                           t1 - t0, time.perf_counter() - t1)
         if lres[-1] < lres[0]:  # keep the progress; the operator's own hierarchy goes on
