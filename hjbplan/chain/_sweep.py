@@ -96,6 +96,9 @@ _SCAN_W2 = 2.0 / (1.0 + _SCAN_H**2)  # dθ/dt there
 _NEWTON_TOL = 1e-5
 #: at most this many Newton (or bisection) steps
 _NEWTON_MAX = 12
+#: :func:`_newton_g` takes G at the root from G at the start where its step is below this (the
+#: error left is O(step³·G‴) ~ 1e-17; 1024² maze, σ = 0.5 and 1: every step is below 4e-6)
+_TAYLOR_STEP = 5e-6
 
 
 @njit(cache=True)
@@ -208,6 +211,148 @@ def _inverse_hermite(x0, x1, y0, y1, g0, g1):
 
 
 @njit(cache=True)
+def _scan_row(j, sig2, lam, dl, with_x):
+    """The constants of :func:`_psi2` at the scan angle θ_j, the same at every node of a kernel
+    call: ``(cos, sin, B, M·R, M·S − M_θ·R, λδ²·M_θ, δB, δ²e^(λδ²M))`` (the last 0 unless
+    ``with_x``: only a running cost reads it). With them ψ (:func:`_scan_psi`) is 10
+    operations and ψ_θ (:func:`_scan_dpsi`, needed only at the two ends of the bracket) 8 more."""
+    ct, st = _SCAN_C[j], _SCAN_S[j]
+    S = ct + st
+    R = ct - st
+    M = 1.0 / (2.0 * sig2 + dl * S)
+    ld2 = lam * dl * dl
+    B = 1.0 - ld2 * M
+    Mt = -dl * M * M * R
+    X2 = dl * dl * math.exp(ld2 * M) if with_x else 0.0
+    return (ct, st, B, M * R, M * S - Mt * R, ld2 * Mt, dl * B, X2)
+
+
+@njit(cache=True)
+def _scan_table(sig2, lam, dl, with_x):
+    """The rows of :func:`_scan_row` at the 5 scan angles (made once per kernel call)."""
+    return (_scan_row(0, sig2, lam, dl, with_x), _scan_row(1, sig2, lam, dl, with_x),
+            _scan_row(2, sig2, lam, dl, with_x), _scan_row(3, sig2, lam, dl, with_x),
+            _scan_row(4, sig2, lam, dl, with_x))
+
+
+@njit(cache=True)
+def _scan_psi(r, dc1, dc2, L, nK, dl, c):
+    """ψ of :func:`_psi2` at a scan angle from its row ``r`` (``nK`` = −λδ²J0)."""
+    V = dc2 * r[0] - dc1 * r[1]
+    A = L + dl * (dc1 * r[0] + dc2 * r[1])
+    P = (c * r[7] if c > 0.0 else 0.0) + nK + A * r[2]
+    return V - r[3] * P
+
+
+@njit(cache=True)
+def _scan_dpsi(r, dc1, dc2, L, nK, dl, c):
+    """ψ_θ of :func:`_psi2` at a scan angle from its row ``r``: −T + P(MS − M_θR) − MR·P_θ with
+    P_θ = (H − A)λδ²M_θ + δBV."""
+    T = dc1 * r[0] + dc2 * r[1]
+    V = dc2 * r[0] - dc1 * r[1]
+    A = L + dl * T
+    H = c * r[7] if c > 0.0 else 0.0
+    P = H + nK + A * r[2]
+    return -T + r[4] * P - r[3] * ((H - A) * r[5] + r[6] * V)
+
+
+#: |x| up to which :func:`_expm1` sums the Taylor polynomial (degree 9: truncation below 4e-18
+#: relative there); beyond it math.expm1
+_EXPM1_POLY = 0.0625
+
+
+@njit(cache=True)
+def _expm1(x):
+    """e^x − 1: for |x| <= :data:`_EXPM1_POLY` its Taylor polynomial by Horner's rule (the exact
+    rule's τ is small at fine spacing: λτ ~ 1e-2 on the benchmarks; a few times cheaper than the
+    library call, and within 2 ulp of it — tests compare), else math.expm1."""
+    if -_EXPM1_POLY <= x <= _EXPM1_POLY:
+        return x * (1.0 + x * (0.5 + x * (1.0 / 6.0 + x * (1.0 / 24.0 + x * (
+            1.0 / 120.0 + x * (1.0 / 720.0 + x * (1.0 / 5040.0 + x * (
+                1.0 / 40320.0 + x * (1.0 / 362880.0)))))))))
+    return math.expm1(x)
+
+
+@njit(cache=True, error_model="numpy")
+def _psi2t(t, dc1, dc2, L, J0, sig2, K, dl):
+    """Without a running cost: ``ψ̂ = q·D²·ψ`` (:func:`_psi2`) as a polynomial in t = tan(θ/2),
+    and dψ̂/dt — no division at all.
+
+    With c' = 1 − t², s' = 2t, q = 1 + t² (so u = (c', s')/q) and D = 2σ²q + δ(c' + s') (so
+    M = q/D), ψ = V − M·R·P turns into ``ψ̂ = V'D² + R'(KJ0·qD − (Lq + δT')(D − Kq))`` with
+    K = λδ² and V', R', T' the numerators of V, R, T over q. qD² > 0: ψ̂ has the sign and the
+    roots of ψ (and of G_θ).
+    """
+    t2 = t * t
+    q = 1.0 + t2
+    cp = 1.0 - t2
+    sp = 2.0 * t
+    R = cp - sp
+    T = dc1 * cp + dc2 * sp
+    V = dc2 * cp - dc1 * sp
+    D = 2.0 * sig2 * q + dl * (cp + sp)
+    Rt = -2.0 * (t + 1.0)
+    Tt = 2.0 * (dc2 - dc1 * t)
+    Vt = -2.0 * (dc1 + dc2 * t)
+    Dt = 4.0 * sig2 * t + 2.0 * dl * (1.0 - t)
+    X = L * q + dl * T
+    Xt = 2.0 * t * L + dl * Tt
+    Y = D - K * q
+    Yt = Dt - 2.0 * K * t
+    KJ = K * J0
+    W = KJ * q * D - X * Y
+    Wt = KJ * (2.0 * t * D + q * Dt) - Xt * Y - X * Yt
+    D2 = D * D
+    return V * D2 + R * W, Vt * D2 + 2.0 * V * D * Dt + Rt * W + R * Wt
+
+
+@njit(cache=True, error_model="numpy")
+def _obj2t(t, dc1, dc2, L, J0, sig2, lam, dl, c):
+    """``(cos θ, sin θ, G)`` at t = tan(θ/2), G as :func:`_obj2cs` with one division for G:
+    1/N = q/D, (L + δT)/N = (Lq + δT')/D (notation of :func:`_psi2t`)."""
+    t2 = t * t
+    q = 1.0 + t2
+    cp = 1.0 - t2
+    sp = 2.0 * t
+    iD = 1.0 / (2.0 * sig2 * q + dl * (cp + sp))
+    qd = q * iD
+    em1 = _expm1(-lam * dl * dl * qd)
+    G = c * dl * dl * qd + em1 * J0 + (1.0 + em1) * (L * q + dl * (dc1 * cp + dc2 * sp)) * iD
+    iq = 1.0 / q
+    return cp * iq, sp * iq, G
+
+
+@njit(cache=True, error_model="numpy")
+def _newton_g(t0, lo, hi, dc1, dc2, L, J0, sig2, lam, dl):
+    """Without a running cost: one Newton step on ψ̂ (:func:`_psi2t`) from ``t0`` inside the
+    bracket [lo, hi] (ψ(lo) <= 0 < ψ(hi)), and the minimum value G there.
+
+    Returns ``(t, G, ok)``; ``ok`` is False (and the caller takes :func:`_newton_t`) unless the
+    step stays inside the bracket (as shrunk by the sign of ψ̂(t0)) and is below
+    :data:`_TAYLOR_STEP`. G is not evaluated at the new point but corrected from G(t0), which is
+    computed alongside the step instead of after it (the serial chain per node is one evaluation
+    shorter): with e = t0 − t* and f = G_t/ψ̂ = 2δE/(qD³), ``G(t0) − ½·f·ψ̂²/ψ̂'`` = G(t*) +
+    O(e³·G‴) (the e² and the f'e³ terms cancel), below round-off for e < 4e-6.
+    """
+    F, Ft = _psi2t(t0, dc1, dc2, L, J0, sig2, lam * dl * dl, dl)
+    t2 = t0 * t0
+    q = 1.0 + t2
+    cp = 1.0 - t2
+    sp = 2.0 * t0
+    iD = 1.0 / (2.0 * sig2 * q + dl * (cp + sp))
+    em1 = _expm1(-lam * dl * dl * q * iD)
+    G0 = em1 * J0 + (1.0 + em1) * (L * q + dl * (dc1 * cp + dc2 * sp)) * iD
+    if not Ft > 0.0:
+        return t0, G0, False
+    step = F / Ft
+    tn = t0 - step
+    inside = (lo <= tn <= t0) if F > 0.0 else (t0 <= tn <= hi)
+    if not (inside and abs(step) < _TAYLOR_STEP):
+        return t0, G0, False
+    return tn, G0 - dl * (1.0 + em1) * F * step * (iD * iD * iD) / q, True
+
+
+@njit(cache=True)
 def _exact_theta(dc1, dc2, L, J0, sig2, lam, dl, c, paper):
     """Minimise the 2-D objective over θ ∈ [0, π/4] (``dc1 <= dc2``): ``(cos θ, sin θ, G(θ))``.
 
@@ -215,27 +360,51 @@ def _exact_theta(dc1, dc2, L, J0, sig2, lam, dl, c, paper):
     adds the paper's direction as a candidate (it needs the differences to J(x) itself).
 
     The scalar twin of control._exact_2d (tests compare them, and both with dense scans over θ),
-    on the same 5 scan angles θ_j = jπ/16, cheaper in three ways:
+    on the same 5 scan angles θ_j = jπ/16, cheaper in four ways:
 
     * the scan reads the sign of G_θ (of :func:`_psi2`, rational without a running cost) at the
       5 angles instead of G itself. Where it shows one minimum (G_θ > 0 at θ = 0, or one change
       from − to +, or G_θ <= 0 at π/4) that is the bracket: the minimum itself at an end, else
       the interval [θ_k, θ_k+1] of the change. Elsewhere (several minima) it takes the
       vectorised form's path: the best of 5 values of G and the bracket θ_j ± π/16 around it.
-    * Newton steps (:func:`_newton_t`) in the half-angle tangent t = tan(θ/2) on ψ = G_θ/(δME),
-      whose roots are those of G_θ: one evaluation without exp, cos or sin per step. They start
-      at the root of the cubic Hermite interpolant of the inverse of ψ on the bracket (from ψ and
-      ψ' at its ends; multi-minimum path: the vertex of the parabola through the 3 best values),
+    * Newton steps in the half-angle tangent t = tan(θ/2), whose roots are those of G_θ, start at
+      the root of the cubic Hermite interpolant of the inverse of ψ on the bracket (from ψ and ψ'
+      at its ends; multi-minimum path: the vertex of the parabola through the 3 best values),
       close enough that one step meets the stopping rule at almost every node.
-    * the Newton point, the scan's best (multi-minimum path) and the paper's direction are then
-      compared by G as in the vectorised form.
+    * without a running cost that one step is :func:`_newton_g`: on the division-free ψ̂, with
+      G at the minimiser corrected from G at the start, which is computed alongside the step
+      (the work per node is a chain of dependent operations: this shortens it); elsewhere, or
+      where that step does not meet its rule, :func:`_newton_t` on ψ, then G at its result.
+    * the minimiser, the scan's best (multi-minimum path) and the paper's direction are then
+      compared by G as in the vectorised form; the paper's G (one division) is computed first,
+      beside the scan.
+
+    The kernels call :func:`_exact_theta_t` with the scan's constants made once.
     """
-    p0, q0 = _psi2(_SCAN_C[0], _SCAN_S[0], dc1, dc2, L, J0, sig2, lam, dl, c)
-    p1, q1 = _psi2(_SCAN_C[1], _SCAN_S[1], dc1, dc2, L, J0, sig2, lam, dl, c)
-    p2, q2 = _psi2(_SCAN_C[2], _SCAN_S[2], dc1, dc2, L, J0, sig2, lam, dl, c)
-    p3, q3 = _psi2(_SCAN_C[3], _SCAN_S[3], dc1, dc2, L, J0, sig2, lam, dl, c)
-    p4, q4 = _psi2(_SCAN_C[4], _SCAN_S[4], dc1, dc2, L, J0, sig2, lam, dl, c)
-    qs = (q0, q1, q2, q3, q4)
+    return _exact_theta_t(_scan_table(sig2, lam, dl, c > 0.0), dc1, dc2, L, J0, sig2, lam, dl, c,
+                          paper)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _exact_theta_t(tab, dc1, dc2, L, J0, sig2, lam, dl, c, paper):
+    """:func:`_exact_theta` given the scan's constants ``tab`` (:func:`_scan_table`)."""
+    havep = paper and dc1 < 0.0  # the paper's direction u ∝ (−dc1, max(−dc2, 0)); at dc1 >= 0 it
+    g2 = -dc2 if dc2 < 0.0 else 0.0  # is θ = 0, never better than the scan's best
+    gn = 1.0
+    fp = 0.0
+    if havep:
+        gn = math.sqrt(dc1 * dc1 + g2 * g2)
+        iDp = 1.0 / (2.0 * sig2 * gn + dl * (g2 - dc1))  # 1/N = gn/Dp
+        gd = gn * iDp
+        em1p = _expm1(-lam * dl * dl * gd)
+        fp = (c * dl * dl * gd + em1p * J0
+              + (1.0 + em1p) * (L * gn + dl * (dc2 * g2 - dc1 * dc1)) * iDp)
+    nK = -(lam * dl * dl) * J0
+    p0 = _scan_psi(tab[0], dc1, dc2, L, nK, dl, c)
+    p1 = _scan_psi(tab[1], dc1, dc2, L, nK, dl, c)
+    p2 = _scan_psi(tab[2], dc1, dc2, L, nK, dl, c)
+    p3 = _scan_psi(tab[3], dc1, dc2, L, nK, dl, c)
+    p4 = _scan_psi(tab[4], dc1, dc2, L, nK, dl, c)
     ps = (p0, p1, p2, p3, p4)
     nmin = 0
     k = -1
@@ -248,34 +417,31 @@ def _exact_theta(dc1, dc2, L, J0, sig2, lam, dl, c, paper):
         if ps[j] <= 0.0 < ps[j + 1]:
             nmin += 1
             k = j
-    if nmin == 1:
-        if p0 > 0.0:
-            t = 0.0
-        elif k == 4:
-            t = _SCAN_H[4]
+    if nmin == 1 and (p0 > 0.0 or k == 4):  # the minimum at an end
+        ct, st, ft = _obj2t(0.0 if p0 > 0.0 else _SCAN_H[4], dc1, dc2, L, J0, sig2, lam, dl, c)
+    elif nmin == 1:  # in [θ_k, θ_k+1]
+        lo, hi = _SCAN_H[k], _SCAN_H[k + 1]
+        t0 = _inverse_hermite(lo, hi, ps[k], ps[k + 1],
+                              _scan_dpsi(tab[k], dc1, dc2, L, nK, dl, c) * _SCAN_W2[k],
+                              _scan_dpsi(tab[k + 1], dc1, dc2, L, nK, dl, c) * _SCAN_W2[k + 1])
+        ok = False
+        if c == 0.0:
+            t, ft, ok = _newton_g(t0, lo, hi, dc1, dc2, L, J0, sig2, lam, dl)
+        if ok:
+            w = 1.0 / (1.0 + t * t)
+            ct, st = (1.0 - t * t) * w, 2.0 * t * w
         else:
-            lo, hi = _SCAN_H[k], _SCAN_H[k + 1]
-            t0 = _inverse_hermite(lo, hi, ps[k], ps[k + 1], qs[k] * _SCAN_W2[k],
-                                  qs[k + 1] * _SCAN_W2[k + 1])
             t = _newton_t(t0, lo, hi, dc1, dc2, L, J0, sig2, lam, dl, c)
-        w = 1.0 / (1.0 + t * t)
-        ct, st = (1.0 - t * t) * w, 2.0 * t * w
-        ft = _obj2cs(ct, st, dc1, dc2, L, J0, sig2, lam, dl, c)
+            ct, st, ft = _obj2t(t, dc1, dc2, L, J0, sig2, lam, dl, c)
     else:
         jb, fb, t0 = _scan_g(dc1, dc2, L, J0, sig2, lam, dl, c)
         t = _newton_t(t0, _SCAN_H[jb - 1] if jb > 0 else 0.0,
                       _SCAN_H[jb + 1] if jb < 4 else _SCAN_H[4], dc1, dc2, L, J0, sig2, lam, dl, c)
-        w = 1.0 / (1.0 + t * t)
-        ct, st = (1.0 - t * t) * w, 2.0 * t * w
-        ft = _obj2cs(ct, st, dc1, dc2, L, J0, sig2, lam, dl, c)
+        ct, st, ft = _obj2t(t, dc1, dc2, L, J0, sig2, lam, dl, c)
         if not ft <= fb:
             ct, st, ft = _SCAN_C[jb], _SCAN_S[jb], fb
-    if paper and dc1 < 0.0:  # the paper's direction u ∝ (−dc1, max(−dc2, 0)); at dc1 >= 0 it is θ = 0,
-        g2 = -dc2 if dc2 < 0.0 else 0.0  # never better than the scan's best
-        gn = math.sqrt(dc1 * dc1 + g2 * g2)
-        fp = _obj2cs(-dc1 / gn, g2 / gn, dc1, dc2, L, J0, sig2, lam, dl, c)
-        if fp < ft:
-            ct, st, ft = -dc1 / gn, g2 / gn, fp
+    if havep and fp < ft:
+        ct, st, ft = -dc1 / gn, g2 / gn, fp
     return ct, st, ft
 
 
@@ -445,10 +611,11 @@ def _improve_all(base_ext, u_ext, nbr, free_flat, n, sig2, lam, dl, cost, exact,
         inc_out[k] = inc
 
 
-@njit(cache=True)
-def _node2(dm0, dp0, dm1, dp1, J0, L, sig2, lam, dl, c, exact):
+@njit(cache=True, inline="always")
+def _node2(dm0, dp0, dm1, dp1, J0, L, sig2, lam, dl, c, exact, tab):
     """2-D form of :func:`_node_update` in scalar locals: the differences to x ∓ e_0, x ∓ e_1 and
-    the diffusion term ``L`` = σ²/2·Σd. Returns ``(|u_0|, |u_1|, sign_0, sign_1, BJ − J, N)``.
+    the diffusion term ``L`` = σ²/2·Σd; ``tab`` the exact rule's scan constants
+    (:func:`_scan_table`). Returns ``(|u_0|, |u_1|, sign_0, sign_1, BJ − J, N)``.
 
     The paper's rule is the generic update's arithmetic operation for operation (bit-identical);
     the exact rule returns the objective value of :func:`_exact_theta` at its minimiser as BJ − J.
@@ -469,7 +636,7 @@ def _node2(dm0, dp0, dm1, dp1, J0, L, sig2, lam, dl, c, exact):
             q = math.sqrt(1.0 - 2.0 * rho + 2.0 * rho * rho)
             v1, v2 = (1.0 - rho) / q, rho / q
         else:
-            v1, v2, G = _exact_theta(dc1, dc2, L, J0, sig2, lam, dl, c, True)
+            v1, v2, G = _exact_theta_t(tab, dc1, dc2, L, J0, sig2, lam, dl, c, True)
             u0, u1 = (v1, v2) if first else (v2, v1)
             return u0, u1, s0, s1, G, 2.0 * sig2 + dl * (v1 + v2)
         u0, u1 = (v1, v2) if first else (v2, v1)
@@ -507,6 +674,7 @@ def _advect(adv_out, k, j, sign, w):
 def _improve2(base_ext, u_ext, nbr, free_flat, sig2, lam, dl, cost, cstride, exact, deviation,
               u_out, adv_out, N_out, inc_out):
     """2-D :func:`_improve_all` (scalar locals; the running cost is ``cost[k·cstride]``)."""
+    tab = _scan_table(sig2, lam, dl, True)
     for k in range(free_flat.size):
         x = free_flat[k]
         b0 = base_ext[x]
@@ -522,7 +690,7 @@ def _improve2(base_ext, u_ext, nbr, free_flat, sig2, lam, dl, cost, cstride, exa
         d3 = (base_ext[q3] - b0) + e3
         s = (e0 + e1 + e2 + e3) if deviation else (d0 + d1 + d2 + d3)
         ua0, ua1, s0, s1, inc, N = _node2(d0, d1, d2, d3, b0 + v0, 0.5 * sig2 * s, sig2, lam, dl,
-                                          cost[k * cstride], exact)
+                                          cost[k * cstride], exact, tab)
         u_out[k, 0] = s0 * ua0
         u_out[k, 1] = s1 * ua1
         _advect(adv_out, k, 0, s0, dl * ua0)
@@ -582,6 +750,7 @@ def _sweeps2(ext, order, nbr, free_flat, sig2, lam, dl, cost, cstride, exact, ns
     """2-D :func:`_sweeps` (scalar locals; the running cost is ``cost[k·cstride]``)."""
     m = order.size
     D = PREFETCH_AHEAD
+    tab = _scan_table(sig2, lam, dl, True)
     for _ in range(nsweeps):
         for kk in range(m):
             if kk + 2 * D < m:
@@ -604,7 +773,7 @@ def _sweeps2(ext, order, nbr, free_flat, sig2, lam, dl, cost, cstride, exact, ns
                 d2 = ext[q2] - J0
                 d3 = ext[q3] - J0
                 inc = _node2(d0, d1, d2, d3, J0, 0.5 * sig2 * (d0 + d1 + d2 + d3), sig2, lam, dl,
-                             c, exact)[4]
+                             c, exact, tab)[4]
                 ext[x] += inc
                 if abs(inc) < 1e-16:
                     break
