@@ -15,8 +15,11 @@ kernels with the vectorised update). 2-D grids take kernels in scalar locals (:f
 which serve the other dimensions); the sweeps prefetch the data of the nodes a few places ahead
 in the value order, whose jumps across the map otherwise cost a cache miss per neighbour. The
 exact rule's angle search (:func:`_exact_theta`) finds the minimiser of the vectorised form's
-scan without trigonometry (see there). Without numba, :data:`AVAILABLE` is False and callers
-skip sweeps. The σ = 0 ordered pass is in :mod:`hjbplan.chain._ordered` (with a NumPy twin).
+scan without trigonometry (see there); the kernels make its per-angle constants once per call
+and inline it (:func:`_exact_theta_t`); on its common path (one minimum inside the scan's
+range, no running cost) a node costs arithmetic only: no library call, 8 divisions, 1 root.
+Without numba, :data:`AVAILABLE` is False and callers skip sweeps. The σ = 0 ordered pass is in
+:mod:`hjbplan.chain._ordered` (with a NumPy twin).
 """
 
 from __future__ import annotations
