@@ -79,6 +79,11 @@ COARSE_TOL = 1e-10
 #: factorisations of ~30 ms each; 1024² maze, whole solve, best of 3: σ = 1 3.28 → 2.84 s,
 #: σ = 0.5 3.15 → 3.03 s).
 COARSE_MULTIGRID_MIN = 5_000
+#: The control rule of the coarse levels (they make only the fine level's start): the exact rule's
+#: coarse levels use the paper rule, whose improvement and sweeps cost a third of the exact
+#: rule's angle search (1024² maze, process time: exact σ = 0.5 6.77 → 5.88 s, σ = 1 7.02 → 6.39 s;
+#: 4 fine evaluations either way, values within 1.3e-12).
+COARSE_CONTROL = {"exact": "paper"}
 #: Largest fraction of goal-reaching fine cells that may fall into coarse obstacles.
 MAX_LOST = 0.25
 
@@ -295,7 +300,8 @@ def coarse_start(prob, *, tol: float, linear_solver, levels=None) -> NDArray[np.
     prev = None  # (world, field, is_deviation)
     try:
         for world, c, sig in reversed(levels):
-            lp = _prepare(world, sig, prob.gamma, prob.control, c, formulation, None)
+            lp = _prepare(world, sig, prob.gamma, COARSE_CONTROL.get(prob.control, prob.control),
+                          c, formulation, None)
             if prev is None:
                 U, ordered = _start(lp, None, levels=None, tol=ctol, linear_solver=linear_solver)
             else:
