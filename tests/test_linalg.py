@@ -159,34 +159,3 @@ def test_deprecated_multigrid_names_still_work():
         A = multigrid.stencil_matrix(free.shape, free, d, W, col)
     assert abs(A - naive_csr(d, W, col)).max() == 0.0
     assert multigrid.SolveInfo is linalg.LinearInfo
-
-
-@pytest.mark.skipif(not linalg.numba_available(), reason="numba not installed")
-@pytest.mark.parametrize("stale_factor, stale_extra", [(2, 2), (0, 1)])
-def test_kept_coarse_levels_and_their_hand_over(monkeypatch, stale_factor, stale_extra):
-    """A second policy-evaluation system on the cached hierarchy: its coarse levels are used as
-    they are (the same Hierarchy comes back); with a cap too small to finish on them the levels
-    are recomputed and the solve goes on, its iterations and residuals counted. Both agree with
-    SuperLU."""
-    monkeypatch.setattr(linalg, "STALE_FACTOR", stale_factor)
-    monkeypatch.setattr(linalg, "STALE_EXTRA", stale_extra)
-    world = long_maze(240, 3, seed=1)
-    free = world.free
-    d, W, col, r = hjb_system(free, 0.5, rng=np.random.default_rng(3), gamma=0.99)
-    cache: dict = {}
-    x, info = solve_stencil_system(free.shape, free, d, W, col, r, tol=1e-11, cache=cache)
-    first = cache["hierarchy"]
-    assert cache["fresh_iterations"] == info.iterations >= 2
-    # another policy: a different control field, same stencil
-    d2, W2, _, r2 = hjb_system(free, 0.5, rng=np.random.default_rng(4), gamma=0.99)
-    A2 = stencil_csr(d2, W2, col)
-    ref = spla.spsolve(A2.tocsc(), r2)
-    x2, info2 = solve_stencil_system(free.shape, free, d2, W2, col, r2, tol=1e-11, cache=cache)
-    assert info2.converged and np.linalg.norm(r2 - A2 @ x2) <= 1e-11 * np.linalg.norm(r2)
-    assert np.max(np.abs(x2 - ref)) <= 1e-8 * max(1.0, np.max(np.abs(ref)))
-    if stale_factor:  # finished on the kept levels: no rebuild
-        assert cache["hierarchy"] is first and cache["fresh_iterations"] == info.iterations
-    else:  # one iteration on them, then rebuilt: both parts in the count and the history
-        assert cache["hierarchy"] is not first
-        assert cache["fresh_iterations"] == info2.iterations - 1
-        assert len(info2.residuals) == info2.iterations + 2

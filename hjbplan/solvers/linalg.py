@@ -43,7 +43,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
@@ -66,14 +66,6 @@ __all__ = [
 
 LinearMethod = Literal["auto", "direct", "amg", "multigrid"]
 DIRECT_LIMIT = 20_000
-
-
-#: A solve on a kept hierarchy whose coarse levels belong to an earlier operator (policy iteration's
-#: previous policy: ``reuse="all"``, no setup) gets STALE_FACTOR × (the iterations of the solve
-#: that last rebuilt them) + STALE_EXTRA iterations; then the levels are recomputed and the solve
-#: goes on. 1020² maze, paper rule: the fine evaluations' setup 0.47 → 0.22 s at σ = 0.5 (46 → 49
-#: iterations in all) and 0.75 → 0.29 s at σ = 1 (38 both).
-STALE_FACTOR, STALE_EXTRA = 2, 2
 
 try:  # numba is an optional extra ([fast]); the NumPy twins are the reference without it
     from hjbplan.solvers import _mg_kernels as _NUMBA_KERNELS
@@ -403,9 +395,7 @@ def solve_stencil_system(
         Cap on Krylov iterations (default 500).
     cache : dict, optional
         A dict the caller keeps between calls on the same grid (e.g. across policy
-        iterations): the multigrid keeps its hierarchy there and uses its coarse levels as they
-        are, recomputing them (on the same aggregates) only when a solve does not converge within
-        ``STALE_FACTOR`` × the iterations after their last rebuild + ``STALE_EXTRA``.
+        iterations): the multigrid keeps its aggregates there and refreshes only the weights.
         A :class:`~hjbplan.solvers.multigrid.LaplacePreconditioner` the caller puts under
         ``"laplace"`` is tried first on nonsymmetric systems (multigrid path only).
 
@@ -436,34 +426,14 @@ def solve_stencil_system(
     if method == "multigrid":
         from . import multigrid
 
-        cache = {} if cache is None else cache
-        hier, fresh = cache.get("hierarchy"), cache.get("fresh_iterations")
-
-        def mg_solve(start, reuse, cap):
-            return multigrid.solve_stencil(
-                shape, free, diag, W, col, rhs, initial=start, tol=tol, max_iter=cap,
-                symmetric=symmetric, hierarchy=hier, reuse=reuse, throw=False, check=False,
-                preconditioner=cache.get("laplace"))
-
-        if hier is not None and fresh is not None:
-            # the coarse levels of an earlier solve as they are (no setup); one that this cycle
-            # does not finish soon is continued with the levels recomputed
-            x, info = mg_solve(initial, "all",
-                               max(1, min(max_iter, STALE_FACTOR * fresh + STALE_EXTRA)))
-            if not info.converged and info.iterations < max_iter:
-                start = x if info.residuals[-1] < info.residuals[0] else initial
-                x, more = mg_solve(start, "values", max_iter - info.iterations)
-                info = replace(more, iterations=info.iterations + more.iterations,
-                               residuals=info.residuals + more.residuals,
-                               setup_time=info.setup_time + more.setup_time,
-                               solve_time=info.solve_time + more.solve_time)
-                fresh = more.iterations
-        else:
-            x, info = mg_solve(initial, "values", max_iter)
-            fresh = info.iterations
-        if info.hierarchy is not None and info.hierarchy is not hier:
-            cache["fresh_iterations"] = fresh
-        cache["hierarchy"] = info.hierarchy
+        hier = cache.get("hierarchy") if cache is not None else None
+        x, info = multigrid.solve_stencil(
+            shape, free, diag, W, col, rhs, initial=initial, tol=tol, max_iter=max_iter,
+            symmetric=symmetric, hierarchy=hier, reuse="values", throw=False, check=False,
+            preconditioner=cache.get("laplace") if cache is not None else None,
+        )
+        if cache is not None:
+            cache["hierarchy"] = info.hierarchy
         return x, info
     if method not in ("direct", "amg"):
         raise ValueError(
