@@ -36,7 +36,7 @@ import math
 
 import numpy as np
 
-from ._sweep import _exact_rho0, _exact_theta, _exact_theta0, _node_update, njit
+from ._sweep import _exact_rho0, _exact_theta, _exact_theta0, _lower, _node_update, njit
 
 __all__ = ["grid_ok", "padded", "grid_pass", "grid_check", "fits"]
 
@@ -723,14 +723,8 @@ def _check2(V, where, offs, lam, dl, cost, exact, value, policy, X):
             d1 = V[p + offs[1]] - J0
             d2 = V[p + offs[2]] - J0
             d3 = V[p + offs[3]] - J0
-            if d1 <= d0:
-                a0, s0 = d1, 1.0
-            else:
-                a0, s0 = d0, -1.0
-            if d3 <= d2:
-                a1, s1 = d3, 1.0
-            else:
-                a1, s1 = d2, -1.0
+            a0, s0 = _lower(d0, d1)
+            a1, s1 = _lower(d2, d3)
             c = cost[0] if scalar else cost[p]
             if exact:
                 lo_first = a0 <= a1  # the axis with the lower neighbour first

@@ -615,6 +615,16 @@ def _improve_all(base_ext, u_ext, nbr, free_flat, n, sig2, lam, dl, cost, exact,
 
 
 @njit(cache=True, inline="always")
+def _lower(dm, dp):  # pragma: no cover - compiled
+    """Along one axis: the lower of the differences to x − e and x + e and the direction towards
+    it (+1 for x + e, which wins a tie) — the upwind choice of every 2-D kernel (the sweeps and
+    the improvement here, the σ = 0 grid pass, the persistent state's policy)."""
+    if dp <= dm:
+        return dp, 1.0
+    return dm, -1.0
+
+
+@njit(cache=True, inline="always")
 def _node2(dm0, dp0, dm1, dp1, J0, L, sig2, lam, dl, c, exact, tab):
     """2-D form of :func:`_node_update` in scalar locals: the differences to x ∓ e_0, x ∓ e_1 and
     the diffusion term ``L`` = σ²/2·Σd; ``tab`` the exact rule's scan constants
@@ -623,14 +633,8 @@ def _node2(dm0, dp0, dm1, dp1, J0, L, sig2, lam, dl, c, exact, tab):
     The paper's rule is the generic update's arithmetic operation for operation (bit-identical);
     the exact rule returns the objective value of :func:`_exact_theta` at its minimiser as BJ − J.
     """
-    if dp0 <= dm0:
-        a0, s0 = dp0, 1.0
-    else:
-        a0, s0 = dm0, -1.0
-    if dp1 <= dm1:
-        a1, s1 = dp1, 1.0
-    else:
-        a1, s1 = dm1, -1.0
+    a0, s0 = _lower(dm0, dp0)
+    a1, s1 = _lower(dm1, dp1)
     if exact:
         first = a0 <= a1  # the axis with the lower neighbour first
         dc1, dc2 = (a0, a1) if first else (a1, a0)

@@ -11,6 +11,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ..chain._sweep import _lower
+
 __all__: list[str] = []  # private module
 
 
@@ -39,14 +41,8 @@ def _cell_policy(v, vm0, vp0, vm1, vp1):  # pragma: no cover - compiled
     if dm0 == 0.0 and dp0 == 0.0 and dm1 == 0.0 and dp1 == 0.0:
         return 0.0, 0.0
     # per axis the lower neighbour difference a and the direction s towards it
-    if dp0 <= dm0:
-        a0, s0 = dp0, 1.0
-    else:
-        a0, s0 = dm0, -1.0
-    if dp1 <= dm1:
-        a1, s1 = dp1, 1.0
-    else:
-        a1, s1 = dm1, -1.0
+    a0, s0 = _lower(dm0, dp0)
+    a1, s1 = _lower(dm1, dp1)
     g0 = max(-a0, 0.0)
     g1 = max(-a1, 0.0)
     norm2 = 0.0

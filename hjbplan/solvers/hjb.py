@@ -205,6 +205,7 @@ class _Problem:
         self.delta = world.spacing
         self.p = ChainParams(sigma, -np.log(gamma), world.spacing, running_cost)
         self._laplace_h = None  # the hierarchy of Φ's system (see laplace_preconditioner)
+        self.laplace_given = None  # a caller's Laplace preconditioner (solve_hjb(_laplace=))
         if deviation:
             if phi is None:
                 cache: dict = {}
@@ -245,7 +246,7 @@ class _Problem:
                 or not linalg.numba_available()
                 or (method == "auto" and self.st.m <= linalg.DIRECT_LIMIT)):
             return None
-        given = getattr(self, "laplace_given", None)
+        given = self.laplace_given
         if given is not None and given.m == self.st.m:
             return given
         from .harmonic import _system
