@@ -252,6 +252,9 @@ class _Problem:
         from .harmonic import _system
         from .multigrid import LaplacePreconditioner
 
+        pre = LaplacePreconditioner.from_grid_form(h) if h is not None and h.m == self.st.m else None
+        if pre is not None:  # Φ's solve ran on the red–black grid form: take it as it is
+            return pre
         diag, W, _, _ = _system(self.world, self.st)
         return LaplacePreconditioner(self.world.shape, self.world.free, diag, W, self.st.col, h)
 

@@ -119,6 +119,11 @@ class Hierarchy:
     dtype: Any = np.float32
     col32: Any = None
     col_src: Any = None
+    #: ``(hc, rb)``: the red–black grid form the symmetric solve that returned this hierarchy
+    #: ran on (unit 2-D Laplacian only; see ``grid.red_black_coarse``), or None. It lets
+    #: :class:`~hjbplan.solvers.multigrid.LaplacePreconditioner` take the levels as they are,
+    #: with no system or layout built again.
+    grid_form: Any = None
 
     @property
     def n_levels(self) -> int:

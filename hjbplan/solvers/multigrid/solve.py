@@ -220,6 +220,7 @@ def solve_stencil(
         status, it = cycle.fcg(K, hc, rbc, rbc.scatter(b), xg, tol, max_iter, bnorm, res)
         x = rb.gather(xg)
         method = "cg+mg"
+        h = replace(h, grid_form=(hc, rbc))
     elif symmetric:
         fine = fine[:3] + (1.0 / diag,)
         status, it = cycle.fcg(K, h, fine, b, x, tol, max_iter, bnorm, res)
@@ -256,18 +257,32 @@ class LaplacePreconditioner:
         self.K, self.m = K, int(diag.shape[0])
         rb = grid.red_black_fine(K, shape, free, diag, W, col32, h.aggs[0]) if h.levels else None
         if rb is not None:
-            h, rb = grid.red_black_coarse(K, h, rb, shape, free) or (h, rb)
-            # the levels on their box grids need none of their CSR/ELL form (~35 B per fine cell)
-            h = Hierarchy(**{**h.__dict__, "levels": tuple(
-                lv if lv.grid is None else replace(
-                    lv, indices=np.empty(0, lv.indices.dtype), data=np.empty(0, lv.data.dtype),
-                    tpos=None, ell=None)
-                for lv in h.levels)})
-            self.fine = rb
-            self._r, self._z, self._y = (np.zeros(rb.size) for _ in range(3))
+            self._grid(*(grid.red_black_coarse(K, h, rb, shape, free) or (h, rb)))
         else:
             self.fine = (diag, W, col32, 1.0 / diag)
-        self.h = h
+            self.h = h
+
+    @classmethod
+    def from_grid_form(cls, hierarchy: Hierarchy | None) -> LaplacePreconditioner | None:
+        """The preconditioner on the red–black grid form that L's own solve ran on and kept
+        (``hierarchy.grid_form``: nothing is built), or None where there is none."""
+        form = getattr(hierarchy, "grid_form", None)
+        if form is None or hierarchy.backend != "numba":
+            return None
+        self = cls.__new__(cls)
+        self.K, self.m = linalg.kernels(), int(hierarchy.m)
+        self._grid(*form)
+        return self
+
+    def _grid(self, h: Hierarchy, rb) -> None:
+        # the levels on their box grids need none of their CSR/ELL form (~35 B per fine cell)
+        self.h = Hierarchy(**{**h.__dict__, "grid_form": None, "levels": tuple(
+            lv if lv.grid is None else replace(
+                lv, indices=np.empty(0, lv.indices.dtype), data=np.empty(0, lv.data.dtype),
+                tpos=None, ell=None)
+            for lv in h.levels)})
+        self.fine = rb
+        self._r, self._z, self._y = (np.zeros(rb.size) for _ in range(3))
 
     def __call__(self, r, z, y=None) -> bool:
         """z = M r (z overwritten); never fills ``y`` (returns False: the caller multiplies by
