@@ -431,6 +431,7 @@ def solve_stencil_system(
             shape, free, diag, W, col, rhs, initial=initial, tol=tol, max_iter=max_iter,
             symmetric=symmetric, hierarchy=hier, reuse="values", throw=False, check=False,
             preconditioner=cache.get("laplace") if cache is not None else None,
+            work=cache.setdefault("work", {}) if cache is not None else None,
         )
         if cache is not None:
             cache["hierarchy"] = info.hierarchy

@@ -263,23 +263,23 @@ STAGNATION_WINDOW = 10
 FALSE_CONVERGENCE = 3
 
 
-def bicgstab(K, precond, fine, b, x, tol, max_iter, bnorm, res):
+def bicgstab(K, precond, fine, b, x, tol, max_iter, bnorm, res, work=None):
     """Right-preconditioned BiCGStab (restarted on breakdown) on the stencil operator (``fine``
     as in :func:`fcg`). ``precond(r, z, y)``: z = M r; returns True when it also set y = A z.
     Stops as STAGNATED after ``STAGNATION_WINDOW`` iterations without a new lowest residual, or
-    once the recurrence residual has met ``tol`` ``FALSE_CONVERGENCE`` times without the true one."""
+    once the recurrence residual has met ``tol`` ``FALSE_CONVERGENCE`` times without the true one.
+    ``work``: a dict that keeps the eight work vectors across calls (policy iteration's
+    evaluations: allocating and first touching them cost ~20 ms per evaluation at 1024²)."""
     diag, W, col, _ = fine
-    r = np.empty_like(b)
+    r, rhat, p, v, s, phat, shat, t = _work_vectors(
+        b, work, ("r", "rhat", "p", "v", "s", "phat", "shat", "t"))
     res.append(_true_residual(K, fine, x, b, r, bnorm))
     if res[-1] <= tol:
         return Status.CONVERGED, 0
-    rhat = r.copy()
-    p = np.zeros_like(b)
-    v = np.zeros_like(b)
-    s = np.empty_like(b)
-    phat = np.empty_like(b)
-    shat = np.empty_like(b)
-    t = np.empty_like(b)
+    rhat[:] = r
+    if work is not None:  # kept vectors: p and v start at 0 (the others are written first)
+        p[:] = 0.0
+        v[:] = 0.0
     rho = alpha = omega = 1.0
     it = 0
     restarts = 0

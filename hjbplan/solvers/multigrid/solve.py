@@ -65,6 +65,7 @@ def solve_stencil(
     throw: bool = True,
     check: bool = True,
     preconditioner: LaplacePreconditioner | None = None,
+    work: dict | None = None,
 ) -> tuple[NDArray[np.float64], LinearInfo]:
     """Solve ``A x = rhs`` for a stencil-form M-matrix (see :mod:`hjbplan.solvers.linalg`).
 
@@ -107,6 +108,9 @@ def solve_stencil(
         :data:`LAPLACE_MAX_ITER` iterations), and build or refresh ``hierarchy`` only when that
         does not converge. For operators close to a multiple of the Laplacian (policy
         evaluation at σ² ≫ δ).
+    work : dict, optional
+        Keeps BiCGStab's work vectors between calls on systems of the same size (the caller
+        holds it; policy iteration passes one per solve).
 
     Returns
     -------
@@ -185,7 +189,7 @@ def solve_stencil(
         x1, lres = x.copy(), []
         t1 = time.perf_counter()
         status, it = cycle.bicgstab(K, preconditioner, fine, b, x1, tol,
-                                    min(max_iter, LAPLACE_MAX_ITER), bnorm, lres)
+                                    min(max_iter, LAPLACE_MAX_ITER), bnorm, lres, work)
         if status is Status.CONVERGED or (status is Status.STAGNATED
                                           and min(lres) <= LAPLACE_ROUNDOFF):
             # converged, or stalled at the attainable accuracy (no other cycle goes below it)
@@ -227,7 +231,7 @@ def solve_stencil(
         method = "cg+mg"
     else:
         status, it = cycle.bicgstab(K, lambda r, z, y: cycle.precondition(K, h, fine, r, z, y), fine,
-                                    b, x, tol, max_iter, bnorm, res)
+                                    b, x, tol, max_iter, bnorm, res, work)
         method = "bicgstab+mg"
     return finish(x, status, it, res, method, "numba", h, t1 - t0, time.perf_counter() - t1)
 
