@@ -86,6 +86,15 @@ DIRECT_FALLBACK_LIMIT = 400_000
 #: the pyamg path (no numba) just above a requested tol = 1e-11.
 LIN_TOL_CAP = 1e-6
 LIN_TOL_FACTOR = 1e-3
+#: ... where σ² >= LAPLACE_SIGMA2·δ the cap is max(LIN_TOL_CAP, min(LIN_TOL_CAP_LOOSE, δ/σ²)):
+#: there the policy's effect on the system is the advective part, a relative ~2δ/σ², and the
+#: residual after an evaluation from a far start is policy-limited at about that fraction of the
+#: residual before it (1020² maze, σ = 50: 0.26 → 1.1e-3 whether the first evaluation is solved
+#: to 1e-6 in 6 BiCGStab iterations or to 2.6e-4 in 4). Whole solve, 1024² maze, γ = 0.99,
+#: best of 3: σ = 10 / 20 / 50 / 100 / 300 2.61 → 2.39, 1.83 → 1.69, 1.54 → 1.43, 1.52 → 1.45,
+#: 1.35 → 1.23 s; σ = 10⁶ keeps the cap 1e-6 (its first evaluation solved to 1e-6 is nearly
+#: exact: 2 evaluations, 3 with a looser one).
+LIN_TOL_CAP_LOOSE = 1e-3
 LIN_TOL_FLOOR = 1e-11
 LIN_TOL_BELOW = 0.1
 #: ... but an evaluation at that floor whose warm start already met it (zero Krylov iterations)
@@ -399,6 +408,9 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
         U = prob.sweep(U, nsweeps)
     out = _Outcome(U, np.zeros((0, world.ndim)), [], Status.MAX_ITERATIONS, 0)  # u set below
     lin_cache: dict = {}
+    lin_cap = LIN_TOL_CAP
+    if prob.sigma**2 >= LAPLACE_SIGMA2 * world.spacing:
+        lin_cap = max(LIN_TOL_CAP, min(LIN_TOL_CAP_LOOSE, world.spacing / prob.sigma**2))
     for it in range(cap + 1):
         u, w, N, inc = prob.step(U)
         res = prob.residual(N, inc)
@@ -412,7 +424,7 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
             break
         # inexact (optimistic) policy evaluation: solve only as far as the outer residual needs
         floor = min(LIN_TOL_FLOOR, LIN_TOL_BELOW * tol)
-        lin_tol = min(LIN_TOL_CAP, max(floor, LIN_TOL_FACTOR * res))
+        lin_tol = min(lin_cap, max(floor, LIN_TOL_FACTOR * res))
         if "laplace" not in lin_cache:
             lin_cache["laplace"] = prob.laplace_preconditioner(linear_solver)
         system = prob.system(w, N)
