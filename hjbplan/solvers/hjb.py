@@ -236,10 +236,12 @@ class _Problem:
         self.base = ext[: st.size].reshape(world.shape)  # a view: one copy of the base field
         self.base0 = ext[st.free_flat]
         # Σ_j (base_j − base_0), one neighbour column at a time: the (m, 2n) differences of the
-        # base are not kept (at 4096² they are 0.4 GB; the numba kernels read base_ext directly)
-        self.lap_base = np.zeros(st.m)
-        for j in range(2 * st.ndim):
-            self.lap_base += self._dbase(j)
+        # base are not kept (at 4096² they are 0.4 GB; the numba kernels read base_ext directly).
+        # The standard form's only: the deviation form drops Φ's Laplacian (see diffs)
+        self.lap_base = np.zeros(0 if deviation else st.m)
+        if not deviation:
+            for j in range(2 * st.ndim):
+                self.lap_base += self._dbase(j)
         self._uext = np.zeros(st.size + 1)
 
     def laplace_preconditioner(self, linear_solver):
