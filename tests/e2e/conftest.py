@@ -88,6 +88,9 @@ def page(browser, maze_server):
     pg = ctx.new_page()
     pg.goto(maze_server.url)
     pg.wait_for_selector("canvas", timeout=20_000)
-    pg.get_by_test_id("sigma").wait_for(state="attached", timeout=30_000)      # the first picture is up
+    # the first picture is up. With a cold numba cache (a fresh venv, as in CI) the server compiles
+    # the solver's kernels first: 37–39 s to the first picture on the idle 2-core machine, more
+    # while the other pytest worker runs (a 30 s wait failed a CI run), hence 120 s
+    pg.get_by_test_id("sigma").wait_for(state="attached", timeout=120_000)
     yield pg
     ctx.close()

@@ -35,8 +35,9 @@ def _click_start(page, x: float, y: float) -> tuple[float, float]:
 
 
 def _wait_sigma(page, label: str) -> None:
-    page.get_by_test_id("sigma").filter(has_text=label).wait_for(state="attached", timeout=30_000)
-    page.get_by_test_id("outcome").wait_for(timeout=30_000)
+    # a σ whose solver path the server has not compiled yet (cold numba cache) waits for the JIT
+    page.get_by_test_id("sigma").filter(has_text=label).wait_for(state="attached", timeout=60_000)
+    page.get_by_test_id("outcome").wait_for(timeout=60_000)
 
 
 def _drag_sigma_to_end(page) -> None:
