@@ -260,12 +260,13 @@ class _Problem:
         given = self.laplace_given
         if given is not None and given.m == self.st.m:
             return given
-        from .harmonic import _system
         from .multigrid import LaplacePreconditioner
 
         pre = LaplacePreconditioner.from_grid_form(h) if h is not None and h.m == self.st.m else None
         if pre is not None:  # Φ's solve ran on the red–black grid form: take it as it is
             return pre
+        from .harmonic import _system
+
         diag, W, _, _ = _system(self.world, self.st)
         return LaplacePreconditioner(self.world.shape, self.world.free, diag, W, self.st.col, h)
 

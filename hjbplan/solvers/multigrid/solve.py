@@ -270,8 +270,8 @@ class LaplacePreconditioner:
     def from_grid_form(cls, hierarchy: Hierarchy | None) -> LaplacePreconditioner | None:
         """The preconditioner on the red–black grid form that L's own solve ran on and kept
         (``hierarchy.grid_form``: nothing is built), or None where there is none."""
-        form = getattr(hierarchy, "grid_form", None)
-        if form is None or hierarchy.backend != "numba":
+        form = None if hierarchy is None else hierarchy.grid_form  # set on the numba path only
+        if form is None:
             return None
         self = cls.__new__(cls)
         self.K, self.m = linalg.kernels(), int(hierarchy.m)
