@@ -60,6 +60,9 @@ SIGMAS = (0.0, 0.5, 1.0, 50.0, 1e6)
 # the targets of issue 9 (ratios measured side by side in one run)
 HARMONIC_VS_PYAMG = 0.25  # harmonic setup+solve over pyamg Ruge–Stuben setup+solve
 SIGMA_VS_HARMONIC = 3.0  # every σ > 0, paper rule, over our own harmonic solve
+#: Largest n whose σ > 0 paper-rule cases time the harmonic solve beside each run (the ratio's
+#: denominator from the same process and minutes; above it the memory target is what counts)
+PAIRED_MAX = 2048
 SIGMA0_VS_FMM = 1.0  # σ = 0 over scikit-fmm travel_time
 EXACT_VS_PAPER = 1.5  # exact rule over the paper rule, every σ
 MAX_EXPONENT = 1.1  # time ∝ cells^e, 256² to 2040²
@@ -348,6 +351,38 @@ def _warm_up(spec: dict) -> float:
     return time.perf_counter() - t
 
 
+def _paired_runs(spec: dict, world, state: dict, reps: int) -> tuple[list[dict], dict, float, bool]:
+    """The timed runs of a case whose target is a ratio to our harmonic solve, each between two
+    harmonic solves of the same world in the same process: H₀, S₁, H₁, S₂, ..., S_k, H_k.
+
+    Run i's ratio is S_i / ((H_{i-1} + H_i)/2), so a load change during the case enters both
+    sides of its ratio; the case reports the median of these ratios (``paired["ratio"]``). The
+    peak memory is that of the case's own runs: the peak is reset before each of them and read
+    after it (the harmonic solves in between are not in it). Returns (runs, paired, peak MB,
+    whether the peak could be reset).
+    """
+    hspec = dict(family=spec["family"], n=spec["n"], solver=spec["paired"])
+    _warm_up(hspec)  # the harmonic solve's kernels and caches, as its own case has them
+    hstate: dict = {}
+    hs = [_solve_once(hspec, world, hstate)["time"]]
+    del hstate
+    runs: list[dict] = []
+    peak, reset_ok = 0.0, True
+    for i in range(reps):
+        reset_ok = _reset_peak() and reset_ok
+        runs.append(_solve_once(spec, world, state))
+        peak = max(peak, _rss_mb("VmHWM"))
+        hstate = {}
+        hs.append(_solve_once(hspec, world, hstate)["time"])
+        del hstate
+        if i == 0 and runs[0]["time"] > spec.get("rep_limit_s", 10.0):
+            break  # one run is all that is affordable
+    ratios = [r["time"] / (0.5 * (hs[i] + hs[i + 1])) for i, r in enumerate(runs)]
+    paired = dict(solver=spec["paired"], harmonic_times=hs, ratios=ratios,
+                  ratio=float(np.median(ratios)), harmonic=float(np.median(hs)))
+    return runs, paired, peak, reset_ok
+
+
 def run_case(spec: dict, cache: Path | None, outdir: Path | None, *, warm: bool = True) -> dict:
     """Run one benchmark case and return its metrics (the child's entry point).
 
@@ -367,14 +402,19 @@ def run_case(spec: dict, cache: Path | None, outdir: Path | None, *, warm: bool 
         state["A"], state["b"], state["free_flat"] = laplace_system(world)
     res["copy_s"] = _copy_time(res["cells"])
     res["baseline_mb"] = _rss_mb("VmRSS")
-    reset_ok = _reset_peak()
     reps = int(spec.get("reps", 3))
     runs = []
-    for i in range(reps):
-        runs.append(_solve_once(spec, world, state))
-        if i == 0 and runs[0]["time"] > spec.get("rep_limit_s", 10.0):
-            break  # one run is all that is affordable
-    res["peak_mb"] = _rss_mb("VmHWM") if reset_ok else _rss_mb("VmHWM")
+    paired = spec.get("paired")
+    if paired:
+        runs, res["paired"], peak, reset_ok = _paired_runs(spec, world, state, reps)
+        res["peak_mb"] = peak
+    else:
+        reset_ok = _reset_peak()
+        for i in range(reps):
+            runs.append(_solve_once(spec, world, state))
+            if i == 0 and runs[0]["time"] > spec.get("rep_limit_s", 10.0):
+                break  # one run is all that is affordable
+        res["peak_mb"] = _rss_mb("VmHWM")
     res["peak_method"] = "VmHWM after clear_refs" if reset_ok else "ru_maxrss (process lifetime)"
     # the solve's own peak: the first run's VmHWM read right after its solve (the HJB cases then
     # build bellman_residual's stencil and differences, which peak_mb includes)
@@ -421,14 +461,16 @@ class Plan:
 
 def make_plan(families: Sequence[str], sizes: Sequence[int], *, reps: int, vi_cap: int,
               vi_size: int, direct_max: int, pyamg_max: int, all_families_max: int,
-              exact_max: int, sigmas: Sequence[float] = SIGMAS) -> Plan:
+              exact_max: int, sigmas: Sequence[float] = SIGMAS,
+              paired_max: int = PAIRED_MAX) -> Plan:
     """The ordered list of cases, most important first, so that a time budget cuts the least useful.
 
     First the maze (the issue's target map) up to 1024², then every other family at the smallest
     size, then the maze above 1024², then the other families at the remaining sizes
     ≤ ``all_families_max``. The exact rule runs above ``exact_max`` only at σ = 0.5; pyamg up
     to ``pyamg_max``; the direct solve up to ``direct_max``; value iteration on the maze at
-    ``vi_size`` only.
+    ``vi_size`` only. The paper rule's σ > 0 cases up to ``paired_max`` time our harmonic solve
+    beside each run (:func:`_paired_runs`): their target is a ratio to it.
     """
     plan = Plan()
     ns = sorted(sizes)
@@ -450,7 +492,11 @@ def make_plan(families: Sequence[str], sizes: Sequence[int], *, reps: int, vi_ca
             for c in ("paper", "exact"):
                 if c == "exact" and n > exact_max and s != 0.5:
                     continue
-                plan.add(group="hjb", solver="hjbplan-hjb", sigma=float(s), control=c, **common)
+                extra = {}
+                if c == "paper" and s > 0 and n <= paired_max:
+                    extra["paired"] = "hjbplan-harmonic"  # its target is a ratio to it
+                plan.add(group="hjb", solver="hjbplan-hjb", sigma=float(s), control=c, **common,
+                         **extra)
         if f == "maze" and n == vi_size:
             for s in sigmas:
                 for c in ("paper", "exact"):
@@ -707,6 +753,14 @@ def write_report(results: list[dict], meta: dict, path: Path) -> str:
       "timing), then times the solve `reps` times (3, or 1 when one run takes over "
       f"{meta['rep_limit_s']:.0f} s) and reports the **median** wall time. The reps column says "
       "how many.")
+    if any(r.get("paired") for r in R):
+        A("- **σ > 0 against our harmonic solve** (the paper rule, up to "
+          f"{meta.get('paired_max', PAIRED_MAX)}²): the case's subprocess also times our harmonic "
+          "solve of the same map before and after each of its runs (H₀, S₁, H₁, ..., S_k, H_k); "
+          "run i's ratio is S_i / ((H_{i−1} + H_i)/2) and the target's verdict is the median of "
+          "these. The load of the machine then enters both sides of each ratio; the ratio to the "
+          "separate harmonic case is shown beside it. The harmonic solves are not in the case's "
+          "peak memory (the peak is reset before each of its runs and read after it).")
     A("- **Peak memory**: the subprocess's peak resident set (VmHWM of /proc/self/status) during "
       "the timed solves, reset with `/proc/self/clear_refs` just before them; it includes the "
       "interpreter, the libraries and the map (the *baseline* RSS before the solve is "
@@ -1051,7 +1105,16 @@ def _targets(R, meta) -> list[list[str]]:
                              control="paper"), "**missed** (no result)"])
             continue
         okb = r["bellman"] <= 1e-10
-        rows.append([label, f"{r['time']:.3f} s = {rr:.2f}× harmonic; Bellman {r['bellman']:.2g}",
+        pr = r.get("paired")
+        if pr:  # the verdict is the paired ratio: its denominator ran beside it
+            rs = ", ".join(f"{x:.2f}" for x in pr["ratios"])
+            txt = (f"{r['time']:.3f} s = **{pr['ratio']:.2f}×** the harmonic solve timed beside "
+                   f"it (median {pr['harmonic']:.3f} s; run ratios {rs}); {rr:.2f}× the "
+                   f"harmonic case above; Bellman {r['bellman']:.2g}")
+            rr = pr["ratio"]
+        else:
+            txt = f"{r['time']:.3f} s = {rr:.2f}× harmonic; Bellman {r['bellman']:.2g}"
+        rows.append([label, txt,
                      verdict(rr <= SIGMA_VS_HARMONIC and okb,
                              f"(by {rr / SIGMA_VS_HARMONIC:.1f}×)" if rr > SIGMA_VS_HARMONIC
                              else "(residual)")])
@@ -1362,7 +1425,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 command=cmd.strip(),
                 wall_s=time.perf_counter() - t_start + float(prev_meta.get("wall_s", 0.0)),
                 families=families, maze_source=_paper_maze()[1], vi_cap=args.vi_cap,
-                rep_limit_s=args.rep_limit, skipped=skipped,
+                rep_limit_s=args.rep_limit, skipped=skipped, paired_max=PAIRED_MAX,
                 load=(load0, os.getloadavg()), git=(git0, _git_state()))
     write_report(results, meta, args.out)
     if args.json is not None:

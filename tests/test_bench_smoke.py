@@ -105,6 +105,43 @@ def test_smoke_run_writes_the_table_and_values_agree(tmp_path):
             for c in ("paper", "exact"):
                 assert by[(fam, "hjbplan-hjb", s, c)]["bellman"] <= 1e-9
     assert "| room | 32×32 |" in text
+    # the paper rule's σ > 0 cases timed the harmonic solve before and after each run
+    for fam in ("room", "longmaze"):
+        for s in bench.SIGMAS:
+            for c in ("paper", "exact"):
+                r = by[(fam, "hjbplan-hjb", s, c)]
+                if c == "exact" or s == 0:
+                    assert "paired" not in r
+                    continue
+                pr = r["paired"]
+                assert len(pr["ratios"]) == r["reps"] == 1 and len(pr["harmonic_times"]) == 2
+                h0, h1 = pr["harmonic_times"]
+                assert pr["ratios"][0] == pytest.approx(r["time"] / (0.5 * (h0 + h1)))
+    assert "timed beside" not in text  # no maze: no target rows to show it in
+
+
+def _fake(solver, t, **spec):
+    return {"spec": dict(family="maze", n=1024, solver=solver, **spec), "time": t, "relres": 1e-11,
+            "bellman": 1e-11}
+
+
+@pytest.mark.parametrize("paired_ratio, verdict", [(2.5, "**met**"), (3.5, "**missed**")])
+def test_sigma_target_is_judged_on_the_paired_ratio(paired_ratio, verdict):
+    # the separate harmonic case says 4× (missed) / 2× (met): the paired ratio decides
+    sep = 4.0 if paired_ratio < 3 else 2.0
+    R = [_fake("hjbplan-harmonic", 1.0), _fake("pyamg", 5.0)]
+    for s in bench.SIGMAS:
+        for c in ("paper", "exact"):
+            r = _fake("hjbplan-hjb", sep, sigma=float(s), control=c)
+            if c == "paper" and s > 0:
+                r["paired"] = dict(ratio=paired_ratio, ratios=[paired_ratio], harmonic=1.0)
+            R.append(r)
+    R.append(_fake("skfmm", 1.0))
+    rows = {row[0]: row for row in bench._targets(R, {})}
+    row = rows["σ = 50, paper rule ≤ 3× our harmonic, Bellman ≤ 1e-10"]
+    assert row[2].startswith(verdict), row
+    assert f"**{paired_ratio:.2f}×** the harmonic solve timed beside it" in row[1]
+    assert f"{sep:.2f}× the harmonic case above" in row[1]
 
 
 def test_value_iteration_case_is_extrapolated():
