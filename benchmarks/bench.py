@@ -355,15 +355,19 @@ def _paired_runs(spec: dict, world, state: dict, reps: int) -> tuple[list[dict],
     """The timed runs of a case whose target is a ratio to our harmonic solve, each between two
     harmonic solves of the same world in the same process: H₀, S₁, H₁, S₂, ..., S_k, H_k.
 
-    Run i's ratio is S_i / ((H_{i-1} + H_i)/2), so a load change during the case enters both
-    sides of its ratio; the case reports the median of these ratios (``paired["ratio"]``). The
-    peak memory is that of the case's own runs: the peak is reset before each of them and read
-    after it (the harmonic solves in between are not in it). Returns (runs, paired, peak MB,
+    One untimed harmonic solve comes first. Run i's ratio is S_i / ((H_{i-1} + H_i)/2), so a
+    load change during the case enters both sides of its ratio; the case reports the median of
+    these ratios (``paired["ratio"]``). The peak memory is that of the case's own runs: the peak
+    is reset before each of them and read after it (the harmonic solves in between are not in
+    it). Returns (runs, paired, peak MB,
     whether the peak could be reset).
     """
     hspec = dict(family=spec["family"], n=spec["n"], solver=spec["paired"])
     _warm_up(hspec)  # the harmonic solve's kernels and caches, as its own case has them
     hstate: dict = {}
+    # an untimed first solve on this map: the first one in a process pays its first touches
+    # (1024² maze: 0.64–0.80 s against 0.48–0.56 s after), which the separate case's median hides
+    _solve_once(hspec, world, hstate)
     hs = [_solve_once(hspec, world, hstate)["time"]]
     del hstate
     runs: list[dict] = []
@@ -756,11 +760,12 @@ def write_report(results: list[dict], meta: dict, path: Path) -> str:
     if any(r.get("paired") for r in R):
         A("- **σ > 0 against our harmonic solve** (the paper rule, up to "
           f"{meta.get('paired_max', PAIRED_MAX)}²): the case's subprocess also times our harmonic "
-          "solve of the same map before and after each of its runs (H₀, S₁, H₁, ..., S_k, H_k); "
-          "run i's ratio is S_i / ((H_{i−1} + H_i)/2) and the target's verdict is the median of "
-          "these. The load of the machine then enters both sides of each ratio; the ratio to the "
-          "separate harmonic case is shown beside it. The harmonic solves are not in the case's "
-          "peak memory (the peak is reset before each of its runs and read after it).")
+          "solve of the same map before and after each of its runs (H₀, S₁, H₁, ..., S_k, H_k, "
+          "after one untimed harmonic solve); run i's ratio is S_i / ((H_{i−1} + H_i)/2) and "
+          "the target's verdict is the median of these. The load of the machine then enters "
+          "both sides of each ratio; the ratio to the separate harmonic case is shown beside "
+          "it. The harmonic solves are not in the case's peak memory (the peak is reset before "
+          "each of its runs and read after it).")
     A("- **Peak memory**: the subprocess's peak resident set (VmHWM of /proc/self/status) during "
       "the timed solves, reset with `/proc/self/clear_refs` just before them; it includes the "
       "interpreter, the libraries and the map (the *baseline* RSS before the solve is "
