@@ -359,8 +359,7 @@ def _paired_runs(spec: dict, world, state: dict, reps: int) -> tuple[list[dict],
     load change during the case enters both sides of its ratio; the case reports the median of
     these ratios (``paired["ratio"]``). The peak memory is that of the case's own runs: the peak
     is reset before each of them and read after it (the harmonic solves in between are not in
-    it). Returns (runs, paired, peak MB,
-    whether the peak could be reset).
+    it). Returns (runs, paired, peak MB, whether the peak could be reset).
     """
     hspec = dict(family=spec["family"], n=spec["n"], solver=spec["paired"])
     _warm_up(hspec)  # the harmonic solve's kernels and caches, as its own case has them
