@@ -351,39 +351,23 @@ def _warm_up(spec: dict) -> float:
     return time.perf_counter() - t
 
 
-def _paired_runs(spec: dict, world, state: dict, reps: int) -> tuple[list[dict], dict, float, bool]:
-    """The timed runs of a case whose target is a ratio to our harmonic solve, each between two
-    harmonic solves of the same world in the same process: H₀, S₁, H₁, S₂, ..., S_k, H_k.
+def _harmonic_timer(spec: dict, world):
+    """For a case whose target is a ratio to our harmonic solve (``spec["paired"]``): a function
+    that times one such solve of ``world`` (warmed up here, plus one untimed solve: the first in
+    a process pays its first touches, 1024² maze 0.64–0.80 s against 0.48–0.56 s after).
 
-    One untimed harmonic solve comes first. Run i's ratio is S_i / ((H_{i-1} + H_i)/2), so a
-    load change during the case enters both sides of its ratio; the case reports the median of
-    these ratios (``paired["ratio"]``). The peak memory is that of the case's own runs: the peak
-    is reset before each of them and read after it (the harmonic solves in between are not in
-    it). Returns (runs, paired, peak MB, whether the peak could be reset).
+    :func:`run_case` calls it before the case's first run and after each run (H₀, S₁, H₁, ...,
+    S_k, H_k); run i's ratio is S_i / ((H_{i-1} + H_i)/2), so a load change during the case
+    enters both sides of it.
     """
     hspec = dict(family=spec["family"], n=spec["n"], solver=spec["paired"])
     _warm_up(hspec)  # the harmonic solve's kernels and caches, as its own case has them
-    hstate: dict = {}
-    # an untimed first solve on this map: the first one in a process pays its first touches
-    # (1024² maze: 0.64–0.80 s against 0.48–0.56 s after), which the separate case's median hides
-    _solve_once(hspec, world, hstate)
-    hs = [_solve_once(hspec, world, hstate)["time"]]
-    del hstate
-    runs: list[dict] = []
-    peak, reset_ok = 0.0, True
-    for i in range(reps):
-        reset_ok = _reset_peak() and reset_ok
-        runs.append(_solve_once(spec, world, state))
-        peak = max(peak, _rss_mb("VmHWM"))
-        hstate = {}
-        hs.append(_solve_once(hspec, world, hstate)["time"])
-        del hstate
-        if i == 0 and runs[0]["time"] > spec.get("rep_limit_s", 10.0):
-            break  # one run is all that is affordable
-    ratios = [r["time"] / (0.5 * (hs[i] + hs[i + 1])) for i, r in enumerate(runs)]
-    paired = dict(solver=spec["paired"], harmonic_times=hs, ratios=ratios,
-                  ratio=float(np.median(ratios)), harmonic=float(np.median(hs)))
-    return runs, paired, peak, reset_ok
+
+    def timed() -> float:
+        return _solve_once(hspec, world, {})["time"]  # its value field is dropped at once
+
+    timed()
+    return timed
 
 
 def run_case(spec: dict, cache: Path | None, outdir: Path | None, *, warm: bool = True) -> dict:
@@ -407,17 +391,24 @@ def run_case(spec: dict, cache: Path | None, outdir: Path | None, *, warm: bool 
     res["baseline_mb"] = _rss_mb("VmRSS")
     reps = int(spec.get("reps", 3))
     runs = []
-    paired = spec.get("paired")
-    if paired:
-        runs, res["paired"], peak, reset_ok = _paired_runs(spec, world, state, reps)
-        res["peak_mb"] = peak
-    else:
-        reset_ok = _reset_peak()
-        for i in range(reps):
-            runs.append(_solve_once(spec, world, state))
-            if i == 0 and runs[0]["time"] > spec.get("rep_limit_s", 10.0):
-                break  # one run is all that is affordable
-        res["peak_mb"] = _rss_mb("VmHWM")
+    harmonic = _harmonic_timer(spec, world) if spec.get("paired") else None
+    hs = [harmonic()] if harmonic else []
+    # the peak is reset before each run and read after it: the paired harmonic solves between
+    # the runs are not in it
+    peak, reset_ok = 0.0, True
+    for i in range(reps):
+        reset_ok = _reset_peak() and reset_ok
+        runs.append(_solve_once(spec, world, state))
+        peak = max(peak, _rss_mb("VmHWM"))
+        if harmonic:
+            hs.append(harmonic())
+        if i == 0 and runs[0]["time"] > spec.get("rep_limit_s", 10.0):
+            break  # one run is all that is affordable
+    res["peak_mb"] = peak
+    if harmonic:
+        ratios = [r["time"] / (0.5 * (hs[k] + hs[k + 1])) for k, r in enumerate(runs)]
+        res["paired"] = dict(solver=spec["paired"], harmonic_times=hs, ratios=ratios,
+                             ratio=float(np.median(ratios)), harmonic=float(np.median(hs)))
     res["peak_method"] = "VmHWM after clear_refs" if reset_ok else "ru_maxrss (process lifetime)"
     # the solve's own peak: the first run's VmHWM read right after its solve (the HJB cases then
     # build bellman_residual's stencil and differences, which peak_mb includes)
@@ -464,16 +455,15 @@ class Plan:
 
 def make_plan(families: Sequence[str], sizes: Sequence[int], *, reps: int, vi_cap: int,
               vi_size: int, direct_max: int, pyamg_max: int, all_families_max: int,
-              exact_max: int, sigmas: Sequence[float] = SIGMAS,
-              paired_max: int = PAIRED_MAX) -> Plan:
+              exact_max: int, sigmas: Sequence[float] = SIGMAS) -> Plan:
     """The ordered list of cases, most important first, so that a time budget cuts the least useful.
 
     First the maze (the issue's target map) up to 1024², then every other family at the smallest
     size, then the maze above 1024², then the other families at the remaining sizes
     ≤ ``all_families_max``. The exact rule runs above ``exact_max`` only at σ = 0.5; pyamg up
     to ``pyamg_max``; the direct solve up to ``direct_max``; value iteration on the maze at
-    ``vi_size`` only. The paper rule's σ > 0 cases up to ``paired_max`` time our harmonic solve
-    beside each run (:func:`_paired_runs`): their target is a ratio to it.
+    ``vi_size`` only. The paper rule's σ > 0 cases up to ``PAIRED_MAX`` time our harmonic solve
+    beside each run (:func:`_harmonic_timer`): their target is a ratio to it.
     """
     plan = Plan()
     ns = sorted(sizes)
@@ -496,7 +486,7 @@ def make_plan(families: Sequence[str], sizes: Sequence[int], *, reps: int, vi_ca
                 if c == "exact" and n > exact_max and s != 0.5:
                     continue
                 extra = {}
-                if c == "paper" and s > 0 and n <= paired_max:
+                if c == "paper" and s > 0 and n <= PAIRED_MAX:
                     extra["paired"] = "hjbplan-harmonic"  # its target is a ratio to it
                 plan.add(group="hjb", solver="hjbplan-hjb", sigma=float(s), control=c, **common,
                          **extra)
@@ -1115,7 +1105,7 @@ def _targets(R, meta) -> list[list[str]]:
             txt = (f"{r['time']:.3f} s = **{pr['ratio']:.2f}×** the harmonic solve timed beside "
                    f"it (median {pr['harmonic']:.3f} s; run ratios {rs}); {rr:.2f}× the "
                    f"harmonic case above; Bellman {r['bellman']:.2g}")
-            rr = pr["ratio"]
+            rr = pr["ratio"]  # the verdict's ratio
         else:
             txt = f"{r['time']:.3f} s = {rr:.2f}× harmonic; Bellman {r['bellman']:.2g}"
         rows.append([label, txt,
