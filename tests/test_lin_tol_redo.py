@@ -46,3 +46,20 @@ def test_without_the_redo_the_same_solve_stalls(loose_evaluations, monkeypatch, 
     got = solve_hjb(w, sigma=0.5, gamma=0.99, linear_solver=linear_solver, multilevel=False,
                     max_iter=40, tol=1e-10, throw=False)
     assert not got.converged and got.residuals[-1] > 1e-8
+
+
+@pytest.mark.skipif("multigrid" not in SOLVERS, reason="the Laplace-preconditioned path needs numba")
+def test_the_standard_form_at_large_sigma_does_not_stall_on_met_warm_starts():
+    # σ² ≥ LAPLACE_SIGMA2·δ in the standard formulation: the right-hand side carries the boundary
+    # costs, so a relative linear residual at the cap (1e-6 or δ/σ²) still leaves a scaled
+    # Bellman residual of ~1e-3 to 1, and the next evaluation's warm start meets its tolerance.
+    # Before the continuation applied above the floor too, PI repeated zero-iteration
+    # evaluations there (1020² maze: stalled at 4.0e-3 with the cap 1e-6, at 1.2 with δ/σ²; this map: at 1.9).
+    # Its iterative floor stays above the deviation form's: 1.2e-9 here (tol 1e-10 stagnates).
+    w = mapgen.random_map(120, 0.3, 0)
+    kw = dict(sigma=50.0, gamma=0.99, formulation="standard", multilevel=False)
+    ref = solve_hjb(w, linear_solver="direct", tol=1e-10, **kw)
+    got = solve_hjb(w, linear_solver="multigrid", tol=1e-8, max_iter=30, throw=False, **kw)
+    assert got.linear_solver.startswith("bicgstab+laplace-mg")
+    assert got.converged and got.residuals[-1] <= 1e-8, got.residuals
+    np.testing.assert_allclose(got.value, ref.value, rtol=0, atol=1e-9)

@@ -97,14 +97,17 @@ LIN_TOL_FACTOR = 1e-3
 LIN_TOL_CAP_LOOSE = 1e-3
 LIN_TOL_FLOOR = 1e-11
 LIN_TOL_BELOW = 0.1
-#: ... but an evaluation at that floor whose warm start already met it (zero Krylov iterations)
+#: ... but an evaluation whose warm start already met its tolerance (zero Krylov iterations)
 #: changes nothing, so it is continued to LIN_TOL_REDO × its starting residual (only where that
 #: is ≥ LIN_TOL_MIN, and for at most LIN_TOL_REDO_ITERS iterations: near the attainable accuracy
 #: BiCGStab stalls — a continuation after one iteration ran 100 iterations at 3e-12 on the
 #: incremental benchmark's σ = 50 map, 7 s): the relative 2-norm floor does not bound the
 #: max-norm Bellman residual, and without this random_map(512, 0.3) at σ = 0.5 spent 12 of its
 #: 20 evaluations at zero iterations, the residual creeping from 1.4e-10 to 9.7e-11 by the
-#: sweeps alone.
+#: sweeps alone. Above the floor as well: in the standard formulation at σ² ≥ LAPLACE_SIGMA2·δ the
+#: right-hand side carries the boundary costs, so an evaluation at the cap leaves a scaled Bellman
+#: residual of 1e-3 to 1 and the next warm start meets its tolerance (1020² maze, σ = 50: PI
+#: stalled at 4.0e-3 with the cap 1e-6, at 1.2 with δ/σ²; continued, it converges).
 LIN_TOL_REDO = 1e-2
 LIN_TOL_MIN = 1e-14
 LIN_TOL_REDO_ITERS = 30
@@ -435,10 +438,10 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
         # from the last step only: every exit from this loop comes right after a step)
         u = w = N = None
         U_new, info = prob.evaluate(U, system, linear_solver, lin_tol, lin_cache)
-        if (lin_tol <= floor and info.converged and info.iterations == 0
+        if (info.converged and info.iterations == 0
                 and info.method != "direct" and info.residuals
                 and LIN_TOL_REDO * info.residuals[0] >= LIN_TOL_MIN):
-            # the warm start already met the floor: continue (its info stands: it met its
+            # the warm start already met the tolerance: continue (its info stands: it met its
             # tolerance; the continuation, capped, is kept where it lowered the residual)
             U_more, more = prob.evaluate(U_new, system, linear_solver,
                                          LIN_TOL_REDO * info.residuals[0], lin_cache,
@@ -624,7 +627,9 @@ def solve_hjb(
         c(x) ≥ 0 per free cell, paid per unit time (eq. 2); default 0.
     formulation : {"auto", "standard", "deviation"}
         Unknown J (standard) or U = J − Φ (deviation, default for σ² ≥ δ; with a multilevel start
-        only for σ² > 25δ, see ``DEVIATION_SIGMA2``).
+        only for σ² > 25δ, see ``DEVIATION_SIGMA2``). The standard form at σ² ≫ δ loses digits
+        with the iterative solvers: the Krylov solve's relative floor (~1e-13) times the boundary
+        costs in its right-hand side bounds the scaled residual (~1e-9 on a 120² map at σ = 50).
     linear_solver : {"auto", "direct", "amg", "multigrid"}
         Solver of the policy-evaluation systems (see :mod:`hjbplan.solvers.linalg`).
     initial : array of the world's shape, optional
