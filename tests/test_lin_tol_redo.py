@@ -63,3 +63,13 @@ def test_the_standard_form_at_large_sigma_does_not_stall_on_met_warm_starts():
     assert got.linear_solver.startswith("bicgstab+laplace-mg")
     assert got.converged and got.residuals[-1] <= 1e-8, got.residuals
     np.testing.assert_allclose(got.value, ref.value, rtol=0, atol=1e-9)
+
+
+def test_a_standard_form_stuck_at_its_floor_says_to_use_the_deviation_form():
+    # the standard form at σ = 1000 cannot reach 1e-10 even with sparse LU (floor ~5e-10 on this
+    # map); the error names the remedy, the deviation form reaches the tolerance
+    w = mapgen.random_map(60, 0.3, 1)
+    kw = dict(sigma=1000.0, gamma=0.99, linear_solver="direct", max_iter=30)
+    with pytest.raises(hjb.ConvergenceError, match="formulation='auto'"):
+        solve_hjb(w, formulation="standard", **kw)
+    assert solve_hjb(w, formulation="auto", **kw).converged

@@ -711,6 +711,10 @@ def solve_hjb(
     if throw and out.status is not Status.CONVERGED:
         extra = (f"; {out.linear_misses} linear solve(s) missed their tolerance"
                  if out.linear_misses else "")
+        if formulation == "standard" and sigma**2 >= world.spacing:
+            extra += ("; formulation='standard' at σ² >= δ carries σ² times the boundary costs, "
+                      "so its round-off floor can lie above tol: use formulation='auto' (the "
+                      "deviation from Φ) or a looser tol")
         raise ConvergenceError(
             f"{head} did not converge: Bellman residual {sol.residual:.3g} > tol {tol:.3g} after "
             f"{out.iterations} iterations ({out.status.message}){extra}.", sol)
