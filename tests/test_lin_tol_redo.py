@@ -54,8 +54,9 @@ def test_the_standard_form_at_large_sigma_does_not_stall_on_met_warm_starts():
     # costs, so a relative linear residual at the cap (1e-6 or δ/σ²) still leaves a scaled
     # Bellman residual of ~1e-3 to 1, and the next evaluation's warm start meets its tolerance.
     # Before the continuation applied above the floor too, PI repeated zero-iteration
-    # evaluations there (1020² maze: stalled at 4.0e-3 with the cap 1e-6, at 1.2 with δ/σ²; this map: at 1.9).
-    # Its iterative floor stays above the deviation form's: 1.2e-9 here (tol 1e-10 stagnates).
+    # evaluations there (1020² maze: stalled at 4.0e-3 with the cap 1e-6, at 1.2 with δ/σ²;
+    # this map: at 1.9). Its iterative floor stays above the deviation form's: 1.2e-9 here
+    # (tol 1e-10 stagnates).
     w = mapgen.random_map(120, 0.3, 0)
     kw = dict(sigma=50.0, gamma=0.99, formulation="standard", multilevel=False)
     ref = solve_hjb(w, linear_solver="direct", tol=1e-10, **kw)
@@ -66,8 +67,9 @@ def test_the_standard_form_at_large_sigma_does_not_stall_on_met_warm_starts():
 
 
 def test_a_standard_form_stuck_at_its_floor_says_to_use_the_deviation_form():
-    # the standard form at σ = 1000 cannot reach 1e-10 even with sparse LU (floor ~5e-10 on this
-    # map); the error names the remedy, the deviation form reaches the tolerance
+    # the standard form at σ = 1000 cannot reach 1e-10 even with sparse LU (it stagnates at
+    # 4.4e-10 to 5.6e-10 on this map); the error names the remedy, and the deviation form
+    # reaches the tolerance
     w = mapgen.random_map(60, 0.3, 1)
     kw = dict(sigma=1000.0, gamma=0.99, linear_solver="direct", max_iter=30)
     with pytest.raises(hjb.ConvergenceError, match="formulation='auto'"):
