@@ -75,3 +75,17 @@ def test_a_standard_form_stuck_at_its_floor_says_to_use_the_deviation_form():
     with pytest.raises(hjb.ConvergenceError, match="formulation='auto'"):
         solve_hjb(w, formulation="standard", **kw)
     assert solve_hjb(w, formulation="auto", **kw).converged
+
+
+@pytest.mark.parametrize("linear_solver", SOLVERS)
+def test_missed_evaluations_are_redone_once_they_stop_helping(linear_solver):
+    # σ = 0.1 without discount: the evaluation systems are nearly singular transport, BiCGStab
+    # stalls at ~1e-2 relative in most of them, and those inexact evaluations (each still cut its
+    # residual 10×) left the Bellman residual wandering: STAGNATED at 8e-2 after 24 iterations
+    # (30.8 s). Once a miss is not followed by a lower outer residual, misses are redone by LU.
+    w = mapgen.random_map(100, 0.3, 0)
+    kw = dict(sigma=0.1, gamma=1.0, multilevel=False)
+    ref = solve_hjb(w, linear_solver="direct", **kw)
+    got = solve_hjb(w, linear_solver=linear_solver, max_iter=40, throw=False, **kw)
+    assert got.converged, got.residuals
+    np.testing.assert_allclose(got.value, ref.value, rtol=0, atol=1e-9)

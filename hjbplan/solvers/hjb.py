@@ -417,10 +417,15 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
     lin_cap = LIN_TOL_CAP
     if prob.sigma**2 >= LAPLACE_SIGMA2 * world.spacing:
         lin_cap = max(LIN_TOL_CAP, min(LIN_TOL_CAP_LOOSE, world.spacing / prob.sigma**2))
+    miss_res = None  # the outer residual before the last evaluation that missed, if it did
+    misses_hurt = False  # ... and the outer residual did not fall after it: redo misses directly
     for it in range(cap + 1):
         u, w, N, inc = prob.step(U)
         res = prob.residual(N, inc)
         del inc
+        if miss_res is not None and not res < miss_res:
+            misses_hurt = True
+        miss_res = None
         if _record(out, res, it, tol, cap, "policy", callback):
             break
         if _stagnated(out.hist):
@@ -452,12 +457,16 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
         if not info.converged:
             out.linear_misses += 1
             # an inexact evaluation that still cut its residual 10× is progress for PI (the outer
-            # Bellman residual decides convergence); one that did not is redone directly
-            stalled = not (info.residuals and info.residuals[-1] <= 0.1 * info.residuals[0])
+            # Bellman residual decides convergence); one that did not is redone directly, and so
+            # is every miss once one was not followed by a lower outer residual
+            stalled = misses_hurt or not (info.residuals
+                                          and info.residuals[-1] <= 0.1 * info.residuals[0])
             if stalled and info.method != "direct" and st.m <= DIRECT_FALLBACK_LIMIT:
                 U_new, _ = prob.evaluate(U, system, "direct", lin_tol)
                 if "direct" not in out.linear_solver:
                     out.linear_solver += " (direct where it missed)"
+            elif not stalled:
+                miss_res = res
         U = U_new
         del system, U_new
         if nsweeps:
@@ -711,6 +720,11 @@ def solve_hjb(
     if throw and out.status is not Status.CONVERGED:
         extra = (f"; {out.linear_misses} linear solve(s) missed their tolerance"
                  if out.linear_misses else "")
+        if gamma == 1.0 and not np.any(np.asarray(prob.c)):
+            extra += ("; with γ = 1 and no running cost, time costs nothing: a policy that keeps "
+                      "the vehicle off the walls for astronomically long is as good as any, and "
+                      "its evaluation system is numerically singular; use gamma < 1 or a "
+                      "running_cost > 0")
         if formulation == "standard" and sigma**2 >= world.spacing:
             extra += ("; formulation='standard' at σ² >= δ carries σ² times the boundary costs, "
                       "so its round-off floor can lie above tol: use formulation='auto' (the "
