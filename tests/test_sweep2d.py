@@ -203,3 +203,55 @@ def test_sweeps2_equal_generic_and_a_naive_sweep(kind, rule):
                     exact, 1, 3)
     np.testing.assert_array_equal(x, y)
 
+
+
+def _naive_deviation_sweeps(base, uext, st, order, sigma, lam, dl, cost, rule, nsweeps):
+    """:func:`_naive_sweeps` on U = J − base with U's own diffusion sum (the deviation form)."""
+    uext = uext.copy()
+    for _ in range(nsweeps):
+        for k in order:
+            x = st.free_flat[k]
+            dU = uext[st.nbr[k]] - uext[x]
+            d = base[st.nbr[k]] - base[x] + dU
+            p = ChainParams(sigma, lam, dl, np.array([cost[k]]))
+            inc = improve(d[None], np.array([base[x] + uext[x]]), rule, p, np.array([dU.sum()]))[3]
+            uext[x] += inc[0]
+    return uext
+
+
+@pytest.mark.parametrize("kind", ["plain", "periodic", "reflecting"])
+@pytest.mark.parametrize("rule", ["paper", "exact"])
+def test_deviation_sweeps_equal_a_naive_sweep(kind, rule):
+    w = _world(kind)
+    st = build_stencil(w)
+    rng = np.random.default_rng(3)
+    base = _field(w, st, rng)
+    u0 = np.zeros(st.size + 1)
+    u0[st.free_flat] = rng.uniform(-0.2, 0.2, st.m)
+    sigma, lam, dl, exact = 1.3, -np.log(0.9), 0.8, rule == "exact"
+    cost = rng.uniform(0, 0.2, st.m)
+    order = np.argsort(base[st.free_flat] + u0[st.free_flat], kind="stable").astype(np.int64)
+    a = u0.copy()
+    _sweep._sweeps2_dev(base, a, order, st.nbr, st.free_flat, sigma**2, lam, dl, cost, 1, exact,
+                        2, 1)
+    ref = _naive_deviation_sweeps(base, u0, st, order, sigma, lam, dl, cost, rule, 2)
+    np.testing.assert_allclose(a, ref, atol=1e-13, rtol=0)
+    assert np.max(np.abs(a - u0)) > 1e-3  # the sweeps did change the field
+    off = np.ones(st.size + 1, bool)
+    off[st.free_flat] = False
+    assert not np.any(a[off])  # U stays 0 off the free nodes
+
+
+def test_deviation_form_sweeps_share_the_evaluations_fixed_point():
+    # Before, the deviation form at σ² ≤ 25δ swept J = Φ + U in the standard form. That re-adds
+    # Φ's round-off Laplacian times σ²/2 and stalled the Bellman residual above tol. On this
+    # map at σ = 5 it stagnated at 2.7e-10 after 24 iterations; it now converges in 4.
+    from hjbplan.problems import mapgen
+    from hjbplan.solvers.hjb import solve_hjb
+
+    w = mapgen.random_map(180, 0.3, 0)  # 22,242 free cells: Φ and the evaluations by multigrid
+    kw = dict(sigma=5.0, gamma=0.95, multilevel=False)
+    got = solve_hjb(w, max_iter=30, throw=False, **kw)
+    assert got.deviation is not None and got.converged, got.residuals
+    ref = solve_hjb(w, linear_solver="direct", **kw)
+    np.testing.assert_allclose(got.value, ref.value, rtol=0, atol=1e-9)

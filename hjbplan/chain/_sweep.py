@@ -786,6 +786,63 @@ def _sweeps2(ext, order, nbr, free_flat, sig2, lam, dl, cost, cstride, exact, ns
                     break
 
 
+@njit(cache=True)
+def _sweeps2_dev(base_ext, u_ext, order, nbr, free_flat, sig2, lam, dl, cost, cstride, exact,
+                 nsweeps, local):
+    """:func:`_sweeps2` in the deviation formulation: the unknown is U = J − Φ in ``u_ext`` (Φ and
+    the boundary costs in ``base_ext``), and the diffusion term is that of U alone, as in
+    :func:`_improve2` with ``deviation`` (Φ's own Laplacian is taken as exactly 0, so that these
+    sweeps and the evaluations share one fixed point; a sweep of J = Φ + U in the standard form
+    re-adds Φ's round-off times σ²/2 and stalls the Bellman residual, e.g. at 2.2e-10 on a 260²
+    random map at σ = 5)."""
+    m = order.size
+    D = PREFETCH_AHEAD
+    tab = _scan_table(sig2, lam, dl, True)
+    for _ in range(nsweeps):
+        for kk in range(m):
+            if kk + 2 * D < m:
+                k2 = order[kk + 2 * D]
+                _prefetch(nbr, k2)
+                _prefetch(free_flat, k2)
+            if kk + D < m:
+                k1 = order[kk + D]
+                _prefetch(u_ext, free_flat[k1])
+                _prefetch(u_ext, nbr[k1, 0])
+                _prefetch(u_ext, nbr[k1, 1])
+            k = order[kk]
+            x = free_flat[k]
+            q0, q1, q2, q3 = nbr[k, 0], nbr[k, 1], nbr[k, 2], nbr[k, 3]
+            c = cost[k * cstride]
+            b0 = base_ext[x]
+            f0 = base_ext[q0] - b0
+            f1 = base_ext[q1] - b0
+            f2 = base_ext[q2] - b0
+            f3 = base_ext[q3] - b0
+            for _l in range(local):
+                v0 = u_ext[x]
+                e0 = u_ext[q0] - v0
+                e1 = u_ext[q1] - v0
+                e2 = u_ext[q2] - v0
+                e3 = u_ext[q3] - v0
+                inc = _node2(f0 + e0, f1 + e1, f2 + e2, f3 + e3, b0 + v0,
+                             0.5 * sig2 * (e0 + e1 + e2 + e3), sig2, lam, dl, c, exact, tab)[4]
+                u_ext[x] += inc
+                if abs(inc) < 1e-16:
+                    break
+
+
+def upwind_sweeps_deviation(base_ext, u_ext, st, sigma, lam, spacing, cost, exact: bool,
+                            nsweeps: int = 2, local: int = 1) -> None:
+    """:func:`upwind_sweeps` in the deviation formulation, in place on ``u_ext`` (U on every free
+    node, 0 on the others); 2-D grids only (:func:`_sweeps2_dev`)."""
+    if st.ndim != 2:
+        raise ValueError("deviation-form sweeps are 2-D only")
+    order = np.argsort(base_ext[st.free_flat] + u_ext[st.free_flat]).astype(np.int64)
+    c, cstride = _cost_array(cost, st.m)
+    _sweeps2_dev(base_ext, u_ext, order, st.nbr, st.free_flat, float(sigma) ** 2, float(lam),
+                 float(spacing), c, cstride, bool(exact), int(nsweeps), int(local))
+
+
 def upwind_sweeps(ext, st, sigma, lam, spacing, cost, exact: bool, nsweeps: int = 2,
                   local: int = 4) -> None:
     """Run ``nsweeps`` upwind-ordered Gauss–Seidel sweeps in place on the extended vector ``ext``.

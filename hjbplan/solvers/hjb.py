@@ -352,9 +352,15 @@ class _Problem:
         )
 
     def sweep(self, U, nsweeps):
-        """Upwind-ordered Gauss–Seidel sweeps on J = base + U (see :mod:`hjbplan.chain._sweep`)."""
-        from ..chain._sweep import upwind_sweeps
+        """Upwind-ordered Gauss–Seidel sweeps on J = base + U (see :mod:`hjbplan.chain._sweep`);
+        in the deviation formulation on U itself, with U's diffusion term (the evaluations')."""
+        from ..chain._sweep import upwind_sweeps, upwind_sweeps_deviation
 
+        if self.deviation:  # _uext is 0 off the free nodes (as step() uses it)
+            self._uext[self.st.free_flat] = U
+            upwind_sweeps_deviation(self.base_ext, self._uext, self.st, self.sigma, self.p.lam,
+                                    self.delta, self.c, self.control == "exact", nsweeps)
+            return self._uext[self.st.free_flat]
         ext = self.st.extend(self.full(U), self.world.edge_cost)
         upwind_sweeps(ext, self.st, self.sigma, self.p.lam, self.delta, self.c,
                       self.control == "exact", nsweeps, local=1)
@@ -408,7 +414,8 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
     world, st = prob.world, prob.st
     nsweeps = 0
     if (prob.sigma**2 <= SWEEP_SIGMA2 * world.spacing and _sweep.AVAILABLE
-            and (prob.control == "paper" or world.ndim == 2)):
+            and (prob.control == "paper" or world.ndim == 2)
+            and (world.ndim == 2 or not prob.deviation)):  # deviation-form sweeps: 2-D only
         nsweeps = NSWEEPS
     if nsweeps and not ordered:
         U = prob.sweep(U, nsweeps)
