@@ -186,7 +186,8 @@ def test_sweeps2_equal_generic_and_a_naive_sweep(kind, rule):
     cost = rng.uniform(0, 0.2, st.m)
     order = np.argsort(ext0[st.free_flat], kind="stable").astype(np.int64)
     a, b = ext0.copy(), ext0.copy()
-    _sweep._sweeps2(a, order, st.nbr, st.free_flat, sigma**2, lam, dl, cost, 1, exact, 2, 1)
+    _sweep._sweeps2(a, order, st.nbr, st.free_flat, sigma**2, lam, dl, cost, 1, exact, 2, 1,
+                    np.zeros(1), 0)
     _sweep._sweeps(b, order, st.nbr, st.free_flat, 2, sigma**2, lam, dl, cost, exact, 2, 1)
     if rule == "paper":
         np.testing.assert_array_equal(a, b)
@@ -198,9 +199,10 @@ def test_sweeps2_equal_generic_and_a_naive_sweep(kind, rule):
     # a scalar running cost (stride 0) is the same as the array of it
     c, cs = _sweep._cost_array(0.1, st.m)
     x, y = ext0.copy(), ext0.copy()
-    _sweep._sweeps2(x, order, st.nbr, st.free_flat, sigma**2, lam, dl, c, cs, exact, 1, 3)
+    _sweep._sweeps2(x, order, st.nbr, st.free_flat, sigma**2, lam, dl, c, cs, exact, 1, 3,
+                    np.zeros(1), 0)
     _sweep._sweeps2(y, order, st.nbr, st.free_flat, sigma**2, lam, dl, np.full(st.m, 0.1), 1,
-                    exact, 1, 3)
+                    exact, 1, 3, np.zeros(1), 0)
     np.testing.assert_array_equal(x, y)
 
 
@@ -231,15 +233,24 @@ def test_deviation_sweeps_equal_a_naive_sweep(kind, rule):
     sigma, lam, dl, exact = 1.3, -np.log(0.9), 0.8, rule == "exact"
     cost = rng.uniform(0, 0.2, st.m)
     order = np.argsort(base[st.free_flat] + u0[st.free_flat], kind="stable").astype(np.int64)
-    a = u0.copy()
-    _sweep._sweeps2_dev(base, a, order, st.nbr, st.free_flat, sigma**2, lam, dl, cost, 1, exact,
-                        2, 1)
+    # the kernel sweeps J = base + U and takes the base's own difference sum out of the diffusion
+    # (given in sweep order)
+    lap = (base[st.nbr] - base[st.free_flat][:, None]).sum(axis=1)
+    ext = base + u0
+    _sweep._sweeps2(ext, order, st.nbr, st.free_flat, sigma**2, lam, dl, cost, 1, exact, 2, 1,
+                    lap[order], 1)
+    e2 = base + u0
+    _sweep.upwind_sweeps(e2, st, sigma, lam, dl, cost, exact, 2, 1, lap=lap)  # the wrapper orders it
+    np.testing.assert_allclose(e2, ext, atol=1e-15, rtol=0)
     ref = _naive_deviation_sweeps(base, u0, st, order, sigma, lam, dl, cost, rule, 2)
-    np.testing.assert_allclose(a, ref, atol=1e-13, rtol=0)
-    assert np.max(np.abs(a - u0)) > 1e-3  # the sweeps did change the field
-    off = np.ones(st.size + 1, bool)
-    off[st.free_flat] = False
-    assert not np.any(a[off])  # U stays 0 off the free nodes
+    got = ext - base
+    np.testing.assert_allclose(got[st.free_flat], ref[st.free_flat], atol=1e-13, rtol=0)
+    assert np.max(np.abs(got - u0)) > 1e-3  # the sweeps did change the field
+    # and it is not the standard form's sweep: that one has Φ's difference sum in its diffusion
+    std = base + u0
+    _sweep._sweeps2(std, order, st.nbr, st.free_flat, sigma**2, lam, dl, cost, 1, exact, 2, 1,
+                    np.zeros(1), 0)
+    assert np.max(np.abs(std - ext)) > 1e-3
 
 
 def test_deviation_form_sweeps_share_the_evaluations_fixed_point():

@@ -753,8 +753,13 @@ def _sweeps(ext, order, nbr, free_flat, n, sig2, lam, dl, cost, exact, nsweeps, 
 
 
 @njit(cache=True)
-def _sweeps2(ext, order, nbr, free_flat, sig2, lam, dl, cost, cstride, exact, nsweeps, local):
-    """2-D :func:`_sweeps` (scalar locals; the running cost is ``cost[k·cstride]``)."""
+def _sweeps2(ext, order, nbr, free_flat, sig2, lam, dl, cost, cstride, exact, nsweeps, local,
+             lap, lstride):
+    """2-D :func:`_sweeps` (scalar locals; the running cost is ``cost[k·cstride]``). The
+    diffusion term is σ²/2·(Σ_j d_j − ``lap[kk·lstride]``) at the kk-th node of ``order``: 0 in
+    the standard form; in the deviation form the base Φ's own difference sum Σ_j (Φ_j − Φ_0) of
+    node ``order[kk]`` (given in sweep order: read in the node's order it cost 20 % more), so
+    that the term is U's alone, as in :func:`_improve2` (the evaluations' fixed point)."""
     m = order.size
     D = PREFETCH_AHEAD
     tab = _scan_table(sig2, lam, dl, True)
@@ -773,90 +778,38 @@ def _sweeps2(ext, order, nbr, free_flat, sig2, lam, dl, cost, cstride, exact, ns
             x = free_flat[k]
             q0, q1, q2, q3 = nbr[k, 0], nbr[k, 1], nbr[k, 2], nbr[k, 3]
             c = cost[k * cstride]
+            lp = lap[kk * lstride]
             for _l in range(local):
                 J0 = ext[x]
                 d0 = ext[q0] - J0
                 d1 = ext[q1] - J0
                 d2 = ext[q2] - J0
                 d3 = ext[q3] - J0
-                inc = _node2(d0, d1, d2, d3, J0, 0.5 * sig2 * (d0 + d1 + d2 + d3), sig2, lam, dl,
-                             c, exact, tab)[4]
+                inc = _node2(d0, d1, d2, d3, J0, 0.5 * sig2 * ((d0 + d1 + d2 + d3) - lp), sig2,
+                             lam, dl, c, exact, tab)[4]
                 ext[x] += inc
                 if abs(inc) < 1e-16:
                     break
 
 
-@njit(cache=True)
-def _sweeps2_dev(base_ext, u_ext, order, nbr, free_flat, sig2, lam, dl, cost, cstride, exact,
-                 nsweeps, local):
-    """:func:`_sweeps2` in the deviation formulation: the unknown is U = J − Φ in ``u_ext`` (Φ and
-    the boundary costs in ``base_ext``), and the diffusion term is that of U alone, as in
-    :func:`_improve2` with ``deviation`` (Φ's own Laplacian is taken as exactly 0, so that these
-    sweeps and the evaluations share one fixed point; a sweep of J = Φ + U in the standard form
-    re-adds Φ's round-off times σ²/2 and stalls the Bellman residual, e.g. at 2.2e-10 on a 260²
-    random map at σ = 5)."""
-    m = order.size
-    D = PREFETCH_AHEAD
-    tab = _scan_table(sig2, lam, dl, True)
-    for _ in range(nsweeps):
-        for kk in range(m):
-            if kk + 2 * D < m:
-                k2 = order[kk + 2 * D]
-                _prefetch(nbr, k2)
-                _prefetch(free_flat, k2)
-            if kk + D < m:
-                k1 = order[kk + D]
-                _prefetch(u_ext, free_flat[k1])
-                _prefetch(u_ext, nbr[k1, 0])
-                _prefetch(u_ext, nbr[k1, 1])
-            k = order[kk]
-            x = free_flat[k]
-            q0, q1, q2, q3 = nbr[k, 0], nbr[k, 1], nbr[k, 2], nbr[k, 3]
-            c = cost[k * cstride]
-            b0 = base_ext[x]
-            f0 = base_ext[q0] - b0
-            f1 = base_ext[q1] - b0
-            f2 = base_ext[q2] - b0
-            f3 = base_ext[q3] - b0
-            for _l in range(local):
-                v0 = u_ext[x]
-                e0 = u_ext[q0] - v0
-                e1 = u_ext[q1] - v0
-                e2 = u_ext[q2] - v0
-                e3 = u_ext[q3] - v0
-                inc = _node2(f0 + e0, f1 + e1, f2 + e2, f3 + e3, b0 + v0,
-                             0.5 * sig2 * (e0 + e1 + e2 + e3), sig2, lam, dl, c, exact, tab)[4]
-                u_ext[x] += inc
-                if abs(inc) < 1e-16:
-                    break
-
-
-def upwind_sweeps_deviation(base_ext, u_ext, st, sigma, lam, spacing, cost, exact: bool,
-                            nsweeps: int = 2, local: int = 1) -> None:
-    """:func:`upwind_sweeps` in the deviation formulation, in place on ``u_ext`` (U on every free
-    node, 0 on the others); 2-D grids only (:func:`_sweeps2_dev`)."""
-    if st.ndim != 2:
-        raise ValueError("deviation-form sweeps are 2-D only")
-    order = np.argsort(base_ext[st.free_flat] + u_ext[st.free_flat]).astype(np.int64)
-    c, cstride = _cost_array(cost, st.m)
-    _sweeps2_dev(base_ext, u_ext, order, st.nbr, st.free_flat, float(sigma) ** 2, float(lam),
-                 float(spacing), c, cstride, bool(exact), int(nsweeps), int(local))
-
-
 def upwind_sweeps(ext, st, sigma, lam, spacing, cost, exact: bool, nsweeps: int = 2,
-                  local: int = 4) -> None:
+                  local: int = 4, lap=None) -> None:
     """Run ``nsweeps`` upwind-ordered Gauss–Seidel sweeps in place on the extended vector ``ext``.
 
     ``ext`` holds J on every node plus the edge slot (see :class:`hjbplan.stencil.Stencil`);
-    ``cost`` is the running cost, a number or one per free node (m,). Standard formulation only
-    (small σ). 2-D grids take the scalar kernel :func:`_sweeps2`, other dimensions the generic one.
+    ``cost`` is the running cost, a number or one per free node (m,). 2-D grids take the scalar
+    kernel :func:`_sweeps2`, other dimensions the generic one (standard formulation only).
+    ``lap`` (m,), 2-D only: the deviation form's Σ_j (Φ_j − Φ_0) per node (see :func:`_sweeps2`).
     """
     order = np.argsort(ext[st.free_flat]).astype(np.int64)  # introsort: 4× the stable sort
     if st.ndim == 2:
         c, cstride = _cost_array(cost, st.m)
+        lp, lstride = (np.zeros(1), 0) if lap is None else (np.asarray(lap, float)[order], 1)
         _sweeps2(ext, order, st.nbr, st.free_flat, float(sigma) ** 2, float(lam), float(spacing),
-                 c, cstride, bool(exact), int(nsweeps), int(local))
+                 c, cstride, bool(exact), int(nsweeps), int(local), lp, lstride)
         return
+    if lap is not None:
+        raise ValueError("deviation-form sweeps (lap=) are 2-D only")
     c = np.broadcast_to(np.asarray(cost, float), (st.m,)).copy()
     _sweeps(ext, order, np.ascontiguousarray(st.nbr), np.ascontiguousarray(st.free_flat),
             st.ndim, float(sigma) ** 2, float(lam), float(spacing), c, False, int(nsweeps),

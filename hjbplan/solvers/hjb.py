@@ -246,6 +246,7 @@ class _Problem:
             for j in range(2 * st.ndim):
                 self.lap_base += self._dbase(j)
         self._uext = np.zeros(st.size + 1)
+        self._lap_phi = None  # Σ_j (Φ_j − Φ_0) per node, for the deviation form's sweeps
 
     def laplace_preconditioner(self, linear_solver):
         """The preconditioner of this solve's evaluations by the Laplace system's multigrid
@@ -352,18 +353,24 @@ class _Problem:
         )
 
     def sweep(self, U, nsweeps):
-        """Upwind-ordered Gauss–Seidel sweeps on J = base + U (see :mod:`hjbplan.chain._sweep`);
-        in the deviation formulation on U itself, with U's diffusion term (the evaluations')."""
-        from ..chain._sweep import upwind_sweeps, upwind_sweeps_deviation
+        """Upwind-ordered Gauss–Seidel sweeps on J = base + U (see :mod:`hjbplan.chain._sweep`).
 
-        if self.deviation:  # _uext is 0 off the free nodes (as step() uses it)
-            self._uext[self.st.free_flat] = U
-            upwind_sweeps_deviation(self.base_ext, self._uext, self.st, self.sigma, self.p.lam,
-                                    self.delta, self.c, self.control == "exact", nsweeps)
-            return self._uext[self.st.free_flat]
+        In the deviation formulation the diffusion term is U's alone, as in the evaluations:
+        the sweeps get Φ's own difference sum per node to take out (without it they re-add Φ's
+        round-off Laplacian × σ²/2 and have another fixed point: random 180²–200² maps at σ = 5
+        stalled at 1.2e-10 to 4.7e-10)."""
+        from ..chain._sweep import upwind_sweeps
+
+        lap = None
+        if self.deviation:
+            if self._lap_phi is None:
+                self._lap_phi = np.zeros(self.st.m)
+                for j in range(2 * self.st.ndim):
+                    self._lap_phi += self._dbase(j)
+            lap = self._lap_phi
         ext = self.st.extend(self.full(U), self.world.edge_cost)
         upwind_sweeps(ext, self.st, self.sigma, self.p.lam, self.delta, self.c,
-                      self.control == "exact", nsweeps, local=1)
+                      self.control == "exact", nsweeps, local=1, lap=lap)
         return ext[self.st.free_flat] - self.base0
 
     def full(self, U):
