@@ -163,25 +163,36 @@ def test_improve2_equals_generic_and_vectorised(kind, rule, sigma):
         np.testing.assert_allclose(inc, ref[3], atol=1e-14)
 
 
-def _naive_sweeps(ext, st, order, sigma, lam, dl, cost, rule, nsweeps):
-    """Gauss–Seidel in ``order``, one node at a time with the vectorised rule (the slow way)."""
+def _case(kind, seed):
+    """A test world, its stencil, a generator and a random extended field J on it."""
+    w = _world(kind)
+    st = build_stencil(w)
+    rng = np.random.default_rng(seed)
+    return w, st, rng, _field(w, st, rng)
+
+
+def _naive_sweeps(ext, st, order, sigma, lam, dl, cost, rule, nsweeps, base=None):
+    """Gauss–Seidel in ``order``, one node at a time with the vectorised rule (the slow way).
+
+    With ``base``: the deviation form, ``ext`` holds U = J − base and the diffusion sum is U's."""
     ext = ext.copy()
+    b = np.zeros_like(ext) if base is None else base
     for _ in range(nsweeps):
         for k in order:
-            d = ext[st.nbr[k]] - ext[st.free_flat[k]]
+            x = st.free_flat[k]
+            dU = ext[st.nbr[k]] - ext[x]
+            d = b[st.nbr[k]] - b[x] + dU
             p = ChainParams(sigma, lam, dl, np.array([cost[k]]))
-            inc = improve(d[None], ext[st.free_flat[k : k + 1]], rule, p)[3]
-            ext[st.free_flat[k]] += inc[0]
+            dsum = None if base is None else np.array([dU.sum()])
+            inc = improve(d[None], np.array([b[x] + ext[x]]), rule, p, dsum)[3]
+            ext[x] += inc[0]
     return ext
 
 
 @pytest.mark.parametrize("kind", ["plain", "periodic", "reflecting"])
 @pytest.mark.parametrize("rule", ["paper", "exact"])
 def test_sweeps2_equal_generic_and_a_naive_sweep(kind, rule):
-    w = _world(kind)
-    st = build_stencil(w)
-    rng = np.random.default_rng(2)
-    ext0 = _field(w, st, rng)
+    w, st, rng, ext0 = _case(kind, 2)
     sigma, lam, dl, exact = 0.5, -np.log(0.9), 0.8, rule == "exact"
     cost = rng.uniform(0, 0.2, st.m)
     order = np.argsort(ext0[st.free_flat], kind="stable").astype(np.int64)
@@ -206,28 +217,10 @@ def test_sweeps2_equal_generic_and_a_naive_sweep(kind, rule):
     np.testing.assert_array_equal(x, y)
 
 
-
-def _naive_deviation_sweeps(base, uext, st, order, sigma, lam, dl, cost, rule, nsweeps):
-    """:func:`_naive_sweeps` on U = J − base with U's own diffusion sum (the deviation form)."""
-    uext = uext.copy()
-    for _ in range(nsweeps):
-        for k in order:
-            x = st.free_flat[k]
-            dU = uext[st.nbr[k]] - uext[x]
-            d = base[st.nbr[k]] - base[x] + dU
-            p = ChainParams(sigma, lam, dl, np.array([cost[k]]))
-            inc = improve(d[None], np.array([base[x] + uext[x]]), rule, p, np.array([dU.sum()]))[3]
-            uext[x] += inc[0]
-    return uext
-
-
 @pytest.mark.parametrize("kind", ["plain", "periodic", "reflecting"])
 @pytest.mark.parametrize("rule", ["paper", "exact"])
 def test_deviation_sweeps_equal_a_naive_sweep(kind, rule):
-    w = _world(kind)
-    st = build_stencil(w)
-    rng = np.random.default_rng(3)
-    base = _field(w, st, rng)
+    w, st, rng, base = _case(kind, 3)
     u0 = np.zeros(st.size + 1)
     u0[st.free_flat] = rng.uniform(-0.2, 0.2, st.m)
     sigma, lam, dl, exact = 1.3, -np.log(0.9), 0.8, rule == "exact"
@@ -242,7 +235,7 @@ def test_deviation_sweeps_equal_a_naive_sweep(kind, rule):
     e2 = base + u0
     _sweep.upwind_sweeps(e2, st, sigma, lam, dl, cost, exact, 2, 1, lap=lap)  # the wrapper orders it
     np.testing.assert_allclose(e2, ext, atol=1e-15, rtol=0)
-    ref = _naive_deviation_sweeps(base, u0, st, order, sigma, lam, dl, cost, rule, 2)
+    ref = _naive_sweeps(u0, st, order, sigma, lam, dl, cost, rule, 2, base=base)
     got = ext - base
     np.testing.assert_allclose(got[st.free_flat], ref[st.free_flat], atol=1e-13, rtol=0)
     assert np.max(np.abs(got - u0)) > 1e-3  # the sweeps did change the field
