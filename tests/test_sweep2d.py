@@ -2,7 +2,9 @@
 
 * ``_exact_theta`` (the exact rule's angle search) against a dense brute-force scan over θ;
 * ``_improve2`` / ``_sweeps2`` (2-D kernels) against the generic n-D kernels and against a
-  Gauss–Seidel sweep done node by node with the vectorised rule of hjbplan.chain.control.
+  Gauss–Seidel sweep done node by node with the vectorised rule of hjbplan.chain.control;
+* ``_sweeps2`` in the deviation form (Φ's difference sum taken out of the diffusion term) against
+  that naive sweep on U, and a σ = 5 solve it used to stall against sparse LU.
 """
 
 import numpy as np
