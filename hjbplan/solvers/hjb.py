@@ -241,12 +241,9 @@ class _Problem:
         # Σ_j (base_j − base_0), one neighbour column at a time: the (m, 2n) differences of the
         # base are not kept (at 4096² they are 0.4 GB; the numba kernels read base_ext directly).
         # The standard form's only: the deviation form drops Φ's Laplacian (see diffs)
-        self.lap_base = np.zeros(0 if deviation else st.m)
-        if not deviation:
-            for j in range(2 * st.ndim):
-                self.lap_base += self._dbase(j)
+        self.lap_base = np.zeros(0) if deviation else self._dbase_sum()
         self._uext = np.zeros(st.size + 1)
-        self._lap_phi = None  # Σ_j (Φ_j − Φ_0) per node, for the deviation form's sweeps
+        self._lap_phi = None  # the deviation form's _dbase_sum (Φ's), made for its sweeps
 
     def laplace_preconditioner(self, linear_solver):
         """The preconditioner of this solve's evaluations by the Laplace system's multigrid
@@ -277,6 +274,13 @@ class _Problem:
     def _dbase(self, j):
         """Column ``j`` of the base differences ``base_ext[nbr[:, j]] − base0``, shape (m,)."""
         return self.base_ext[self.st.nbr[:, j]] - self.base0
+
+    def _dbase_sum(self):
+        """Σ_j (base_j − base_0) per node, shape (m,), one neighbour column at a time."""
+        out = np.zeros(self.st.m)
+        for j in range(2 * self.st.ndim):
+            out += self._dbase(j)
+        return out
 
     def diffs(self, U):
         """Differences d (m, 2n), values J0 (m,) and diffusion sums of J = base + U.
@@ -364,9 +368,7 @@ class _Problem:
         lap = None
         if self.deviation:
             if self._lap_phi is None:
-                self._lap_phi = np.zeros(self.st.m)
-                for j in range(2 * self.st.ndim):
-                    self._lap_phi += self._dbase(j)
+                self._lap_phi = self._dbase_sum()
             lap = self._lap_phi
         ext = self.st.extend(self.full(U), self.world.edge_cost)
         upwind_sweeps(ext, self.st, self.sigma, self.p.lam, self.delta, self.c,
