@@ -1,6 +1,7 @@
 """The cap of the inexact evaluation tolerance follows σ: at σ² >= LAPLACE_SIGMA2·δ it is
 max(LIN_TOL_CAP, min(LIN_TOL_CAP_LOOSE, δ/σ²)) (the policy's share of the system is ~2δ/σ²),
-below it LIN_TOL_CAP. The answer is the same fixed point either way."""
+below it LIN_TOL_CAP, or LIN_TOL_CAP_SLOW from a cold start and after a slow step
+(tests/test_lin_tol_slow.py). The answer is the same fixed point either way."""
 
 import numpy as np
 import pytest
@@ -35,7 +36,8 @@ def _first(sol, cap):
     return min(cap, max(floor, hjb.LIN_TOL_FACTOR * sol.residuals[0]))
 
 
-@pytest.mark.parametrize(("sigma", "cap"), [(1.0, 1e-6), (2.0, 1e-6), (20.0, 2.5e-3), (100.0, 1e-4),
+# σ = 1 and 2 (σ² < 50δ) start cold here: their first evaluation gets LIN_TOL_CAP_SLOW
+@pytest.mark.parametrize(("sigma", "cap"), [(1.0, 1e-4), (2.0, 1e-4), (20.0, 2.5e-3), (100.0, 1e-4),
                                             (1e6, 1e-6)])
 def test_the_first_evaluation_is_solved_to_the_cap_of_its_sigma(monkeypatch, sigma, cap):
     seen = _tolerances(monkeypatch)

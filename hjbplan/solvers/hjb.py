@@ -95,6 +95,17 @@ LIN_TOL_FACTOR = 1e-3
 #: 1.35 → 1.23 s; σ = 10⁶ keeps the cap 1e-6 (its first evaluation solved to 1e-6 is nearly
 #: exact: 2 evaluations, 3 with a looser one).
 LIN_TOL_CAP_LOOSE = 1e-3
+#: ... and where σ² < LAPLACE_SIGMA2·δ the cap is LIN_TOL_CAP_SLOW while policy iteration is
+#: slow: for the first evaluation from a cold start (no multilevel start, no ``initial``) and for
+#: one after a step that cut the Bellman residual less than 1/LIN_TOL_SLOW-fold. There the policy,
+#: not the evaluation, limits the next residual (cluttered maps at small σ spend 5–10 such steps
+#: at 1e-1..1e-3). 512² maps, γ = 0.99, σ = 0.25 / 0.5: BiCGStab iterations random 215 → 102,
+#: 55 → 41; longmaze 320 → 182, 83 → 55; the same policy iterations (±1); maze and room (multilevel
+#: starts, whose fine residuals fall 100× per step) unchanged. A cap of 1e-4 on every evaluation
+#: cost policy iterations there (room σ = 2: 4 → 8). σ = 0 keeps LIN_TOL_CAP: its evaluations are
+#: upwind passes that cost the same either way, and PI there ends on the ordered pass to round-off.
+LIN_TOL_CAP_SLOW = 1e-4
+LIN_TOL_SLOW = 0.1
 LIN_TOL_FLOOR = 1e-11
 LIN_TOL_BELOW = 0.1
 #: ... but an evaluation whose warm start already met its tolerance (zero Krylov iterations)
@@ -411,7 +422,7 @@ def _record(out: _Outcome, res: float, it: int, tol: float, cap: int, label: str
 
 
 def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int, linear_solver,
-                      callback) -> _Outcome:
+                      callback, cold: bool = False) -> _Outcome:
     """Howard's policy iteration with inexact evaluations and (numba) upwind sweeps between them.
 
     The linear solve's convergence flag is acted on: an evaluation that misses its tolerance is
@@ -430,9 +441,11 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
         U = prob.sweep(U, nsweeps)
     out = _Outcome(U, np.zeros((0, world.ndim)), [], Status.MAX_ITERATIONS, 0)  # u set below
     lin_cache: dict = {}
-    lin_cap = LIN_TOL_CAP
+    lin_cap = slow_cap = LIN_TOL_CAP
     if prob.sigma**2 >= LAPLACE_SIGMA2 * world.spacing:
-        lin_cap = max(LIN_TOL_CAP, min(LIN_TOL_CAP_LOOSE, world.spacing / prob.sigma**2))
+        lin_cap = slow_cap = max(LIN_TOL_CAP, min(LIN_TOL_CAP_LOOSE, world.spacing / prob.sigma**2))
+    elif prob.sigma > 0:
+        slow_cap = LIN_TOL_CAP_SLOW
     miss_res = None  # the outer residual before the last evaluation that missed, if it did
     misses_hurt = False  # ... and the outer residual did not fall after it: redo misses directly
     for it in range(cap + 1):
@@ -451,7 +464,8 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
             break
         # inexact (optimistic) policy evaluation: solve only as far as the outer residual needs
         floor = min(LIN_TOL_FLOOR, LIN_TOL_BELOW * tol)
-        lin_tol = min(lin_cap, max(floor, LIN_TOL_FACTOR * res))
+        slow = cold if it == 0 else res > LIN_TOL_SLOW * out.hist[-2]
+        lin_tol = min(slow_cap if slow else lin_cap, max(floor, LIN_TOL_FACTOR * res))
         if "laplace" not in lin_cache:
             lin_cache["laplace"] = prob.laplace_preconditioner(linear_solver)
         system = prob.system(w, N)
@@ -721,7 +735,8 @@ def solve_hjb(
         levels = None  # the coarse worlds and their stencils: not needed by the fine solve
         cap = 100 if max_iter is None else int(max_iter)
         out = _policy_iteration(prob, U, ordered=ordered, tol=tol, cap=cap,
-                                linear_solver=linear_solver, callback=callback)
+                                linear_solver=linear_solver, callback=callback,
+                                cold=initial is None and not getattr(prob, "coarse_levels", 0))
     else:
         U, _ = _start(prob, initial, levels=None, tol=tol, linear_solver=linear_solver)
         cap = 1_000_000 if max_iter is None else int(max_iter)

@@ -307,7 +307,8 @@ def coarse_start(prob, *, tol: float, linear_solver, levels=None) -> NDArray[np.
             else:
                 U, ordered = _to_U(lp, *prev), False
             out = _policy_iteration(lp, U, ordered=ordered, tol=ctol, cap=100,
-                                    linear_solver=_level_solver(lp, linear_solver), callback=None)
+                                    linear_solver=_level_solver(lp, linear_solver), callback=None,
+                                    cold=prev is None)
             if not np.all(np.isfinite(out.U)):
                 return None
             field = np.zeros(world.shape)
