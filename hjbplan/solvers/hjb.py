@@ -425,6 +425,10 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
                       callback, cold: bool = False) -> _Outcome:
     """Howard's policy iteration with inexact evaluations and (numba) upwind sweeps between them.
 
+    Each evaluation is solved to min(cap, max(floor, LIN_TOL_FACTOR·residual)); the cap is looser
+    (LIN_TOL_CAP_SLOW) while the iteration is slow: after a ``cold`` start (not a multilevel or
+    user-given one) and after a step that cut the residual less than 1/LIN_TOL_SLOW-fold.
+
     The linear solve's convergence flag is acted on: an evaluation that misses its tolerance is
     redone once by sparse LU when the grid is small enough (``DIRECT_FALLBACK_LIMIT``), and the
     count of misses is recorded either way (``_Outcome.linear_misses``).
