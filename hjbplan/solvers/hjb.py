@@ -99,8 +99,8 @@ LIN_TOL_CAP_LOOSE = 1e-3
 #: slow: for the first evaluation from a cold start (no multilevel start, no ``initial``) and for
 #: one after a step that cut the Bellman residual less than 1/LIN_TOL_SLOW-fold. There the policy,
 #: not the evaluation, limits the next residual (cluttered maps at small σ spend 5–10 such steps
-#: at 1e-1..1e-3). 512² maps, γ = 0.99, σ = 0.25 / 0.5: BiCGStab iterations random 215 → 102,
-#: 55 → 41; longmaze 320 → 182, 83 → 55; the same policy iterations (±1); maze and room (multilevel
+#: at 1e-1..1e-3). 512² maps, γ = 0.99, σ = 0.25 / 0.5: BiCGStab iterations random 197 → 102,
+#: 76 → 41; longmaze 351 → 182, 89 → 55; the same policy iterations (±1); maze and room (multilevel
 #: starts, whose fine residuals fall 100× per step) unchanged. A cap of 1e-4 on every evaluation
 #: cost policy iterations there (room σ = 2: 4 → 8). σ = 0 keeps LIN_TOL_CAP: its evaluations are
 #: upwind passes that cost the same either way, and PI there ends on the ordered pass to round-off.
