@@ -89,3 +89,22 @@ def test_missed_evaluations_are_redone_once_they_stop_helping(linear_solver):
     got = solve_hjb(w, linear_solver=linear_solver, max_iter=40, throw=False, **kw)
     assert got.converged, got.residuals
     np.testing.assert_allclose(got.value, ref.value, rtol=0, atol=1e-9)
+
+
+def test_a_met_warm_start_just_below_1e_12_is_continued(monkeypatch):
+    # the plain install's path (pyamg, no upwind sweeps) on the 180² maze at σ = 3, tol = 1e-11:
+    # the fine level's evaluations met their floor 1e-12 from the warm start (6e-13, zero
+    # iterations) while the Bellman residual stayed at 2e-11, and the continuation was skipped
+    # because 1e-2 × 6e-13 is below LIN_TOL_MIN: STAGNATED after 24 iterations. It now continues
+    # to LIN_TOL_MIN (60× below the start) and converges.
+    from hjbplan.chain import _sweep
+    from hjbplan.experiments.paper_maze import paper_maze
+
+    monkeypatch.setattr(_sweep, "AVAILABLE", False)
+    w = mapgen.scaled(paper_maze(), 3)
+    got = solve_hjb(w, sigma=3.0, gamma=0.99, multilevel=True, tol=1e-11, linear_solver="amg",
+                    throw=False)
+    assert got.converged, got.residuals
+    ref = solve_hjb(w, sigma=3.0, gamma=0.99, multilevel=False, tol=1e-12,
+                    linear_solver="direct")
+    np.testing.assert_allclose(got.value, ref.value, rtol=0, atol=1e-9)

@@ -109,8 +109,10 @@ LIN_TOL_SLOW = 0.1
 LIN_TOL_FLOOR = 1e-11
 LIN_TOL_BELOW = 0.1
 #: ... but an evaluation whose warm start already met its tolerance (zero Krylov iterations)
-#: changes nothing, so it is continued to LIN_TOL_REDO × its starting residual (only where that
-#: is ≥ LIN_TOL_MIN, and for at most LIN_TOL_REDO_ITERS iterations: near the attainable accuracy
+#: changes nothing, so it is continued to LIN_TOL_REDO × its starting residual (not below
+#: LIN_TOL_MIN, and only from ≥ 10·LIN_TOL_MIN: from 6e-13, 1e-14 is 60× and within reach, and
+#: the 180² maze at σ = 3, tol = 1e-11 on the pyamg path without sweeps stalled at 2e-11 without
+#: it; for at most LIN_TOL_REDO_ITERS iterations: near the attainable accuracy
 #: BiCGStab stalls — a continuation after one iteration ran 100 iterations at 3e-12 on the
 #: incremental benchmark's σ = 50 map, 7 s): the relative 2-norm floor does not bound the
 #: max-norm Bellman residual, and without this random_map(512, 0.3) at σ = 0.5 spent 12 of its
@@ -479,12 +481,12 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
         U_new, info = prob.evaluate(U, system, linear_solver, lin_tol, lin_cache)
         if (info.converged and info.iterations == 0
                 and info.method != "direct" and info.residuals
-                and LIN_TOL_REDO * info.residuals[0] >= LIN_TOL_MIN):
+                and info.residuals[0] >= 10 * LIN_TOL_MIN):
             # the warm start already met the tolerance: continue (its info stands: it met its
             # tolerance; the continuation, capped, is kept where it lowered the residual)
             U_more, more = prob.evaluate(U_new, system, linear_solver,
-                                         LIN_TOL_REDO * info.residuals[0], lin_cache,
-                                         max_iter=LIN_TOL_REDO_ITERS)
+                                         max(LIN_TOL_REDO * info.residuals[0], LIN_TOL_MIN),
+                                         lin_cache, max_iter=LIN_TOL_REDO_ITERS)
             if more.residuals and more.residuals[-1] < info.residuals[-1]:
                 U_new = U_more
         out.linear_solver = out.linear_solver or info.method
