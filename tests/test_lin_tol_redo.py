@@ -108,3 +108,19 @@ def test_a_met_warm_start_just_below_1e_12_is_continued(monkeypatch):
     ref = solve_hjb(w, sigma=3.0, gamma=0.99, multilevel=False, tol=1e-12,
                     linear_solver="direct")
     np.testing.assert_allclose(got.value, ref.value, rtol=0, atol=1e-9)
+
+
+def test_without_the_sweeps_a_failure_at_small_sigma_names_numba(monkeypatch):
+    # the plain install has no upwind sweeps: where policy iteration then fails at small σ, the
+    # error says that numba's sweeps are what it lacks (a long corridor at σ = 0.1, γ = 0.99
+    # stalls without them even with sparse LU, and converges with them)
+    from hjbplan.chain import _sweep
+
+    w = mapgen.long_maze(60, 3, seed=1)
+    kw = dict(sigma=0.1, gamma=0.99, linear_solver="direct", max_iter=2)
+    monkeypatch.setattr(_sweep, "AVAILABLE", False)
+    with pytest.raises(hjb.ConvergenceError, match=r"hjbplan\[fast\]"):
+        solve_hjb(w, **kw)
+    with pytest.raises(hjb.ConvergenceError) as e:  # σ = 50: sweeps would not run anyway
+        solve_hjb(w, **{**kw, "sigma": 50.0, "max_iter": 0})
+    assert "hjbplan[fast]" not in str(e.value)

@@ -762,6 +762,15 @@ def solve_hjb(
                       "the vehicle off the walls for astronomically long is as good as any, and "
                       "its evaluation system is numerically singular; use gamma < 1 or a "
                       "running_cost > 0")
+        from ..chain import _sweep
+
+        if (iteration == "policy" and not _sweep.AVAILABLE
+                and 0 < sigma**2 <= SWEEP_SIGMA2 * world.spacing):
+            extra += ("; without numba, policy iteration runs no upwind sweeps between its "
+                      "evaluations, and at small σ on long corridors it can stall where they "
+                      "converge (long_maze(200, 3, 1) at σ = 0.1, γ = 0.99: 46 iterations with "
+                      "numba, stalled at 4e-3 without, even with sparse LU): install the JIT "
+                      "kernels, pip install 'hjbplan[fast]'")
         if formulation == "standard" and sigma**2 >= world.spacing:
             extra += ("; formulation='standard' at σ² >= δ carries σ² times the boundary costs, "
                       "so its round-off floor can lie above tol: use formulation='auto' (the "
