@@ -257,6 +257,7 @@ class _Problem:
         self.lap_base = np.zeros(0) if deviation else self._dbase_sum()
         self._uext = np.zeros(st.size + 1)
         self._lap_phi = None  # the deviation form's _dbase_sum (Φ's), made for its sweeps
+        self.coarse_levels = 0  # set by multilevel.coarse_start when its start is used
 
     def laplace_preconditioner(self, linear_solver):
         """The preconditioner of this solve's evaluations by the Laplace system's multigrid
@@ -423,6 +424,15 @@ def _record(out: _Outcome, res: float, it: int, tol: float, cap: int, label: str
     return False
 
 
+def _sweeps_apply(prob: _Problem) -> bool:
+    """Whether policy iteration runs upwind sweeps between its evaluations where numba is there:
+    transport-dominated σ, the paper's rule or 2-D, and the deviation form in 2-D only."""
+    world = prob.world
+    return (prob.sigma**2 <= SWEEP_SIGMA2 * world.spacing
+            and (prob.control == "paper" or world.ndim == 2)
+            and (world.ndim == 2 or not prob.deviation))
+
+
 def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int, linear_solver,
                       callback, cold: bool = False) -> _Outcome:
     """Howard's policy iteration with inexact evaluations and (numba) upwind sweeps between them.
@@ -438,11 +448,7 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
     from ..chain import _sweep
 
     world, st = prob.world, prob.st
-    nsweeps = 0
-    if (prob.sigma**2 <= SWEEP_SIGMA2 * world.spacing and _sweep.AVAILABLE
-            and (prob.control == "paper" or world.ndim == 2)
-            and (world.ndim == 2 or not prob.deviation)):  # deviation-form sweeps: 2-D only
-        nsweeps = NSWEEPS
+    nsweeps = NSWEEPS if _sweep.AVAILABLE and _sweeps_apply(prob) else 0
     if nsweeps and not ordered:
         U = prob.sweep(U, nsweeps)
     out = _Outcome(U, np.zeros((0, world.ndim)), [], Status.MAX_ITERATIONS, 0)  # u set below
@@ -742,7 +748,7 @@ def solve_hjb(
         cap = 100 if max_iter is None else int(max_iter)
         out = _policy_iteration(prob, U, ordered=ordered, tol=tol, cap=cap,
                                 linear_solver=linear_solver, callback=callback,
-                                cold=initial is None and not getattr(prob, "coarse_levels", 0))
+                                cold=initial is None and not prob.coarse_levels)
     else:
         U, _ = _start(prob, initial, levels=None, tol=tol, linear_solver=linear_solver)
         cap = 1_000_000 if max_iter is None else int(max_iter)
@@ -764,8 +770,7 @@ def solve_hjb(
                       "running_cost > 0")
         from ..chain import _sweep
 
-        if (iteration == "policy" and not _sweep.AVAILABLE
-                and 0 < sigma**2 <= SWEEP_SIGMA2 * world.spacing):
+        if iteration == "policy" and not _sweep.AVAILABLE and sigma > 0 and _sweeps_apply(prob):
             extra += ("; without numba, policy iteration runs no upwind sweeps between its "
                       "evaluations, and at small σ on long corridors it can stall where they "
                       "converge (long_maze(200, 3, 1) at σ = 0.1, γ = 0.99: 46 iterations with "
