@@ -62,10 +62,12 @@ def test_the_cap_scales_with_the_spacing(monkeypatch):
 @pytest.mark.parametrize("sigma", [10.0, 50.0])
 def test_the_loose_cap_reaches_the_same_fixed_point(monkeypatch, linear_solver, sigma):
     w = mapgen.random_map(240, 0.2, 3)
-    got = solve_hjb(w, sigma=sigma, gamma=0.99, linear_solver=linear_solver)
+    # the deviation form (auto takes the harmonic base here: tests/test_harmonic_base.py)
+    kw = dict(sigma=sigma, gamma=0.99, formulation="deviation")
+    got = solve_hjb(w, linear_solver=linear_solver, **kw)
     monkeypatch.setattr(hjb, "LIN_TOL_CAP_LOOSE", hjb.LIN_TOL_CAP)  # the cap of every σ
-    ref = solve_hjb(w, sigma=sigma, gamma=0.99, linear_solver=linear_solver)
-    direct = solve_hjb(w, sigma=sigma, gamma=0.99, linear_solver="direct", tol=1e-12)
+    ref = solve_hjb(w, linear_solver=linear_solver, **kw)
+    direct = solve_hjb(w, linear_solver="direct", tol=1e-12, **kw)
     assert got.converged and got.residuals[-1] <= 1e-10
     scale = np.max(np.abs(direct.deviation))
     np.testing.assert_allclose(got.deviation, direct.deviation, rtol=0, atol=1e-9 * scale)

@@ -49,6 +49,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 
 from ..result import ConvergenceError, Solution
+from ..solvers import hjb
 from ..solvers.harmonic import solve_harmonic
 from ..solvers.hjb import solve_hjb
 from ..solvers.persistent import HarmonicState
@@ -294,10 +295,16 @@ class IncrementalPlanner:
             # Φ from the kept state: its hierarchy also preconditions the evaluations (σ² ≥ 50δ)
             kept = self._phi_state if (phi is not None and self._phi_state is not None
                                        and self._phi_state.world is world) else None
+            opts = dict(self.options)
+            if self.sigma**2 >= hjb.LAPLACE_SIGMA2 * world.spacing:
+                # the deviation form, whose Φ the next re-solve warm-starts on its kept state
+                # (auto would take the harmonic base of hjb.HARMONIC_BASE_TOL on a cold solve)
+                if opts.get("formulation", "auto") == "auto":
+                    opts["formulation"] = "deviation"
             sol = solve_hjb(world, sigma=self.sigma, gamma=self.gamma,
                             running_cost=self._running_cost, initial=init, harmonic=phi,
                             _laplace=None if kept is None else kept.laplace_preconditioner(),
-                            **self.options)
+                            **opts)
             iters += sol.iterations
             if sol.deviation is not None and self._phi_state is None:
                 # keep Φ's solver state from now on (built once, here, not in the next re-solve)

@@ -72,6 +72,18 @@ LAPLACE_SIGMA2 = 50.0
 #: 1e-12 (at 1020², σ = 1 a quarter of the whole solve). Single-level, Φ stays: it is the better
 #: start (512² random_map σ = 1: 6 evaluations from Φ, 28 from the shortest-path guess).
 DEVIATION_SIGMA2 = 25.0
+#: ``formulation="auto"`` at σ² >= LAPLACE_SIGMA2·δ on the Laplace-preconditioned path, when the
+#: round-off of the standard form lies far below ``tol`` (HARMONIC_BASE_ROUNDOFF·σ²/δ <= tol):
+#: the standard form on the base Φ̃ = Φ solved only to relative residual HARMONIC_BASE_TOL,
+#: instead of the deviation from Φ solved to 1e-12. Its equation keeps Φ̃'s own Laplacian, so
+#: Φ̃ is a start, not a definition, and need not be exact; the deviation form drops that
+#: Laplacian and needs Φ to round-off, which costs as much as the harmonic planner's own solve
+#: (1024² maze, σ = 50: 21 FCG iterations, 0.54 s of a 1.8 s solve). There the base saves ~0.25 s
+#: with the same 4 evaluations and the same fixed point (|ΔJ| 2e-12). Its floor: the scaled
+#: Bellman residual of J ~ 1 stalls at ~3e-17·σ²/δ (512² maze: 2.8e-10 at σ = 3000, 2.6e-9 at
+#: σ = 10⁴), so the gate keeps a factor ~300 (σ = 50: tol >= 2.5e-11; σ = 100: tol >= 1e-10).
+HARMONIC_BASE_TOL = 1e-6
+HARMONIC_BASE_ROUNDOFF = 1e-14
 #: Largest σ (and δ) accepted: σ² must stay far from float64 overflow (σ ≈ 1.3e154).
 MAX_SIGMA = 1e150
 #: A policy evaluation whose linear solve misses its tolerance is redone by sparse LU when the
@@ -223,7 +235,8 @@ def _ordered_ok(world: World) -> bool:
 class _Problem:
     """The solve's fixed data: stencil, chain parameters, base field (boundary costs or Φ)."""
 
-    def __init__(self, world, st, sigma, gamma, control, running_cost, deviation, phi=None):
+    def __init__(self, world, st, sigma, gamma, control, running_cost, deviation, phi=None,
+                 base_tol=None):
         self.world, self.st = world, st
         self.sigma, self.gamma = sigma, gamma
         self.control, self.c, self.deviation = control, running_cost, deviation
@@ -243,9 +256,16 @@ class _Problem:
             else:
                 check_potential(world, st, phi, source="harmonic")
             base = phi
+        elif base_tol is not None:  # the standard form on a harmonic base (HARMONIC_BASE_TOL)
+            cache = {}
+            x, _ = linear_potential(world, st, tol=base_tol, cache=cache)
+            self._laplace_h = cache.get("hierarchy")
+            base = np.array(world.cost, dtype=float)
+            base.ravel()[st.free_flat] = x if np.all(np.isfinite(x)) else 0.0
         else:
             base = np.array(world.cost, dtype=float)
             base.ravel()[st.free_flat] = 0.0
+        self.harmonic_base = base_tol is not None
         ext = st.extend(base, world.edge_cost)
         del base
         self.base_ext = ext
@@ -264,13 +284,8 @@ class _Problem:
         (:class:`~hjbplan.solvers.multigrid.LaplacePreconditioner`, reusing Φ's hierarchy), or
         None where it does not apply: σ² < ``LAPLACE_SIGMA2``·δ, no numba, or a system that
         the linear solver does not give to the multigrid (small grids go to the direct solver)."""
-        from . import linalg
-
-        method = linear_solver or "auto"
         h, self._laplace_h = self._laplace_h, None
-        if (self.sigma**2 < LAPLACE_SIGMA2 * self.delta or method not in ("auto", "multigrid")
-                or not linalg.numba_available()
-                or (method == "auto" and self.st.m <= linalg.DIRECT_LIMIT)):
+        if not _laplace_path(self.sigma, self.delta, self.st.m, linear_solver):
             return None
         given = self.laplace_given
         if given is not None and given.m == self.st.m:
@@ -424,6 +439,17 @@ def _record(out: _Outcome, res: float, it: int, tol: float, cap: int, label: str
     return False
 
 
+def _laplace_path(sigma, delta, m, linear_solver) -> bool:
+    """Whether the evaluations of a solve are preconditioned by the Laplace system's multigrid:
+    σ² >= ``LAPLACE_SIGMA2``·δ, numba, and a system the linear solver gives to the multigrid
+    (small grids go to the direct solver)."""
+    from . import linalg
+
+    method = linear_solver or "auto"
+    return (sigma**2 >= LAPLACE_SIGMA2 * delta and method in ("auto", "multigrid")
+            and linalg.numba_available() and not (method == "auto" and m <= linalg.DIRECT_LIMIT))
+
+
 def _sweeps_apply(prob: _Problem) -> bool:
     """Whether policy iteration runs upwind sweeps between its evaluations where numba is there:
     transport-dominated σ, the paper's rule or 2-D, and the deviation form in 2-D only."""
@@ -541,8 +567,11 @@ def _value_iteration(prob: _Problem, U, *, gauss_seidel: bool, tol: float, cap: 
     return out
 
 
-def _prepare(world, sigma, gamma, control, running_cost, formulation, harmonic):
-    """Stencil, running cost, formulation and the fixed problem data of a solve."""
+def _prepare(world, sigma, gamma, control, running_cost, formulation, harmonic, *, tol=None,
+             linear_solver=None):
+    """Stencil, running cost, formulation and the fixed problem data of a solve. With ``tol``
+    (policy iteration): ``formulation="auto"`` may take the harmonic base
+    (``HARMONIC_BASE_TOL``) instead of the deviation."""
     check_memory(world, "hjb")
     st = build_stencil(world)
     if (sigma > 0 or gamma == 1.0) and (any(world.periodic) or world.reflecting.any()
@@ -552,10 +581,14 @@ def _prepare(world, sigma, gamma, control, running_cost, formulation, harmonic):
         check_well_posed(world, st)
     c = _running_cost(world, st, running_cost)
     deviation = formulation == "deviation" or (formulation == "auto" and sigma**2 >= world.spacing)
-    phi = None
+    phi = base_tol = None
     if harmonic is not None and deviation:
         phi = harmonic.value if isinstance(harmonic, Solution) else np.asarray(harmonic, float)
-    prob = _Problem(world, st, sigma, gamma, control, c, deviation, phi)
+    elif (deviation and formulation == "auto" and tol is not None
+          and HARMONIC_BASE_ROUNDOFF * sigma**2 / world.spacing <= tol
+          and _laplace_path(sigma, world.spacing, st.m, linear_solver)):
+        deviation, base_tol = False, HARMONIC_BASE_TOL
+    prob = _Problem(world, st, sigma, gamma, control, c, deviation, phi, base_tol)
     prob.formulation = formulation
     return prob
 
@@ -579,7 +612,7 @@ def _start(prob: _Problem, initial, *, levels, tol, linear_solver):
         U = ml.coarse_start(prob, tol=tol, linear_solver=linear_solver, levels=levels)
         if U is not None:
             return U, False
-    if prob.deviation:
+    if prob.deviation or prob.harmonic_base:
         return np.zeros(st.m), False
     if ordered_ok:
         from ..chain._sweep import ordered_upwind
@@ -678,9 +711,15 @@ def solve_hjb(
         c(x) ≥ 0 per free cell, paid per unit time (eq. 2); default 0.
     formulation : {"auto", "standard", "deviation"}
         Unknown J (standard) or U = J − Φ (deviation, default for σ² ≥ δ; with a multilevel start
-        only for σ² > 25δ, see ``DEVIATION_SIGMA2``). The standard form at σ² ≫ δ loses digits
-        with the iterative solvers: the Krylov solve's relative floor (~1e-13) times the boundary
-        costs in its right-hand side bounds the scaled residual (~1e-9 on a 120² map at σ = 50).
+        only for σ² > 25δ, see ``DEVIATION_SIGMA2``). Where the evaluations take the Laplace
+        preconditioner (σ² ≥ 50δ, numba, the multigrid) and ``tol`` lies far above the standard
+        form's round-off (``HARMONIC_BASE_ROUNDOFF``·σ²/δ ≤ tol: at the default tol up to
+        σ = 100·√δ), ``"auto"`` takes the standard form on the base Φ̃, Φ solved to
+        ``HARMONIC_BASE_TOL`` only (its Laplacian stays in the equation; ``deviation`` is then
+        None): the same fixed point without a Laplace solve to round-off. The standard form on
+        the zero base (``"standard"``) at σ² ≫ δ loses digits with the iterative solvers: the
+        Krylov solve's relative floor (~1e-13) times the boundary costs in its right-hand side
+        bounds the scaled residual (~1e-9 on a 120² map at σ = 50).
     linear_solver : {"auto", "direct", "amg", "multigrid"}
         Solver of the policy-evaluation systems (see :mod:`hjbplan.solvers.linalg`).
     initial : array of the world's shape, optional
@@ -740,7 +779,8 @@ def solve_hjb(
     form = formulation
     if form == "auto" and levels and sigma**2 <= DEVIATION_SIGMA2 * world.spacing:
         form = "standard"  # the coarse start replaces Φ as the start, and Φ costs a Laplace solve
-    prob = _prepare(world, sigma, gamma, control, running_cost, form, harmonic)
+    prob = _prepare(world, sigma, gamma, control, running_cost, form, harmonic,
+                    tol=tol if iteration == "policy" else None, linear_solver=linear_solver)
     prob.laplace_given = _laplace
     if iteration == "policy":
         U, ordered = _start(prob, initial, levels=levels, tol=tol, linear_solver=linear_solver)
@@ -776,6 +816,10 @@ def solve_hjb(
                       "converge (long_maze(200, 3, 1) at σ = 0.1, γ = 0.99: 46 iterations with "
                       "numba, stalled at 4e-3 without, even with sparse LU): install the JIT "
                       "kernels, pip install 'hjbplan[fast]'")
+        if prob.harmonic_base:
+            extra += ("; formulation='auto' took the standard form on a harmonic base here "
+                      f"(tol >= {HARMONIC_BASE_ROUNDOFF:g}·σ²/δ), whose round-off floor grows "
+                      "like σ²: formulation='deviation' has none")
         if formulation == "standard" and sigma**2 >= world.spacing:
             extra += ("; formulation='standard' at σ² >= δ carries σ² times the boundary costs, "
                       "so its round-off floor can lie above tol: use formulation='auto' (the "

@@ -264,7 +264,8 @@ def _to_U(prob, coarse: World, field, deviation_field: bool) -> NDArray[np.float
     v = prolong(coarse, field, prob.world)
     if deviation_field:
         # a coarse U: the fine level is a deviation problem too (σ ≥ σ_ℓ and δ < δ_ℓ, or the
-        # formulation was forced for every level)
+        # formulation was forced for every level), or the standard form on the harmonic base
+        # Φ̃ ≈ Φ (hjb.HARMONIC_BASE_TOL: U then starts off by Φ − Φ̃, which it solves away)
         return v
     return v - prob.base0  # a coarse J: against the fine Φ (deviation) or the zero base (standard)
 
