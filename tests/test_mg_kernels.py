@@ -124,6 +124,8 @@ def test_products_and_vector_ops(kind):
         ("bicg_update", (x, 0.2, p, 0.5, q, v, b, np.zeros(m)), (0, 7)),
         ("axpy", (x, -1.3, p), (0,)),
         ("scatter", (np.sort(rng.choice(3 * m, m, replace=False)), x, np.full(3 * m, 7.0)), (2,)),
+        ("scatter_absmax", (np.sort(rng.choice(3 * m, m, replace=False)), x,
+                            np.full(3 * m, 7.0)), (2,)),
         ("gather", (np.sort(rng.choice(3 * m, m, replace=False)), rng.normal(size=3 * m),
                     np.zeros(m)), (2,)),
     ]:
@@ -134,6 +136,13 @@ def test_products_and_vector_ops(kind):
             assert kv == pytest.approx(rv, rel=1e-12)
         for i in outs:
             np.testing.assert_allclose(ka[i], ra[i], rtol=1e-13, atol=1e-13)
+    # the fused scatter's max is absmax's, NaN included
+    pos = np.arange(m)
+    for M in (K, R):
+        assert M.scatter_absmax(pos, -np.abs(x), np.zeros(m)) == np.abs(x).max()
+        bad = x.copy()
+        bad[m // 2] = np.nan
+        assert np.isnan(M.scatter_absmax(pos, bad, np.zeros(m)))
 
 
 @pytest.mark.parametrize("kind", KINDS)

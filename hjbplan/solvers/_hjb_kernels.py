@@ -18,15 +18,16 @@ __all__: list[str] = []  # private module
 
 
 @njit(cache=True)
-def scaled_system(adv, N, nbr, col, is_self, base_ext, base0, lap_base, c, sigma, lam,
+def scaled_system(adv, N, nbr, col, is_self, base_ext, base0, c, sigma, lam,
                   delta, deviation):  # pragma: no cover - compiled
     """(diag, rhs) of ``_Problem.system``, with ``adv`` (m, 2n) overwritten by W.
 
     Per row, in the NumPy form's order of operations: ``τ = δ²/N``, ``e1 = expm1(λτ)``, diag
     ``N + N·e1 − Σ_reflecting w``, ``w = σ²/2 + adv`` zeroed where the neighbour is not an
     unknown, the base flow ``Σ_j adv_j (base_j − base_0)`` (+ σ²/2·Σ_j (base_j − base_0) in the
-    standard form), rhs ``c δ² (1 + e1) − N e1 base_0 + flow``; all three divided by
-    ``σ²/2 + δ``. ``c`` has one entry per row, or one for all.
+    standard form, that sum taken here in ``_Problem._dbase_sum``'s order: no (m,) array),
+    rhs ``c δ² (1 + e1) − N e1 base_0 + flow``; all three divided by ``σ²/2 + δ``. ``c`` has
+    one entry per row, or one for all.
     """
     m, k = adv.shape
     half = 0.5 * sigma * sigma
@@ -41,10 +42,13 @@ def scaled_system(adv, N, nbr, col, is_self, base_ext, base0, lap_base, c, sigma
         d = n_i + n_i * e1
         s = 0.0
         flow = 0.0
+        lap = 0.0
         b0 = base0[i]
         for j in range(k):
             a = adv[i, j]
-            flow += a * (base_ext[nbr[i, j]] - b0)
+            db = base_ext[nbr[i, j]] - b0
+            flow += a * db
+            lap += db
             w = half + a
             if is_self[i, j]:
                 s += w
@@ -52,7 +56,7 @@ def scaled_system(adv, N, nbr, col, is_self, base_ext, base0, lap_base, c, sigma
         if s != 0.0:
             d -= s
         if not deviation:
-            flow += half * lap_base[i]
+            flow += half * lap
         ci = c[0] if one_c else c[i]
         diag[i] = d / scale
         rhs[i] = (ci * d2 * (1.0 + e1) - n_i * e1 * b0 + flow) / scale

@@ -9,6 +9,8 @@ Every matrix here is CSR with the diagonal stored inside the rows *and* separate
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -114,6 +116,23 @@ def scatter(pos, v, g):  # pragma: no cover - compiled
     """g[pos] = v (a flat grid vector from one value per unknown; the other entries kept)."""
     for i in range(pos.shape[0]):
         g[pos[i]] = v[i]
+
+
+@njit(cache=True)
+def scatter_absmax(pos, v, g):  # pragma: no cover - compiled
+    """g[pos] = v and return max |v_i| (NaN when an entry is NaN): :func:`scatter` and
+    :func:`absmax` in one pass (the Laplace preconditioner's scaling test reads it)."""
+    s = 0.0
+    nan = False
+    for i in range(pos.shape[0]):
+        x = v[i]
+        g[pos[i]] = x
+        a = abs(x)
+        if a > s:
+            s = a
+        elif a != a:
+            nan = True
+    return math.nan if nan else s
 
 
 @njit(cache=True)

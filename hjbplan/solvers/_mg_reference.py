@@ -115,6 +115,11 @@ def scatter(pos, v, g):
     g[pos] = v
 
 
+def scatter_absmax(pos, v, g):
+    g[pos] = v
+    return absmax(v)
+
+
 def gather(pos, g, v):
     v[:] = g[pos]
 

@@ -271,10 +271,7 @@ class _Problem:
         self.base_ext = ext
         self.base = ext[: st.size].reshape(world.shape)  # a view: one copy of the base field
         self.base0 = ext[st.free_flat]
-        # Σ_j (base_j − base_0), one neighbour column at a time: the (m, 2n) differences of the
-        # base are not kept (at 4096² they are 0.4 GB; the numba kernels read base_ext directly).
-        # The standard form's only: the deviation form drops Φ's Laplacian (see diffs)
-        self.lap_base = np.zeros(0) if deviation else self._dbase_sum()
+        self._lap_base = None  # the standard form's Σ_j (base_j − base_0): see lap_base
         self._uext = np.zeros(st.size + 1)
         self._lap_phi = None  # the deviation form's _dbase_sum (Φ's), made for its sweeps
         self.coarse_levels = 0  # set by multilevel.coarse_start when its start is used
@@ -299,6 +296,16 @@ class _Problem:
 
         diag, W, _, _ = _system(self.world, self.st)
         return LaplacePreconditioner(self.world.shape, self.world.free, diag, W, self.st.col, h)
+
+    @property
+    def lap_base(self):
+        """Σ_j (base_j − base_0) per node, the standard form's (the deviation form drops Φ's
+        Laplacian, see :meth:`diffs`): made on first use, by the NumPy paths only (the numba
+        system kernel sums it per row; the (m, 2n) differences of the base are never kept: at
+        4096² they are 0.4 GB)."""
+        if self._lap_base is None:
+            self._lap_base = np.zeros(0) if self.deviation else self._dbase_sum()
+        return self._lap_base
 
     def _dbase(self, j):
         """Column ``j`` of the base differences ``base_ext[nbr[:, j]] − base0``, shape (m,)."""
@@ -354,7 +361,7 @@ class _Problem:
             st = self.st
             c = np.atleast_1d(np.asarray(self.c, dtype=np.float64))
             diag, rhs = _SK.scaled_system(adv, N, st.nbr, st.col, st.is_self, self.base_ext,
-                                          self.base0, self.lap_base, c, float(self.sigma),
+                                          self.base0, c, float(self.sigma),
                                           float(self.p.lam), float(self.delta), self.deviation)
             return diag, adv, rhs
         return self.system_numpy(adv, N)

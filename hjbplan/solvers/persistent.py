@@ -563,7 +563,7 @@ class LaplaceOnState:
     def __call__(self, r, z, y=None) -> bool:
         """z = M r (z overwritten); never fills ``y`` (returns False: the caller multiplies by
         its own operator)."""
-        self._r[self.pos] = r
-        self._precondition(self.K, self.h, self.fine, self._r, self._z, self._y)
+        rmax = self.K.scatter_absmax(self.pos, r, self._r)
+        self._precondition(self.K, self.h, self.fine, self._r, self._z, self._y, rmax)
         z[:] = self._z[self.pos]
         return False

@@ -293,8 +293,8 @@ class LaplacePreconditioner:
         its own operator)."""
         if isinstance(self.fine, grid.RedBlackFine):
             pos = self.fine.pos
-            self.K.scatter(pos, r, self._r)
-            cycle.precondition(self.K, self.h, self.fine, self._r, self._z, self._y)
+            rmax = self.K.scatter_absmax(pos, r, self._r)
+            cycle.precondition(self.K, self.h, self.fine, self._r, self._z, self._y, rmax)
             self.K.gather(pos, self._z, z)
         else:
             cycle.precondition(self.K, self.h, self.fine, r, z)
