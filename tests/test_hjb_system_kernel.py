@@ -52,3 +52,25 @@ def test_kernel_matches_the_numpy_twin(shape, seed, kw, sigma, cost):
     np.testing.assert_allclose(r1, r0, rtol=1e-14, atol=1e-15 * np.max(np.abs(r0)))
     if kw.get("reflecting"):  # the reflecting self-weights really left the diagonal
         assert st.is_self.any()
+
+
+@pytest.mark.parametrize("control", ["paper", "exact"])
+@pytest.mark.parametrize("deviation", [False, True])
+def test_the_threaded_improvement_is_the_serial_one_bit_for_bit(monkeypatch, control, deviation):
+    # hjbplan.chain._sweep.PARALLEL_MIN: the 2-D improvement in pieces (even and uneven) gives
+    # exactly the one-piece result; the nodes are independent
+    from hjbplan.chain import _sweep
+
+    w = world((60, 70), 5)
+    st = build_stencil(w)
+    rng = np.random.default_rng(6)
+    c = rng.random(st.m) * 0.3
+    prob = hjb._Problem(w, st, 1.5, 0.9, control, c, deviation)
+    U = rng.normal(scale=0.1, size=st.m)
+    monkeypatch.setattr(_sweep, "PARALLEL_MIN", 10**9)
+    serial = prob.step(U)
+    monkeypatch.setattr(_sweep, "PARALLEL_MIN", 1)
+    for chunks in (3, 16, st.m + 5):
+        monkeypatch.setattr(_sweep, "PARALLEL_CHUNKS", chunks)
+        for a, b in zip(prob.step(U), serial, strict=True):
+            np.testing.assert_array_equal(a, b)

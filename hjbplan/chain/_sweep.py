@@ -31,11 +31,12 @@ import numpy as np
 __all__ = ["AVAILABLE", "upwind_sweeps", "ordered_upwind", "improve_all"]
 
 try:  # pragma: no cover - exercised when numba is installed
-    from numba import njit
+    from numba import njit, prange
 
     AVAILABLE = True
 except ImportError:  # pragma: no cover
     AVAILABLE = False
+    prange = range
 
     def njit(*a, **k):
         def wrap(f):
@@ -706,6 +707,34 @@ def _improve2(base_ext, u_ext, nbr, free_flat, sig2, lam, dl, cost, cstride, exa
         inc_out[k] = inc
 
 
+#: :func:`improve_all` on 2-D grids of at least this many free nodes runs :func:`_improve2` on
+#: PARALLEL_CHUNKS pieces of the node list in numba's threads (the nodes are independent, so the
+#: result is the serial kernel's, bit for bit). The kernel alone (1024² maze, σ = 50, median of
+#: 15 interleaved): paper rule 33 → 17 ms, exact rule 101 → 70 ms per call on 2 cores; whole
+#: solves, interleaved in one process on this shared machine: σ = 50 0.94× (paired medians of 8
+#: and 10), 512² σ = 1 1.00×, 1024² σ = 0.5 0.96–1.04×. It is compute-bound; the memory-bound
+#: products, smoothers and the evaluation system stay serial (threaded, they were no faster:
+#: docs/architecture.md), and the sweeps are sequential. Below PARALLEL_MIN a thread's start-up
+#: would cost more than it saves.
+PARALLEL_MIN = 100_000
+PARALLEL_CHUNKS = 16
+
+
+@njit(cache=True, parallel=True)
+def _improve2_chunks(base_ext, u_ext, nbr, free_flat, sig2, lam, dl, cost, cstride, exact,
+                     deviation, u_out, adv_out, N_out, inc_out, chunks):
+    """:func:`_improve2` on ``chunks`` consecutive pieces of the nodes, in parallel."""
+    m = free_flat.size
+    step = (m + chunks - 1) // chunks
+    for ch in prange(chunks):
+        a = ch * step
+        b = min(m, a + step)
+        if a < b:
+            _improve2(base_ext, u_ext, nbr[a:b], free_flat[a:b], sig2, lam, dl,
+                      cost[a * cstride:], cstride, exact, deviation, u_out[a:b], adv_out[a:b],
+                      N_out[a:b], inc_out[a:b])
+
+
 def _cost_array(cost, m):
     """The running cost as ``(array, stride)``: a scalar is one element read at stride 0."""
     c = np.asarray(cost, dtype=float)
@@ -726,8 +755,12 @@ def improve_all(base_ext, u_ext, st, sigma, lam, spacing, cost, exact: bool, dev
     inc = np.empty(m)
     if n == 2:
         c, cstride = _cost_array(cost, m)
-        _improve2(base_ext, u_ext, st.nbr, st.free_flat, float(sigma) ** 2, float(lam),
-                  float(spacing), c, cstride, bool(exact), bool(deviation), u, adv, N, inc)
+        args = (base_ext, u_ext, st.nbr, st.free_flat, float(sigma) ** 2, float(lam),
+                float(spacing), c, cstride, bool(exact), bool(deviation), u, adv, N, inc)
+        if m >= PARALLEL_MIN:
+            _improve2_chunks(*args, PARALLEL_CHUNKS)
+        else:
+            _improve2(*args)
         return u, adv, N, inc
     c = np.broadcast_to(np.asarray(cost, float), (m,))
     _improve_all(base_ext, u_ext, st.nbr, st.free_flat, n, float(sigma) ** 2, float(lam),
