@@ -78,10 +78,11 @@ DEVIATION_SIGMA2 = 25.0
 #: instead of the deviation from Φ solved to 1e-12. Its equation keeps Φ̃'s own Laplacian, so
 #: Φ̃ is a start, not a definition, and need not be exact; the deviation form drops that
 #: Laplacian and needs Φ to round-off, which costs as much as the harmonic planner's own solve
-#: (1024² maze, σ = 50: 21 FCG iterations, 0.54 s of a 1.8 s solve). There the base saves ~0.25 s
-#: with the same 4 evaluations and the same fixed point (|ΔJ| 2e-12). Its floor: the scaled
-#: Bellman residual of J ~ 1 stalls at ~3e-17·σ²/δ (512² maze: 2.8e-10 at σ = 3000, 2.6e-9 at
-#: σ = 10⁴), so the gate keeps a factor ~300 (σ = 50: tol >= 2.5e-11; σ = 100: tol >= 1e-10).
+#: (1024² maze, σ = 50: 18 FCG iterations against 9 at 1e-6, 0.54 s of a 1.8 s solve). There
+#: the base saves ~0.25 s with the same 4 evaluations and the same fixed point (|ΔJ| 2e-12).
+#: Its floor: the scaled Bellman residual of J ~ 1 stalls at ~3e-17·σ²/δ (512² maze: 2.8e-10
+#: at σ = 3000, 2.6e-9 at σ = 10⁴), so the gate keeps a factor ~300 (σ = 50: tol >= 2.5e-11;
+#: σ = 100: tol >= 1e-10).
 HARMONIC_BASE_TOL = 1e-6
 HARMONIC_BASE_ROUNDOFF = 1e-14
 #: Largest σ (and δ) accepted: σ² must stay far from float64 overflow (σ ≈ 1.3e154).
