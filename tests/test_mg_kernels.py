@@ -123,7 +123,6 @@ def test_products_and_vector_ops(kind):
         ("axpy_to_norm", (x, 0.6, v, q), (3,)),
         ("bicg_update", (x, 0.2, p, 0.5, q, v, b, np.zeros(m)), (0, 7)),
         ("axpy", (x, -1.3, p), (0,)),
-        ("scatter", (np.sort(rng.choice(3 * m, m, replace=False)), x, np.full(3 * m, 7.0)), (2,)),
         ("scatter_absmax", (np.sort(rng.choice(3 * m, m, replace=False)), x,
                             np.full(3 * m, 7.0)), (2,)),
         ("gather", (np.sort(rng.choice(3 * m, m, replace=False)), rng.normal(size=3 * m),

@@ -49,9 +49,8 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 
 from ..result import ConvergenceError, Solution
-from ..solvers import hjb
 from ..solvers.harmonic import solve_harmonic
-from ..solvers.hjb import solve_hjb
+from ..solvers.hjb import LAPLACE_SIGMA2, solve_hjb
 from ..solvers.persistent import HarmonicState
 from ..world import World
 
@@ -296,7 +295,7 @@ class IncrementalPlanner:
             kept = self._phi_state if (phi is not None and self._phi_state is not None
                                        and self._phi_state.world is world) else None
             opts = dict(self.options)
-            if self.sigma**2 >= hjb.LAPLACE_SIGMA2 * world.spacing:
+            if self.sigma**2 >= LAPLACE_SIGMA2 * world.spacing:
                 # the deviation form, whose Φ the next re-solve warm-starts on its kept state
                 # (auto would take the harmonic base of hjb.HARMONIC_BASE_TOL on a cold solve)
                 if opts.get("formulation", "auto") == "auto":

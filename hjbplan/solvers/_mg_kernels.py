@@ -112,16 +112,10 @@ def matvec(indptr, indices, data, x, y):  # pragma: no cover - compiled
 
 # --------------------------------------------------------------------------- vector ops
 @njit(cache=True)
-def scatter(pos, v, g):  # pragma: no cover - compiled
-    """g[pos] = v (a flat grid vector from one value per unknown; the other entries kept)."""
-    for i in range(pos.shape[0]):
-        g[pos[i]] = v[i]
-
-
-@njit(cache=True)
 def scatter_absmax(pos, v, g):  # pragma: no cover - compiled
-    """g[pos] = v and return max |v_i| (NaN when an entry is NaN): :func:`scatter` and
-    :func:`absmax` in one pass (the Laplace preconditioner's scaling test reads it)."""
+    """g[pos] = v (a flat grid vector from one value per unknown; the other entries kept) and
+    return max |v_i| (NaN when an entry is NaN): :func:`absmax` in the same pass (the Laplace
+    preconditioner's scaling test reads it)."""
     s = 0.0
     nan = False
     for i in range(pos.shape[0]):

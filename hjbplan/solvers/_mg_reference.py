@@ -111,10 +111,6 @@ def matvec(indptr, indices, data, x, y):
 
 
 # --------------------------------------------------------------------------- vector ops
-def scatter(pos, v, g):
-    g[pos] = v
-
-
 def scatter_absmax(pos, v, g):
     g[pos] = v
     return absmax(v)

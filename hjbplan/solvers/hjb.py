@@ -247,25 +247,18 @@ class _Problem:
         self.laplace_given = None  # a caller's Laplace preconditioner (solve_hjb(_laplace=))
         if deviation:
             if phi is None:
-                cache: dict = {}
-                x, info = linear_potential(world, st, tol=1e-12, cache=cache)
-                self._laplace_h = cache.get("hierarchy")
-                phi = np.array(world.cost, dtype=float)
-                phi.ravel()[st.free_flat] = x
+                phi, info = self._potential(1e-12)
                 if not info.converged:  # U is defined against Φ
                     check_potential(world, st, phi, source="the computed harmonic potential Φ")
             else:
                 check_potential(world, st, phi, source="harmonic")
             base = phi
         elif base_tol is not None:  # the standard form on a harmonic base (HARMONIC_BASE_TOL)
-            cache = {}
-            x, _ = linear_potential(world, st, tol=base_tol, cache=cache)
-            self._laplace_h = cache.get("hierarchy")
-            base = np.array(world.cost, dtype=float)
-            base.ravel()[st.free_flat] = x if np.all(np.isfinite(x)) else 0.0
+            base, _ = self._potential(base_tol)
+            if not np.all(np.isfinite(base)):
+                base = np.where(world.free, 0.0, world.cost)
         else:
-            base = np.array(world.cost, dtype=float)
-            base.ravel()[st.free_flat] = 0.0
+            base = np.where(world.free, 0.0, world.cost).astype(float)
         self.harmonic_base = base_tol is not None
         ext = st.extend(base, world.edge_cost)
         del base
@@ -276,6 +269,17 @@ class _Problem:
         self._uext = np.zeros(st.size + 1)
         self._lap_phi = None  # the deviation form's _dbase_sum (Φ's), made for its sweeps
         self.coarse_levels = 0  # set by multilevel.coarse_start when its start is used
+
+    def _potential(self, tol):
+        """Φ solved to ``tol`` as a full field (boundary cells hold C) and its LinearInfo; its
+        hierarchy is kept for :meth:`laplace_preconditioner`."""
+        world, st = self.world, self.st
+        cache: dict = {}
+        x, info = linear_potential(world, st, tol=tol, cache=cache)
+        self._laplace_h = cache.get("hierarchy")
+        phi = np.array(world.cost, dtype=float)
+        phi.ravel()[st.free_flat] = x
+        return phi, info
 
     def laplace_preconditioner(self, linear_solver):
         """The preconditioner of this solve's evaluations by the Laplace system's multigrid
