@@ -69,7 +69,10 @@ def test_red_black_kernels_against_naive_sweeps(shape):
         np.testing.assert_allclose(rc, rc_ref, rtol=1e-12, atol=1e-12)
         assert np.count_nonzero(xg) == np.count_nonzero(xg.ravel()[pos])  # 0 off the free cells
         y = np.zeros(q.shape)
+        xg_np = xg.copy()
+        M.rb_backward(q, bg, xg_np, aggR, xc, tmp)  # the same sweep without the product
         M.rb_backward_matvec(q, bg, xg, aggR, xc, y, tmp)
+        np.testing.assert_array_equal(xg_np, xg)  # bit for bit
         np.testing.assert_allclose(xg.ravel()[pos], x2, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(y.ravel()[pos], A @ x2, rtol=1e-12, atol=1e-12)
         assert np.count_nonzero(y) == np.count_nonzero(y.ravel()[pos])

@@ -246,6 +246,29 @@ def rb_backward_matvec(q, b, x, aggR, xc, y, tmp):  # pragma: no cover - compile
 
 
 @njit(cache=True)
+def rb_backward(q, b, x, aggR, xc, tmp):  # pragma: no cover - compiled
+    """x += P xc, then one red–black sweep in the reverse colour order: :func:`rb_backward_matvec`
+    without the product ``y = A x`` (the Laplace preconditioners of nonsymmetric systems multiply
+    by their own operator and drop it). The same x bit for bit."""
+    ny2, n = q.shape[1], q.shape[2]
+    xr, xb = x[0], x[1]
+    for k in range(1, ny2 + 1):
+        if k <= ny2 - 2:
+            qk, ak, xk = q[0, k], aggR[k], xr[k]
+            for h in range(n):
+                xk[h] += (4.0 * qk[h]) * xc[ak[h]]
+        kb = k - 1
+        if 1 <= kb <= ny2 - 2:
+            _rb_update(xb[kb], q[1, kb], b[1, kb], xr[kb], xr[kb - 1], xr[kb + 1], kb % 2 == 1, n)
+        kr = k - 2
+        if 1 <= kr <= ny2 - 2:
+            _rb_nsum(tmp, xb[kr], xb[kr - 1], xb[kr + 1], kr % 2 == 0, n)
+            qk, bk, xk = q[0, kr], b[0, kr], xr[kr]
+            for h in range(n):
+                xk[h] = qk[h] * (bk[h] + tmp[h])
+
+
+@njit(cache=True)
 def rb_residual_norm(q, b, x, r, tmp):  # pragma: no cover - compiled
     """r = b − A x on the red–black grid (0 off the free cells); return ||r||²."""
     ny2, n = q.shape[1], q.shape[2]

@@ -436,6 +436,11 @@ def rb_backward_matvec(q, b, x, aggR, xc, y, tmp):
     y[...] = _rb_back(4.0 * G * (4.0 * X - _rb_nbsum(X)), q.shape)
 
 
+def rb_backward(q, b, x, aggR, xc, tmp):
+    y = np.zeros_like(x)
+    rb_backward_matvec(q, b, x, aggR, xc, y, tmp)
+
+
 def rb_residual_norm(q, b, x, r, tmp):
     G, B, X = _rb_full(q), _rb_full(b), _rb_full(x)
     r[...] = _rb_back(4.0 * G * (B - 4.0 * X + _rb_nbsum(X)), q.shape)

@@ -551,19 +551,21 @@ class LaplaceOnState:
 
         shp = state.q.shape
         k, j = np.nonzero(state.world.free)  # C order: the stencil's free_flat order
-        self.pos = ((k + j) % 2) * (shp[1] * shp[2]) + (k + 1) * shp[2] + (j + 1) // 2
+        pos = ((k + j) % 2) * (shp[1] * shp[2]) + (k + 1) * shp[2] + (j + 1) // 2
+        self.pos = pos.astype(np.int32) if state.q.size < 2**31 else pos  # (a lighter stream)
         self.m = int(self.pos.size)
         self.h = state.hc
         self.fine = grid.RedBlackFine(state.rb_support.pos, state.q, state.rb_support.aggR,
                                       state.rb_support.tmp)
         self.K = linalg.kernels()
         self._precondition = cycle.precondition
-        self._r, self._z, self._y = (np.zeros(state.q.size) for _ in range(3))
+        self._r, self._z = np.zeros(state.q.size), np.zeros(state.q.size)
 
     def __call__(self, r, z, y=None) -> bool:
         """z = M r (z overwritten); never fills ``y`` (returns False: the caller multiplies by
         its own operator)."""
         rmax = self.K.scatter_absmax(self.pos, r, self._r)
-        self._precondition(self.K, self.h, self.fine, self._r, self._z, self._y, rmax)
-        z[:] = self._z[self.pos]
+        # no y: the fine sweep skips the Laplacian product (the caller multiplies by its own A)
+        self._precondition(self.K, self.h, self.fine, self._r, self._z, None, rmax)
+        self.K.gather(self.pos, self._z, z)
         return False

@@ -138,8 +138,10 @@ def two_grid(K, h, lvl, fine, b, x, y=None):
         b3, x3 = b.reshape(shp), x.reshape(shp)
         K.rb_forward_restrict(fine.q, b3, x3, fine.aggR, bc, fine.tmp)
         _coarse_solve(K, h, 1, bc, xc)
-        y3 = (np.zeros(shp) if y is None else y).reshape(shp)
-        K.rb_backward_matvec(fine.q, b3, x3, fine.aggR, xc, y3, fine.tmp)
+        if y is None:  # a preconditioner of another operator: no Laplacian product
+            K.rb_backward(fine.q, b3, x3, fine.aggR, xc, fine.tmp)
+        else:
+            K.rb_backward_matvec(fine.q, b3, x3, fine.aggR, xc, y.reshape(shp), fine.tmp)
         return
     lv = h.levels[lvl - 1] if lvl else None
     if lv is not None and lv.grid is not None:  # level 1 on its red–black box grid

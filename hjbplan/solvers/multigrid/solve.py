@@ -286,15 +286,19 @@ class LaplacePreconditioner:
                 tpos=None, ell=None)
             for lv in h.levels)})
         self.fine = rb
-        self._r, self._z, self._y = (np.zeros(rb.size) for _ in range(3))
+        # the scatter and gather of every application read the positions: int32 halves that
+        # stream (1024² maze: 1.9 + 1.6 → 1.5 + 1.3 ms of a ~20 ms application)
+        self._pos = rb.pos.astype(np.int32) if rb.size < 2**31 else rb.pos
+        self._r, self._z = np.zeros(rb.size), np.zeros(rb.size)
 
     def __call__(self, r, z, y=None) -> bool:
         """z = M r (z overwritten); never fills ``y`` (returns False: the caller multiplies by
         its own operator)."""
         if isinstance(self.fine, grid.RedBlackFine):
-            pos = self.fine.pos
+            pos = self._pos
             rmax = self.K.scatter_absmax(pos, r, self._r)
-            cycle.precondition(self.K, self.h, self.fine, self._r, self._z, self._y, rmax)
+            # no y: the fine sweep skips the Laplacian product (BiCGStab multiplies by A)
+            cycle.precondition(self.K, self.h, self.fine, self._r, self._z, None, rmax)
             self.K.gather(pos, self._z, z)
         else:
             cycle.precondition(self.K, self.h, self.fine, r, z)
