@@ -121,6 +121,18 @@ LIN_TOL_CAP_SLOW = 1e-4
 LIN_TOL_SLOW = 0.1
 LIN_TOL_FLOOR = 1e-11
 LIN_TOL_BELOW = 0.1
+#: ... and where σ² >= LAPLACE_SIGMA2·δ an evaluation whose tolerance falls below
+#: LIN_TOL_FINISH·tol is solved to LIN_TOL_LAST·tol (not below the floor): there the policy is
+#: nearly final after the first evaluations, and an evaluation solved to 1e-3 of the residual
+#: can stop just above the outer tolerance and cost one more (room 1024², σ = 10⁶: 1.8e-10 after
+#: the second). Benchmark maps, γ = 0.99, evaluations (BiCGStab iterations) before → after:
+#: 1024² room σ = 10⁶ 3 (8 2 2) → 2 (8 3), longmaze σ = 10⁶ 3 (4 2 1) → 2 (4 2), random σ = 50
+#: 4 (3 3 2 1) → 3 (3 3 3); 512² room σ = 10⁶ 3 → 2; every other case of the four families at
+#: 512², 1024² (and the maze at 2048²) at σ = 50 and 10⁶ unchanged, none worse. LIN_TOL_LAST =
+#: 0.5 cost the maze at σ = 10⁶ one iteration (6 3 → 6 4) and saved nothing more there. Below
+#: that σ policy iteration cuts the residual only ~100× per step: a tighter evaluation is wasted.
+LIN_TOL_FINISH = 10.0
+LIN_TOL_LAST = 1.0
 #: ... but an evaluation whose warm start already met its tolerance (zero Krylov iterations)
 #: changes nothing, so it is continued to LIN_TOL_REDO × its starting residual (not below
 #: LIN_TOL_MIN, and only from ≥ 10·LIN_TOL_MIN: from 6e-13, 1e-14 is 60× and within reach, and
@@ -492,7 +504,8 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
     out = _Outcome(U, np.zeros((0, world.ndim)), [], Status.MAX_ITERATIONS, 0)  # u set below
     lin_cache: dict = {}
     lin_cap = slow_cap = LIN_TOL_CAP
-    if prob.sigma**2 >= LAPLACE_SIGMA2 * world.spacing:
+    large = prob.sigma**2 >= LAPLACE_SIGMA2 * world.spacing
+    if large:
         lin_cap = slow_cap = max(LIN_TOL_CAP, min(LIN_TOL_CAP_LOOSE, world.spacing / prob.sigma**2))
     elif prob.sigma > 0:
         slow_cap = LIN_TOL_CAP_SLOW
@@ -516,6 +529,10 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
         floor = min(LIN_TOL_FLOOR, LIN_TOL_BELOW * tol)
         slow = cold if it == 0 else res > LIN_TOL_SLOW * out.hist[-2]
         lin_tol = min(slow_cap if slow else lin_cap, max(floor, LIN_TOL_FACTOR * res))
+        if large and lin_tol < LIN_TOL_FINISH * tol:
+            # the end game at large σ: this evaluation may be the last, so solve it to the outer
+            # tolerance itself, not only to 1e-3 of the residual, for the next check to pass
+            lin_tol = max(floor, min(lin_tol, LIN_TOL_LAST * tol))
         if "laplace" not in lin_cache:
             lin_cache["laplace"] = prob.laplace_preconditioner(linear_solver)
         system = prob.system(w, N)
