@@ -99,6 +99,10 @@ def test_grid_policy_is_the_stencil_policy_bit_for_bit():
     pol = np.empty(w.shape + (2,))
     PK.grid_policy(value, float(w.edge_cost), w.free, pol)
     np.testing.assert_array_equal(pol, ref)
+    for chunks in (1, 3, 16, w.shape[0] + 5):  # the threaded bands: the same bits
+        par = np.full(w.shape + (2,), np.nan)
+        PK.grid_policy_chunks(value, float(w.edge_cost), w.free, par, chunks)
+        np.testing.assert_array_equal(par, ref)
 
 
 # ----------------------------------------------------------------------------- the kept hierarchy

@@ -190,6 +190,11 @@ def test_harmonic_system_and_policy_kernels(world):
         HK.harmonic_policy(st.free_flat, st.nbr, ext, pk.reshape(-1, world.ndim))
         pn = harmonic._policy_numpy(world, st, ext, np.zeros_like(pk))
         np.testing.assert_allclose(pk, pn, rtol=1e-15, atol=0)
+        for chunks in (1, 3, 16, st.m + 5):  # the threaded pieces: bit for bit the serial one
+            pc = np.zeros_like(pk)
+            HK.harmonic_policy_chunks(st.free_flat, st.nbr, ext, pc.reshape(-1, world.ndim),
+                                      chunks)
+            np.testing.assert_array_equal(pc, pk)
     norms = np.linalg.norm(pk.reshape(-1, world.ndim)[st.free_flat], axis=1)
     assert np.all((np.abs(norms - 1) < 1e-12) | (norms == 0))
 

@@ -9,7 +9,7 @@ of the several (m, 2n) float64 temporaries of the NumPy form.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 __all__: list[str] = []  # private module
 
@@ -46,11 +46,30 @@ def harmonic_system(free_flat, nbr, col, ext):  # pragma: no cover - compiled
 def harmonic_policy(free_flat, nbr, ext, policy):  # pragma: no cover - compiled
     """The paper's rule on the differences of ``ext`` (``chain.control.paper_control``), zero
     where every difference is exactly zero; written into ``policy`` (size, n) at ``free_flat``."""
-    m, k = nbr.shape
+    _policy_nodes(free_flat, nbr, ext, policy, 0, nbr.shape[0])
+
+
+@njit(cache=True, parallel=True)
+def harmonic_policy_chunks(free_flat, nbr, ext, policy, chunks):  # pragma: no cover - compiled
+    """:func:`harmonic_policy` on ``chunks`` consecutive pieces of the nodes in numba's threads
+    (every node on its own: bit for bit the serial kernel)."""
+    m = nbr.shape[0]
+    step = (m + chunks - 1) // chunks
+    for ch in prange(chunks):
+        a = ch * step
+        b = min(m, a + step)
+        if a < b:
+            _policy_nodes(free_flat, nbr, ext, policy, a, b)
+
+
+@njit(cache=True)
+def _policy_nodes(free_flat, nbr, ext, policy, i0, i1):  # pragma: no cover - compiled
+    """:func:`harmonic_policy` on the nodes ``i0 <= i < i1``."""
+    k = nbr.shape[1]
     n = k // 2
     a = np.empty(n)
     sg = np.empty(n)
-    for i in range(m):
+    for i in range(i0, i1):
         v = ext[free_flat[i]]
         flat = True
         norm2 = 0.0

@@ -9,7 +9,7 @@ its NumPy twin is ``harmonic._policy_numpy`` (the paper's rule through the stenc
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from ..chain._sweep import _lower
 
@@ -56,16 +56,10 @@ def _cell_policy(v, vm0, vp0, vm1, vp1):  # pragma: no cover - compiled
     return s0, 0.0
 
 
-@njit(cache=True)
-def grid_policy(value, edge, free, policy):  # pragma: no cover - compiled
-    """The paper's rule on the neighbour differences of Φ, on a 2-D grid without reflecting
-    walls or periodic axes: ``value`` (ny, nx) the field, ``edge`` the value beyond the array
-    edge (``edge_cost``), ``free`` (ny, nx) the free cells; ``policy`` (ny, nx, 2) is written
-    (zero off the free cells and where every difference is exactly zero). Axis 0 is the row
-    axis. (One bounds test per neighbour, on its own axis: half the time of a generic
-    in-grid test per neighbour at 1024².)"""
+@njit(cache=True, inline="always")
+def _grid_policy_rows(value, edge, free, policy, k0, k1):  # pragma: no cover - compiled
     ny, nx = free.shape
-    for k in range(ny):
+    for k in range(k0, k1):
         for j in range(nx):
             if not free[k, j]:
                 policy[k, j, 0] = 0.0
@@ -78,3 +72,27 @@ def grid_policy(value, edge, free, policy):  # pragma: no cover - compiled
             p0, p1 = _cell_policy(value[k, j], vm0, vp0, vm1, vp1)
             policy[k, j, 0] = p0
             policy[k, j, 1] = p1
+
+
+@njit(cache=True)
+def grid_policy(value, edge, free, policy):  # pragma: no cover - compiled
+    """The paper's rule on the neighbour differences of Φ, on a 2-D grid without reflecting
+    walls or periodic axes: ``value`` (ny, nx) the field, ``edge`` the value beyond the array
+    edge (``edge_cost``), ``free`` (ny, nx) the free cells; ``policy`` (ny, nx, 2) is written
+    (zero off the free cells and where every difference is exactly zero). Axis 0 is the row
+    axis. (One bounds test per neighbour, on its own axis: half the time of a generic
+    in-grid test per neighbour at 1024².)"""
+    _grid_policy_rows(value, edge, free, policy, 0, free.shape[0])
+
+
+@njit(cache=True, parallel=True)
+def grid_policy_chunks(value, edge, free, policy, chunks):  # pragma: no cover - compiled
+    """:func:`grid_policy` on ``chunks`` consecutive bands of rows in numba's threads (every
+    cell on its own: bit for bit the serial kernel)."""
+    ny = free.shape[0]
+    step = (ny + chunks - 1) // chunks
+    for ch in prange(chunks):
+        k0 = ch * step
+        k1 = min(ny, k0 + step)
+        if k0 < k1:
+            _grid_policy_rows(value, edge, free, policy, k0, k1)

@@ -268,7 +268,13 @@ def _policy(world: World, st: Stencil, value: NDArray[np.float64]) -> NDArray[np
     ext = st.extend(value, world.edge_cost)
     policy = np.zeros(world.shape + (world.ndim,))
     if _HK is not None:
-        _HK.harmonic_policy(st.free_flat, st.nbr, ext, policy.reshape(-1, world.ndim))
+        from ..chain._sweep import PARALLEL_CHUNKS, PARALLEL_MIN
+
+        if st.m >= PARALLEL_MIN:  # in numba's threads, bit for bit the serial kernel
+            _HK.harmonic_policy_chunks(st.free_flat, st.nbr, ext, policy.reshape(-1, world.ndim),
+                                       PARALLEL_CHUNKS)
+        else:
+            _HK.harmonic_policy(st.free_flat, st.nbr, ext, policy.reshape(-1, world.ndim))
         return policy
     return _policy_numpy(world, st, ext, policy)
 

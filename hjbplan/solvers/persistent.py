@@ -522,7 +522,12 @@ class HarmonicState:
         value = np.empty(self.shape)
         _PK.field_from_red_black(self.x, w.free, w.cost, value)
         policy = np.empty(self.shape + (2,))
-        _PK.grid_policy(value, float(w.edge_cost), w.free, policy)
+        from ..chain._sweep import PARALLEL_CHUNKS, PARALLEL_MIN
+
+        if value.size >= PARALLEL_MIN:  # in numba's threads, bit for bit the serial kernel
+            _PK.grid_policy_chunks(value, float(w.edge_cost), w.free, policy, PARALLEL_CHUNKS)
+        else:
+            _PK.grid_policy(value, float(w.edge_cost), w.free, policy)
         return value, policy
 
     def value(self) -> NDArray[np.float64]:
