@@ -18,3 +18,19 @@ def wall_world(shape=(12, 12), **kw):
 @pytest.fixture
 def small_world():
     return wall_world()
+
+
+@pytest.fixture
+def evaluation_tolerances(monkeypatch):
+    """The linear tolerance of every policy evaluation of the solves that follow, in order."""
+    from hjbplan.solvers import hjb
+
+    seen: list[float] = []
+    evaluate = hjb._Problem.evaluate
+
+    def spy(self, U, system, linear_solver, tol, *args, **kw):
+        seen.append(tol)
+        return evaluate(self, U, system, linear_solver, tol, *args, **kw)
+
+    monkeypatch.setattr(hjb._Problem, "evaluate", spy)
+    return seen

@@ -18,18 +18,6 @@ except ImportError:  # the plain install: pyamg only
     SOLVERS = ["amg"]
 
 
-def _tolerances(monkeypatch):
-    seen: list[float] = []
-    evaluate = hjb._Problem.evaluate
-
-    def spy(self, U, system, linear_solver, tol, *args, **kw):
-        seen.append(tol)
-        return evaluate(self, U, system, linear_solver, tol, *args, **kw)
-
-    monkeypatch.setattr(hjb._Problem, "evaluate", spy)
-    return seen
-
-
 def _first(sol, cap):
     """The first evaluation's tolerance the rule gives for this ``cap``."""
     floor = min(hjb.LIN_TOL_FLOOR, hjb.LIN_TOL_BELOW * 1e-10)
@@ -39,8 +27,8 @@ def _first(sol, cap):
 # σ = 1 and 2 (σ² < 50δ) start cold here: their first evaluation gets LIN_TOL_CAP_SLOW
 @pytest.mark.parametrize(("sigma", "cap"), [(1.0, 1e-4), (2.0, 1e-4), (20.0, 2.5e-3), (100.0, 1e-4),
                                             (1e6, 1e-6)])
-def test_the_first_evaluation_is_solved_to_the_cap_of_its_sigma(monkeypatch, sigma, cap):
-    seen = _tolerances(monkeypatch)
+def test_the_first_evaluation_is_solved_to_the_cap_of_its_sigma(evaluation_tolerances, sigma, cap):
+    seen = evaluation_tolerances
     w = mapgen.random_map(60, 0.2, 1)  # spacing 1: δ/σ² = 1/σ²
     sol = solve_hjb(w, sigma=sigma, gamma=0.99, multilevel=False)
     assert sol.converged
@@ -49,9 +37,9 @@ def test_the_first_evaluation_is_solved_to_the_cap_of_its_sigma(monkeypatch, sig
         assert seen[0] > 10 * hjb.LIN_TOL_CAP
 
 
-def test_the_cap_scales_with_the_spacing(monkeypatch):
+def test_the_cap_scales_with_the_spacing(evaluation_tolerances):
     # σ² = 100δ at δ = 0.25 (σ = 5): the cap is δ/σ² = 0.01 → LIN_TOL_CAP_LOOSE
-    seen = _tolerances(monkeypatch)
+    seen = evaluation_tolerances
     w = mapgen.random_map(60, 0.2, 1).replace(spacing=0.25)
     sol = solve_hjb(w, sigma=5.0, gamma=0.99, multilevel=False)
     assert seen[0] == pytest.approx(_first(sol, hjb.LIN_TOL_CAP_LOOSE), rel=1e-12)

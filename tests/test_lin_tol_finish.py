@@ -18,20 +18,6 @@ except ImportError:  # the plain install: pyamg only
     SOLVERS = ["amg"]
 
 
-@pytest.fixture
-def spy(monkeypatch):
-    """Every evaluation's tolerance."""
-    seen: list[float] = []
-    evaluate = hjb._Problem.evaluate
-
-    def wrapped(self, U, system, linear_solver, tol, *args, **kw):
-        seen.append(tol)
-        return evaluate(self, U, system, linear_solver, tol, *args, **kw)
-
-    monkeypatch.setattr(hjb._Problem, "evaluate", wrapped)
-    return seen
-
-
 def _rule(res, k, tol, sigma2, end_game=True):
     """Evaluation k's tolerance after the outer residuals ``res[:k + 1]`` (σ² >= 50δ, δ = 1)."""
     floor = min(hjb.LIN_TOL_FLOOR, hjb.LIN_TOL_BELOW * tol)
@@ -43,7 +29,9 @@ def _rule(res, k, tol, sigma2, end_game=True):
 
 
 @pytest.mark.parametrize("linear_solver", SOLVERS)
-def test_the_last_evaluation_is_solved_to_the_outer_tolerance(spy, monkeypatch, linear_solver):
+def test_the_last_evaluation_is_solved_to_the_outer_tolerance(evaluation_tolerances, monkeypatch,
+                                                               linear_solver):
+    spy = evaluation_tolerances
     w = mapgen.random_map(240, 0.2, 3)  # ~46,000 free cells: not the direct solver's path
     tol, sigma = 1e-10, 1e6
     got = solve_hjb(w, sigma=sigma, gamma=0.99, tol=tol, linear_solver=linear_solver)
@@ -77,7 +65,8 @@ def test_the_last_evaluation_is_solved_to_the_outer_tolerance(spy, monkeypatch, 
                                        atol=1e-9 * scale)
 
 
-def test_below_the_laplace_regime_the_end_game_is_off(spy):
+def test_below_the_laplace_regime_the_end_game_is_off(evaluation_tolerances):
+    spy = evaluation_tolerances
     # σ = 2 (σ² = 4δ): policy iteration cuts the residual only ~100× per step there, and every
     # tolerance stays the old rule's (tests/test_lin_tol_slow.py), also where the end game would
     # have set it to tol

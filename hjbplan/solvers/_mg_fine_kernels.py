@@ -210,10 +210,10 @@ def rb_forward_restrict(q, b, x, aggR, rc, tmp):  # pragma: no cover - compiled
                 rc[ak[h]] += (4.0 * qk[h]) * tmp[h]
 
 
-@njit(cache=True)
-def rb_backward_matvec(q, b, x, aggR, xc, y, tmp):  # pragma: no cover - compiled
+@njit(cache=True, inline="always")
+def _rb_backward(q, b, x, aggR, xc, y, tmp, with_y):  # pragma: no cover - compiled
     """x += P xc, then one red–black sweep in the reverse colour order (black, then red), and
-    y = A x, in one pass down the rows.
+    with ``with_y`` y = A x, in one pass down the rows.
 
     The black half-sweep overwrites every black cell from its red neighbours, so the coarse
     correction is added to the red cells only (the result is the same). Row k: prolongation to
@@ -232,13 +232,18 @@ def rb_backward_matvec(q, b, x, aggR, xc, y, tmp):  # pragma: no cover - compile
         kr = k - 2
         if 1 <= kr <= ny2 - 2:
             _rb_nsum(tmp, xb[kr], xb[kr - 1], xb[kr + 1], kr % 2 == 0, n)
-            qk, bk, xk, yk = q[0, kr], b[0, kr], xr[kr], y[0, kr]
-            for h in range(n):
-                xi = qk[h] * (bk[h] + tmp[h])
-                xk[h] = xi
-                yk[h] = (4.0 * qk[h]) * (4.0 * xi - tmp[h])
+            qk, bk, xk = q[0, kr], b[0, kr], xr[kr]
+            if with_y:
+                yk = y[0, kr]
+                for h in range(n):
+                    xi = qk[h] * (bk[h] + tmp[h])
+                    xk[h] = xi
+                    yk[h] = (4.0 * qk[h]) * (4.0 * xi - tmp[h])
+            else:
+                for h in range(n):
+                    xk[h] = qk[h] * (bk[h] + tmp[h])
         ky = k - 3
-        if 1 <= ky <= ny2 - 2:
+        if with_y and 1 <= ky <= ny2 - 2:
             _rb_nsum(tmp, xr[ky], xr[ky - 1], xr[ky + 1], ky % 2 == 1, n)
             qk, xk, yk = q[1, ky], xb[ky], y[1, ky]
             for h in range(n):
@@ -246,26 +251,17 @@ def rb_backward_matvec(q, b, x, aggR, xc, y, tmp):  # pragma: no cover - compile
 
 
 @njit(cache=True)
+def rb_backward_matvec(q, b, x, aggR, xc, y, tmp):  # pragma: no cover - compiled
+    """x += P xc, one red–black sweep (black, then red) and y = A x, in one pass down the rows
+    (:func:`_rb_backward`)."""
+    _rb_backward(q, b, x, aggR, xc, y, tmp, True)
+
+
+@njit(cache=True)
 def rb_backward(q, b, x, aggR, xc, tmp):  # pragma: no cover - compiled
-    """x += P xc, then one red–black sweep in the reverse colour order: :func:`rb_backward_matvec`
-    without the product ``y = A x`` (the Laplace preconditioners of nonsymmetric systems multiply
-    by their own operator and drop it). The same x bit for bit."""
-    ny2, n = q.shape[1], q.shape[2]
-    xr, xb = x[0], x[1]
-    for k in range(1, ny2 + 1):
-        if k <= ny2 - 2:
-            qk, ak, xk = q[0, k], aggR[k], xr[k]
-            for h in range(n):
-                xk[h] += (4.0 * qk[h]) * xc[ak[h]]
-        kb = k - 1
-        if 1 <= kb <= ny2 - 2:
-            _rb_update(xb[kb], q[1, kb], b[1, kb], xr[kb], xr[kb - 1], xr[kb + 1], kb % 2 == 1, n)
-        kr = k - 2
-        if 1 <= kr <= ny2 - 2:
-            _rb_nsum(tmp, xb[kr], xb[kr - 1], xb[kr + 1], kr % 2 == 0, n)
-            qk, bk, xk = q[0, kr], b[0, kr], xr[kr]
-            for h in range(n):
-                xk[h] = qk[h] * (bk[h] + tmp[h])
+    """:func:`rb_backward_matvec` without the product ``y = A x`` (the Laplace preconditioners of
+    nonsymmetric systems multiply by their own operator and drop it): the same x bit for bit."""
+    _rb_backward(q, b, x, aggR, xc, x, tmp, False)
 
 
 @njit(cache=True)
