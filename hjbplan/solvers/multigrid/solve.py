@@ -287,7 +287,8 @@ class LaplacePreconditioner:
             for lv in h.levels)})
         self.fine = rb
         # the scatter and gather of every application read the positions: int32 halves that
-        # stream (1024² maze: 1.9 + 1.6 → 1.5 + 1.3 ms of a ~20 ms application)
+        # stream (1024² maze: 1.9 → 1.5 and 1.6 → 1.3 ms in one measurement, within the noise in
+        # another; with the product-free sweep an application went 19.9 → 18.3 ms)
         self._pos = rb.pos.astype(np.int32) if rb.size < 2**31 else rb.pos
         self._r, self._z = np.zeros(rb.size), np.zeros(rb.size)
 
