@@ -720,15 +720,22 @@ PARALLEL_MIN = 100_000
 PARALLEL_CHUNKS = 16
 
 
+@njit(cache=True, inline="always")
+def chunk_bounds(ch, m, chunks):
+    """The ``ch``-th of ``chunks`` consecutive pieces of ``range(m)``: ``(a, b)``, maybe empty
+    (the threaded kernels' split: here, and the harmonic planner's policy kernels)."""
+    step = (m + chunks - 1) // chunks
+    a = ch * step
+    return a, min(m, a + step)
+
+
 @njit(cache=True, parallel=True)
 def _improve2_chunks(base_ext, u_ext, nbr, free_flat, sig2, lam, dl, cost, cstride, exact,
                      deviation, u_out, adv_out, N_out, inc_out, chunks):
     """:func:`_improve2` on ``chunks`` consecutive pieces of the nodes, in parallel."""
     m = free_flat.size
-    step = (m + chunks - 1) // chunks
     for ch in prange(chunks):
-        a = ch * step
-        b = min(m, a + step)
+        a, b = chunk_bounds(ch, m, chunks)
         if a < b:
             _improve2(base_ext, u_ext, nbr[a:b], free_flat[a:b], sig2, lam, dl,
                       cost[a * cstride:], cstride, exact, deviation, u_out[a:b], adv_out[a:b],

@@ -11,6 +11,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from ..chain._sweep import chunk_bounds
+
 __all__: list[str] = []  # private module
 
 
@@ -53,11 +55,8 @@ def harmonic_policy(free_flat, nbr, ext, policy):  # pragma: no cover - compiled
 def harmonic_policy_chunks(free_flat, nbr, ext, policy, chunks):  # pragma: no cover - compiled
     """:func:`harmonic_policy` on ``chunks`` consecutive pieces of the nodes in numba's threads
     (every node on its own: bit for bit the serial kernel)."""
-    m = nbr.shape[0]
-    step = (m + chunks - 1) // chunks
     for ch in prange(chunks):
-        a = ch * step
-        b = min(m, a + step)
+        a, b = chunk_bounds(ch, nbr.shape[0], chunks)
         if a < b:
             _policy_nodes(free_flat, nbr, ext, policy, a, b)
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from ..chain._sweep import _lower
+from ..chain._sweep import _lower, chunk_bounds
 
 __all__: list[str] = []  # private module
 
@@ -89,10 +89,7 @@ def grid_policy(value, edge, free, policy):  # pragma: no cover - compiled
 def grid_policy_chunks(value, edge, free, policy, chunks):  # pragma: no cover - compiled
     """:func:`grid_policy` on ``chunks`` consecutive bands of rows in numba's threads (every
     cell on its own: bit for bit the serial kernel)."""
-    ny = free.shape[0]
-    step = (ny + chunks - 1) // chunks
     for ch in prange(chunks):
-        k0 = ch * step
-        k1 = min(ny, k0 + step)
+        k0, k1 = chunk_bounds(ch, free.shape[0], chunks)
         if k0 < k1:
             _grid_policy_rows(value, edge, free, policy, k0, k1)

@@ -32,8 +32,9 @@ class RedBlackFine:
 
     Attributes
     ----------
-    pos : int64 ndarray, shape (m,)
-        Flat position of each unknown in the red–black layout.
+    pos : int32 ndarray, shape (m,)
+        Flat position of each unknown in the red–black layout (int64 on a grid of 2³¹ cells or
+        more): the Laplace preconditioners' scatter and gather read it at every application.
     q : float64 ndarray, shape (2, ny + 2, n)
         1/4 on the free cells, 0 elsewhere (n = (nx + 3) // 2).
     aggR : int32 ndarray, shape (ny + 2, n)
@@ -42,7 +43,7 @@ class RedBlackFine:
         A work row of the kernels.
     """
 
-    pos: NDArray[np.int64]
+    pos: NDArray[np.integer]
     q: NDArray[np.float64]
     aggR: NDArray[np.int32]
     tmp: NDArray[np.float64]
@@ -70,6 +71,8 @@ def red_black_fine(K, shape, free, diag, W, col, agg) -> RedBlackFine | None:
     ok, pos, q, aggR = K.rb_layout(np.asarray(free).reshape(shape), diag, W, col, agg)
     if not ok:
         return None
+    if q.size < 2**31:  # half the index stream of every scatter and gather
+        pos = pos.astype(np.int32)
     return RedBlackFine(pos, q, aggR, np.zeros(q.shape[2]))
 
 

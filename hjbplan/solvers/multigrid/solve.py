@@ -286,17 +286,13 @@ class LaplacePreconditioner:
                 tpos=None, ell=None)
             for lv in h.levels)})
         self.fine = rb
-        # the scatter and gather of every application read the positions: int32 halves that
-        # stream (1024² maze: 1.9 → 1.5 and 1.6 → 1.3 ms in one measurement, within the noise in
-        # another; with the product-free sweep an application went 19.9 → 18.3 ms)
-        self._pos = rb.pos.astype(np.int32) if rb.size < 2**31 else rb.pos
         self._r, self._z = np.zeros(rb.size), np.zeros(rb.size)
 
     def __call__(self, r, z, y=None) -> bool:
         """z = M r (z overwritten); never fills ``y`` (returns False: the caller multiplies by
         its own operator)."""
         if isinstance(self.fine, grid.RedBlackFine):
-            pos = self._pos
+            pos = self.fine.pos  # int32 (grid.red_black_fine)
             rmax = self.K.scatter_absmax(pos, r, self._r)
             # no y: the fine sweep skips the Laplacian product (BiCGStab multiplies by A)
             cycle.precondition(self.K, self.h, self.fine, self._r, self._z, None, rmax)
