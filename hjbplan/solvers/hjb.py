@@ -146,6 +146,20 @@ LIN_TOL_LAST = 1.0
 #: right-hand side carries the boundary costs, so an evaluation at the cap leaves a scaled Bellman
 #: residual of 1e-3 to 1 and the next warm start meets its tolerance (1020² maze, σ = 50: PI
 #: stalled at 4.0e-3 with the cap 1e-6, at 1.2 with δ/σ²; continued, it converges).
+#: ... and on the fine level of a multilevel start whose far field is deep (at least DEEP_SHARE of
+#: the start's free nodes with |J| < DEEP_FACTOR·tol), the evaluations' tolerance is absolute in the
+#: 2-norm: ‖r‖₂ ≤ min(cap, LIN_TOL_FACTOR·residual), i.e. the relative tolerance divided by
+#: ‖rhs‖₂ (the floor kept). The relative criterion is dominated by the near field (every node
+#: next to a wall or goal is in ‖rhs‖₂), and where J is tiny the error it allows swamps J: the
+#: basin boundaries there come out wrong and policy iteration crawls, the far field moving a
+#: little per step. Maze, γ = 0.99, fine evaluations (time), relative → absolute: 4096², σ = 0.5,
+#: 27 (469 s) → 5 (120 s); 2048² σ = 1 7 (23.0 s) → 3 (18.1 s), σ = 0.5 4 (15.5 s) → 4 (18.2 s,
+#: 1–2 more BiCGStab iterations per evaluation); room 1024² σ = 1 7 → 5 (5.9 → 5.5 s). Where the
+#: far field is shallow (1024² maze: no free node below 1e-5) it only costs: maze 1024² σ = 1 4 → 4
+#: evaluations, 3.6 → 4.0 s. Every level absolute (coarse levels too) gave 4096² σ = 0.5 9
+#: evaluations (253 s), and single-level cold starts (random, longmaze 1024²) 15–45 % slower.
+DEEP_FACTOR = 1e5
+DEEP_SHARE = 0.05
 LIN_TOL_REDO = 1e-2
 LIN_TOL_MIN = 1e-14
 LIN_TOL_REDO_ITERS = 30
@@ -483,13 +497,20 @@ def _sweeps_apply(prob: _Problem) -> bool:
             and (world.ndim == 2 or not prob.deviation))
 
 
+def _deep_far_field(prob: _Problem, U, tol: float) -> bool:
+    """Whether at least DEEP_SHARE of the free nodes of J = base + U have |J| < DEEP_FACTOR·tol."""
+    J = np.asarray(prob.base0, dtype=float) + U
+    return bool(np.count_nonzero(np.abs(J) < DEEP_FACTOR * tol) >= DEEP_SHARE * J.size)
+
+
 def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int, linear_solver,
-                      callback, cold: bool = False) -> _Outcome:
+                      callback, cold: bool = False, absolute: bool = False) -> _Outcome:
     """Howard's policy iteration with inexact evaluations and (numba) upwind sweeps between them.
 
     Each evaluation is solved to min(cap, max(floor, LIN_TOL_FACTOR·residual)); the cap is looser
     (LIN_TOL_CAP_SLOW) while the iteration is slow: after a ``cold`` start (not a multilevel or
-    user-given one) and after a step that cut the residual less than 1/LIN_TOL_SLOW-fold.
+    user-given one) and after a step that cut the residual less than 1/LIN_TOL_SLOW-fold. With
+    ``absolute`` that tolerance bounds ‖r‖₂ itself, not ‖r‖₂/‖rhs‖₂ (see DEEP_FACTOR).
 
     The linear solve's convergence flag is acted on: an evaluation that misses its tolerance is
     redone once by sparse LU when the grid is small enough (``DIRECT_FALLBACK_LIMIT``), and the
@@ -536,6 +557,8 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
         if "laplace" not in lin_cache:
             lin_cache["laplace"] = prob.laplace_preconditioner(linear_solver)
         system = prob.system(w, N)
+        if absolute:
+            lin_tol = max(floor, lin_tol / max(float(np.linalg.norm(system[2])), 1.0))
         # the weights live on in the system; free the rest for the solve (the policy u is kept
         # from the last step only: every exit from this loop comes right after a step)
         u = w = N = None
@@ -815,9 +838,11 @@ def solve_hjb(
         U, ordered = _start(prob, initial, levels=levels, tol=tol, linear_solver=linear_solver)
         levels = None  # the coarse worlds and their stencils: not needed by the fine solve
         cap = 100 if max_iter is None else int(max_iter)
+        absolute = bool(prob.coarse_levels) and sigma > 0 and _deep_far_field(prob, U, tol)
         out = _policy_iteration(prob, U, ordered=ordered, tol=tol, cap=cap,
                                 linear_solver=linear_solver, callback=callback,
-                                cold=initial is None and not prob.coarse_levels)
+                                cold=initial is None and not prob.coarse_levels,
+                                absolute=absolute)
     else:
         U, _ = _start(prob, initial, levels=None, tol=tol, linear_solver=linear_solver)
         cap = 1_000_000 if max_iter is None else int(max_iter)

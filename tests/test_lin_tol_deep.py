@@ -1,0 +1,122 @@
+"""Absolute evaluation tolerances where the far field is deep (hjb.DEEP_FACTOR / DEEP_SHARE).
+
+On the fine level of a multilevel start whose start has at least DEEP_SHARE of its free nodes
+with |J| < DEEP_FACTOR·tol, each evaluation's tolerance bounds ‖r‖₂ itself: the relative rule's
+tolerance divided by ‖rhs‖₂ (the floor kept). Elsewhere the relative rule stands. The answer
+is the direct solver's either way."""
+
+import types
+
+import numpy as np
+import pytest
+
+from hjbplan.problems import mapgen
+from hjbplan.solvers import hjb
+from hjbplan.solvers.hjb import solve_hjb
+
+try:
+    import numba  # noqa: F401
+
+    SOLVERS = ["multigrid", "amg"]
+except ImportError:  # the plain install: pyamg only
+    SOLVERS = ["amg"]
+
+TOL = 1e-10
+
+
+@pytest.fixture
+def fine_evaluations(monkeypatch):
+    """(unknowns, tolerance, ‖rhs‖₂) of every policy evaluation of the solves that follow."""
+    seen: list[tuple[int, float, float]] = []
+    evaluate = hjb._Problem.evaluate
+
+    def spy(self, U, system, linear_solver, tol, *args, **kw):
+        seen.append((self.st.m, tol, float(np.linalg.norm(system[2]))))
+        return evaluate(self, U, system, linear_solver, tol, *args, **kw)
+
+    monkeypatch.setattr(hjb._Problem, "evaluate", spy)
+    return seen
+
+
+def _relative(res, k):
+    """The relative rule's tolerance of fine evaluation k after a multilevel start (σ² < 50δ)."""
+    floor = min(hjb.LIN_TOL_FLOOR, hjb.LIN_TOL_BELOW * TOL)
+    slow = k > 0 and res[k] > hjb.LIN_TOL_SLOW * res[k - 1]
+    cap = hjb.LIN_TOL_CAP_SLOW if slow else hjb.LIN_TOL_CAP
+    return min(cap, max(floor, hjb.LIN_TOL_FACTOR * res[k])), floor
+
+
+def _fine(seen, world):
+    m = int(np.count_nonzero(world.free))
+    return [(t, n) for mm, t, n in seen if mm == m]
+
+
+def test_the_gate_counts_the_nodes_below_the_threshold():
+    prob = types.SimpleNamespace(base0=np.zeros(100))
+    U = np.full(100, -0.5)
+    U[:4] = -0.1 * hjb.DEEP_FACTOR * TOL  # 4 % of the nodes below DEEP_FACTOR·tol
+    assert not hjb._deep_far_field(prob, U, TOL)
+    U[4] = U[0]  # 5 %
+    assert hjb._deep_far_field(prob, U, TOL) == (hjb.DEEP_SHARE <= 0.05)
+    U[:] = 0.0  # J = 0 everywhere: as deep as it gets
+    assert hjb._deep_far_field(prob, U, TOL)
+    prob.base0 = np.full(100, -1.0)  # J = base0 + U
+    assert not hjb._deep_far_field(prob, U, TOL)
+
+
+@pytest.mark.parametrize("linear_solver", SOLVERS)
+def test_deep_far_field_takes_absolute_tolerances(fine_evaluations, monkeypatch, linear_solver):
+    seen = fine_evaluations
+    # 88,695 free cells (the multilevel start runs); at γ = 0.95 40 % of them have |J| < 1e-5
+    w = mapgen.open_room(300, walls=3, seed=0)
+    got = solve_hjb(w, sigma=1.0, gamma=0.95, tol=TOL, linear_solver=linear_solver)
+    assert got.converged and got.residuals[-1] <= TOL
+    fine = _fine(seen, w)
+    assert len(fine) == got.iterations
+    res = got.residuals
+    for k, (t, norm) in enumerate(fine):
+        rel, floor = _relative(res, k)
+        assert norm > 1.0
+        assert t == pytest.approx(max(floor, rel / norm), rel=1e-12)
+    assert any(t < _relative(res, k)[0] for k, (t, _) in enumerate(fine))  # the rule acted
+    # without it (the gate closed) the relative rule, and on the multigrid path two evaluations
+    # more (7 against 5: the far field's basin boundaries come out wrong and creep)
+    seen.clear()
+    monkeypatch.setattr(hjb, "DEEP_SHARE", 2.0)
+    old = solve_hjb(w, sigma=1.0, gamma=0.95, tol=TOL, linear_solver=linear_solver)
+    old_fine = _fine(seen, w)
+    assert [t for t, _ in old_fine] == pytest.approx(
+        [_relative(old.residuals, k)[0] for k in range(len(old_fine))], rel=1e-12)
+    if linear_solver == "multigrid":
+        assert got.iterations < old.iterations
+    direct = solve_hjb(w, sigma=1.0, gamma=0.95, tol=1e-12, linear_solver="direct")
+    for sol in (got, old):
+        np.testing.assert_allclose(sol.value, direct.value, rtol=0, atol=1e-9)
+
+
+def test_shallow_far_field_keeps_relative_tolerances(fine_evaluations):
+    seen = fine_evaluations
+    w = mapgen.open_room(300, walls=3, seed=0)  # at γ = 0.99: 0.003 % of the nodes below 1e-5
+    got = solve_hjb(w, sigma=1.0, gamma=0.99, tol=TOL)
+    assert got.converged
+    fine = _fine(seen, w)
+    assert len(fine) == got.iterations
+    assert [t for t, _ in fine] == pytest.approx(
+        [_relative(got.residuals, k)[0] for k in range(len(fine))], rel=1e-12)
+
+
+def test_single_level_solves_keep_relative_tolerances(fine_evaluations):
+    seen = fine_evaluations
+    w = mapgen.open_room(300, walls=3, seed=0)
+    got = solve_hjb(w, sigma=1.0, gamma=0.95, tol=TOL, multilevel=False)
+    assert got.converged
+    fine = _fine(seen, w)
+    res = got.residuals
+    floor = min(hjb.LIN_TOL_FLOOR, hjb.LIN_TOL_BELOW * TOL)
+
+    def rule(k):  # a cold start: the first evaluation and slow steps take the loose cap
+        slow = k == 0 or res[k] > hjb.LIN_TOL_SLOW * res[k - 1]
+        cap = hjb.LIN_TOL_CAP_SLOW if slow else hjb.LIN_TOL_CAP
+        return min(cap, max(floor, hjb.LIN_TOL_FACTOR * res[k]))
+
+    assert [t for t, _ in fine] == pytest.approx([rule(k) for k in range(len(fine))], rel=1e-12)
