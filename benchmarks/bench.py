@@ -1204,15 +1204,18 @@ def _targets(R, meta) -> list[list[str]]:
         failed = "; ".join(f"{_desc(r['spec']).split(' ', 2)[2]}: {r['error'][:40]}"
                            for r in big if "error" in r)
         wanted = 1 + len(SIGMAS)  # harmonic + the paper rule at every σ
+        # (an exact-rule row that ran counts in the peak, not as one of the wanted solves)
+        got = sum(1 for r in ok if r["spec"]["solver"] == "hjbplan-harmonic"
+                  or r["spec"].get("control", "paper") == "paper")
         per_cell = max((r.get("solve_peak_mb", r["peak_mb"]) * 2**20 / r["cells"] for r in ok),
                        default=float("nan"))
         txt = (f"ran: {names}; worst peak {worst:.0f} MB ({per_cell:.0f} B per cell)"
                + (f"; failed: {failed}" if failed else "")
-               + f"; {wanted - len(ok)} of the {wanted} solves (harmonic + paper rule at each σ) "
+               + f"; {wanted - got} of the {wanted} solves (harmonic + paper rule at each σ) "
                "without a result (see the skipped list)")
         if ok and worst > 8192:
             v = f"**missed** (peak {worst / 1024:.1f} GB)"
-        elif len(ok) == wanted:
+        elif got >= wanted:
             v = "**met**"
         else:
             v = "**not shown**: met for the solves that ran, the others have no result"
