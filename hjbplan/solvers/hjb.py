@@ -152,12 +152,13 @@ LIN_TOL_LAST = 1.0
 #: ‖rhs‖₂ (the floor kept). The relative criterion is dominated by the near field (every node
 #: next to a wall or goal is in ‖rhs‖₂), and where J is tiny the error it allows swamps J: the
 #: basin boundaries there come out wrong and policy iteration crawls, the far field moving a
-#: little per step. Maze, γ = 0.99, fine evaluations (time), relative → absolute: 4096², σ = 0.5,
-#: 27 (469 s) → 5 (120 s); 2048² σ = 1 7 (23.0 s) → 3 (18.1 s), σ = 0.5 4 (15.5 s) → 4 (18.2 s,
-#: 1–2 more BiCGStab iterations per evaluation); room 1024² σ = 1 7 → 5 (5.9 → 5.5 s). Where the
-#: far field is shallow (1024² maze: no free node below 1e-5) it only costs: maze 1024² σ = 1 4 → 4
-#: evaluations, 3.6 → 4.0 s. Every level absolute (coarse levels too) gave 4096² σ = 0.5 9
-#: evaluations (253 s), and single-level cold starts (random, longmaze 1024²) 15–45 % slower.
+#: little per step. Maze, γ = 0.99, fine evaluations (time, one process), relative → absolute:
+#: 4096², σ = 0.5, 27 (469 s) → 5 (120 s); 2048² σ = 1 7 (23.0 s) → 3 (18.1 s), σ = 0.5 4 (15.5 s)
+#: → 4 (18.2 s: 1–2 more BiCGStab iterations per evaluation); room 1024² σ = 1 7 → 5 (5.9 → 5.5 s).
+#: Hence the gate: where the far field is shallow (the 1024² maze has no free node below 1e-5) the
+#: absolute rule changed no count and only cost (maze 1024² σ = 1: 4 → 4 evaluations, 3.6 → 4.0 s).
+#: Every level absolute (coarse levels too) gave 4096² σ = 0.5 9 evaluations (253 s), and
+#: single-level cold starts absolute (random, longmaze 1024²) were 15–45 % slower.
 DEEP_FACTOR = 1e5
 DEEP_SHARE = 0.05
 LIN_TOL_REDO = 1e-2
