@@ -1,7 +1,7 @@
-"""Absolute evaluation tolerances where the far field is deep (hjb.DEEP_FACTOR / DEEP_SHARE).
+"""Absolute evaluation tolerances where the far field is deep (hjb.DEEP_J, DEEP_LOW, DEEP_SHARE).
 
 On the fine level of a multilevel start whose start has at least DEEP_SHARE of its free nodes
-with |J| < DEEP_FACTOR·tol, each evaluation's tolerance bounds ‖r‖₂ itself: the relative rule's
+with DEEP_LOW·tol < |J| < DEEP_J·max|J|, each evaluation's tolerance bounds ‖r‖₂ itself: the relative rule's
 tolerance divided by ‖rhs‖₂ (the floor kept). Elsewhere the relative rule stands. The answer
 is the direct solver's either way."""
 
@@ -51,23 +51,27 @@ def _fine(seen, world):
     return [(t, n) for mm, t, n in seen if mm == m]
 
 
-def test_the_gate_counts_the_nodes_below_the_threshold():
+def test_the_gate_counts_the_nodes_between_its_bounds():
     prob = types.SimpleNamespace(base0=np.zeros(100))
-    U = np.full(100, -0.5)
-    U[:4] = -0.1 * hjb.DEEP_FACTOR * TOL  # 4 % of the nodes below DEEP_FACTOR·tol
+    U = np.full(100, -0.5)  # max|J| = 0.5: the band is (DEEP_LOW·tol, 0.5·DEEP_J)
+    tiny = -np.sqrt(hjb.DEEP_LOW * TOL * 0.5 * hjb.DEEP_J)  # inside the band
+    U[:4] = tiny  # 4 % of the nodes
     assert not hjb._deep_far_field(prob, U, TOL)
-    U[4] = U[0]  # 5 %
+    U[4] = tiny  # 5 %
     assert hjb._deep_far_field(prob, U, TOL) == (hjb.DEEP_SHARE <= 0.05)
-    U[:] = 0.0  # J = 0 everywhere: as deep as it gets
+    U[:5] = -0.5 * hjb.DEEP_LOW * TOL  # below the band: the tolerance ignores them
+    assert not hjb._deep_far_field(prob, U, TOL)
+    U[:50] = tiny  # half the map in the band, but a loose tolerance closes the gate
     assert hjb._deep_far_field(prob, U, TOL)
-    prob.base0 = np.full(100, -1.0)  # J = base0 + U
+    assert not hjb._deep_far_field(prob, U, 0.5 * hjb.DEEP_J / hjb.DEEP_LOW)
+    prob.base0 = np.full(100, -1.0)  # J = base0 + U: nothing tiny left
     assert not hjb._deep_far_field(prob, U, TOL)
 
 
 @pytest.mark.parametrize("linear_solver", SOLVERS)
 def test_deep_far_field_takes_absolute_tolerances(fine_evaluations, monkeypatch, linear_solver):
     seen = fine_evaluations
-    # 88,695 free cells (the multilevel start runs); at γ = 0.95 40 % of them have |J| < 1e-5
+    # 88,695 free cells (the multilevel start runs); at γ = 0.95 many have 1e-9 < |J| < 1e-5
     w = mapgen.open_room(300, walls=3, seed=0)
     got = solve_hjb(w, sigma=1.0, gamma=0.95, tol=TOL, linear_solver=linear_solver)
     assert got.converged and got.residuals[-1] <= TOL

@@ -147,9 +147,11 @@ LIN_TOL_LAST = 1.0
 #: residual of 1e-3 to 1 and the next warm start meets its tolerance (1020² maze, σ = 50: PI
 #: stalled at 4.0e-3 with the cap 1e-6, at 1.2 with δ/σ²; continued, it converges).
 #: ... and on the fine level of a multilevel start whose far field is deep (at least DEEP_SHARE of
-#: the start's free nodes with |J| < DEEP_FACTOR·tol), the evaluations' tolerance is absolute in the
-#: 2-norm: ‖r‖₂ ≤ min(cap, LIN_TOL_FACTOR·residual), i.e. the relative tolerance divided by
-#: ‖rhs‖₂ (the floor kept). The relative criterion is dominated by the near field (every node
+#: the start's free nodes with DEEP_LOW·tol < |J| < DEEP_J·max|J|: small enough for the relative
+#: criterion's error to swamp them, not so small that the tolerance ignores them — a loose tol
+#: closes the gate), the evaluations' tolerance is absolute in the 2-norm:
+#: ‖r‖₂ ≤ min(cap, LIN_TOL_FACTOR·residual), i.e. the relative tolerance divided by ‖rhs‖₂ (the
+#: floor kept). The relative criterion is dominated by the near field (every node
 #: next to a wall or goal is in ‖rhs‖₂), and where J is tiny the error it allows swamps J: the
 #: basin boundaries there come out wrong and policy iteration crawls, the far field moving a
 #: little per step. Maze, γ = 0.99, fine evaluations (time, one process), relative → absolute:
@@ -158,8 +160,10 @@ LIN_TOL_LAST = 1.0
 #: Hence the gate: where the far field is shallow (the 1024² maze has no free node below 1e-5) the
 #: absolute rule changed no count and only cost (maze 1024² σ = 1: 4 → 4 evaluations, 3.6 → 4.0 s).
 #: Every level absolute (coarse levels too) gave 4096² σ = 0.5 9 evaluations (253 s), and
-#: single-level cold starts absolute (random, longmaze 1024²) were 15–45 % slower.
-DEEP_FACTOR = 1e5
+#: single-level cold starts absolute (random, longmaze 1024²) were 15–45 % slower. (A first gate,
+#: |J| < 1e5·tol alone, opened the wider the looser the tol, where no tail comes before the stop.)
+DEEP_J = 1e-5
+DEEP_LOW = 10.0
 DEEP_SHARE = 0.05
 LIN_TOL_REDO = 1e-2
 LIN_TOL_MIN = 1e-14
@@ -499,9 +503,13 @@ def _sweeps_apply(prob: _Problem) -> bool:
 
 
 def _deep_far_field(prob: _Problem, U, tol: float) -> bool:
-    """Whether at least DEEP_SHARE of the free nodes of J = base + U have |J| < DEEP_FACTOR·tol."""
-    J = np.asarray(prob.base0, dtype=float) + U
-    return bool(np.count_nonzero(np.abs(J) < DEEP_FACTOR * tol) >= DEEP_SHARE * J.size)
+    """Whether at least DEEP_SHARE of the free nodes of J = base + U have
+    DEEP_LOW·tol < |J| < DEEP_J·max|J| (see DEEP_J)."""
+    J = np.abs(np.asarray(prob.base0, dtype=float) + U)
+    hi, lo = DEEP_J * float(np.max(J, initial=0.0)), DEEP_LOW * tol
+    if not lo < hi:
+        return False
+    return bool(np.count_nonzero((J > lo) & (J < hi)) >= DEEP_SHARE * J.size)
 
 
 def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int, linear_solver,
@@ -511,7 +519,7 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
     Each evaluation is solved to min(cap, max(floor, LIN_TOL_FACTOR·residual)); the cap is looser
     (LIN_TOL_CAP_SLOW) while the iteration is slow: after a ``cold`` start (not a multilevel or
     user-given one) and after a step that cut the residual less than 1/LIN_TOL_SLOW-fold. With
-    ``absolute`` that tolerance bounds ‖r‖₂ itself, not ‖r‖₂/‖rhs‖₂ (see DEEP_FACTOR).
+    ``absolute`` that tolerance bounds ‖r‖₂ itself, not ‖r‖₂/‖rhs‖₂ (see DEEP_J).
 
     The linear solve's convergence flag is acted on: an evaluation that misses its tolerance is
     redone once by sparse LU when the grid is small enough (``DIRECT_FALLBACK_LIMIT``), and the
