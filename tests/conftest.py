@@ -20,17 +20,32 @@ def small_world():
     return wall_world()
 
 
-@pytest.fixture
-def evaluation_tolerances(monkeypatch):
-    """The linear tolerance of every policy evaluation of the solves that follow, in order."""
+def _spy_evaluations(monkeypatch, record):
+    """Every policy evaluation of the solves that follow appends ``record(prob, system, tol)``
+    to the list returned, in order."""
     from hjbplan.solvers import hjb
 
-    seen: list[float] = []
+    seen: list = []
     evaluate = hjb._Problem.evaluate
 
     def spy(self, U, system, linear_solver, tol, *args, **kw):
-        seen.append(tol)
+        seen.append(record(self, system, tol))
         return evaluate(self, U, system, linear_solver, tol, *args, **kw)
 
     monkeypatch.setattr(hjb._Problem, "evaluate", spy)
     return seen
+
+
+@pytest.fixture
+def evaluation_tolerances(monkeypatch):
+    """The linear tolerance of every policy evaluation of the solves that follow, in order."""
+    return _spy_evaluations(monkeypatch, lambda prob, system, tol: tol)
+
+
+@pytest.fixture
+def evaluation_records(monkeypatch):
+    """(unknowns, tolerance, ‖rhs‖₂) of every policy evaluation of the solves that follow."""
+    import numpy as np
+
+    return _spy_evaluations(monkeypatch, lambda prob, system, tol: (
+        prob.st.m, tol, float(np.linalg.norm(system[2]))))

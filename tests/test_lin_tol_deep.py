@@ -24,20 +24,6 @@ except ImportError:  # the plain install: pyamg only
 TOL = 1e-10
 
 
-@pytest.fixture
-def fine_evaluations(monkeypatch):
-    """(unknowns, tolerance, ‖rhs‖₂) of every policy evaluation of the solves that follow."""
-    seen: list[tuple[int, float, float]] = []
-    evaluate = hjb._Problem.evaluate
-
-    def spy(self, U, system, linear_solver, tol, *args, **kw):
-        seen.append((self.st.m, tol, float(np.linalg.norm(system[2]))))
-        return evaluate(self, U, system, linear_solver, tol, *args, **kw)
-
-    monkeypatch.setattr(hjb._Problem, "evaluate", spy)
-    return seen
-
-
 def _relative(res, k):
     """The relative rule's tolerance of fine evaluation k after a multilevel start (σ² < 50δ)."""
     floor = min(hjb.LIN_TOL_FLOOR, hjb.LIN_TOL_BELOW * TOL)
@@ -69,8 +55,8 @@ def test_the_gate_counts_the_nodes_between_its_bounds():
 
 
 @pytest.mark.parametrize("linear_solver", SOLVERS)
-def test_deep_far_field_takes_absolute_tolerances(fine_evaluations, monkeypatch, linear_solver):
-    seen = fine_evaluations
+def test_deep_far_field_takes_absolute_tolerances(evaluation_records, monkeypatch, linear_solver):
+    seen = evaluation_records
     # 88,695 free cells (the multilevel start runs); at γ = 0.95 many have 1e-9 < |J| < 1e-5
     w = mapgen.open_room(300, walls=3, seed=0)
     got = solve_hjb(w, sigma=1.0, gamma=0.95, tol=TOL, linear_solver=linear_solver)
@@ -98,8 +84,8 @@ def test_deep_far_field_takes_absolute_tolerances(fine_evaluations, monkeypatch,
         np.testing.assert_allclose(sol.value, direct.value, rtol=0, atol=1e-9)
 
 
-def test_shallow_far_field_keeps_relative_tolerances(fine_evaluations):
-    seen = fine_evaluations
+def test_shallow_far_field_keeps_relative_tolerances(evaluation_records):
+    seen = evaluation_records
     w = mapgen.open_room(300, walls=3, seed=0)  # at γ = 0.99: 0.003 % of the nodes below 1e-5
     got = solve_hjb(w, sigma=1.0, gamma=0.99, tol=TOL)
     assert got.converged
@@ -109,8 +95,8 @@ def test_shallow_far_field_keeps_relative_tolerances(fine_evaluations):
         [_relative(got.residuals, k)[0] for k in range(len(fine))], rel=1e-12)
 
 
-def test_single_level_solves_keep_relative_tolerances(fine_evaluations):
-    seen = fine_evaluations
+def test_single_level_solves_keep_relative_tolerances(evaluation_records):
+    seen = evaluation_records
     w = mapgen.open_room(300, walls=3, seed=0)
     got = solve_hjb(w, sigma=1.0, gamma=0.95, tol=TOL, multilevel=False)
     assert got.converged
