@@ -1,0 +1,60 @@
+"""The largest coarse level of a multilevel start is solved loosely where the far field is
+shallow (multilevel.SHALLOW_COARSE_TOL), to COARSE_TOL where it is deep; the other coarse
+levels always to COARSE_TOL. The fine fixed point is the direct solver's either way."""
+
+import numpy as np
+import pytest
+
+from hjbplan.experiments.paper_maze import paper_maze
+from hjbplan.problems import mapgen
+from hjbplan.solvers import hjb
+from hjbplan.solvers import multilevel as ml
+from hjbplan.solvers.hjb import solve_hjb
+
+TOL = 1e-10
+
+
+@pytest.fixture
+def level_tolerances(monkeypatch):
+    """(unknowns, tolerance) of every policy iteration of the solves that follow, in order."""
+    seen: list = []
+    pi = hjb._policy_iteration
+
+    def spy(prob, U, **kw):
+        seen.append((prob.st.m, kw["tol"]))
+        return pi(prob, U, **kw)
+
+    monkeypatch.setattr(hjb, "_policy_iteration", spy)
+    return seen
+
+
+def _coarse(seen, world):
+    """The coarse levels' tolerances, coarsest first (the fine solve is the last call)."""
+    assert seen[-1][0] == int(np.count_nonzero(world.free))
+    return [t for _, t in seen[:-1]]
+
+
+@pytest.mark.parametrize("sigma", [0.5, 2.0])
+def test_a_shallow_far_field_solves_the_largest_coarse_level_loosely(level_tolerances, sigma):
+    seen = level_tolerances
+    w = mapgen.scaled(paper_maze(), 4)  # 240², ~51,000 free nodes: multilevel by default
+    got = solve_hjb(w, sigma=sigma, gamma=0.99, tol=TOL)
+    assert got.converged and got.residuals[-1] <= TOL
+    coarse = _coarse(seen, w)
+    assert len(coarse) >= 2
+    assert coarse[:-1] == [ml.COARSE_TOL] * (len(coarse) - 1)
+    assert coarse[-1] == ml.SHALLOW_COARSE_TOL > ml.COARSE_TOL
+    direct = solve_hjb(w, sigma=sigma, gamma=0.99, tol=1e-12, linear_solver="direct",
+                       multilevel=False)
+    np.testing.assert_allclose(got.value, direct.value, rtol=0, atol=1e-9)
+
+
+def test_a_deep_far_field_keeps_the_coarse_tolerance(level_tolerances):
+    seen = level_tolerances
+    # γ = 0.95 on a 300² room: ~40 % of the free nodes with 1e-9 < |J| < 1e-5 (deep)
+    w = mapgen.open_room(300, walls=3, seed=0)
+    got = solve_hjb(w, sigma=1.0, gamma=0.95, tol=TOL)
+    assert got.converged
+    coarse = _coarse(seen, w)
+    assert len(coarse) >= 2 and coarse == [ml.COARSE_TOL] * len(coarse)
+
