@@ -68,6 +68,10 @@ EXACT_VS_PAPER = 1.5  # exact rule over the paper rule, every σ
 MAX_EXPONENT = 1.1  # time ∝ cells^e, 256² to 2040²
 BIG_SECONDS = 60.0  # 2040², every σ > 0
 INCREMENTAL_RATIO = 0.2  # warm re-solve over a cold solve after a 12 × 12 block is added
+#: Repetitions of the incremental case (the edit undone and redone): the verdict is the median of
+#: their warm/cold ratios (until round 13 one repetition: the harmonic ratio read 0.16–0.26 in
+#: different runs of the same code, a 0.13 s warm solve against the machine's load)
+INCREMENTAL_REPEAT = 5
 GAMMA = 0.99
 HJB_TOL = 1e-10
 HARM_TOL = 1e-10
@@ -297,7 +301,7 @@ def _solve_once(spec: dict, world, state: dict) -> dict:
         from benchmarks.bench_incremental import run as run_incremental
 
         t = time.perf_counter()
-        out["incremental"] = run_incremental(int(spec["n"]), 1)
+        out["incremental"] = run_incremental(int(spec["n"]), INCREMENTAL_REPEAT)
         out["time"] = time.perf_counter() - t
         out["iterations"] = 1
         state["value"] = np.array(world.cost, dtype=float)

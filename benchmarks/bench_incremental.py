@@ -4,7 +4,9 @@ A 1024 × 1024 map with random wall segments and one goal is solved once; then a
 of obstacle is added in the middle. We time (a) the planner's warm re-solve
 (:class:`hjbplan.problems.incremental.IncrementalPlanner`, started from the previous value) and (b) a
 cold solve of the changed map, for the harmonic planner and σ ∈ {0.5, 50} (γ = 0.95), and print
-the ratio warm / cold and the largest difference of the two values.
+the ratio warm / cold and the largest difference of the two values. With ``--repeat k`` the edit
+is undone and redone k times; each repetition times its warm and cold solve back to back, and
+the ratio reported is the median of the k ratios (the times: the medians).
 
 The planner's warm path (``docs/incremental.md``): the harmonic planner re-solves on a kept
 solver state (one multigrid hierarchy updated in place, no stencil built); at σ² < δ the
@@ -77,8 +79,13 @@ def run(size: int, repeat: int) -> list[dict]:
                 cold_t.append(time.perf_counter() - t0)
                 p.remove_obstacle(change)
                 p.solve()
-            row.update(warm_s=min(warm_t), cold_s=min(cold_t), ratio=min(warm_t) / min(cold_t),
-                       warm_iters=warm_iters, cold_iters=cold.iterations,
+            # each repetition's warm and cold solves run back to back: the ratio is the median
+            # of the repetitions' ratios (as the paired σ rows of bench.py), robust to a load
+            # change between repetitions; the times are the medians
+            ratios = [w / c for w, c in zip(warm_t, cold_t, strict=True)]
+            row.update(warm_s=float(np.median(warm_t)), cold_s=float(np.median(cold_t)),
+                       ratio=float(np.median(ratios)), ratios=ratios, warm_times=warm_t,
+                       cold_times=cold_t, warm_iters=warm_iters, cold_iters=cold.iterations,
                        max_diff=float(np.max(np.abs(warm.value - cold.value))))
         except Exception as e:  # report, don't hide: a solver failure is a result too
             row["error"] = f"{type(e).__name__}: {e}"
