@@ -1,6 +1,6 @@
-"""The largest coarse level of a multilevel start is solved loosely where the far field is
-shallow (multilevel.SHALLOW_COARSE_TOL), to COARSE_TOL where it is deep; the other coarse
-levels always to COARSE_TOL. The fine fixed point is the direct solver's either way."""
+"""The coarse levels of a multilevel start above the coarsest are solved loosely where the far
+field is shallow (multilevel.SHALLOW_COARSE_TOL), to COARSE_TOL where it is deep; the coarsest
+(a cold start) always to COARSE_TOL. The fine fixed point is the direct solver's either way."""
 
 import numpy as np
 import pytest
@@ -35,15 +35,16 @@ def _coarse(seen, world):
 
 
 @pytest.mark.parametrize("sigma", [0.5, 2.0])
-def test_a_shallow_far_field_solves_the_largest_coarse_level_loosely(level_tolerances, sigma):
+def test_a_shallow_far_field_solves_the_coarse_levels_loosely(level_tolerances, sigma):
     seen = level_tolerances
     w = mapgen.scaled(paper_maze(), 4)  # 240², ~51,000 free nodes: multilevel by default
     got = solve_hjb(w, sigma=sigma, gamma=0.99, tol=TOL)
     assert got.converged and got.residuals[-1] <= TOL
     coarse = _coarse(seen, w)
     assert len(coarse) >= 2
-    assert coarse[:-1] == [ml.COARSE_TOL] * (len(coarse) - 1)
-    assert coarse[-1] == ml.SHALLOW_COARSE_TOL > ml.COARSE_TOL
+    assert coarse[0] == ml.COARSE_TOL  # the coarsest: a cold start
+    assert coarse[1:] == [ml.SHALLOW_COARSE_TOL] * (len(coarse) - 1)
+    assert ml.SHALLOW_COARSE_TOL > ml.COARSE_TOL
     direct = solve_hjb(w, sigma=sigma, gamma=0.99, tol=1e-12, linear_solver="direct",
                        multilevel=False)
     np.testing.assert_allclose(got.value, direct.value, rtol=0, atol=1e-9)

@@ -31,7 +31,7 @@ The scheme (the evidence is in ``docs/architecture.md``, "Multilevel policy iter
   fine tolerance asks), with throw=False: an unconverged coarse level is still a start. The
   residual is absolute, and far from the goals J is tiny (γ^T: ~10⁻⁶ at 1400 steps of γ = 0.99),
   so a loose coarse tolerance leaves the far regions of a large map unresolved. Where the far
-  field is shallow (no such tiny region) the largest coarse level is solved only to
+  field is shallow (no such tiny region) the coarse levels above the coarsest are solved only to
   ``SHALLOW_COARSE_TOL``: the fine level's residuals come out the same.
 
 Multilevel runs by default (``solve_hjb(multilevel=None)``) on maps of at least ``MIN_CELLS`` free
@@ -88,17 +88,20 @@ COARSE_MULTIGRID_MIN = 5_000
 COARSE_CONTROL = {"exact": "paper"}
 #: Largest fraction of goal-reaching fine cells that may fall into coarse obstacles.
 MAX_LOST = 0.25
-#: The largest coarse level (the one the fine start is prolonged from) is solved only to this
-#: scaled Bellman residual where the far field is shallow (``hjb._deep_far_field`` false on its
-#: prolonged start: the gate of the fine level's absolute evaluation tolerances, closed) and
-#: σ > 0. There the fine level's first residual is the difference of the two discretisations
-#: (2e-2 on the 1020² maze at σ = 0.5), and the fine evaluations follow the same residuals to the
-#: digit whether that level was solved to 1e-10 (4 evaluations there) or to 1e-4 (1): 1020²
-#: maze, one process, σ = 0.5 / 1 / 2 / 5: 2.98–3.40 → 2.61, 2.95 → 2.73, 5.15 → 4.84–4.91,
-#: 4.69–4.83 → 3.99–4.01 s, the fine counts 4 / 4 / 7 / 7 → 4 / 4 / 7 / 6 (docs/multilevel.md,
-#: "The largest coarse level"). Where the far field is deep that level's far-field precision is
-#: what the fine start needs (2048² maze at 1e-4: 4 → 5 fine evaluations at σ = 0.5, 3 → 6 at
-#: σ = 1), so it keeps ``COARSE_TOL`` (the gate is open there, as on the 1024² room).
+#: Every coarse level but the coarsest (each starts from the prolongation of the level below it)
+#: is solved only to this scaled Bellman residual where the far field is shallow
+#: (``hjb._deep_far_field`` false on that level's prolonged start: the gate of the fine level's
+#: absolute evaluation tolerances, closed) and σ > 0. There the fine level's first residual is the
+#: difference of the two discretisations (2e-2 on the 1020² maze at σ = 0.5), and the fine
+#: evaluations follow the same residuals to the digit whether the coarse levels were solved to
+#: 1e-10 or to 1e-4 (the largest: 4 evaluations or 1). 1020² maze, one process, σ = 0.5 / 1 / 2 /
+#: 5, the largest level alone loose: 2.98–3.40 → 2.61, 2.95 → 2.73, 5.15 → 4.84–4.91,
+#: 4.69–4.83 → 3.99–4.01 s, the fine counts 4 / 4 / 7 / 7 → 4 / 4 / 7 / 6; every level loose
+#: besides: 2.83 / 2.90 / 5.50 / 4.16–4.18 s against 2.95–3.25 / 2.97 / 5.53–5.80 / 4.30–4.33 s
+#: (docs/multilevel.md, "The largest coarse level"). Where the far field is deep a coarse
+#: level's far-field precision is what the fine start needs (2048² maze with its 1024² level at
+#: 1e-4: 4 → 5 fine evaluations at σ = 0.5, 3 → 6 at σ = 1), so they keep ``COARSE_TOL`` (the
+#: gate is open on every level there, as on the 1024² room at σ ≤ 2).
 SHALLOW_COARSE_TOL = 1e-4
 
 
@@ -314,7 +317,7 @@ def coarse_start(prob, *, tol: float, linear_solver, levels=None) -> NDArray[np.
     ctol = max(COARSE_TOL, tol)
     prev = None  # (world, field, is_deviation)
     try:
-        for k, (world, c, sig) in enumerate(reversed(levels)):
+        for world, c, sig in reversed(levels):
             lp = _prepare(world, sig, prob.gamma, COARSE_CONTROL.get(prob.control, prob.control),
                           c, formulation, None)
             ltol = ctol
@@ -322,9 +325,8 @@ def coarse_start(prob, *, tol: float, linear_solver, levels=None) -> NDArray[np.
                 U, ordered = _start(lp, None, levels=None, tol=ctol, linear_solver=linear_solver)
             else:
                 U, ordered = _to_U(lp, *prev), False
-                if (k == len(levels) - 1 and prob.sigma > 0
-                        and not _deep_far_field(lp, U, tol)):
-                    ltol = max(SHALLOW_COARSE_TOL, ctol)  # the largest level, a shallow far field
+                if prob.sigma > 0 and not _deep_far_field(lp, U, tol):
+                    ltol = max(SHALLOW_COARSE_TOL, ctol)  # a shallow far field
             out = _policy_iteration(lp, U, ordered=ordered, tol=ltol, cap=100,
                                     linear_solver=_level_solver(lp, linear_solver), callback=None,
                                     cold=prev is None)
