@@ -27,9 +27,10 @@ The result is the same fixed point as a cold solve of the final map, to the solv
 iteration stops on the true float64 residual of the current map; ``tests/test_incremental.py``
 and ``tests/test_incremental_persistent.py`` check this over update sequences). What it saves:
 measured by ``benchmarks/bench_incremental.py`` at 1024² (a 12 × 12 block added), the harmonic
-warm re-solve is 6 flexible-CG iterations and no set-up, 0.16–0.20× a cold solve; at σ = 0.5
-the window solve leaves the global policy iteration nothing to do (~0.1×); at σ = 50 policy
-iteration still needs 4 evaluations from the warm start, ~0.6–0.8× a cold solve (what would
+warm re-solve is 6 flexible-CG iterations and no set-up, 0.16–0.26× a cold solve over the
+rounds' runs (0.23×, the median of 5 repetitions, in round 14's); at σ = 0.5 the window solve
+leaves the global policy iteration nothing to do (~0.1×); at σ = 50 policy iteration still needs
+4 evaluations from the warm start against 5 cold, 0.8–1.0× a cold solve (what would
 change that, and the hook that would hand the kept Φ state's hierarchy to the evaluations as
 their preconditioner, :meth:`~hjbplan.solvers.persistent.HarmonicState.laplace_preconditioner`,
 are in ``docs/incremental.md``).
