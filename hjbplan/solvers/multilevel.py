@@ -94,14 +94,13 @@ MAX_LOST = 0.25
 #: absolute evaluation tolerances, closed) and σ > 0. There the fine level's first residual is the
 #: difference of the two discretisations (2e-2 on the 1020² maze at σ = 0.5), and the fine
 #: evaluations follow the same residuals to the digit whether the coarse levels were solved to
-#: 1e-10 or to 1e-4 (the largest: 4 evaluations or 1). 1020² maze, one process, σ = 0.5 / 1 / 2 /
-#: 5, the largest level alone loose: 2.98–3.40 → 2.61, 2.95 → 2.73, 5.15 → 4.84–4.91,
-#: 4.69–4.83 → 3.99–4.01 s, the fine counts 4 / 4 / 7 / 7 → 4 / 4 / 7 / 6; every level loose
-#: besides: 2.83 / 2.90 / 5.50 / 4.16–4.18 s against 2.95–3.25 / 2.97 / 5.53–5.80 / 4.30–4.33 s
-#: (docs/multilevel.md, "The largest coarse level"). Where the far field is deep a coarse
-#: level's far-field precision is what the fine start needs (2048² maze with its 1024² level at
-#: 1e-4: 4 → 5 fine evaluations at σ = 0.5, 3 → 6 at σ = 1), so they keep ``COARSE_TOL`` (the
-#: gate is open on every level there, as on the 1024² room at σ ≤ 2).
+#: 1e-10 or to 1e-4 (the largest: 4 evaluations or 1). 1020² maze, one process, off → on,
+#: σ = 0.5 / 1 / 2 / 5: 3.10–3.43 → 2.61–2.62, 3.06–3.28 → 2.77–2.95, 5.67–5.87 → 5.30–5.35,
+#: 5.12–5.26 → 4.16–4.22 s; fine evaluations 4 / 4 / 7 / 7 → 4 / 4 / 7 / 6 (docs/multilevel.md,
+#: "The largest coarse level, and the others"). Where the far field is deep a coarse level's
+#: far-field precision is what the fine start needs (2048² maze with its 1024² level at 1e-4:
+#: 4 → 5 fine evaluations at σ = 0.5, 3 → 6 at σ = 1), so they keep ``COARSE_TOL`` (the gate is
+#: open on every level there, as on the 1024² room at σ ≤ 2).
 SHALLOW_COARSE_TOL = 1e-4
 
 
