@@ -117,7 +117,11 @@ def test_smoke_run_writes_the_table_and_values_agree(tmp_path):
                 assert len(pr["ratios"]) == r["reps"] == 1 and len(pr["harmonic_times"]) == 2
                 h0, h1 = pr["harmonic_times"]
                 assert pr["ratios"][0] == pytest.approx(r["time"] / (0.5 * (h0 + h1)))
-    assert "timed beside" not in text  # no maze: no target rows to show it in
+    # no maze: no target rows to show it in (the table's rows; the hand-written analysis.md
+    # that the report embeds below them may use the words)
+    targets = text.split("## Targets (issue 9)", 1)[1].split("\n#", 1)[0]
+    assert "| target |" in targets
+    assert "timed beside" not in targets
 
 
 def _fake(solver, t, **spec):
