@@ -101,6 +101,38 @@ def test_prolongation_reproduces_linear_fields_away_from_obstacles():
     assert np.all(np.isfinite(got))
 
 
+def _prolong_by_map_coordinates(coarse, field, fine):
+    """The prolongation written with scipy's generic interpolation (the form before round 14):
+    fine node i at coarse coordinate (i − ½)/2, order 1, edges clamped, weighted over the coarse
+    non-obstacle nodes (only where such a node carries weight)."""
+    from scipy import ndimage
+
+    idx = np.nonzero(fine.free)
+    coords = np.stack([(i - 0.5) / 2.0 for i in idx]).astype(float)
+    num = ndimage.map_coordinates(np.where(coarse.obstacle, 0.0, field), coords, order=1,
+                                  mode="nearest")
+    den = ndimage.map_coordinates((~coarse.obstacle).astype(float), coords, order=1,
+                                  mode="nearest")
+    return num, den
+
+
+@pytest.mark.parametrize("shape", [(37,), (24, 31), (9, 14, 11), (2, 40)])
+def test_prolongation_equals_scipy_multilinear_interpolation(shape):
+    rng = np.random.default_rng(len(shape) + shape[-1])
+    ob = rng.random(shape) < 0.3
+    goal = np.zeros(shape, bool)
+    goal.flat[int(np.flatnonzero(~ob)[0])] = True
+    fine = World(ob, goal)
+    coarse, _ = ml.coarsen(fine, np.zeros(shape))
+    field = rng.standard_normal(coarse.shape)
+    got = ml.prolong(coarse, field, fine)
+    num, den = _prolong_by_map_coordinates(coarse, field, fine)
+    ok = den > 1e-12
+    assert ok.any()
+    np.testing.assert_allclose(got[ok], num[ok] / den[ok], rtol=0, atol=1e-14)
+    assert np.all(np.isfinite(got))
+
+
 def test_prolongation_ignores_obstacle_values():
     fine = corridor_world(4)
     coarse, _ = ml.coarsen(fine, np.zeros(fine.shape))

@@ -137,22 +137,26 @@ def wanted(world: World, sigma: float) -> bool:
     return not (sigma == 0.0 and _ordered_ok(world))
 
 
-def _blocks(a: NDArray, fill) -> NDArray:
-    """``a`` padded to even sides with ``fill`` and reshaped to (coarse shape..., 2**ndim)."""
+def _pad_even(a: NDArray, fill) -> NDArray:
+    """``a`` padded to even sides with ``fill`` (no copy when they are even already)."""
     pad = [(0, s % 2) for s in a.shape]
-    a = np.pad(a, pad, constant_values=fill)
-    n = a.ndim
-    shp = []
-    for s in a.shape:
-        shp += [s // 2, 2]
-    b = a.reshape(shp).transpose(list(range(0, 2 * n, 2)) + list(range(1, 2 * n, 2)))
-    return b.reshape(b.shape[:n] + (-1,))
+    return np.pad(a, pad, constant_values=fill) if any(p for _, p in pad) else a
+
+
+def _block_sum(a: NDArray) -> NDArray:
+    """Sum over each 2^n block of an even-sided array ``a`` (shape halved): the 2^n strided views
+    added, in a fixed order (no transposed copy of ``a``)."""
+    out = None
+    for off in np.ndindex(*(2,) * a.ndim):
+        part = a[tuple(slice(o, None, 2) for o in off)]
+        out = part.astype(float) if out is None else out + part
+    return out
 
 
 def _block_mean(values: NDArray, mask: NDArray) -> NDArray:
-    vb, mb = _blocks(np.where(mask, values, 0.0), 0.0), _blocks(mask, False)
-    cnt = mb.sum(axis=-1)
-    return np.where(cnt > 0, vb.sum(axis=-1) / np.maximum(cnt, 1), 0.0)
+    """Mean of ``values`` over the ``mask`` cells of each 2^n block (0 where none); even sides."""
+    cnt = _block_sum(mask)
+    return np.where(cnt > 0, _block_sum(np.where(mask, values, 0.0)) / np.maximum(cnt, 1), 0.0)
 
 
 def coarsen(world: World, running_cost: NDArray[np.float64]) -> tuple[World, NDArray[np.float64]]:
@@ -180,14 +184,14 @@ def coarsen(world: World, running_cost: NDArray[np.float64]) -> tuple[World, NDA
     ((3, 3), True, 3)
     """
     edge = float(world.edge_cost)
-    ob = _blocks(world.obstacle, True).mean(axis=-1) >= 0.5
-    goal = _blocks(world.goal, False).any(axis=-1)
+    pad_ob = _pad_even(world.obstacle, True)
+    pad_goal = _pad_even(world.goal, False)
+    ob = _block_sum(pad_ob) >= 0.5 * 2**world.ndim  # at least half of the block
+    goal = _block_sum(pad_goal) > 0
     ob &= ~goal
-    pad_ob = np.pad(world.obstacle, [(0, s % 2) for s in world.shape], constant_values=True)
-    pad_cost = np.pad(world.cost, [(0, s % 2) for s in world.shape], constant_values=edge)
-    pad_goal = np.pad(world.goal, [(0, s % 2) for s in world.shape], constant_values=False)
+    pad_cost = _pad_even(world.cost, edge)
     pad_free = ~(pad_ob | pad_goal)
-    pad_c = np.pad(np.where(world.free, running_cost, 0.0), [(0, s % 2) for s in world.shape])
+    pad_c = _pad_even(np.where(world.free, running_cost, 0.0), 0.0)
     cost = np.where(goal, _block_mean(pad_cost, pad_goal),
                     np.where(ob, _block_mean(pad_cost, pad_ob), 0.0))
     coarse = World(ob, goal, spacing=2.0 * world.spacing, origin=world.origin, cost=cost,
@@ -227,6 +231,19 @@ def keeps_topology(fine: World, coarse: World) -> bool:
     return lost.sum() <= MAX_LOST * rf.sum()
 
 
+def _up2(a: NDArray, n: int, axis: int) -> NDArray:
+    """Linear interpolation of ``a`` along ``axis`` to ``n`` ≤ 2·len nodes, fine node i at coarse
+    coordinate (i − ½)/2: weights ¾ and ¼ of the two nearest coarse nodes, the end nodes
+    repeated beyond the edges (``ndimage.map_coordinates(order=1, mode="nearest")``)."""
+    a = np.moveaxis(a, axis, 0)
+    lo = np.concatenate([a[:1], a[:-1]])  # the coarse node below (the first repeated)
+    hi = np.concatenate([a[1:], a[-1:]])  # the coarse node above (the last repeated)
+    out = np.empty((2 * a.shape[0],) + a.shape[1:])
+    out[0::2] = 0.25 * lo + 0.75 * a
+    out[1::2] = 0.75 * a + 0.25 * hi
+    return np.moveaxis(out[:n], 0, axis)
+
+
 def prolong(coarse: World, field: NDArray[np.float64], fine: World) -> NDArray[np.float64]:
     """Interpolate a coarse field to the fine world's free nodes, shape (number of free cells,).
 
@@ -234,16 +251,16 @@ def prolong(coarse: World, field: NDArray[np.float64], fine: World) -> NDArray[n
     weighted over the coarse free and goal nodes only; a fine node with no such coarse neighbour
     takes the value of the nearest one. Free nodes are in the order of ``fine.free.ravel()``.
     """
-    mask = (~coarse.obstacle).astype(float)
-    vals = np.where(coarse.obstacle, 0.0, field)
-    idx = np.nonzero(fine.free)
-    coords = np.stack([(i - 0.5) / 2.0 for i in idx]).astype(float)
-    num = ndimage.map_coordinates(vals, coords, order=1, mode="nearest")
-    den = ndimage.map_coordinates(mask, coords, order=1, mode="nearest")
-    out = np.empty(idx[0].size)
+    num = np.where(coarse.obstacle, 0.0, field)
+    den = (~coarse.obstacle).astype(float)
+    for ax, n in enumerate(fine.shape):  # the multilinear weights are separable
+        num, den = _up2(num, n, ax), _up2(den, n, ax)
+    num, den = num[fine.free], den[fine.free]
+    out = np.empty(num.size)
     ok = den > 1e-12
     out[ok] = num[ok] / den[ok]
     if not ok.all():
+        idx = np.nonzero(fine.free)
         _, near = ndimage.distance_transform_edt(coarse.obstacle, return_indices=True)
         cells = tuple(np.minimum(i[~ok] // 2, s - 1) for i, s in zip(idx, coarse.shape, strict=True))
         src = tuple(near[k][cells] for k in range(coarse.ndim))
