@@ -24,10 +24,11 @@ except ImportError:  # the plain install: pyamg only
 TOL = 1e-10
 
 
-def _relative(res, k):
-    """The relative rule's tolerance of fine evaluation k after a multilevel start (σ² < 50δ)."""
+def _relative(res, k, cold=False):
+    """The relative rule's tolerance of fine evaluation k (σ² < 50δ) after a multilevel start,
+    or with ``cold`` after a cold one (whose first evaluation takes the loose cap too)."""
     floor = min(hjb.LIN_TOL_FLOOR, hjb.LIN_TOL_BELOW * TOL)
-    slow = k > 0 and res[k] > hjb.LIN_TOL_SLOW * res[k - 1]
+    slow = (cold if k == 0 else res[k] > hjb.LIN_TOL_SLOW * res[k - 1])
     cap = hjb.LIN_TOL_CAP_SLOW if slow else hjb.LIN_TOL_CAP
     return min(cap, max(floor, hjb.LIN_TOL_FACTOR * res[k])), floor
 
@@ -101,12 +102,5 @@ def test_single_level_solves_keep_relative_tolerances(evaluation_records):
     got = solve_hjb(w, sigma=1.0, gamma=0.95, tol=TOL, multilevel=False)
     assert got.converged
     fine = _fine(seen, w)
-    res = got.residuals
-    floor = min(hjb.LIN_TOL_FLOOR, hjb.LIN_TOL_BELOW * TOL)
-
-    def rule(k):  # a cold start: the first evaluation and slow steps take the loose cap
-        slow = k == 0 or res[k] > hjb.LIN_TOL_SLOW * res[k - 1]
-        cap = hjb.LIN_TOL_CAP_SLOW if slow else hjb.LIN_TOL_CAP
-        return min(cap, max(floor, hjb.LIN_TOL_FACTOR * res[k]))
-
-    assert [t for t, _ in fine] == pytest.approx([rule(k) for k in range(len(fine))], rel=1e-12)
+    assert [t for t, _ in fine] == pytest.approx(
+        [_relative(got.residuals, k, cold=True)[0] for k in range(len(fine))], rel=1e-12)

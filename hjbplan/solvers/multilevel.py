@@ -236,11 +236,10 @@ def _up2(a: NDArray, n: int, axis: int) -> NDArray:
     coordinate (i − ½)/2: weights ¾ and ¼ of the two nearest coarse nodes, the end nodes
     repeated beyond the edges (``ndimage.map_coordinates(order=1, mode="nearest")``)."""
     a = np.moveaxis(a, axis, 0)
-    lo = np.concatenate([a[:1], a[:-1]])  # the coarse node below (the first repeated)
-    hi = np.concatenate([a[1:], a[-1:]])  # the coarse node above (the last repeated)
+    e = np.pad(a, [(1, 1)] + [(0, 0)] * (a.ndim - 1), mode="edge")  # the end nodes repeated
     out = np.empty((2 * a.shape[0],) + a.shape[1:])
-    out[0::2] = 0.25 * lo + 0.75 * a
-    out[1::2] = 0.75 * a + 0.25 * hi
+    out[0::2] = 0.25 * e[:-2] + 0.75 * a  # with the coarse node below
+    out[1::2] = 0.75 * a + 0.25 * e[2:]  # with the coarse node above
     return np.moveaxis(out[:n], 0, axis)
 
 
