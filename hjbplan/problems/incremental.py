@@ -49,9 +49,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 
-from ..result import ConvergenceError, Solution
+from ..result import Solution
 from ..solvers.harmonic import solve_harmonic
 from ..solvers.hjb import LAPLACE_SIGMA2, solve_hjb
+from ..solvers.local import crop_solve
 from ..solvers.persistent import HarmonicState
 from ..world import World
 
@@ -341,15 +342,15 @@ class IncrementalPlanner:
         and the policy evaluations that took (0 when skipped).
 
         The window is the edited cells' bounding box widened by ``WINDOW`` cells; its free cells
-        are solved by :func:`solve_hjb` on the cropped world whose one-cell ring outside the
-        window holds the warm field as Dirichlet data (the free ring cells become goals with
-        terminal cost = the warm value: a chain that leaves the window pays what the warm field
-        says there). Where σ² < δ the value change of a local edit stays within a few tens of
-        cells (γ = 0.95, 1024² benchmark map: the global policy iteration then needs 0
-        evaluations instead of 4), so the global solve that follows only checks the Bellman
-        residual. Only a start: the global solve decides convergence, on the whole map. Skipped
-        (the warm field returned unchanged) for non-local edits, periodic axes, windows over a
-        quarter of the map, or when the cropped problem cannot be posed or solved.
+        are solved by :func:`hjbplan.solvers.local.crop_solve` (the cropped world whose one-cell
+        ring outside the window holds the warm field as Dirichlet data: a chain that leaves the
+        window pays what the warm field says there). Where σ² < δ the value change of a local
+        edit stays within a few tens of cells (γ = 0.95, 1024² benchmark map: the global policy
+        iteration then needs 0 evaluations instead of 4), so the global solve that follows only
+        checks the Bellman residual. Only a start: the global solve decides convergence, on the
+        whole map. Skipped (the warm field returned unchanged) for non-local edits, periodic
+        axes, windows over a quarter of the map, or when the cropped problem cannot be posed or
+        solved.
         """
         if any(new.periodic):
             return init, 0
@@ -361,39 +362,11 @@ class IncrementalPlanner:
         cells = int(np.prod([w.stop - w.start for w in win]))
         if cells * 4 > int(np.prod(new.shape)):
             return init, 0
-        ring = np.zeros(tuple(w.stop - w.start for w in win), bool)
-        for ax, (w, n) in enumerate(zip(win, new.shape, strict=True)):
-            idx = [slice(None)] * new.ndim
-            if w.start > 0:
-                idx[ax] = 0
-                ring[tuple(idx)] = True
-            if w.stop < n:
-                idx[ax] = -1
-                ring[tuple(idx)] = True
-        ob, go = new.obstacle[win], np.array(new.goal[win])
-        cost = np.array(new.cost[win], dtype=float)
-        edge = ring & ~ob & ~go
-        go |= edge
-        cost[edge] = init[win][edge]
-        rc = self._running_cost
-        if rc is not None and np.ndim(rc) > 0:
-            rc = np.asarray(rc, dtype=float)[win]
         opts = {k: v for k, v in self.options.items() if k not in ("callback", "throw", "tol")}
-        try:
-            sub_world = World(ob, go, spacing=new.spacing, cost=cost, edge_cost=new.edge_cost,
-                              reflecting=np.asarray(new.reflecting)[win],
-                              edge_reflecting=new.edge_reflecting)
-            sub = solve_hjb(sub_world, sigma=self.sigma, gamma=self.gamma, running_cost=rc,
-                            initial=init[win], throw=False,
-                            tol=0.1 * self.options.get("tol", 1e-10), **opts)
-        except (ValueError, ConvergenceError, MemoryError):
-            return init, 0
-        if not np.all(np.isfinite(sub.value)):
-            return init, 0
-        out = np.array(init)
-        inner = ~ring & sub_world.free
-        out[win][inner] = sub.value[inner]
-        return out, int(sub.iterations)
+        got = crop_solve(new, init, win, sigma=self.sigma, gamma=self.gamma,
+                         running_cost=self._running_cost,
+                         tol=0.1 * self.options.get("tol", 1e-10), **opts)
+        return (init, 0) if got is None else got
 
     def _persistent_options(self) -> dict | None:
         """The options of the persistent harmonic path, or None when ``self.options`` asks for

@@ -465,6 +465,8 @@ class _Outcome:
     linear_solver: str | None = None
     linear_misses: int = 0
     notes: list[str] = field(default_factory=list)
+    #: policy iteration: steps whose iterate a front correction replaced (local.py)
+    local_solves: int = 0
 
 
 def _record(out: _Outcome, res: float, it: int, tol: float, cap: int, label: str, callback) -> bool:
@@ -513,7 +515,8 @@ def _deep_far_field(prob: _Problem, U, tol: float) -> bool:
 
 
 def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int, linear_solver,
-                      callback, cold: bool = False, absolute: bool = False) -> _Outcome:
+                      callback, cold: bool = False, absolute: bool = False,
+                      local_solves: bool = True) -> _Outcome:
     """Howard's policy iteration with inexact evaluations and (numba) upwind sweeps between them.
 
     Each evaluation is solved to min(cap, max(floor, LIN_TOL_FACTOR·residual)); the cap is looser
@@ -524,11 +527,21 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
     The linear solve's convergence flag is acted on: an evaluation that misses its tolerance is
     redone once by sparse LU when the grid is small enough (``DIRECT_FALLBACK_LIMIT``), and the
     count of misses is recorded either way (``_Outcome.linear_misses``).
+
+    With ``local_solves`` (0 < σ² ≤ SWEEP_SIGMA2·δ: transport-dominated), a step that cut the
+    residual less than 1/``local.SLOW``-fold and whose residual sits in a few small boxes has
+    those boxes solved exactly before its evaluation (:func:`hjbplan.solvers.local.front_correction`:
+    a switching front that policy iteration moves a few cells per evaluation); the corrected
+    iterate is kept where its residual is lower (``_Outcome.local_solves`` counts them). A
+    correction that did not cut the residual 1/``local.SLOW``-fold is the last one tried (that
+    stall was not a front: a slow linear tail).
     """
     from ..chain import _sweep
+    from . import local as _local
 
     world, st = prob.world, prob.st
     nsweeps = NSWEEPS if _sweep.AVAILABLE and _sweeps_apply(prob) else 0
+    fronts = local_solves and 0 < prob.sigma**2 <= SWEEP_SIGMA2 * world.spacing
     if nsweeps and not ordered:
         U = prob.sweep(U, nsweeps)
     out = _Outcome(U, np.zeros((0, world.ndim)), [], Status.MAX_ITERATIONS, 0)  # u set below
@@ -544,6 +557,17 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
     for it in range(cap + 1):
         u, w, N, inc = prob.step(U)
         res = prob.residual(N, inc)
+        if fronts and it > 0 and tol < res and res > _local.SLOW * out.hist[-1]:
+            # a stall: if its residual sits in a few small boxes, solve them exactly (local.py)
+            fixed = _local.front_correction(prob, U, N, inc, res, tol)
+            if fixed is not None:
+                again = prob.step(fixed)
+                res2 = prob.residual(again[2], again[3])
+                fronts = res2 <= _local.SLOW * res  # one that did not cut it 10×: the last
+                if res2 < res:
+                    U, (u, w, N, inc), res = fixed, again, res2
+                    out.local_solves += 1
+                del again
         del inc
         if miss_res is not None and not res < miss_res:
             misses_hurt = True
