@@ -57,6 +57,11 @@ FAMILY_TEXT = {
     "longmaze": "long thin perfect maze, corridors 3 cells, walls 1 (`long_maze(n, 3, 0)`)",
 }
 SIGMAS = (0.0, 0.5, 1.0, 50.0, 1e6)
+#: the rest of the σ dial, timed on the maze at DIAL_N² only (paper rule, paired with our
+#: harmonic solve): between the target σ the regimes change (multilevel start to σ² = 25δ, the
+#: Laplace-preconditioned evaluations from σ² = 50δ), and a user moves σ through all of them
+DIAL_SIGMAS = (0.25, 1.5, 2.0, 3.0, 5.0, 7.0, 10.0)
+DIAL_N = 1024
 # the targets of issue 9 (ratios measured side by side in one run)
 HARMONIC_VS_PYAMG = 0.25  # harmonic setup+solve over pyamg Ruge–Stuben setup+solve
 SIGMA_VS_HARMONIC = 3.0  # every σ > 0, paper rule, over our own harmonic solve
@@ -494,6 +499,10 @@ def make_plan(families: Sequence[str], sizes: Sequence[int], *, reps: int, vi_ca
                     extra["paired"] = "hjbplan-harmonic"  # its target is a ratio to it
                 plan.add(group="hjb", solver="hjbplan-hjb", sigma=float(s), control=c, **common,
                          **extra)
+        if f == "maze" and n == DIAL_N:
+            for s in DIAL_SIGMAS:
+                plan.add(group="dial", solver="hjbplan-hjb", sigma=float(s), control="paper",
+                         paired="hjbplan-harmonic", **common)
         if f == "maze" and n == vi_size:
             for s in sigmas:
                 for c in ("paper", "exact"):
@@ -863,6 +872,27 @@ def write_report(results: list[dict], meta: dict, path: Path) -> str:
                       f" | {r.get('iterations', '—')} | {_fmt(r.get('bellman'))} | {_mb(r)} | "
                       f"{_fmt(_ratio(r, pa), '.2f')} | {_fmt(ep, '.2f')} | {_passes(r)} | {_bpc(r)} |")
     A("")
+    # ------------------------------------------------------------------ the σ dial
+    dial = sorted((r for r in _by(R, family="maze", n=DIAL_N, solver="hjbplan-hjb",
+                                  control="paper") if r["spec"]["sigma"] > 0),
+                  key=lambda r: r["spec"]["sigma"])
+    if any(r["spec"]["sigma"] in DIAL_SIGMAS for r in dial):
+        A(f"## The σ dial (maze {DIAL_N}², paper rule)")
+        A("")
+        A("Every σ > 0 measured on this map, the target σ among them (not a target of its own: "
+          "the issue's target σ are 0.5, 1, 50 and 10⁶). *× harmonic*: the median ratio to our "
+          "harmonic solve timed beside the case (see *How it is measured*). Up to σ² = 25δ the "
+          "solve starts from the multilevel coarse levels; from σ² = 50δ its evaluations are "
+          "preconditioned by the Laplace system's multigrid; between them it is single-level.")
+        A("")
+        A("| σ | time (s) | reps | × harmonic | policy iters | Bellman |")
+        A("| --- | --- | --- | --- | --- | --- |")
+        for r in dial:
+            pr = r.get("paired")
+            A(f"| {r['spec']['sigma']:g} | {_time_or_err(r)} | {r.get('reps', '—')} | "
+              f"{_fmt(pr['ratio'] if pr else None, '.2f')} | {r.get('iterations', '—')} | "
+              f"{_fmt(r.get('bellman'))} |")
+        A("")
     # ------------------------------------------------------------------ VI
     vis = _by(R, solver="vi")
     if vis:

@@ -2,6 +2,7 @@
 end-to-end run on 32² maps whose hjbplan and reference values must agree."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -157,3 +158,34 @@ def test_value_iteration_case_is_extrapolated():
     assert r["iterations"] == 60 and len(r["stamps"]) == 60
     bench._vi_est(r)
     assert 0 < r["vi_rho"] < 1 and r["vi_sweeps_est"] > 60 and r["vi_time_est"] > r["time"] * 0.5
+
+
+def test_the_sigma_dial_table_lists_every_sigma_in_order(tmp_path):
+    # the committed results with made-up dial rows (copies of the σ = 0.5 row, other σ and values)
+    meta, R = bench._load_results(Path(bench.__file__).parent / "results.json")
+    R = [r for r in R if r["spec"].get("group") != "dial"]
+    base = bench._one(R, family="maze", n=bench.DIAL_N, solver="hjbplan-hjb", sigma=0.5,
+                      control="paper")
+    assert base is not None and base.get("paired")
+    for i, s in enumerate(bench.DIAL_SIGMAS):
+        r = json.loads(json.dumps(base))
+        r["spec"].update(group="dial", sigma=float(s))
+        r["time"], r["iterations"] = 100.0 + i, 90 + i
+        r["paired"]["ratio"] = 50.0 + i
+        R.append(r)
+    text = bench.write_report(R, meta, tmp_path / "b.md")
+    table = text.split(f"## The σ dial (maze {bench.DIAL_N}², paper rule)", 1)[1].split("\n## ", 1)[0]
+    rows = [[c.strip() for c in ln.split("|")[1:-1]] for ln in table.splitlines()
+            if ln.startswith("| ") and ln[2].isdigit()]
+    want = sorted(set(bench.DIAL_SIGMAS) | {s for s in bench.SIGMAS if s > 0})
+    assert [float(c[0]) for c in rows] == want  # every σ > 0 in order; σ = 0 is not on it
+    for c in rows:
+        s = float(c[0])
+        if s in bench.DIAL_SIGMAS:
+            i = bench.DIAL_SIGMAS.index(s)
+            assert c[1] == f"{100.0 + i:.3f}"
+            assert c[3] == f"{50.0 + i:.2f}" and c[4] == str(90 + i)
+        else:
+            r = bench._one(R, family="maze", n=bench.DIAL_N, solver="hjbplan-hjb", sigma=s,
+                           control="paper")
+            assert c[4] == str(r["iterations"])
