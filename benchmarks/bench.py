@@ -58,8 +58,9 @@ FAMILY_TEXT = {
 }
 SIGMAS = (0.0, 0.5, 1.0, 50.0, 1e6)
 #: the rest of the σ dial, timed on the maze at DIAL_N² only (paper rule, paired with our
-#: harmonic solve): between the target σ the regimes change (multilevel start to σ² = 25δ, the
-#: Laplace-preconditioned evaluations from σ² = 50δ), and a user moves σ through all of them
+#: harmonic solve): between the target σ the regimes change (the upwind sweeps and front
+#: corrections to σ² = 25δ, the multilevel start below σ² = 50δ, the Laplace-preconditioned
+#: evaluations from there), and a user moves σ through all of them
 DIAL_SIGMAS = (0.25, 1.5, 2.0, 3.0, 5.0, 7.0, 10.0)
 DIAL_N = 1024
 # the targets of issue 9 (ratios measured side by side in one run)
@@ -881,9 +882,10 @@ def write_report(results: list[dict], meta: dict, path: Path) -> str:
         A("")
         A("Every σ > 0 measured on this map, the target σ among them (not a target of its own: "
           "the issue's target σ are 0.5, 1, 50 and 10⁶). *× harmonic*: the median ratio to our "
-          "harmonic solve timed beside the case (see *How it is measured*). Up to σ² = 25δ the "
-          "solve starts from the multilevel coarse levels; from σ² = 50δ its evaluations are "
-          "preconditioned by the Laplace system's multigrid; between them it is single-level.")
+          "harmonic solve timed beside the case (see *How it is measured*). Below σ² = 50δ the "
+          "solve starts from the multilevel coarse levels (to σ² = 25δ with upwind sweeps between "
+          "its evaluations); from σ² = 50δ it is single-level, its evaluations preconditioned by "
+          "the Laplace system's multigrid.")
         A("")
         A("| σ | time (s) | reps | × harmonic | policy iters | Bellman |")
         A("| --- | --- | --- | --- | --- | --- |")

@@ -6,7 +6,7 @@ import pytest
 from hjbplan import World, bellman_residual, solve_harmonic, solve_hjb
 from hjbplan.experiments.paper_maze import paper_maze
 from hjbplan.problems import mapgen
-from hjbplan.solvers import multigrid
+from hjbplan.solvers import hjb, multigrid
 from hjbplan.solvers import multilevel as ml
 
 
@@ -208,6 +208,34 @@ def test_the_default_threshold_turns_it_on(monkeypatch, spy):
     monkeypatch.setattr(ml, "MIN_CELLS", 1000)
     solve_hjb(w, sigma=1.0, gamma=0.99)
     assert spy and spy[-1] >= 1
+
+
+@pytest.mark.parametrize("sigma2, on", [(36.0, True), (49.0, True), (50.0, False), (64.0, False)])
+def test_the_default_runs_below_the_laplace_preconditioned_regime(sigma2, on, spy, monkeypatch):
+    # 240² maze (~46,000 free nodes ≥ MIN_CELLS): multilevel by default while σ² < 50δ, where the
+    # fine level then solves for J itself (no Φ); from σ² = 50δ single-level, on Φ (the deviation
+    # or the harmonic base). The answer is the direct solver's either way.
+    assert ml.MAX_SIGMA2 == hjb.LAPLACE_SIGMA2
+    w = mapgen.scaled(paper_maze(), 4)
+    assert int(w.free.sum()) >= ml.MIN_CELLS and w.spacing == 1.0
+    sigma = float(np.sqrt(sigma2))
+    forms = []
+    pi = hjb._policy_iteration
+
+    def record(prob, U, **kw):
+        forms.append((prob.st.m, prob.deviation or prob.harmonic_base))
+        return pi(prob, U, **kw)
+
+    monkeypatch.setattr(hjb, "_policy_iteration", record)
+    got = solve_hjb(w, sigma=sigma, gamma=0.99, tol=1e-10)
+    assert got.converged
+    assert ml.wanted(w, sigma) is on
+    assert (bool(spy) and spy[-1] >= 1) is on
+    fine = [d for m, d in forms if m == int(w.free.sum())]
+    assert fine == [not on]  # with a coarse start the fine level solves for J on no Φ
+    ref = solve_hjb(w, sigma=sigma, gamma=0.99, tol=1e-12, multilevel=False,
+                    linear_solver="direct")
+    np.testing.assert_allclose(got.value, ref.value, rtol=0, atol=1e-9)
 
 
 def test_an_unusable_hierarchy_falls_back_to_the_single_level_start(spy):

@@ -14,7 +14,7 @@ assembled in generator form,
     N γ^(−τ) J(x) − Σ_j w_j J(nb_j) = c δ² γ^(−τ),     γ^(−τ) = 1 + expm1(λ δ²/N),
 
 an M-matrix (never ``1 − γ^τ`` by subtraction). For σ² ≥ δ (``formulation="auto"``; with a
-multilevel start only for σ² > 25δ, see ``DEVIATION_SIGMA2``) the unknown is the deviation
+multilevel start only for σ² > 50δ, see ``DEVIATION_SIGMA2``) the unknown is the deviation
 ``U = J − Φ`` from the harmonic potential Φ^δ: since Φ^δ satisfies the σ²/2-weighted Laplacian
 part exactly, the right-hand side for U has no σ² term,
 
@@ -69,9 +69,11 @@ LAPLACE_SIGMA2 = 50.0
 #: ``formulation="auto"`` takes the deviation U = J − Φ for σ² ≥ δ, except where the multilevel
 #: start runs and σ² <= DEVIATION_SIGMA2·δ: there J − Φ is not small against J (the deviation buys
 #: no precision), the coarse solution replaces Φ as the start, and Φ would cost a Laplace solve to
-#: 1e-12 (at 1020², σ = 1 a quarter of the whole solve). Single-level, Φ stays: it is the better
-#: start (512² random_map σ = 1: 6 evaluations from Φ, 28 from the shortest-path guess).
-DEVIATION_SIGMA2 = 25.0
+#: 1e-12 (at 1020², σ = 1 a quarter of the whole solve; at σ = 6, 1020² maze, the standard form
+#: from the coarse start takes 7 evaluations against the deviation's 4, yet 3.4 against 4.2 s).
+#: Single-level, Φ stays: it is the better start (512² random_map σ = 1: 6 evaluations from Φ, 28
+#: from the shortest-path guess).
+DEVIATION_SIGMA2 = 50.0
 #: ``formulation="auto"`` at σ² >= LAPLACE_SIGMA2·δ on the Laplace-preconditioned path, when the
 #: round-off of the standard form lies far below ``tol`` (HARMONIC_BASE_ROUNDOFF·σ²/δ <= tol):
 #: the standard form on the base Φ̃ = Φ solved only to relative residual HARMONIC_BASE_TOL,
@@ -796,7 +798,7 @@ def solve_hjb(
         c(x) ≥ 0 per free cell, paid per unit time (eq. 2); default 0.
     formulation : {"auto", "standard", "deviation"}
         Unknown J (standard) or U = J − Φ (deviation, default for σ² ≥ δ; with a multilevel start
-        only for σ² > 25δ, see ``DEVIATION_SIGMA2``). Where the evaluations take the Laplace
+        only for σ² > 50δ, see ``DEVIATION_SIGMA2``). Where the evaluations take the Laplace
         preconditioner (σ² ≥ 50δ, numba, the multigrid) and ``tol`` lies far above the standard
         form's round-off (``HARMONIC_BASE_ROUNDOFF``·σ²/δ ≤ tol: at the default tol up to
         σ = 100·√δ), ``"auto"`` takes the standard form on the base Φ̃, Φ solved to
@@ -822,8 +824,9 @@ def solve_hjb(
     multilevel : bool, optional
         Policy iteration only: start it from the solution of a hierarchy of coarsened worlds
         (nested iteration, :mod:`hjbplan.solvers.multilevel`). Default (None): on maps of at
-        least :data:`hjbplan.solvers.multilevel.MIN_CELLS` free cells with σ² ≤ 25δ (there
-        policy iteration is otherwise slow: 10–50 evaluations on 500²–1000² mazes). The fixed
+        least :data:`hjbplan.solvers.multilevel.MIN_CELLS` free cells with σ² < 50δ (there
+        policy iteration is otherwise slow: 10–50 evaluations on 500²–1000² mazes at σ ≤ 1, 7–8
+        at σ = 5.5–7). The fixed
         point is the same; only the number of fine policy evaluations changes.
     _laplace : private
         A preconditioner of the Laplacian on this world's free cells (the interface of

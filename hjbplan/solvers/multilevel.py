@@ -35,8 +35,8 @@ The scheme (the evidence is in ``docs/architecture.md``, "Multilevel policy iter
   ``SHALLOW_COARSE_TOL``: the fine level's residuals come out the same.
 
 Multilevel runs by default (``solve_hjb(multilevel=None)``) on maps of at least ``MIN_CELLS`` free
-nodes, for 0 < σ² ≤ ``MAX_SIGMA2``·δ (the transport-dominated regime, where basin boundaries
-move slowly), and for σ = 0 when the ordered σ = 0 pass is not available (it is exact for the
+nodes, for 0 < σ² < ``MAX_SIGMA2``·δ (below the Laplace-preconditioned regime of
+``hjb.LAPLACE_SIGMA2``), and for σ = 0 when the ordered σ = 0 pass is not available (it is exact for the
 paper's rule); ``solve_hjb(multilevel=True)`` forces it on any map (tests do), ``False`` turns it
 off. Worlds with periodic axes or reflecting walls are solved single-level.
 """
@@ -56,9 +56,13 @@ __all__ = ["MIN_CELLS", "BETA", "SIGMA_FLOOR", "COARSE_TOL", "SHALLOW_COARSE_TOL
 #: Default threshold: multilevel when the map has at least this many free nodes (see the
 #: measurements in docs/architecture.md: below it the single-level solve is already short).
 MIN_CELLS = 40_000
-#: ... and when σ² <= MAX_SIGMA2·δ: above it policy iteration needs 2–4 evaluations anyway and the
-#: coarse levels (each with its own harmonic potential) cost more than they save (measured).
-MAX_SIGMA2 = 25.0
+#: ... and when σ² < MAX_SIGMA2·δ (= hjb.LAPLACE_SIGMA2: from there the evaluations take the
+#: Laplace preconditioner, and the coarse levels save about what they cost: 1020² maze σ = 7.5 /
+#: 10 / 15, 4 fine evaluations against 7 / 6 / 5, 3.0–3.2 / 2.5 / 1.8–2.0 s against 3.3–4.1 / 2.5 /
+#: 1.9–2.1 s). Below it single-level policy iteration takes 7–8 evaluations at σ = 5.5–7, the
+#: multilevel start 6–7 in the standard form (hjb.DEVIATION_SIGMA2): 1020² maze σ = 6 4.9–5.0 →
+#: 3.4 s, room σ = 6 5.7–6.2 → 3.7–3.8 s.
+MAX_SIGMA2 = 50.0
 #: The coarsest level has at most about this many free nodes (its cold solve is cheap).
 COARSEST_CELLS = 4_000
 #: σ_ℓ² = max(0, σ² − BETA·(δ_ℓ − δ)): the numerical diffusion of a coarser step.
@@ -132,7 +136,7 @@ def wanted(world: World, sigma: float) -> bool:
 
     if int(np.count_nonzero(world.free)) < MIN_CELLS or not supported(world):
         return False
-    if sigma**2 > MAX_SIGMA2 * world.spacing:
+    if sigma**2 >= MAX_SIGMA2 * world.spacing:
         return False
     return not (sigma == 0.0 and _ordered_ok(world))
 
