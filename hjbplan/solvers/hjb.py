@@ -517,8 +517,7 @@ def _deep_far_field(prob: _Problem, U, tol: float) -> bool:
 
 
 def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int, linear_solver,
-                      callback, cold: bool = False, absolute: bool = False,
-                      local_solves: bool = True) -> _Outcome:
+                      callback, cold: bool = False, absolute: bool = False) -> _Outcome:
     """Howard's policy iteration with inexact evaluations and (numba) upwind sweeps between them.
 
     Each evaluation is solved to min(cap, max(floor, LIN_TOL_FACTOR·residual)); the cap is looser
@@ -530,20 +529,20 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
     redone once by sparse LU when the grid is small enough (``DIRECT_FALLBACK_LIMIT``), and the
     count of misses is recorded either way (``_Outcome.linear_misses``).
 
-    With ``local_solves`` (0 < σ² ≤ SWEEP_SIGMA2·δ: transport-dominated), a step that cut the
-    residual less than 1/``local.SLOW``-fold and whose residual sits in a few small boxes has
-    those boxes solved exactly before its evaluation (:func:`hjbplan.solvers.local.front_correction`:
-    a switching front that policy iteration moves a few cells per evaluation); the corrected
-    iterate is kept where its residual is lower (``_Outcome.local_solves`` counts them). A
-    correction that did not cut the residual 1/``local.SLOW``-fold is the last one tried (that
-    stall was not a front: a slow linear tail).
+    Where 0 < σ² ≤ SWEEP_SIGMA2·δ (transport-dominated), a step that cut the residual less than
+    1/``local.SLOW``-fold and whose residual sits in a few small boxes has those boxes solved
+    exactly before its evaluation (:func:`hjbplan.solvers.local.front_correction`: a switching
+    front that policy iteration moves a few cells per evaluation); the corrected iterate is kept
+    where its residual is lower (``_Outcome.local_solves`` counts them). A correction that did
+    not cut the residual 1/``local.SLOW``-fold is the last one tried (that stall was not a
+    front: a slow linear tail).
     """
     from ..chain import _sweep
     from . import local as _local
 
     world, st = prob.world, prob.st
     nsweeps = NSWEEPS if _sweep.AVAILABLE and _sweeps_apply(prob) else 0
-    fronts = local_solves and 0 < prob.sigma**2 <= SWEEP_SIGMA2 * world.spacing
+    fronts = 0 < prob.sigma**2 <= SWEEP_SIGMA2 * world.spacing
     if nsweeps and not ordered:
         U = prob.sweep(U, nsweeps)
     out = _Outcome(U, np.zeros((0, world.ndim)), [], Status.MAX_ITERATIONS, 0)  # u set below
