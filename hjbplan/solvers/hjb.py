@@ -454,6 +454,16 @@ class _Problem:
         value.ravel()[self.st.free_flat] += U
         return value
 
+    def running_cost_grid(self) -> NDArray[np.float64] | None:
+        """The running cost c per cell of the world's shape (its free cells), or None when it is
+        zero everywhere (what :func:`~hjbplan.solvers.multilevel.hierarchy` and
+        :func:`~hjbplan.solvers.local.crop_solve` take for "no running cost")."""
+        if np.ndim(self.c) == 0 and self.c == 0:
+            return None
+        grid = np.zeros(self.world.shape)
+        grid.ravel()[self.st.free_flat] = self.c
+        return grid
+
 
 @dataclass
 class _Outcome:

@@ -132,10 +132,7 @@ def front_correction(prob, U: NDArray[np.float64], N: NDArray[np.float64],
     wins = hot_windows(world, st.free_flat, np.abs(inc) * N / prob.delta, res)
     if wins is None:
         return None
-    rc = None
-    if np.ndim(prob.c) > 0 or prob.c != 0:
-        rc = np.zeros(world.shape)
-        rc.ravel()[st.free_flat] = prob.c
+    rc = prob.running_cost_grid()
     J = prob.full(U)
     done = False
     for win in wins:

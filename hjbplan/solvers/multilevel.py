@@ -327,9 +327,7 @@ def coarse_start(prob, *, tol: float, linear_solver, levels=None) -> NDArray[np.
     from .hjb import _deep_far_field, _policy_iteration, _prepare, _start
 
     if levels is None:
-        c = np.zeros(prob.world.shape)
-        c.ravel()[prob.st.free_flat] = prob.c
-        levels = hierarchy(prob.world, c, prob.sigma, prob.gamma)
+        levels = hierarchy(prob.world, prob.running_cost_grid(), prob.sigma, prob.gamma)
     if not levels:
         return None
     formulation = getattr(prob, "formulation", "auto")
