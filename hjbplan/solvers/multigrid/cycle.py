@@ -263,13 +263,19 @@ STAGNATION_WINDOW = 10
 #: ... or after this many times the recurrence residual met the tolerance but the recomputed one
 #: did not (the recurrence has drifted below what the arithmetic attains).
 FALSE_CONVERGENCE = 3
+#: ... or at once when its residual rose above this multiple of its lowest: it has diverged (510²
+#: maze, σ = 3, an evaluation to 6.5e-11: 1.2e-9 → 4.7e-10 in 3 iterations, then 1.0e-6 and up
+#: to 7.2e-5 by the 13th, when the window stopped it). The multigrid path then goes on with
+#: :func:`fgmres`.
+DIVERGENCE = 100.0
 
 
 def bicgstab(K, precond, fine, b, x, tol, max_iter, bnorm, res, work=None):
     """Right-preconditioned BiCGStab (restarted on breakdown) on the stencil operator (``fine``
     as in :func:`fcg`). ``precond(r, z, y)``: z = M r; returns True when it also set y = A z.
-    Stops as STAGNATED after ``STAGNATION_WINDOW`` iterations without a new lowest residual, or
-    once the recurrence residual has met ``tol`` ``FALSE_CONVERGENCE`` times without the true one.
+    Stops as STAGNATED after ``STAGNATION_WINDOW`` iterations without a new lowest residual, as
+    soon as the residual exceeds ``DIVERGENCE`` × the lowest, or once the recurrence residual has
+    met ``tol`` ``FALSE_CONVERGENCE`` times without the true one.
     ``work``: a dict that keeps the eight work vectors across calls (policy iteration's
     evaluations: allocating and first touching them cost ~20 ms per evaluation at 1024²)."""
     diag, W, col, _ = fine
@@ -328,10 +334,119 @@ def bicgstab(K, precond, fine, b, x, tol, max_iter, bnorm, res, work=None):
             best, since = res[-1], 0
         else:
             since += 1
-            if since >= STAGNATION_WINDOW:
+            if since >= STAGNATION_WINDOW or res[-1] > DIVERGENCE * best:
                 return Status.STAGNATED, it
     return Status.MAX_ITERATIONS, it
 
 
 def kernels():
     return linalg.kernels()
+
+
+#: Flexible GMRES keeps its Krylov basis V and preconditioned vectors Z, 2k + 1 vectors of m
+#: float64 for a restart length k: k is FGMRES_BYTES / (16 m), clipped to [FGMRES_MIN_K,
+#: FGMRES_MAX_K] (1024² maze, 829 430 unknowns: 18; 4096²: 6, i.e. 104 B per cell against
+#: BiCGStab's 64).
+FGMRES_BYTES = 2.5e8
+FGMRES_MIN_K = 6
+FGMRES_MAX_K = 20
+#: a second Gram–Schmidt pass where the first left less than this fraction of ‖A z_j‖
+#: (the classical "twice is enough" test)
+REORTHOGONALIZE = 0.5
+
+
+def fgmres(K, precond, fine, b, x, tol, max_iter, bnorm, res, work=None):
+    """Right-preconditioned flexible GMRES(k) (Saad 1993) on the stencil operator.
+
+    ``precond(r, z, y)`` as for :func:`bicgstab`; it may vary from call to call (the K-cycle's
+    inner Krylov steps and float32 coarse levels make it nonlinear): each z_j is kept, and the
+    update x += Z y minimises the residual over their span. Orthogonalisation is classical
+    Gram–Schmidt (two BLAS passes over V), repeated where it cancelled (``REORTHOGONALIZE``).
+    ``fine`` is the stencil form (diag, W, col, invdiag), not a red–black grid. ``max_iter`` counts
+    preconditioner applications; ``res`` gets the (exact-arithmetic) GMRES residual estimate
+    after each, the true residual after each restart. Stops as :func:`bicgstab` does: CONVERGED
+    on the recomputed residual, STAGNATED after ``STAGNATION_WINDOW`` applications without a new
+    lowest residual or a restart that did not lower it.
+    """
+    diag, W, col, _ = fine
+    m = b.shape[0]
+    k = int(min(FGMRES_MAX_K, max(FGMRES_MIN_K, FGMRES_BYTES // (16 * max(m, 1)))))
+    if work is None:
+        work = {}
+    V, Z = work.get("fgmres_V"), work.get("fgmres_Z")
+    if V is None or V.shape != (k + 1, m):
+        # empty, not zeros: every row is written before it is read, and the rows a short solve
+        # never reaches are never touched (no page faults for them)
+        V = work["fgmres_V"] = np.empty((k + 1, m))
+        Z = work["fgmres_Z"] = np.empty((k, m))
+    (r,) = _work_vectors(b, work, ("r",))
+    res.append(_true_residual(K, fine, x, b, r, bnorm))
+    if res[-1] <= tol:
+        return Status.CONVERGED, 0
+    it = 0
+    best, since = res[-1], 0
+    H = np.zeros((k + 1, k))
+    while True:
+        beta = res[-1] * bnorm
+        start = res[-1]
+        np.multiply(r, 1.0 / beta, out=V[0])
+        g = np.zeros(k + 1)
+        g[0] = beta
+        cs, sn = np.zeros(k), np.zeros(k)
+        j = 0
+        stop = None
+        while j < k:
+            w = V[j + 1]
+            if not precond(V[j], Z[j], w):  # w = A z_j (fused where the cycle can)
+                K.stencil_matvec_dot(diag, W, col, Z[j], w)
+            it += 1
+            wn = float(np.sqrt(K.dot(w, w)))
+            h = V[: j + 1] @ w
+            w -= h @ V[: j + 1]
+            hn = float(np.sqrt(K.dot(w, w)))
+            if hn < REORTHOGONALIZE * wn:  # cancellation: Gram–Schmidt once more
+                h2 = V[: j + 1] @ w
+                w -= h2 @ V[: j + 1]
+                h += h2
+                hn = float(np.sqrt(K.dot(w, w)))
+            col_j = np.empty(j + 2)
+            col_j[: j + 1] = h
+            col_j[j + 1] = hn
+            for i in range(j):  # the earlier rotations
+                a, c = col_j[i], col_j[i + 1]
+                col_j[i], col_j[i + 1] = cs[i] * a + sn[i] * c, -sn[i] * a + cs[i] * c
+            den = float(np.hypot(col_j[j], col_j[j + 1]))
+            if den == 0.0:
+                stop = Status.STAGNATED
+                break
+            cs[j], sn[j] = col_j[j] / den, col_j[j + 1] / den
+            col_j[j], col_j[j + 1] = den, 0.0
+            g[j + 1] = -sn[j] * g[j]
+            g[j] *= cs[j]
+            H[: j + 2, j] = col_j
+            j += 1
+            est = abs(g[j]) / bnorm
+            res.append(est)
+            if est < best:
+                best, since = est, 0
+            else:
+                since += 1
+            if est <= tol or hn == 0.0:
+                break
+            if since >= STAGNATION_WINDOW or it >= max_iter:
+                break
+            w *= 1.0 / hn
+        if j:
+            y = np.linalg.solve(np.triu(H[:j, :j]), g[:j]) if j > 1 else g[:1] / H[0, 0]
+            x += y @ Z[:j]
+        res.append(_true_residual(K, fine, x, b, r, bnorm))
+        if res[-1] <= tol:
+            return Status.CONVERGED, it
+        if stop is not None:
+            return stop, it
+        if res[-1] < best:
+            best, since = res[-1], 0
+        if since >= STAGNATION_WINDOW or not res[-1] < start:
+            return Status.STAGNATED, it
+        if it >= max_iter:
+            return Status.MAX_ITERATIONS, it

@@ -230,9 +230,23 @@ def solve_stencil(
         status, it = cycle.fcg(K, h, fine, b, x, tol, max_iter, bnorm, res)
         method = "cg+mg"
     else:
-        status, it = cycle.bicgstab(K, lambda r, z, y: cycle.precondition(K, h, fine, r, z, y), fine,
-                                    b, x, tol, max_iter, bnorm, res, work)
+        pre = lambda r, z, y: cycle.precondition(K, h, fine, r, z, y)  # noqa: E731
+        (x0,) = cycle._work_vectors(b, work, ("x0",))
+        x0[:] = x
+        status, it = cycle.bicgstab(K, pre, fine, b, x, tol, max_iter, bnorm, res, work)
         method = "bicgstab+mg"
+        if status is not Status.CONVERGED and it < max_iter:
+            # BiCGStab stalled or diverged (its short recurrences assume a fixed preconditioner;
+            # the K-cycle is not one): flexible GMRES goes on from the better of its start and
+            # its last iterate, with the preconditioner applications left (two per iteration)
+            if not res[-1] < res[0]:
+                x[:] = x0
+            more: list[float] = []
+            status, it2 = cycle.fgmres(K, pre, fine, b, x, tol, 2 * (max_iter - it), bnorm, more,
+                                       work)
+            res += more[1:]
+            it += it2
+            method = "bicgstab+mg, then fgmres+mg"  # iterations: BiCGStab's + FGMRES's
     return finish(x, status, it, res, method, "numba", h, t1 - t0, time.perf_counter() - t1)
 
 

@@ -1,0 +1,141 @@
+"""Flexible GMRES in the multigrid solver (hjbplan.solvers.multigrid.cycle.fgmres) and the
+nonsymmetric path's rescue: BiCGStab that stalls or diverges hands over to FGMRES."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse.linalg as spla
+
+from hjbplan.result import Status
+from hjbplan.solvers import linalg
+from hjbplan.solvers import multigrid as mg
+from hjbplan.solvers.multigrid import cycle, hierarchy, setup_hierarchy, solve_stencil
+from tests.test_multigrid import hjb_system, naive_csr, thin_wall_mask
+
+pytestmark = pytest.mark.skipif(not mg.numba_available(), reason="the multigrid cycle needs numba")
+
+
+def _system(sigma, n=96, seed=3):
+    rng = np.random.default_rng(seed)
+    free = thin_wall_mask((n, n), rng, n_walls=n // 6)
+    diag, W, col, rhs = hjb_system(free, sigma, rng=rng, gamma=0.99)
+    return free, diag, W, col, rhs
+
+
+def _fgmres(free, diag, W, col, rhs, tol, x=None):
+    K = linalg.kernels()
+    h = setup_hierarchy(free.shape, free, diag, W, col, symmetric=False)
+    assert h.levels  # a real multigrid cycle as the preconditioner, not a single LU
+    fine = (diag, W, hierarchy.compact_col(col, h), 1.0 / diag)
+    x = np.zeros(diag.size) if x is None else x
+    res: list[float] = []
+    bnorm = float(np.linalg.norm(rhs))
+    status, it = cycle.fgmres(K, lambda r, z, y: cycle.precondition(K, h, fine, r, z, y), fine,
+                              rhs, x, tol, 200, bnorm, res)
+    return x, status, it, res
+
+
+@pytest.mark.parametrize("sigma", [0.5, 3.0])
+def test_fgmres_reaches_the_direct_solution(sigma):
+    free, diag, W, col, rhs = _system(sigma)
+    A = naive_csr(diag, W, col)
+    ref = spla.spsolve(A.tocsc(), rhs)
+    x, status, it, res = _fgmres(free, diag, W, col, rhs, 1e-12)
+    assert status is Status.CONVERGED and it > 1
+    assert np.linalg.norm(rhs - A @ x) <= 1e-12 * np.linalg.norm(rhs)
+    assert np.max(np.abs(x - ref)) <= 1e-10 * max(1.0, np.max(np.abs(ref)))
+    # GMRES minimises the residual over a growing space: its estimates never rise (the true
+    # residual after a restart matches the estimate to round-off)
+    assert all(b <= a * (1 + 1e-4) for a, b in zip(res, res[1:], strict=False))
+    # the last entry is the recomputed residual, which the estimate matches
+    assert res[-1] == pytest.approx(np.linalg.norm(rhs - A @ x) / np.linalg.norm(rhs), rel=1e-6)
+
+
+def test_restarted_fgmres_reaches_the_same_solution(monkeypatch):
+    free, diag, W, col, rhs = _system(1.0)
+    full, status, it_full, _ = _fgmres(free, diag, W, col, rhs, 1e-12)
+    assert status is Status.CONVERGED
+    monkeypatch.setattr(cycle, "FGMRES_BYTES", 0)
+    monkeypatch.setattr(cycle, "FGMRES_MIN_K", 2)  # restarts after every second application
+    short, status, it, res = _fgmres(free, diag, W, col, rhs, 1e-12)
+    assert status is Status.CONVERGED and it > it_full // 2 and it >= 4
+    np.testing.assert_allclose(short, full, rtol=0, atol=1e-9 * np.max(np.abs(full)))
+
+
+def test_a_converged_start_costs_nothing():
+    free, diag, W, col, rhs = _system(1.0)
+    x, *_ = _fgmres(free, diag, W, col, rhs, 1e-12)
+    again, status, it, res = _fgmres(free, diag, W, col, rhs, 1e-10, x=x.copy())
+    assert status is Status.CONVERGED and it == 0 and len(res) == 1
+    np.testing.assert_array_equal(again, x)
+
+
+def test_bicgstab_stops_at_once_when_it_diverges():
+    """A preconditioned direction nearly orthogonal to the shadow residual makes BiCGStab's step
+    α huge (α = ρ / (r̂ · A p̂)): the residual jumps, and BiCGStab stops there."""
+    free, diag, W, col, rhs = _system(1.0)
+    A = naive_csr(diag, W, col)
+    K = linalg.kernels()
+    h = setup_hierarchy(free.shape, free, diag, W, col, symmetric=False)
+    fine = (diag, W, hierarchy.compact_col(col, h), 1.0 / diag)
+    e = np.random.default_rng(0).standard_normal(diag.size)
+    calls = [0]
+
+    def bad(r, z, y):
+        calls[0] += 1
+        cycle.precondition(K, h, fine, r, z)
+        if calls[0] == 3:  # the second iteration's p̂: r̂ · A p̂ shrunk 10⁶-fold (r̂ = rhs)
+            z -= (1 - 1e-6) * (rhs @ (A @ z)) / (rhs @ (A @ e)) * e
+        return False
+
+    res: list[float] = []
+    status, it = cycle.bicgstab(K, bad, fine, rhs, np.zeros(diag.size), 1e-12, 100,
+                                float(np.linalg.norm(rhs)), res)
+    assert status is Status.STAGNATED
+    assert it == 2  # stopped at the jump, not STAGNATION_WINDOW iterations later
+    assert res[-1] > cycle.DIVERGENCE * min(res)
+
+
+def test_the_nonsymmetric_path_hands_a_stalled_bicgstab_to_fgmres(monkeypatch):
+    free, diag, W, col, rhs = _system(3.0)
+    A = naive_csr(diag, W, col)
+    ref = spla.spsolve(A.tocsc(), rhs)
+    real = cycle.bicgstab
+
+    def stalls(K, precond, fine, b, x, tol, max_iter, bnorm, res, work=None):
+        status, it = real(K, precond, fine, b, x, tol, 1, bnorm, res, work)  # one iteration only
+        assert status is not Status.CONVERGED
+        return Status.STAGNATED, it
+
+    monkeypatch.setattr(cycle, "bicgstab", stalls)
+    x, info = solve_stencil(free.shape, free, diag, W, col, rhs, tol=1e-11, symmetric=False)
+    assert info.method == "bicgstab+mg, then fgmres+mg"
+    assert info.converged and info.iterations > 1
+    assert np.linalg.norm(rhs - A @ x) <= 1e-11 * np.linalg.norm(rhs)
+    assert np.max(np.abs(x - ref)) <= 1e-9 * max(1.0, np.max(np.abs(ref)))
+
+
+def test_a_diverged_bicgstab_is_restarted_from_its_start(monkeypatch):
+    """A BiCGStab that ends worse than it began leaves FGMRES its starting iterate."""
+    free, diag, W, col, rhs = _system(3.0)
+    A = naive_csr(diag, W, col)
+    seen = []
+
+    def ruins(K, precond, fine, b, x, tol, max_iter, bnorm, res, work=None):
+        res.append(float(np.linalg.norm(b - A @ x)) / bnorm)
+        x += 1e6  # a wrecked iterate
+        res.append(float(np.linalg.norm(b - A @ x)) / bnorm)
+        return Status.STAGNATED, 1
+
+    orig_fgmres = cycle.fgmres
+
+    def spy(K, precond, fine, b, x, tol, max_iter, bnorm, res, work=None):
+        seen.append(float(np.linalg.norm(b - A @ x)) / bnorm)
+        return orig_fgmres(K, precond, fine, b, x, tol, max_iter, bnorm, res, work)
+
+    monkeypatch.setattr(cycle, "bicgstab", ruins)
+    monkeypatch.setattr(cycle, "fgmres", spy)
+    x, info = solve_stencil(free.shape, free, diag, W, col, rhs, tol=1e-11, symmetric=False)
+    assert seen == [pytest.approx(1.0)]  # from x = 0 (the start), not from the wrecked one
+    assert info.converged and info.method == "bicgstab+mg, then fgmres+mg"
