@@ -1,5 +1,5 @@
 """Flexible GMRES in the multigrid solver (hjbplan.solvers.multigrid.cycle.fgmres) and the
-nonsymmetric path's rescue: BiCGStab that stalls or diverges hands over to FGMRES."""
+nonsymmetric path's rescue: a BiCGStab that diverges hands over to FGMRES."""
 
 from __future__ import annotations
 
@@ -97,35 +97,38 @@ def test_bicgstab_stops_at_once_when_it_diverges():
     assert res[-1] > cycle.DIVERGENCE * min(res)
 
 
-def test_the_nonsymmetric_path_hands_a_stalled_bicgstab_to_fgmres(monkeypatch):
+def test_a_bicgstab_that_only_stalled_is_returned_as_it_is(monkeypatch):
+    """No hand-over without a divergence: policy iteration takes a stalled evaluation as
+    progress (and redoes it by LU where it did not cut its residual)."""
     free, diag, W, col, rhs = _system(3.0)
-    A = naive_csr(diag, W, col)
-    ref = spla.spsolve(A.tocsc(), rhs)
     real = cycle.bicgstab
+    calls = []
 
     def stalls(K, precond, fine, b, x, tol, max_iter, bnorm, res, work=None):
         status, it = real(K, precond, fine, b, x, tol, 1, bnorm, res, work)  # one iteration only
-        assert status is not Status.CONVERGED
+        assert status is not Status.CONVERGED and res[-1] < res[0]
         return Status.STAGNATED, it
 
     monkeypatch.setattr(cycle, "bicgstab", stalls)
-    x, info = solve_stencil(free.shape, free, diag, W, col, rhs, tol=1e-11, symmetric=False)
-    assert info.method == "bicgstab+mg, then fgmres+mg"
-    assert info.converged and info.iterations > 1
-    assert np.linalg.norm(rhs - A @ x) <= 1e-11 * np.linalg.norm(rhs)
-    assert np.max(np.abs(x - ref)) <= 1e-9 * max(1.0, np.max(np.abs(ref)))
+    monkeypatch.setattr(cycle, "fgmres", lambda *a, **k: calls.append(a))
+    x, info = solve_stencil(free.shape, free, diag, W, col, rhs, tol=1e-11, symmetric=False,
+                            throw=False)
+    assert not calls and info.method == "bicgstab+mg" and info.status is Status.STAGNATED
 
 
-def test_a_diverged_bicgstab_is_restarted_from_its_start(monkeypatch):
-    """A BiCGStab that ends worse than it began leaves FGMRES its starting iterate."""
+def test_a_diverged_bicgstab_is_handed_to_fgmres_from_its_start(monkeypatch):
+    """A BiCGStab whose residual rose above DIVERGENCE × its lowest, and ended worse than it
+    began, leaves FGMRES its starting iterate; the answer is the direct solver's."""
     free, diag, W, col, rhs = _system(3.0)
     A = naive_csr(diag, W, col)
+    ref = spla.spsolve(A.tocsc(), rhs)
     seen = []
 
     def ruins(K, precond, fine, b, x, tol, max_iter, bnorm, res, work=None):
         res.append(float(np.linalg.norm(b - A @ x)) / bnorm)
         x += 1e6  # a wrecked iterate
         res.append(float(np.linalg.norm(b - A @ x)) / bnorm)
+        assert res[-1] > cycle.DIVERGENCE * res[0]
         return Status.STAGNATED, 1
 
     orig_fgmres = cycle.fgmres
@@ -139,3 +142,6 @@ def test_a_diverged_bicgstab_is_restarted_from_its_start(monkeypatch):
     x, info = solve_stencil(free.shape, free, diag, W, col, rhs, tol=1e-11, symmetric=False)
     assert seen == [pytest.approx(1.0)]  # from x = 0 (the start), not from the wrecked one
     assert info.converged and info.method == "bicgstab+mg, then fgmres+mg"
+    assert info.iterations > 2
+    assert np.linalg.norm(rhs - A @ x) <= 1e-11 * np.linalg.norm(rhs)
+    assert np.max(np.abs(x - ref)) <= 1e-9 * max(1.0, np.max(np.abs(ref)))

@@ -266,8 +266,10 @@ FALSE_CONVERGENCE = 3
 #: ... or at once when its residual rose above this multiple of its lowest: it has diverged (510²
 #: maze, σ = 3, an evaluation to 6.5e-11: 1.2e-9 → 4.7e-10 in 3 iterations, then 1.0e-6 and up
 #: to 7.2e-5 by the 13th, when the window stopped it). The multigrid path then goes on with
-#: :func:`fgmres`.
-DIVERGENCE = 100.0
+#: :func:`fgmres`. Converging solves spike to ~70× their lowest (the 2048² level of the 4096²
+#: maze at σ = 0.5: 2.1e-8 → 1.4e-6, then down to its tolerance): 100 stopped such solves and
+#: changed that solve's course (4 → 7 fine evaluations).
+DIVERGENCE = 1e4
 
 
 def bicgstab(K, precond, fine, b, x, tol, max_iter, bnorm, res, work=None):
@@ -345,14 +347,24 @@ def kernels():
 
 #: Flexible GMRES keeps its Krylov basis V and preconditioned vectors Z, 2k + 1 vectors of m
 #: float64 for a restart length k: k is FGMRES_BYTES / (16 m), clipped to [FGMRES_MIN_K,
-#: FGMRES_MAX_K] (1024² maze, 829 430 unknowns: 18; 4096²: 6, i.e. 104 B per cell against
-#: BiCGStab's 64).
+#: FGMRES_MAX_K] (1024² maze, 829 430 unknowns: 18; 4096²: 6). Seven of them are BiCGStab's work
+#: vectors, idle while FGMRES runs (it is BiCGStab's rescue): a rescue at 4096² adds 6 vectors
+#: (48 B per cell), not 13.
 FGMRES_BYTES = 2.5e8
 FGMRES_MIN_K = 6
 FGMRES_MAX_K = 20
 #: a second Gram–Schmidt pass where the first left less than this fraction of ‖A z_j‖
 #: (the classical "twice is enough" test)
 REORTHOGONALIZE = 0.5
+_LENT = ("rhat", "p", "v", "s", "phat", "shat", "t")
+
+
+def _project_out(K, V, n, w):
+    """Classical Gram–Schmidt: h_i = V_i · w for i < n, then w −= Σ h_i V_i; returns h."""
+    h = np.array([K.dot(V[i], w) for i in range(n)])
+    for i in range(n):
+        K.axpy(w, -float(h[i]), V[i])
+    return h
 
 
 def fgmres(K, precond, fine, b, x, tol, max_iter, bnorm, res, work=None):
@@ -361,7 +373,7 @@ def fgmres(K, precond, fine, b, x, tol, max_iter, bnorm, res, work=None):
     ``precond(r, z, y)`` as for :func:`bicgstab`; it may vary from call to call (the K-cycle's
     inner Krylov steps and float32 coarse levels make it nonlinear): each z_j is kept, and the
     update x += Z y minimises the residual over their span. Orthogonalisation is classical
-    Gram–Schmidt (two BLAS passes over V), repeated where it cancelled (``REORTHOGONALIZE``).
+    Gram–Schmidt, repeated where it cancelled (``REORTHOGONALIZE``).
     ``fine`` is the stencil form (diag, W, col, invdiag), not a red–black grid. ``max_iter`` counts
     preconditioner applications; ``res`` gets the (exact-arithmetic) GMRES residual estimate
     after each, the true residual after each restart. Stops as :func:`bicgstab` does: CONVERGED
@@ -371,14 +383,9 @@ def fgmres(K, precond, fine, b, x, tol, max_iter, bnorm, res, work=None):
     diag, W, col, _ = fine
     m = b.shape[0]
     k = int(min(FGMRES_MAX_K, max(FGMRES_MIN_K, FGMRES_BYTES // (16 * max(m, 1)))))
-    if work is None:
-        work = {}
-    V, Z = work.get("fgmres_V"), work.get("fgmres_Z")
-    if V is None or V.shape != (k + 1, m):
-        # empty, not zeros: every row is written before it is read, and the rows a short solve
-        # never reaches are never touched (no page faults for them)
-        V = work["fgmres_V"] = np.empty((k + 1, m))
-        Z = work["fgmres_Z"] = np.empty((k, m))
+    names = list(_LENT) + [f"fgmres_{i}" for i in range(2 * k + 1 - len(_LENT))]
+    vecs = _work_vectors(b, work, names)
+    V, Z = vecs[: k + 1], vecs[k + 1:]
     (r,) = _work_vectors(b, work, ("r",))
     res.append(_true_residual(K, fine, x, b, r, bnorm))
     if res[-1] <= tol:
@@ -389,7 +396,8 @@ def fgmres(K, precond, fine, b, x, tol, max_iter, bnorm, res, work=None):
     while True:
         beta = res[-1] * bnorm
         start = res[-1]
-        np.multiply(r, 1.0 / beta, out=V[0])
+        V[0][:] = r
+        V[0] *= 1.0 / beta
         g = np.zeros(k + 1)
         g[0] = beta
         cs, sn = np.zeros(k), np.zeros(k)
@@ -401,13 +409,10 @@ def fgmres(K, precond, fine, b, x, tol, max_iter, bnorm, res, work=None):
                 K.stencil_matvec_dot(diag, W, col, Z[j], w)
             it += 1
             wn = float(np.sqrt(K.dot(w, w)))
-            h = V[: j + 1] @ w
-            w -= h @ V[: j + 1]
+            h = _project_out(K, V, j + 1, w)
             hn = float(np.sqrt(K.dot(w, w)))
             if hn < REORTHOGONALIZE * wn:  # cancellation: Gram–Schmidt once more
-                h2 = V[: j + 1] @ w
-                w -= h2 @ V[: j + 1]
-                h += h2
+                h += _project_out(K, V, j + 1, w)
                 hn = float(np.sqrt(K.dot(w, w)))
             col_j = np.empty(j + 2)
             col_j[: j + 1] = h
@@ -438,7 +443,8 @@ def fgmres(K, precond, fine, b, x, tol, max_iter, bnorm, res, work=None):
             w *= 1.0 / hn
         if j:
             y = np.linalg.solve(np.triu(H[:j, :j]), g[:j]) if j > 1 else g[:1] / H[0, 0]
-            x += y @ Z[:j]
+            for i in range(j):
+                K.axpy(x, float(y[i]), Z[i])
         res.append(_true_residual(K, fine, x, b, r, bnorm))
         if res[-1] <= tol:
             return Status.CONVERGED, it

@@ -235,10 +235,14 @@ def solve_stencil(
         x0[:] = x
         status, it = cycle.bicgstab(K, pre, fine, b, x, tol, max_iter, bnorm, res, work)
         method = "bicgstab+mg"
-        if status is not Status.CONVERGED and it < max_iter:
-            # BiCGStab stalled or diverged (its short recurrences assume a fixed preconditioner;
-            # the K-cycle is not one): flexible GMRES goes on from the better of its start and
-            # its last iterate, with the preconditioner applications left (two per iteration)
+        if (status is not Status.CONVERGED and it < max_iter
+                and res[-1] > cycle.DIVERGENCE * min(res)):
+            # BiCGStab diverged (its short recurrences assume a fixed preconditioner; the K-cycle
+            # is not one): flexible GMRES goes on from the better of its start and its last
+            # iterate, with the preconditioner applications left (two per iteration). A
+            # BiCGStab that only wandered near its tolerance is returned as it is (policy
+            # iteration takes such an evaluation as progress: 4096² maze, σ = 0.5, FGMRES
+            # finishing two of them cost one more fine evaluation, 94 → 121 s)
             if not res[-1] < res[0]:
                 x[:] = x0
             more: list[float] = []
