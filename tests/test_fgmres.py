@@ -1,5 +1,6 @@
 """Flexible GMRES in the multigrid solver (hjbplan.solvers.multigrid.cycle.fgmres) and the
-nonsymmetric path's rescue: a BiCGStab that diverges hands over to FGMRES."""
+nonsymmetric path's rescue: a BiCGStab that diverged, or stalled far above its tolerance, hands over
+to FGMRES."""
 
 from __future__ import annotations
 
@@ -97,23 +98,44 @@ def test_bicgstab_stops_at_once_when_it_diverges():
     assert res[-1] > cycle.DIVERGENCE * min(res)
 
 
-def test_a_bicgstab_that_only_stalled_is_returned_as_it_is(monkeypatch):
-    """No hand-over without a divergence: policy iteration takes a stalled evaluation as
-    progress (and redoes it by LU where it did not cut its residual)."""
+def test_a_bicgstab_that_stalled_near_its_tolerance_is_returned_as_it_is(monkeypatch):
+    """No hand-over for a BiCGStab that stalled within RESCUE_FAR × its tolerance: policy
+    iteration takes such an evaluation as progress."""
+    from hjbplan.solvers.multigrid import solve as mg_solve
+
     free, diag, W, col, rhs = _system(3.0)
     real = cycle.bicgstab
     calls = []
 
-    def stalls(K, precond, fine, b, x, tol, max_iter, bnorm, res, work=None):
+    def near(K, precond, fine, b, x, tol, max_iter, bnorm, res, work=None):
+        status, it = real(K, precond, fine, b, x, 10 * tol, max_iter, bnorm, res, work)
+        assert status is Status.CONVERGED and tol < res[-1] <= 10 * tol
+        return Status.STAGNATED, it
+
+    monkeypatch.setattr(cycle, "bicgstab", near)
+    monkeypatch.setattr(cycle, "fgmres", lambda *a, **k: calls.append(a))
+    x, info = solve_stencil(free.shape, free, diag, W, col, rhs, tol=1e-11, symmetric=False,
+                            throw=False)
+    assert 10 < mg_solve.RESCUE_FAR
+    assert not calls and info.method == "bicgstab+mg" and info.status is Status.STAGNATED
+
+
+def test_a_bicgstab_that_stalled_far_above_its_tolerance_is_handed_to_fgmres(monkeypatch):
+    free, diag, W, col, rhs = _system(3.0)
+    A = naive_csr(diag, W, col)
+    ref = spla.spsolve(A.tocsc(), rhs)
+    real = cycle.bicgstab
+
+    def far(K, precond, fine, b, x, tol, max_iter, bnorm, res, work=None):
         status, it = real(K, precond, fine, b, x, tol, 1, bnorm, res, work)  # one iteration only
         assert status is not Status.CONVERGED and res[-1] < res[0]
         return Status.STAGNATED, it
 
-    monkeypatch.setattr(cycle, "bicgstab", stalls)
-    monkeypatch.setattr(cycle, "fgmres", lambda *a, **k: calls.append(a))
-    x, info = solve_stencil(free.shape, free, diag, W, col, rhs, tol=1e-11, symmetric=False,
-                            throw=False)
-    assert not calls and info.method == "bicgstab+mg" and info.status is Status.STAGNATED
+    monkeypatch.setattr(cycle, "bicgstab", far)
+    x, info = solve_stencil(free.shape, free, diag, W, col, rhs, tol=1e-11, symmetric=False)
+    assert info.method == "bicgstab+mg, then fgmres+mg" and info.converged
+    assert np.linalg.norm(rhs - A @ x) <= 1e-11 * np.linalg.norm(rhs)
+    assert np.max(np.abs(x - ref)) <= 1e-9 * max(1.0, np.max(np.abs(ref)))
 
 
 def test_a_diverged_bicgstab_is_handed_to_fgmres_from_its_start(monkeypatch):

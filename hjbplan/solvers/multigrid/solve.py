@@ -28,6 +28,12 @@ LAPLACE_MAX_ITER = 30
 #: this relative residual has met the round-off floor, not a weak preconditioner: it is returned
 #: as it is (STAGNATED) instead of being handed to the operator's own hierarchy.
 LAPLACE_ROUNDOFF = 1e-8
+#: The nonsymmetric multigrid path hands a BiCGStab that stopped with its lowest residual above
+#: this multiple of its tolerance to flexible GMRES (as it does one that diverged,
+#: ``cycle.DIVERGENCE``). 4096² maze, σ = 0.5, exact rule: an evaluation stalled at 6.1e-7 for
+#: 1.3e-9 was taken as it was and policy iteration then crawled at ~3e-9 (30 fine evaluations,
+#: 500 s); handed over, 8 evaluations, 193 s (under load).
+RESCUE_FAR = 100.0
 
 
 def _is_symmetric(W, col) -> bool:
@@ -236,13 +242,14 @@ def solve_stencil(
         status, it = cycle.bicgstab(K, pre, fine, b, x, tol, max_iter, bnorm, res, work)
         method = "bicgstab+mg"
         if (status is not Status.CONVERGED and it < max_iter
-                and res[-1] > cycle.DIVERGENCE * min(res)):
-            # BiCGStab diverged (its short recurrences assume a fixed preconditioner; the K-cycle
-            # is not one): flexible GMRES goes on from the better of its start and its last
-            # iterate, with the preconditioner applications left (two per iteration). A
-            # BiCGStab that only wandered near its tolerance is returned as it is (policy
-            # iteration takes such an evaluation as progress: 4096² maze, σ = 0.5, FGMRES
-            # finishing two of them cost one more fine evaluation, 94 → 121 s)
+                and (res[-1] > cycle.DIVERGENCE * min(res) or min(res) > RESCUE_FAR * tol)):
+            # BiCGStab diverged, or stalled far above its tolerance (its short recurrences assume
+            # a fixed preconditioner; the K-cycle is not one): flexible GMRES goes on from the
+            # better of its start and its last iterate, with the preconditioner applications
+            # left (two per iteration). A BiCGStab that only wandered near its tolerance is
+            # returned as it is (policy iteration takes such an evaluation as progress: 4096²
+            # maze, σ = 0.5, FGMRES finishing two of them, 1.4× and 2.2× above their
+            # tolerance, cost one more fine evaluation, 94 → 121 s)
             if not res[-1] < res[0]:
                 x[:] = x0
             more: list[float] = []
