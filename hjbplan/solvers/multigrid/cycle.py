@@ -270,6 +270,8 @@ FALSE_CONVERGENCE = 3
 #: maze at σ = 0.5: 2.1e-8 → 1.4e-6, then down to its tolerance): 100 stopped such solves and
 #: changed that solve's course (4 → 7 fine evaluations).
 DIVERGENCE = 1e4
+#: BiCGStab's work vectors besides ``r``: :func:`fgmres`, its rescue, borrows them
+_BICGSTAB_IDLE = ("rhat", "p", "v", "s", "phat", "shat", "t")
 
 
 def bicgstab(K, precond, fine, b, x, tol, max_iter, bnorm, res, work=None):
@@ -281,8 +283,7 @@ def bicgstab(K, precond, fine, b, x, tol, max_iter, bnorm, res, work=None):
     ``work``: a dict that keeps the eight work vectors across calls (policy iteration's
     evaluations: allocating and first touching them cost ~20 ms per evaluation at 1024²)."""
     diag, W, col, _ = fine
-    r, rhat, p, v, s, phat, shat, t = _work_vectors(
-        b, work, ("r", "rhat", "p", "v", "s", "phat", "shat", "t"))
+    r, rhat, p, v, s, phat, shat, t = _work_vectors(b, work, ("r",) + _BICGSTAB_IDLE)
     res.append(_true_residual(K, fine, x, b, r, bnorm))
     if res[-1] <= tol:
         return Status.CONVERGED, 0
@@ -356,7 +357,6 @@ FGMRES_MAX_K = 20
 #: a second Gram–Schmidt pass where the first left less than this fraction of ‖A z_j‖
 #: (the classical "twice is enough" test)
 REORTHOGONALIZE = 0.5
-_LENT = ("rhat", "p", "v", "s", "phat", "shat", "t")
 
 
 def _project_out(K, V, n, w):
@@ -383,7 +383,8 @@ def fgmres(K, precond, fine, b, x, tol, max_iter, bnorm, res, work=None):
     diag, W, col, _ = fine
     m = b.shape[0]
     k = int(min(FGMRES_MAX_K, max(FGMRES_MIN_K, FGMRES_BYTES // (16 * max(m, 1)))))
-    names = list(_LENT) + [f"fgmres_{i}" for i in range(2 * k + 1 - len(_LENT))]
+    idle = list(_BICGSTAB_IDLE)
+    names = idle + [f"fgmres_{i}" for i in range(2 * k + 1 - len(idle))]
     vecs = _work_vectors(b, work, names)
     V, Z = vecs[: k + 1], vecs[k + 1:]
     (r,) = _work_vectors(b, work, ("r",))
@@ -442,7 +443,7 @@ def fgmres(K, precond, fine, b, x, tol, max_iter, bnorm, res, work=None):
                 break
             w *= 1.0 / hn
         if j:
-            y = np.linalg.solve(np.triu(H[:j, :j]), g[:j]) if j > 1 else g[:1] / H[0, 0]
+            y = np.linalg.solve(np.triu(H[:j, :j]), g[:j])
             for i in range(j):
                 K.axpy(x, float(y[i]), Z[i])
         res.append(_true_residual(K, fine, x, b, r, bnorm))
