@@ -574,7 +574,7 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
             if fixed is not None:
                 again = prob.step(fixed)
                 res2 = prob.residual(again[2], again[3])
-                fronts = res2 <= _local.SLOW * res  # one that did not cut it 10×: the last
+                fronts = res2 <= _local.SLOW * res  # one that did not cut it 1/SLOW×: the last
                 if res2 < res:
                     U, (u, w, N, inc), res = fixed, again, res2
                     out.local_solves += 1

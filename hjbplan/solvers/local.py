@@ -10,7 +10,7 @@ the whole map, so a window solve changes the iterations, never the fixed point.
 Two users:
 
 * **Policy iteration** (:func:`front_correction`, called by ``hjb._policy_iteration``). Where an
-  evaluation cut the Bellman residual less than ``SLOW``-fold and the nodes whose residual
+  evaluation cut the Bellman residual less than 1/``SLOW``-fold and the nodes whose residual
   exceeds ``HOT`` × its maximum lie in a few small boxes, policy iteration is moving one switching
   front (a basin boundary, the point where two routes around an obstacle tie) a few cells per
   global evaluation: 1020² maze, σ = 2, the residual 1.3e-3, 5.5e-4, 1.2e-4 with its maximum at
@@ -37,8 +37,12 @@ from ..world import World
 #: Front correction only on grids of at least this many free nodes (below it an evaluation is
 #: cheap and a stall costs little).
 MIN_NODES = 40_000
-#: ... after an evaluation that cut the residual less than 1/SLOW-fold,
-SLOW = 0.1
+#: ... after an evaluation that cut the residual less than 1/SLOW-fold (20: the exact rule's tail
+#: on the 1024² room at σ = 1 falls 14×, 27×, 12×, 9× per evaluation with its residual in two
+#: boxes at the map's edge; at 10 no correction fired there, 6 fine evaluations; at 20 two
+#: corrections, 4 evaluations, 7.3 → 5.6 s; the paper rule 5 → 4; no other case of a 1024²
+#: scan of four families and σ ∈ {0.5, 1, 2, 3, 5} changed: benchmarks/analysis.md "Round 17"),
+SLOW = 0.05
 #: ... on the nodes whose scaled residual exceeds HOT × the maximum,
 HOT = 0.01
 #: ... each connected group of them boxed on a grid of BLOCK-cell blocks, dilated by MARGIN cells,
