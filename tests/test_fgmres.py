@@ -167,3 +167,35 @@ def test_a_diverged_bicgstab_is_handed_to_fgmres_from_its_start(monkeypatch):
     assert info.iterations > 2
     assert np.linalg.norm(rhs - A @ x) <= 1e-11 * np.linalg.norm(rhs)
     assert np.max(np.abs(x - ref)) <= 1e-9 * max(1.0, np.max(np.abs(ref)))
+
+
+def test_a_diverged_bicgstab_leaves_fgmres_the_given_initial(monkeypatch):
+    """The same hand-over from a caller's ``initial`` (held as it was, not copied): FGMRES starts
+    from that vector, and the caller's array is left untouched."""
+    free, diag, W, col, rhs = _system(3.0)
+    A = naive_csr(diag, W, col)
+    ref = spla.spsolve(A.tocsc(), rhs)
+    x_start = 0.5 * ref + 0.01
+    given = x_start.copy()
+    start_res = float(np.linalg.norm(rhs - A @ x_start)) / np.linalg.norm(rhs)
+    seen = []
+
+    def ruins(K, precond, fine, b, x, tol, max_iter, bnorm, res, work=None):
+        res.append(float(np.linalg.norm(b - A @ x)) / bnorm)
+        x += 1e6
+        res.append(float(np.linalg.norm(b - A @ x)) / bnorm)
+        return Status.STAGNATED, 1
+
+    orig_fgmres = cycle.fgmres
+
+    def spy(K, precond, fine, b, x, tol, max_iter, bnorm, res, work=None):
+        seen.append(float(np.linalg.norm(b - A @ x)) / bnorm)
+        return orig_fgmres(K, precond, fine, b, x, tol, max_iter, bnorm, res, work)
+
+    monkeypatch.setattr(cycle, "bicgstab", ruins)
+    monkeypatch.setattr(cycle, "fgmres", spy)
+    x, info = solve_stencil(free.shape, free, diag, W, col, rhs, initial=given, tol=1e-11,
+                            symmetric=False)
+    assert seen == [pytest.approx(start_res)]
+    assert np.array_equal(given, x_start)
+    assert info.converged and np.max(np.abs(x - ref)) <= 1e-9 * max(1.0, np.max(np.abs(ref)))

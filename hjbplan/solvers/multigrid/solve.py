@@ -141,7 +141,8 @@ def solve_stencil(
     shape, free, diag, W, col = validate_stencil(shape, free, diag, W, col, check)
     m = diag.shape[0]
     b = as_vector("rhs", rhs, m)
-    x = np.zeros(m) if initial is None else as_vector("initial", initial, m).copy()
+    x_init = None if initial is None else as_vector("initial", initial, m)
+    x = np.zeros(m) if x_init is None else x_init.copy()
     if not (isinstance(tol, (int, float)) and tol > 0):
         raise ValueError(f"tol must be a number > 0, got {repr(tol)[:80]}")
     if not (isinstance(max_iter, (int, np.integer)) and max_iter >= 1):
@@ -157,6 +158,7 @@ def solve_stencil(
         )
     bnorm = float(np.linalg.norm(b))
     lead_it, lead_res = 0, []  # a Laplace-preconditioned attempt that handed over
+    moved = False  # ... and whether x is its iterate now (else x still holds `initial`, or 0)
 
     def finish(x, status, iterations, res, method, backend, h, t_setup, t_solve, message=""):
         iterations += lead_it
@@ -203,6 +205,7 @@ def solve_stencil(
                           t1 - t0, time.perf_counter() - t1)
         if lres[-1] < lres[0]:  # keep the progress; the operator's own hierarchy goes on
             x = x1
+            moved = True
         lead_it, lead_res = it, lres
         max_iter = max(1, max_iter - it)
     if not symmetric:
@@ -237,8 +240,12 @@ def solve_stencil(
         method = "cg+mg"
     else:
         pre = lambda r, z, y: cycle.precondition(K, h, fine, r, z, y)  # noqa: E731
-        (x0,) = cycle._work_vectors(b, work, ("x0",))
-        x0[:] = x
+        # BiCGStab's start, for the hand-over below: `initial` itself (None: 0), copied only
+        # where the Laplace-preconditioned attempt moved x
+        x0 = x_init
+        if moved:
+            (x0,) = cycle._work_vectors(b, work, ("x0",))
+            x0[:] = x
         status, it = cycle.bicgstab(K, pre, fine, b, x, tol, max_iter, bnorm, res, work)
         method = "bicgstab+mg"
         if (status is not Status.CONVERGED and it < max_iter
@@ -251,7 +258,7 @@ def solve_stencil(
             # maze, σ = 0.5, FGMRES finishing two of them, 1.4× and 2.2× above their
             # tolerance, cost one more fine evaluation, 94 → 121 s)
             if not res[-1] < res[0]:
-                x[:] = x0
+                x[:] = 0.0 if x0 is None else x0
             more: list[float] = []
             status, it2 = cycle.fgmres(K, pre, fine, b, x, tol, 2 * (max_iter - it), bnorm, more,
                                        work)
