@@ -138,12 +138,9 @@ def test_a_bicgstab_that_stalled_far_above_its_tolerance_is_handed_to_fgmres(mon
     assert np.max(np.abs(x - ref)) <= 1e-9 * max(1.0, np.max(np.abs(ref)))
 
 
-def test_a_diverged_bicgstab_is_handed_to_fgmres_from_its_start(monkeypatch):
-    """A BiCGStab whose residual rose above DIVERGENCE × its lowest, and ended worse than it
-    began, leaves FGMRES its starting iterate; the answer is the direct solver's."""
-    free, diag, W, col, rhs = _system(3.0)
-    A = naive_csr(diag, W, col)
-    ref = spla.spsolve(A.tocsc(), rhs)
+def _wreck_bicgstab_and_spy_fgmres(monkeypatch, A):
+    """BiCGStab replaced by one that wrecks its iterate (its residual then far above DIVERGENCE ×
+    its start's); FGMRES spied on: the returned list gets the relative residual it starts from."""
     seen = []
 
     def ruins(K, precond, fine, b, x, tol, max_iter, bnorm, res, work=None):
@@ -161,6 +158,16 @@ def test_a_diverged_bicgstab_is_handed_to_fgmres_from_its_start(monkeypatch):
 
     monkeypatch.setattr(cycle, "bicgstab", ruins)
     monkeypatch.setattr(cycle, "fgmres", spy)
+    return seen
+
+
+def test_a_diverged_bicgstab_is_handed_to_fgmres_from_its_start(monkeypatch):
+    """A BiCGStab whose residual rose above DIVERGENCE × its lowest, and ended worse than it
+    began, leaves FGMRES its starting iterate; the answer is the direct solver's."""
+    free, diag, W, col, rhs = _system(3.0)
+    A = naive_csr(diag, W, col)
+    ref = spla.spsolve(A.tocsc(), rhs)
+    seen = _wreck_bicgstab_and_spy_fgmres(monkeypatch, A)
     x, info = solve_stencil(free.shape, free, diag, W, col, rhs, tol=1e-11, symmetric=False)
     assert seen == [pytest.approx(1.0)]  # from x = 0 (the start), not from the wrecked one
     assert info.converged and info.method == "bicgstab+mg, then fgmres+mg"
@@ -178,22 +185,7 @@ def test_a_diverged_bicgstab_leaves_fgmres_the_given_initial(monkeypatch):
     x_start = 0.5 * ref + 0.01
     given = x_start.copy()
     start_res = float(np.linalg.norm(rhs - A @ x_start)) / np.linalg.norm(rhs)
-    seen = []
-
-    def ruins(K, precond, fine, b, x, tol, max_iter, bnorm, res, work=None):
-        res.append(float(np.linalg.norm(b - A @ x)) / bnorm)
-        x += 1e6
-        res.append(float(np.linalg.norm(b - A @ x)) / bnorm)
-        return Status.STAGNATED, 1
-
-    orig_fgmres = cycle.fgmres
-
-    def spy(K, precond, fine, b, x, tol, max_iter, bnorm, res, work=None):
-        seen.append(float(np.linalg.norm(b - A @ x)) / bnorm)
-        return orig_fgmres(K, precond, fine, b, x, tol, max_iter, bnorm, res, work)
-
-    monkeypatch.setattr(cycle, "bicgstab", ruins)
-    monkeypatch.setattr(cycle, "fgmres", spy)
+    seen = _wreck_bicgstab_and_spy_fgmres(monkeypatch, A)
     x, info = solve_stencil(free.shape, free, diag, W, col, rhs, initial=given, tol=1e-11,
                             symmetric=False)
     assert seen == [pytest.approx(start_res)]
