@@ -133,14 +133,10 @@ def _stored_matrix(state, lvl):
                 vals.append(-wv)
         return sp.csr_matrix((vals, (rows, cols)), shape=(n, n))
     if lv.ell is not None:
-        ecol, ea, eat, dg = lv.ell
+        ecol, ea, dg, _ = lv.ell
         r = np.repeat(np.arange(n), ecol.shape[1])
         M = sp.csr_matrix((ea.ravel().astype(float), (r, ecol.ravel())), shape=(n, n))
-        M = M - sp.diags(M.diagonal()) + sp.diags(dg.astype(float))
-        MT = sp.csr_matrix((eat.ravel().astype(float), (r, ecol.ravel())), shape=(n, n))
-        MT = MT - sp.diags(MT.diagonal())
-        assert abs(MT - (M - sp.diags(M.diagonal())).T).max() == 0  # eat: the transposed entries
-        return M
+        return M - sp.diags(M.diagonal()) + sp.diags(dg.astype(float))
     return sp.csr_matrix((lv.data.astype(float), lv.indices, lv.indptr), shape=(n, n))
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from hjbplan.solvers import _mg_reference as R
@@ -127,17 +128,22 @@ def _ell_level(seed, symmetric):
 @pytest.mark.parametrize("symmetric", [True, False])
 def test_ell_sweeps_against_csr_and_twin(symmetric):
     h, lv, rng = _ell_level(3, symmetric)
-    ecol, ea, eat, dg = lv.ell
+    ecol, ea, dg, band = lv.ell
     n = lv.n
     A = naive_csr_from(lv)
-    tpos, complete = K.csr_transpose_positions(lv.indptr, lv.indices)
-    assert complete
     for M in (K, R):
-        ok, c2, a2, t2 = M.ell_from_csr(lv.indptr, lv.indices, lv.data, tpos, 4)
+        ok, c2, a2, b2 = M.ell_from_csr(lv.indptr, lv.indices, lv.data, 4)
         assert ok
         np.testing.assert_array_equal(c2, ecol)
         np.testing.assert_array_equal(a2, ea)
-        np.testing.assert_array_equal(t2, eat)
+        assert b2 == band
+    # the ELL form is the level: A[i, ecol[i, s]] = ea[i, s] off the diagonal, dg on it
+    r = np.repeat(np.arange(n), ecol.shape[1])
+    E = sp.csr_matrix((ea.ravel().astype(float), (r, ecol.ravel())), shape=(n, n))
+    E = E - sp.diags(E.diagonal()) + sp.diags(dg.astype(float))
+    assert abs(E - A).max() == 0
+    assert band == max(int(j) - i for i in range(n) for j in A.indices[A.indptr[i]:A.indptr[i + 1]])
+    assert band > 0
     agg = h.aggs[1]
     nc = int(agg.max()) + 1
     b = rng.normal(size=n)
@@ -154,12 +160,12 @@ def test_ell_sweeps_against_csr_and_twin(symmetric):
     for M in (K, R):
         x = np.full(n, np.nan, np.float32)
         rc = np.full(nc, np.nan, np.float32)
-        M.ell_forward_zero_restrict(ecol, ea, eat, lv.invdiag, x, b.astype(np.float32), agg, rc)
+        M.ell_forward_zero_restrict(ecol, ea, band, lv.invdiag, x, b.astype(np.float32), agg, rc)
         np.testing.assert_allclose(x, xf, rtol=2e-5, atol=2e-5)
         np.testing.assert_allclose(rc, rc_ref, rtol=2e-4, atol=2e-4)
         x = x0.astype(np.float32)
         y = np.full(n, np.nan, np.float32)
-        M.ell_backward_matvec(ecol, ea, eat, dg, lv.invdiag, x, b.astype(np.float32), y)
+        M.ell_backward_matvec(ecol, ea, dg, lv.invdiag, x, b.astype(np.float32), y)
         np.testing.assert_allclose(x, xb, rtol=2e-4, atol=2e-4)
         np.testing.assert_allclose(y, Ad @ x.astype(float), rtol=2e-4, atol=2e-4)
 
@@ -174,11 +180,9 @@ def test_ell_rejects_a_wide_row():
     indptr = np.array([0, 6, 8, 10, 12, 14, 16], np.int64)  # row 0 has 5 off-diagonal entries
     indices = np.array([0, 1, 2, 3, 4, 5, 1, 0, 2, 0, 3, 0, 4, 0, 5, 0], np.int32)
     data = np.ones(16, np.float32)
-    tpos, complete = K.csr_transpose_positions(indptr, indices)
-    assert complete
     for M in (K, R):
-        assert not M.ell_from_csr(indptr, indices, data, tpos, 4)[0]
-        assert M.ell_from_csr(indptr, indices, data, tpos, 5)[0]
+        assert not M.ell_from_csr(indptr, indices, data, 4)[0]
+        assert M.ell_from_csr(indptr, indices, data, 5)[0]
 
 
 def test_harmonic_solve_on_the_red_black_grid(monkeypatch):

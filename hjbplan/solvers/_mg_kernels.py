@@ -325,19 +325,32 @@ def gs_backward_matvec(indptr, indices, data, invdiag, tpos, x, b, y):  # pragma
 # --------------------------------------------------------------------------- ELL coarse levels
 # A coarse level whose rows have at most ``w`` off-diagonal entries (every level-1 operator of a
 # 2-D 5-point stencil has at most 4: see hierarchy.py) is also stored as ELL: ``ecol[i, s]`` the
-# column of slot s, ``ea[i, s]`` its entry a_ij, ``eat[i, s]`` the transposed entry a_ji (the same
-# array for a symmetric level); an unused slot points at the row itself with entry 0. The sweeps
-# then have a fixed trip count and no branch (a row's entries above or below the diagonal are
-# selected by multiplying with 0/1), and read no ``indptr`` or ``tpos``.
+# column of slot s, ``ea[i, s]`` its entry a_ij; an unused slot points at the row itself with
+# entry 0; ``band`` = max over the entries of j − i. The sweeps then have a fixed trip count and
+# read no ``indptr``. The restriction and the product after a sweep gather each row's terms
+# instead of scattering each new x_i into its neighbours' sums (the form before: branches on
+# j < i that the CPU mispredicts where the slots below the diagonal vary from row to row, and
+# read-modify-write chains). Level 1 of the 1024² maps (a sweep with its restriction, then a
+# sweep with its product; ms, median of 15 calls with the caches flushed between them):
+# random 5.8 + 5.5 → 3.1 + 2.6, long maze 3.7 + 3.3 → 2.5 + 2.2, maze 2.5 + 2.0 → 2.0 + 2.2.
+@njit(cache=True, inline="always")
+def _neg_if_less(a, b):  # pragma: no cover - compiled
+    """−1 if a < b else 0 for indices with |a − b| < 2³¹ (ELL columns are int32): bit 31 and up
+    of a − b. Not the sign bit (``>> 63``): LLVM recognises that as the compare a < b and the x86
+    back end turns the select into a branch again (the upper-residual pass 1.4 → 4.6 ms on
+    random's level 1)."""
+    return (a - b) >> 31
+
+
 @njit(cache=True)
-def ell_from_csr(indptr, indices, data, tpos, width):  # pragma: no cover - compiled
-    """(ok, ecol, ea, eat) of a CSR level (``tpos``: csr_transpose_positions, complete); ok is
-    False (and the arrays empty) when some row has more than ``width`` off-diagonal entries.
-    The slots keep the CSR order of the off-diagonal entries."""
+def ell_from_csr(indptr, indices, data, width):  # pragma: no cover - compiled
+    """(ok, ecol, ea, band) of a CSR level; ok is False (and the arrays empty) when some row has
+    more than ``width`` off-diagonal entries. The slots keep the CSR order of the off-diagonal
+    entries; ``band`` = max (j − i) over them (0 if none lies above the diagonal)."""
     n = indptr.shape[0] - 1
     ecol = np.empty((n, width), np.int32)
     ea = np.zeros((n, width), data.dtype)
-    eat = np.zeros((n, width), data.dtype)
+    band = 0
     for i in range(n):
         s = 0
         for p in range(indptr[i], indptr[i + 1]):
@@ -345,59 +358,60 @@ def ell_from_csr(indptr, indices, data, tpos, width):  # pragma: no cover - comp
             if j == i:
                 continue
             if s == width:
-                return False, ecol[:0], ea[:0], eat[:0]
+                return False, ecol[:0], ea[:0], 0
             ecol[i, s] = j
             ea[i, s] = data[p]
-            eat[i, s] = data[tpos[p]]
+            band = max(band, j - i)
             s += 1
         for t in range(s, width):
             ecol[i, t] = i
-    return True, ecol, ea, eat
+    return True, ecol, ea, band
 
 
 @njit(cache=True)
-def ell_forward_zero_restrict(ecol, ea, eat, invdiag, x, b, agg, rc):  # pragma: no cover
-    """x = one forward Gauss–Seidel sweep from x = 0 and rc = Pᵀ(b − A x) (as
-    :func:`gs_forward_zero_restrict`) on an ELL level."""
+def ell_forward_zero_restrict(ecol, ea, band, invdiag, x, b, agg, rc):  # pragma: no cover
+    """x = one forward Gauss–Seidel sweep from x = 0 and rc = Pᵀ(b − A x) on an ELL level.
+
+    After the sweep row k's residual is −Σ_{j > k} a_kj x_j (the rest of its sum is what the
+    sweep solved), and every such x_j is final once row k + ``band`` is swept: row k's residual is
+    gathered then, ``band`` rows behind the sweep (its entries still in cache), and added to its
+    aggregate."""
     n, w = ecol.shape
     zero = x.dtype.type(0.0)
     for i in range(n):
         x[i] = zero
     rc[:] = 0.0
-    for i in range(n):
-        s = b[i]
-        for t in range(w):  # the entries above i (and the unused slots) meet x = 0
-            s -= ea[i, t] * x[ecol[i, t]]
-        xi = s * invdiag[i]
-        x[i] = xi
-        for t in range(w):
-            j = ecol[i, t]
-            lower = x.dtype.type(1.0) if j < i else zero
-            rc[agg[j]] -= lower * eat[i, t] * xi
+    for i in range(n + band):
+        if i < n:
+            s = b[i]
+            for t in range(w):  # the entries above i (and the unused slots) meet x = 0
+                s -= ea[i, t] * x[ecol[i, t]]
+            x[i] = s * invdiag[i]
+        k = i - band
+        if k >= 0:
+            r = zero
+            for t in range(w):
+                j = ecol[k, t]
+                r += x.dtype.type(_neg_if_less(k, j)) * ea[k, t] * x[j]
+            rc[agg[k]] += r
 
 
 @njit(cache=True)
-def ell_backward_matvec(ecol, ea, eat, diag, invdiag, x, b, y):  # pragma: no cover - compiled
-    """One backward Gauss–Seidel sweep on x (in place) and y = A x of the swept x (as
-    :func:`gs_backward_matvec`) on an ELL level; ``diag`` the diagonal (1 / invdiag)."""
+def ell_backward_matvec(ecol, ea, diag, invdiag, x, b, y):  # pragma: no cover - compiled
+    """One backward Gauss–Seidel sweep on x (in place), then y = A x of the swept x (a gathered
+    product, a second pass) on an ELL level; ``diag`` the diagonal (1 / invdiag)."""
     n, w = ecol.shape
-    zero = x.dtype.type(0.0)
-    one = x.dtype.type(1.0)
     for t in range(n):
         i = n - 1 - t
         s = b[i]
-        part = zero
         for u in range(w):
-            j = ecol[i, u]
-            ax = ea[i, u] * x[j]
-            s -= ax
-            part += (one if j > i else zero) * ax
-        xi = s * invdiag[i]
-        x[i] = xi
-        y[i] = part + diag[i] * xi
+            s -= ea[i, u] * x[ecol[i, u]]
+        x[i] = s * invdiag[i]
+    for i in range(n):
+        s = diag[i] * x[i]
         for u in range(w):
-            j = ecol[i, u]
-            y[j] += (one if j > i else zero) * eat[i, u] * xi
+            s += ea[i, u] * x[ecol[i, u]]
+        y[i] = s
 
 
 # --------------------------------------------------------------------------- setup

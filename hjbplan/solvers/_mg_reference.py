@@ -473,27 +473,25 @@ def rb_layout(free, diag, W, col, agg):
 
 
 # --------------------------------------------------------------------------- ELL coarse levels
-def ell_from_csr(indptr, indices, data, tpos, width):
+def ell_from_csr(indptr, indices, data, width):
     n = indptr.shape[0] - 1
     rows = _rows(indptr)
     off = indices != rows
     cnt = np.bincount(rows[off], minlength=n)
     if n and cnt.max(initial=0) > width:
-        return False, np.empty((0, width), np.int32), np.zeros((0, width), data.dtype), np.zeros(
-            (0, width), data.dtype)
+        return False, np.empty((0, width), np.int32), np.zeros((0, width), data.dtype), 0
     ecol = np.repeat(np.arange(n, dtype=np.int32)[:, None], width, axis=1)
     ea = np.zeros((n, width), data.dtype)
-    eat = np.zeros((n, width), data.dtype)
     r = rows[off]
     slot = np.arange(r.size) - np.repeat(np.cumsum(cnt) - cnt, cnt)  # CSR order within the row
     ecol[r, slot] = indices[off]
     ea[r, slot] = data[off]
-    eat[r, slot] = data[tpos[off]]
-    return True, ecol, ea, eat
+    band = int(np.max(indices[off].astype(np.int64) - r, initial=0))
+    return True, ecol, ea, band
 
 
 def _ell_csr(ecol, ea, diag):
-    """The CSR (diagonal first in each row) of an ELL level, its transpose positions and 1/diag."""
+    """The CSR (diagonal first in each row) of an ELL level."""
     n, w = ecol.shape
     indptr = np.arange(0, (w + 1) * n + 1, w + 1, dtype=np.int64)
     indices = np.concatenate([np.arange(n, dtype=np.int32)[:, None], ecol], axis=1).ravel()
@@ -501,14 +499,14 @@ def _ell_csr(ecol, ea, diag):
     return indptr, indices.astype(np.int32), data
 
 
-def ell_forward_zero_restrict(ecol, ea, eat, invdiag, x, b, agg, rc):
+def ell_forward_zero_restrict(ecol, ea, band, invdiag, x, b, agg, rc):
     indptr, indices, data = _ell_csr(ecol, ea, 1.0 / invdiag)
     gs_forward_zero(indptr, indices, data, invdiag, x, b)
     rc[:] = 0.0
     np.add.at(rc, agg, b - _csr(indptr, indices, data) @ x)
 
 
-def ell_backward_matvec(ecol, ea, eat, diag, invdiag, x, b, y):
+def ell_backward_matvec(ecol, ea, diag, invdiag, x, b, y):
     indptr, indices, data = _ell_csr(ecol, ea, diag)
     gs_backward(indptr, indices, data, invdiag, x, b, 1)
     y[:] = _csr(indptr, indices, data) @ x

@@ -154,16 +154,13 @@ def _apply_csr(lv, I, J, V) -> None:
 
 
 def _apply_ell(lv, I, J, V) -> None:
-    ecol, ea, eat, dg = lv.ell
+    ecol, ea, dg, _ = lv.ell
     for i, j, v in zip(I.tolist(), J.tolist(), V.tolist(), strict=True):
         if i == j:
             dg[i] += v
             lv.invdiag[i] = 1.0 / dg[i] if dg[i] != 0 else 0.0
             continue
-        s = int(np.flatnonzero(ecol[i] == j)[0])
-        ea[i, s] += v
-        if eat is not ea:  # eat[j, s'] holds A[i, j] at the slot of i in row j
-            eat[j, int(np.flatnonzero(ecol[j] == i)[0])] += v
+        ea[i, int(np.flatnonzero(ecol[i] == j)[0])] += v
 
 
 def _apply_grid(lv, pos, I, J, V) -> None:

@@ -16,7 +16,8 @@ Algorithm
   aggregates and the coarse operators are Galerkin, ``A_c = Pᵀ A P``. The finest operator is
   applied matrix-free from the stencil form (no CSR copy); the coarse levels are stored in
   float32 (the cycle is only a preconditioner; every outer residual is float64), as ELL (fixed
-  4 slots, branch-free sweeps) where no row has more than 4 neighbours (every level 1 in 2-D).
+  4 slots; the steps after the sweeps gather, with no branch) where no row has more than 4
+  neighbours (every level 1 in 2-D).
 * **Red–black grids** (:mod:`.grid`). When the operator is the unit 2-D 5-point Laplacian (the
   harmonic system without reflecting walls or periodic axes) the finest level lives on its padded
   grid, the two colours stored apart, smoothed by symmetric red–black Gauss–Seidel (vectorised
@@ -30,9 +31,10 @@ Algorithm
 * **Passes over memory.** Every sweep is fused with the step after it: the forward sweep with
   the restriction of its residual, the backward sweep with the product ``A z`` the Krylov
   iteration needs next (so an iteration has no separate fine matrix–vector product), on the
-  fine level through the grid-stencil pattern and on the coarse levels through the transpose
-  positions of their (structurally symmetric) Galerkin pattern; ``col`` is read as int32 and
-  the sweeps multiply by ``1/diag``.
+  fine level through the grid-stencil pattern and on the CSR coarse levels through the transpose
+  positions of their (structurally symmetric) Galerkin pattern (the ELL levels gather instead:
+  the forward sweep's residual a bandwidth behind it, the product in a second pass); ``col`` is
+  read as int32 and the sweeps multiply by ``1/diag``.
 * **Reuse.** The aggregates depend only on which links carry weight, so policy iteration keeps
   them (``hierarchy=``, ``reuse="values"``) and recomputes only the Galerkin products.
 

@@ -44,8 +44,8 @@ def _smooth_down_restrict(K, h, lvl, x, b, bc):
     level has its transpose positions)."""
     lv = h.levels[lvl - 1]
     if lv.ell is not None:
-        ecol, ea, eat, _ = lv.ell
-        K.ell_forward_zero_restrict(ecol, ea, eat, lv.invdiag, x, b, h.aggs[lvl], bc)
+        ecol, ea, _, band = lv.ell
+        K.ell_forward_zero_restrict(ecol, ea, band, lv.invdiag, x, b, h.aggs[lvl], bc)
         return
     if lv.tpos is not None:
         K.gs_forward_zero_restrict(lv.indptr, lv.indices, lv.data, lv.invdiag, lv.tpos, x, b,
@@ -66,8 +66,8 @@ def _smooth_up(K, h, lvl, fine, x, b, y=None):
         return
     lv = h.levels[lvl - 1]
     if lv.ell is not None:
-        ecol, ea, eat, dg = lv.ell
-        K.ell_backward_matvec(ecol, ea, eat, dg, lv.invdiag, x, b, lv.vec("y") if y is None else y)
+        ecol, ea, dg, _ = lv.ell
+        K.ell_backward_matvec(ecol, ea, dg, lv.invdiag, x, b, lv.vec("y") if y is None else y)
         return
     if y is not None and lv.tpos is not None:
         K.gs_backward_matvec(lv.indptr, lv.indices, lv.data, lv.invdiag, lv.tpos, x, b, y)

@@ -45,7 +45,7 @@ class Level:
     #: position of each entry's transpose (None unless the pattern is structurally symmetric);
     #: with it the sweeps fuse the restriction and the product (``gs_*_restrict/_matvec``)
     tpos: NDArray[np.int32] | None = None
-    #: the level as ELL (``ell_from_csr``: columns, entries, transposed entries, diagonal) when
+    #: the level as ELL (``ell_from_csr``: columns, entries, diagonal, bandwidth) when
     #: every row has at most ``ELL_WIDTH`` off-diagonal entries, else None; the sweeps then use it
     ell: tuple | None = None
     #: the level on its red–black box grid (``rbw_layout``: weights, diagonal, 1/diagonal, the
@@ -71,7 +71,7 @@ class Level:
     def nbytes(self) -> int:
         arrs = [self.indptr, self.indices, self.data, self.invdiag, *self.work.values()]
         arrs += [] if self.tpos is None else [self.tpos]
-        arrs += [] if self.ell is None else list(self.ell)
+        arrs += [] if self.ell is None else list(self.ell[:3])
         return int(sum(a.nbytes for a in arrs))
 
 
@@ -164,11 +164,9 @@ def _level(indptr, indices, data, diag, dtype) -> Level:
     data = np.ascontiguousarray(data, dtype=dtype)
     ell = None
     if tpos is not None:
-        ok, ecol, ea, eat = K.ell_from_csr(indptr, indices, data, tpos, ELL_WIDTH)
+        ok, ecol, ea, band = K.ell_from_csr(indptr, indices, data, ELL_WIDTH)
         if ok:
-            if np.array_equal(ea, eat):  # a symmetric level: one array for both
-                eat = ea
-            ell = (ecol, ea, eat, np.ascontiguousarray(diag, dtype=dtype))
+            ell = (ecol, ea, np.ascontiguousarray(diag, dtype=dtype), int(band))
             tpos = None  # the ELL sweeps do not need it
     return Level(indptr, indices, data, np.ascontiguousarray(inv, dtype=dtype), tpos=tpos, ell=ell)
 
