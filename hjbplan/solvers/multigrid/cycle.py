@@ -40,8 +40,9 @@ OVERCORRECTION = 1.8
 
 # ----------------------------------------------------------------------------- level operations
 def _smooth_down_restrict(K, h, lvl, x, b, bc):
-    """Coarse level ``lvl``: x = forward sweep from 0 on b, bc = Pᵀ(b − A x) (fused where the
-    level has its transpose positions)."""
+    """Coarse level ``lvl``: x = forward sweep from 0 on b, bc = Pᵀ(b − A x) (one kernel on an
+    ELL level, which gathers the residual behind its sweep, or on a CSR level with its transpose
+    positions; two otherwise)."""
     lv = h.levels[lvl - 1]
     if lv.ell is not None:
         ecol, ea, _, band = lv.ell
