@@ -74,3 +74,26 @@ def test_the_threaded_improvement_is_the_serial_one_bit_for_bit(monkeypatch, con
         monkeypatch.setattr(_sweep, "PARALLEL_CHUNKS", chunks)
         for a, b in zip(prob.step(U), serial, strict=True):
             np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("shape, seed, kw", [c for c in CASES if len(c[0]) == 2])
+@pytest.mark.parametrize("deviation", [False, True])
+def test_the_width_4_kernel_is_the_generic_one_bit_for_bit(shape, seed, kw, deviation):
+    # _mg_fine_kernels.by_width: on 2-D stencils the entry point compiled for 4 links per row
+    # (its loop unrolled) does the generic kernel's operations in the same order
+    from hjbplan.solvers import _hjb_kernels as SK
+
+    w = world(shape, seed, **kw)
+    st = build_stencil(w)
+    rng = np.random.default_rng(seed + 20)
+    c = np.atleast_1d(rng.random(st.m) * 0.3)
+    prob = hjb._Problem(w, st, 1.0, 0.9, "paper", c, deviation)
+    _, adv, N, _ = prob.step(rng.normal(scale=0.1, size=st.m))
+    args = (st.nbr, st.col, st.is_self, prob.base_ext, prob.base0, c, 1.0, prob.p.lam,
+            float(prob.delta), deviation)
+    a4, an = np.array(adv), np.array(adv)
+    out4 = SK.scaled_system.k4(a4, N, *args)
+    outn = SK.scaled_system.kn(an, N, *args)
+    assert adv.shape[1] == 4
+    for x, y in zip(out4 + (a4,), outn + (an,), strict=True):
+        np.testing.assert_array_equal(x, y)

@@ -246,12 +246,83 @@ def test_aggregation_galerkin_transfer(kind):
     np.testing.assert_allclose(out[K][3], P.T @ (b - A @ out[K][4]), rtol=1e-12, atol=1e-12)
 
 
+def _compiled(f):
+    """The Python function of a numba kernel, or of a width-dispatched one's entry points."""
+    if hasattr(f, "py_func"):
+        return f.py_func
+    if hasattr(f, "k4") and hasattr(f, "kn"):
+        return f.k4.py_func
+    return None
+
+
 def test_every_kernel_has_a_twin():
     import inspect
 
-    numba_names = {n for n, f in vars(K).items() if hasattr(f, "py_func") and not n.startswith("_")}
+    numba_names = {n for n, f in vars(K).items() if _compiled(f) is not None and not n.startswith("_")}
     twins = {n for n, f in vars(R).items() if inspect.isfunction(f) and f.__module__ == R.__name__}
     assert numba_names and numba_names <= twins, sorted(numba_names - twins)
+    assert {n for n in numba_names if hasattr(getattr(K, n), "k4")} >= {
+        "stencil_gs_forward_restrict", "stencil_gs_backward_matvec", "stencil_to_coarse_csr"}
     for n in numba_names:  # same arguments
-        assert (inspect.signature(getattr(K, n).py_func).parameters.keys()
+        assert (inspect.signature(_compiled(getattr(K, n))).parameters.keys()
                 == inspect.signature(getattr(R, n)).parameters.keys()), n
+
+
+def _width_kernel_calls(diag, W, col, rng):
+    """(name, argument builder) of every width-dispatched stencil kernel; each builder returns
+    fresh arrays (the kernels write into theirs), the same values on every call."""
+    m = diag.size
+    x0, b = rng.normal(size=m), rng.normal(size=m)
+    agg = (np.arange(m) // 3).astype(np.int32)
+    nc = int(agg[-1]) + 1
+    inv = 1.0 / diag
+    return {
+        "stencil_residual_norm": lambda: (diag, W, col, x0.copy(), b, np.zeros(m)),
+        "stencil_matvec_dot": lambda: (diag, W, col, x0.copy(), np.zeros(m)),
+        "stencil_gs_backward": lambda: (inv, W, col, x0.copy(), b),
+        "stencil_gs_backward_matvec": lambda: (diag, inv, W, col, x0.copy(), b, np.zeros(m)),
+        "stencil_gs_forward_restrict": lambda: (inv, W, col, np.zeros(m), b, agg,
+                                                np.zeros(nc, np.float32)),
+        "stencil_residual_restrict": lambda: (diag, W, col, x0.copy(), b, agg, np.zeros(nc)),
+        "stencil_to_coarse_csr": lambda: (diag, W, col, agg, nc),
+    }
+
+
+def _outputs(f, args):
+    """What a kernel call leaves: its return value(s) and every array argument after the call."""
+    ret = f(*args)
+    ret = () if ret is None else ret if isinstance(ret, tuple) else (ret,)
+    return [np.asarray(v) for v in ret] + [np.array(a) for a in args if isinstance(a, np.ndarray)]
+
+
+@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("periodic", [(), (1,)])
+@pytest.mark.parametrize("int32", [False, True])
+def test_width_specialised_kernels_are_the_generic_ones_bit_for_bit(kind, periodic, int32):
+    """_mg_fine_kernels.by_width: on 2-D stencils (4 links per row) the kernel compiled for width 4
+    gives exactly the generic kernel's result (same operations, same order); on a 3-D stencil the
+    public name takes the generic one and agrees with the NumPy twin."""
+    _, diag, W, col, _, rng = _problem(kind, 7, periodic=periodic)
+    col = col.astype(np.int32) if int32 else col
+    calls = _width_kernel_calls(diag, W, col, rng)
+    for name, args in calls.items():
+        f = getattr(K, name)
+        assert W.shape[1] == 4
+        ref = _outputs(f.kn, args())
+        for got in (_outputs(f.k4, args()), _outputs(f, args())):
+            assert len(got) == len(ref)
+            for a, c in zip(got, ref, strict=True):
+                assert a.dtype == c.dtype and np.array_equal(a, c), name
+    free3 = rng.random((7, 8, 9)) > 0.2
+    col3 = _col(free3, periodic)
+    col3 = col3.astype(np.int32) if int32 else col3
+    W3 = np.where(col3 >= 0, rng.random(col3.shape), 0.0)
+    diag3 = W3.sum(1) * 1.1 + 0.05
+    for name, args in _width_kernel_calls(diag3, W3, col3, rng).items():
+        got, twin = _outputs(getattr(K, name), args()), _outputs(getattr(R, name), args())
+        if name == "stencil_to_coarse_csr":  # the twin orders each row's entries its own way
+            _same_csr(got[:3], twin[:3], got[3].size)
+            got, twin = got[3:], twin[3:]
+        for a, c in zip(got, twin, strict=True):  # float32 sums (the restrictions) in their order
+            tol = 1e-5 if np.float32 in (a.dtype, c.dtype) else 1e-12
+            np.testing.assert_allclose(a, c, rtol=tol, atol=tol, err_msg=name)

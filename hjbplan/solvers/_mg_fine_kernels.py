@@ -18,34 +18,67 @@ __all__: list[str] = []  # private module
 # --------------------------------------------------------------------------- matrix-free fine level
 # The finest operator is applied straight from the stencil form (diag, W, col): no CSR copy of
 # it is ever stored. ``W`` and ``col`` are (m, 2n); a -1 in ``col`` is not an unknown.
+#
+# Link loops of a known width. Each stencil-form kernel is an inline body that loops over a
+# row's ``k`` links, compiled twice: with k = 4 (2-D grids: the link loops unrolled, so the
+# row's loads are scheduled ahead of the sweep's dependency chain) and with k = W.shape[1] (any
+# dimension); the public name (:func:`by_width`) picks one by the width of ``W``. The same
+# operations in the same order: bit for bit the generic kernel's result
+# (tests/test_mg_kernels.py). 1024² maze, a σ = 0.5 evaluation system, medians of 20 calls
+# alternating with the generic kernel, caches flushed: forward sweep with its restriction
+# 7.5–8.0 → 5.6–5.8 ms, backward sweep with its product 7.7 → 6.3 ms, product 4.8 → 3.6 ms.
+def by_width(k4, kn, w_arg: int, name: str, doc: str):
+    """The kernel ``name``: ``k4`` where the (m, k) array at argument ``w_arg`` has k = 4 links per
+    row, ``kn`` otherwise (both compiled entry points are kept as ``.k4`` and ``.kn``)."""
+
+    def kernel(*args):
+        return (k4 if args[w_arg].shape[1] == 4 else kn)(*args)
+
+    kernel.__name__ = kernel.__qualname__ = name
+    kernel.__doc__ = doc
+    kernel.k4, kernel.kn = k4, kn
+    return kernel
+
+
 @njit(cache=True, inline="always")
-def _row_residual(diag, W, col, x, b, i):  # pragma: no cover - compiled
-    """(b − A x)_i of the stencil form."""
+def _row_residual(diag, W, col, x, b, i, k):  # pragma: no cover - compiled
+    """(b − A x)_i of the stencil form (``k`` links per row)."""
     s = b[i] - diag[i] * x[i]
-    for d in range(W.shape[1]):
+    for d in range(k):
         j = col[i, d]
         if j >= 0:
             s += W[i, d] * x[j]
     return s
 
 
-@njit(cache=True)
-def stencil_residual_norm(diag, W, col, x, b, r):  # pragma: no cover - compiled
-    """r = b - A x; return ||r||^2."""
+@njit(cache=True, inline="always")
+def _residual_norm(diag, W, col, x, b, r, k):  # pragma: no cover - compiled
     acc = 0.0
     for i in range(W.shape[0]):
-        s = _row_residual(diag, W, col, x, b, i)
+        s = _row_residual(diag, W, col, x, b, i, k)
         r[i] = s
         acc += s * s
     return acc
 
 
 @njit(cache=True)
-def stencil_matvec_dot(diag, W, col, x, y):  # pragma: no cover - compiled
-    """y = A x; return x . y."""
-    m, k = W.shape
+def _residual_norm4(diag, W, col, x, b, r):  # pragma: no cover - compiled
+    return _residual_norm(diag, W, col, x, b, r, 4)
+
+
+@njit(cache=True)
+def _residual_normn(diag, W, col, x, b, r):  # pragma: no cover - compiled
+    return _residual_norm(diag, W, col, x, b, r, W.shape[1])
+
+
+stencil_residual_norm = by_width(_residual_norm4, _residual_normn, 1, "stencil_residual_norm",
+                                 """r = b - A x; return ||r||^2.""")
+
+
+@njit(cache=True, inline="always")
+def _matvec_dot(diag, W, col, x, y, k):  # pragma: no cover - compiled
     acc = 0.0
-    for i in range(m):
+    for i in range(W.shape[0]):
         s = diag[i] * x[i]
         for d in range(k):
             j = col[i, d]
@@ -57,10 +90,22 @@ def stencil_matvec_dot(diag, W, col, x, y):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def stencil_gs_backward(invdiag, W, col, x, b):  # pragma: no cover - compiled
-    """One backward Gauss–Seidel sweep on x (in place); ``invdiag`` = 1 / diag (a product, not a
-    division, on the sweep's dependency chain)."""
-    m, k = W.shape
+def _matvec_dot4(diag, W, col, x, y):  # pragma: no cover - compiled
+    return _matvec_dot(diag, W, col, x, y, 4)
+
+
+@njit(cache=True)
+def _matvec_dotn(diag, W, col, x, y):  # pragma: no cover - compiled
+    return _matvec_dot(diag, W, col, x, y, W.shape[1])
+
+
+stencil_matvec_dot = by_width(_matvec_dot4, _matvec_dotn, 1, "stencil_matvec_dot",
+                              """y = A x; return x . y.""")
+
+
+@njit(cache=True, inline="always")
+def _gs_backward(invdiag, W, col, x, b, k):  # pragma: no cover - compiled
+    m = W.shape[0]
     for t in range(m):
         i = m - 1 - t
         s = b[i]
@@ -72,15 +117,23 @@ def stencil_gs_backward(invdiag, W, col, x, b):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def stencil_gs_backward_matvec(diag, invdiag, W, col, x, b, y):  # pragma: no cover - compiled
-    """One backward Gauss–Seidel sweep on x (in place) and y = A x of the swept x, in one pass.
+def _gs_backward4(invdiag, W, col, x, b):  # pragma: no cover - compiled
+    _gs_backward(invdiag, W, col, x, b, 4)
 
-    Row i's product takes its upper neighbours (final when i is swept) at once and each lower
-    neighbour j < i as soon as x_j is final, through the reverse link ``W[j, d ^ 1]`` (grid-stencil
-    pattern, :func:`validate_stencil` code 5): the same terms as :func:`stencil_matvec_dot`, no
-    cancellation against the sweep's own sum. Saves the Krylov iteration's separate product.
-    """
-    m, k = W.shape
+
+@njit(cache=True)
+def _gs_backwardn(invdiag, W, col, x, b):  # pragma: no cover - compiled
+    _gs_backward(invdiag, W, col, x, b, W.shape[1])
+
+
+stencil_gs_backward = by_width(_gs_backward4, _gs_backwardn, 1, "stencil_gs_backward",
+                               """One backward Gauss–Seidel sweep on x (in place); ``invdiag`` =
+    1 / diag (a product, not a division, on the sweep's dependency chain).""")
+
+
+@njit(cache=True, inline="always")
+def _gs_backward_matvec(diag, invdiag, W, col, x, b, y, k):  # pragma: no cover - compiled
+    m = W.shape[0]
     for t in range(m):
         i = m - 1 - t
         s = b[i]
@@ -102,6 +155,27 @@ def stencil_gs_backward_matvec(diag, invdiag, W, col, x, b, y):  # pragma: no co
 
 
 @njit(cache=True)
+def _gs_backward_matvec4(diag, invdiag, W, col, x, b, y):  # pragma: no cover - compiled
+    _gs_backward_matvec(diag, invdiag, W, col, x, b, y, 4)
+
+
+@njit(cache=True)
+def _gs_backward_matvecn(diag, invdiag, W, col, x, b, y):  # pragma: no cover - compiled
+    _gs_backward_matvec(diag, invdiag, W, col, x, b, y, W.shape[1])
+
+
+stencil_gs_backward_matvec = by_width(
+    _gs_backward_matvec4, _gs_backward_matvecn, 2, "stencil_gs_backward_matvec",
+    """One backward Gauss–Seidel sweep on x (in place) and y = A x of the swept x, in one pass.
+
+    Row i's product takes its upper neighbours (final when i is swept) at once and each lower
+    neighbour j < i as soon as x_j is final, through the reverse link ``W[j, d ^ 1]`` (grid-stencil
+    pattern, :func:`validate_stencil` code 5): the same terms as :func:`stencil_matvec_dot`, no
+    cancellation against the sweep's own sum. Saves the Krylov iteration's separate product.
+    """)
+
+
+@njit(cache=True)
 def fcg_direction(z, y, beta, p, q, r):  # pragma: no cover - compiled
     """p = z + beta p; q = y + beta q (= A p when y = A z, q = A p); return (p . q, r . p)."""
     pq = 0.0
@@ -116,18 +190,10 @@ def fcg_direction(z, y, beta, p, q, r):  # pragma: no cover - compiled
     return pq, rp
 
 
-@njit(cache=True)
-def stencil_gs_forward_restrict(invdiag, W, col, x, b, agg, rc):  # pragma: no cover - compiled
-    """x = one forward Gauss–Seidel sweep from x = 0 and rc = P^T (b - A x), in one pass.
-
-    After the sweep the residual of row j is the part of its sum over later rows,
-    r_j = Σ_{col[j, d] > j} W[j, d] x[col[j, d]]; each x_i is added to the earlier neighbours'
-    aggregates as soon as it is final. Needs the grid-stencil pattern col[col[i, d], d ^ 1] == i
-    (:func:`validate_stencil` code 5). ``invdiag`` = 1 / diag.
-    """
-    m, k = W.shape
+@njit(cache=True, inline="always")
+def _gs_forward_restrict(invdiag, W, col, x, b, agg, rc, k):  # pragma: no cover - compiled
     rc[:] = 0.0
-    for i in range(m):
+    for i in range(W.shape[0]):
         s = b[i]
         for d in range(k):
             j = col[i, d]
@@ -142,11 +208,46 @@ def stencil_gs_forward_restrict(invdiag, W, col, x, b, agg, rc):  # pragma: no c
 
 
 @njit(cache=True)
-def stencil_residual_restrict(diag, W, col, x, b, agg, rc):  # pragma: no cover - compiled
-    """rc = P^T (b - A x) for the piecewise-constant P of ``agg``."""
+def _gs_forward_restrict4(invdiag, W, col, x, b, agg, rc):  # pragma: no cover - compiled
+    _gs_forward_restrict(invdiag, W, col, x, b, agg, rc, 4)
+
+
+@njit(cache=True)
+def _gs_forward_restrictn(invdiag, W, col, x, b, agg, rc):  # pragma: no cover - compiled
+    _gs_forward_restrict(invdiag, W, col, x, b, agg, rc, W.shape[1])
+
+
+stencil_gs_forward_restrict = by_width(
+    _gs_forward_restrict4, _gs_forward_restrictn, 1, "stencil_gs_forward_restrict",
+    """x = one forward Gauss–Seidel sweep from x = 0 and rc = P^T (b - A x), in one pass.
+
+    After the sweep the residual of row j is the part of its sum over later rows,
+    r_j = Σ_{col[j, d] > j} W[j, d] x[col[j, d]]; each x_i is added to the earlier neighbours'
+    aggregates as soon as it is final. Needs the grid-stencil pattern col[col[i, d], d ^ 1] == i
+    (:func:`validate_stencil` code 5). ``invdiag`` = 1 / diag.
+    """)
+
+
+@njit(cache=True, inline="always")
+def _residual_restrict(diag, W, col, x, b, agg, rc, k):  # pragma: no cover - compiled
     rc[:] = 0.0
     for i in range(W.shape[0]):
-        rc[agg[i]] += _row_residual(diag, W, col, x, b, i)
+        rc[agg[i]] += _row_residual(diag, W, col, x, b, i, k)
+
+
+@njit(cache=True)
+def _residual_restrict4(diag, W, col, x, b, agg, rc):  # pragma: no cover - compiled
+    _residual_restrict(diag, W, col, x, b, agg, rc, 4)
+
+
+@njit(cache=True)
+def _residual_restrictn(diag, W, col, x, b, agg, rc):  # pragma: no cover - compiled
+    _residual_restrict(diag, W, col, x, b, agg, rc, W.shape[1])
+
+
+stencil_residual_restrict = by_width(
+    _residual_restrict4, _residual_restrictn, 1, "stencil_residual_restrict",
+    """rc = P^T (b - A x) for the piecewise-constant P of ``agg``.""")
 
 
 # --------------------------------------------------------------------------- red–black grid level

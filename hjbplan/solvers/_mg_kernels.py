@@ -15,6 +15,7 @@ import numpy as np
 from numba import njit
 
 from hjbplan.solvers._mg_fine_kernels import (  # noqa: F401 - the fine level, one namespace
+    by_width,
     fcg_direction,
     rb_backward,
     rb_backward_matvec,
@@ -621,10 +622,8 @@ def stencil_two_way_fraction(W, col):  # pragma: no cover - compiled
     return two / tot if tot > 0 else 1.0
 
 
-@njit(cache=True)
-def stencil_to_coarse_csr(diag, W, col, agg, nc):  # pragma: no cover - compiled
-    """A_c = P^T A P of a stencil-form A (see galerkin_aggregate); returns (cip, cj, cx, cdiag)."""
-    m, k = W.shape
+@njit(cache=True, inline="always")
+def _to_coarse_csr(diag, W, col, agg, nc, k):  # pragma: no cover - compiled
     start, members = _members(agg, nc)
     # first pass: the exact number of coarse entries (no m·(2n+1) worst-case buffers)
     marker = np.full(nc, -1, np.int64)
@@ -670,6 +669,23 @@ def stencil_to_coarse_csr(diag, W, col, agg, nc):  # pragma: no cover - compiled
         cip[c + 1] = pos
         cdiag[c] = cx[row0]
     return cip, cj, cx, cdiag
+
+
+@njit(cache=True)
+def _to_coarse_csr4(diag, W, col, agg, nc):  # pragma: no cover - compiled
+    return _to_coarse_csr(diag, W, col, agg, nc, 4)
+
+
+@njit(cache=True)
+def _to_coarse_csrn(diag, W, col, agg, nc):  # pragma: no cover - compiled
+    return _to_coarse_csr(diag, W, col, agg, nc, W.shape[1])
+
+
+#: (the link loops of a known width: see :func:`._mg_fine_kernels.by_width`; 1024² maze, a
+#: σ = 0.5 evaluation system: 37.2 → 31.7 ms)
+stencil_to_coarse_csr = by_width(
+    _to_coarse_csr4, _to_coarse_csrn, 1, "stencil_to_coarse_csr",
+    """A_c = P^T A P of a stencil-form A (see galerkin_aggregate); returns (cip, cj, cx, cdiag).""")
 
 
 @njit(cache=True)

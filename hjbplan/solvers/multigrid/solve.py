@@ -403,6 +403,17 @@ def precompile() -> float:
     solve_stencil(shape, free, diag, Wup, col, b, symmetric=False, throw=False)
     Wup[:5, 1] = 1.0
     solve_stencil(shape, free, diag, Wup, col, b, symmetric=False, throw=False)
+    # the stencil kernels' entry point for widths other than 4 (_mg_fine_kernels.by_width)
+    shape = (14, 14, 14)
+    free = np.ones(shape, bool)
+    col = _grid_col(shape, free)
+    free.setflags(write=False)
+    col.setflags(write=False)
+    W = np.where(col >= 0, 1.0, 0.0)
+    b = np.where(col < 0, 1.0, 0.0).sum(1)
+    diag = np.full(col.shape[0], 6.0)
+    solve_stencil(shape, free, diag, W, col, b, symmetric=True, throw=False)
+    solve_stencil(shape, free, diag * 1.1, W, col, b, symmetric=False, throw=False)
     return time.perf_counter() - t0
 
 
