@@ -125,9 +125,29 @@ def _ell_level(seed, symmetric):
     return h, lv, rng
 
 
+def _one_way(lv, rng):
+    """``lv`` with a third of its off-diagonal entries dropped: a structurally nonsymmetric level
+    (a Level whose ELL form is rebuilt from the remaining entries)."""
+    from hjbplan.solvers.multigrid.hierarchy import Level
+
+    rows = np.repeat(np.arange(lv.n), np.diff(lv.indptr))
+    keep = (lv.indices == rows) | (rng.random(rows.size) > 0.3)
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(rows[keep], minlength=lv.n))])
+    indices, data = lv.indices[keep], lv.data[keep]
+    assert not K.csr_transpose_positions(indptr, indices)[1]
+    ok, ecol, ea, band = K.ell_from_csr(indptr, indices, data, 4)
+    assert ok
+    return Level(indptr, indices, data, lv.invdiag, ell=(ecol, ea, lv.ell[2], int(band)))
+
+
 @pytest.mark.parametrize("symmetric", [True, False])
-def test_ell_sweeps_against_csr_and_twin(symmetric):
+@pytest.mark.parametrize("pattern", ["galerkin", "one-way"])
+def test_ell_sweeps_against_csr_and_twin(symmetric, pattern):
+    # the ELL kernels take any pattern of at most 4 off-diagonal entries a row: hierarchy._level
+    # gives a level its ELL form whether or not its pattern is symmetric
     h, lv, rng = _ell_level(3, symmetric)
+    if pattern == "one-way":
+        lv = _one_way(lv, rng)
     ecol, ea, dg, band = lv.ell
     n = lv.n
     A = naive_csr_from(lv)

@@ -32,9 +32,10 @@ Algorithm
   the restriction of its residual, the backward sweep with the product ``A z`` the Krylov
   iteration needs next (so an iteration has no separate fine matrix–vector product), on the
   fine level through the grid-stencil pattern and on the CSR coarse levels through the transpose
-  positions of their (structurally symmetric) Galerkin pattern (the ELL levels gather instead:
-  the forward sweep's residual a bandwidth behind it, the product in a second pass); ``col`` is
-  read as int32 and the sweeps multiply by ``1/diag``.
+  positions of their (structurally symmetric) Galerkin pattern (the ELL levels, of any pattern,
+  gather instead: the forward sweep's residual a bandwidth behind it, the product in a second
+  pass); ``col`` is read as int32 and the sweeps multiply by ``1/diag``; on 2-D stencils the
+  fine kernels are compiled for 4 links a row (their loops unrolled, the same arithmetic).
 * **Reuse.** The aggregates depend only on which links carry weight, so policy iteration keeps
   them (``hierarchy=``, ``reuse="values"``) and recomputes only the Galerkin products.
 

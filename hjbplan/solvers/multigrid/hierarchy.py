@@ -159,16 +159,16 @@ def _level(indptr, indices, data, diag, dtype) -> Level:
     with np.errstate(divide="ignore"):
         inv = np.where(diag != 0, 1.0 / np.where(diag != 0, diag, 1.0), 0.0)
     K = linalg.kernels()
-    tpos, complete = K.csr_transpose_positions(indptr, indices)
-    tpos = tpos if complete else None
     data = np.ascontiguousarray(data, dtype=dtype)
-    ell = None
-    if tpos is not None:
-        ok, ecol, ea, band = K.ell_from_csr(indptr, indices, data, ELL_WIDTH)
-        if ok:
-            ell = (ecol, ea, np.ascontiguousarray(diag, dtype=dtype), int(band))
-            tpos = None  # the ELL sweeps do not need it
-    return Level(indptr, indices, data, np.ascontiguousarray(inv, dtype=dtype), tpos=tpos, ell=ell)
+    inv = np.ascontiguousarray(inv, dtype=dtype)
+    # the ELL sweeps take any pattern of at most ELL_WIDTH off-diagonal entries a row and no
+    # transpose positions; a wider level's fused CSR sweeps need them (a symmetric pattern)
+    ok, ecol, ea, band = K.ell_from_csr(indptr, indices, data, ELL_WIDTH)
+    if ok:
+        ell = (ecol, ea, np.ascontiguousarray(diag, dtype=dtype), int(band))
+        return Level(indptr, indices, data, inv, ell=ell)
+    tpos, complete = K.csr_transpose_positions(indptr, indices)
+    return Level(indptr, indices, data, inv, tpos=tpos if complete else None)
 
 
 def _coarse_factor(lv: Level):
