@@ -188,6 +188,17 @@ def test_ell_sweeps_against_csr_and_twin(symmetric, pattern):
         M.ell_backward_matvec(ecol, ea, dg, lv.invdiag, x, b.astype(np.float32), y)
         np.testing.assert_allclose(x, xb, rtol=2e-4, atol=2e-4)
         np.testing.assert_allclose(y, Ad @ x.astype(float), rtol=2e-4, atol=2e-4)
+    # the kernels compiled for 4 slots a row (by_width) are the generic ones, bit for bit
+    runs = {}
+    for tag in ("k4", "kn"):
+        x, rc = np.zeros(n, np.float32), np.zeros(nc, np.float32)
+        getattr(K.ell_forward_zero_restrict, tag)(ecol, ea, band, lv.invdiag, x,
+                                                   b.astype(np.float32), agg, rc)
+        xb4, y = x0.astype(np.float32), np.zeros(n, np.float32)
+        getattr(K.ell_backward_matvec, tag)(ecol, ea, dg, lv.invdiag, xb4, b.astype(np.float32), y)
+        runs[tag] = (x, rc, xb4, y)
+    for a, c in zip(runs["k4"], runs["kn"], strict=True):
+        np.testing.assert_array_equal(a, c)
 
 
 def naive_csr_from(lv):

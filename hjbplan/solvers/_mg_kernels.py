@@ -369,15 +369,9 @@ def ell_from_csr(indptr, indices, data, width):  # pragma: no cover - compiled
     return True, ecol, ea, band
 
 
-@njit(cache=True)
-def ell_forward_zero_restrict(ecol, ea, band, invdiag, x, b, agg, rc):  # pragma: no cover
-    """x = one forward Gauss–Seidel sweep from x = 0 and rc = Pᵀ(b − A x) on an ELL level.
-
-    After the sweep row k's residual is −Σ_{j > k} a_kj x_j (the rest of its sum is what the
-    sweep solved), and every such x_j is final once row k + ``band`` is swept: row k's residual is
-    gathered then, ``band`` rows behind the sweep (its entries still in cache), and added to its
-    aggregate."""
-    n, w = ecol.shape
+@njit(cache=True, inline="always")
+def _ell_forward_zero_restrict(ecol, ea, band, invdiag, x, b, agg, rc, w):  # pragma: no cover
+    n = ecol.shape[0]
     zero = x.dtype.type(0.0)
     for i in range(n):
         x[i] = zero
@@ -398,10 +392,28 @@ def ell_forward_zero_restrict(ecol, ea, band, invdiag, x, b, agg, rc):  # pragma
 
 
 @njit(cache=True)
-def ell_backward_matvec(ecol, ea, diag, invdiag, x, b, y):  # pragma: no cover - compiled
-    """One backward Gauss–Seidel sweep on x (in place), then y = A x of the swept x (a gathered
-    product, a second pass) on an ELL level; ``diag`` the diagonal (1 / invdiag)."""
-    n, w = ecol.shape
+def _ell_forward_zero_restrict4(ecol, ea, band, invdiag, x, b, agg, rc):  # pragma: no cover
+    _ell_forward_zero_restrict(ecol, ea, band, invdiag, x, b, agg, rc, 4)
+
+
+@njit(cache=True)
+def _ell_forward_zero_restrictn(ecol, ea, band, invdiag, x, b, agg, rc):  # pragma: no cover
+    _ell_forward_zero_restrict(ecol, ea, band, invdiag, x, b, agg, rc, ecol.shape[1])
+
+
+ell_forward_zero_restrict = by_width(
+    _ell_forward_zero_restrict4, _ell_forward_zero_restrictn, 0, "ell_forward_zero_restrict",
+    """x = one forward Gauss–Seidel sweep from x = 0 and rc = Pᵀ(b − A x) on an ELL level.
+
+    After the sweep row k's residual is −Σ_{j > k} a_kj x_j (the rest of its sum is what the
+    sweep solved), and every such x_j is final once row k + ``band`` is swept: row k's residual is
+    gathered then, ``band`` rows behind the sweep (its entries still in cache), and added to its
+    aggregate. (Compiled for ``ELL_WIDTH`` = 4 slots a row and for any width: ``by_width``.)""")
+
+
+@njit(cache=True, inline="always")
+def _ell_backward_matvec(ecol, ea, diag, invdiag, x, b, y, w):  # pragma: no cover - compiled
+    n = ecol.shape[0]
     for t in range(n):
         i = n - 1 - t
         s = b[i]
@@ -413,6 +425,22 @@ def ell_backward_matvec(ecol, ea, diag, invdiag, x, b, y):  # pragma: no cover -
         for u in range(w):
             s += ea[i, u] * x[ecol[i, u]]
         y[i] = s
+
+
+@njit(cache=True)
+def _ell_backward_matvec4(ecol, ea, diag, invdiag, x, b, y):  # pragma: no cover - compiled
+    _ell_backward_matvec(ecol, ea, diag, invdiag, x, b, y, 4)
+
+
+@njit(cache=True)
+def _ell_backward_matvecn(ecol, ea, diag, invdiag, x, b, y):  # pragma: no cover - compiled
+    _ell_backward_matvec(ecol, ea, diag, invdiag, x, b, y, ecol.shape[1])
+
+
+ell_backward_matvec = by_width(
+    _ell_backward_matvec4, _ell_backward_matvecn, 0, "ell_backward_matvec",
+    """One backward Gauss–Seidel sweep on x (in place), then y = A x of the swept x (a gathered
+    product, a second pass) on an ELL level; ``diag`` the diagonal (1 / invdiag).""")
 
 
 # --------------------------------------------------------------------------- setup
