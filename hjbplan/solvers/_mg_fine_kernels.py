@@ -19,8 +19,9 @@ __all__: list[str] = []  # private module
 # The finest operator is applied straight from the stencil form (diag, W, col): no CSR copy of
 # it is ever stored. ``W`` and ``col`` are (m, 2n); a -1 in ``col`` is not an unknown.
 #
-# Link loops of a known width. Each stencil-form kernel is an inline body that loops over a
-# row's ``k`` links, compiled twice: with k = 4 (2-D grids: the link loops unrolled, so the
+# Link loops of a known width. Each stencil-form kernel below (and stencil_to_coarse_csr, the
+# ELL sweeps and hjb's scaled_system) is an inline body that loops over a row's ``k`` links,
+# compiled twice: with k = 4 (2-D grids: the link loops unrolled, so the
 # row's loads are scheduled ahead of the sweep's dependency chain) and with k = W.shape[1] (any
 # dimension); the public name (:func:`by_width`) picks one by the width of ``W``. The same
 # operations in the same order: bit for bit the generic kernel's result
