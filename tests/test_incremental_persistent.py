@@ -132,11 +132,15 @@ def _stored_matrix(state, lvl):
                 cols.append(b)
                 vals.append(-wv)
         return sp.csr_matrix((vals, (rows, cols)), shape=(n, n))
-    if lv.ell is not None:
+    if lv.ell is not None:  # ELL, or hybrid: the overflow entries beyond each row's slots
         ecol, ea, dg, _ = lv.ell
         r = np.repeat(np.arange(n), ecol.shape[1])
         M = sp.csr_matrix((ea.ravel().astype(float), (r, ecol.ravel())), shape=(n, n))
-        return M - sp.diags(M.diagonal()) + sp.diags(dg.astype(float))
+        M = M - sp.diags(M.diagonal()) + sp.diags(dg.astype(float))
+        if lv.over is not None:
+            optr, ocol, oa = lv.over
+            M = M + sp.csr_matrix((oa.astype(float), ocol, optr), shape=(n, n))
+        return M
     return sp.csr_matrix((lv.data.astype(float), lv.indices, lv.indptr), shape=(n, n))
 
 
@@ -169,14 +173,15 @@ def _galerkin_levels(state, world):
 
 
 @needs_numba
-@pytest.mark.parametrize("n", [160, 192])  # coarse levels as grid+grid+ELL, grid+CSR+CSR
+@pytest.mark.parametrize("n", [160, 192])  # coarse levels as grid+grid+ELL, grid+hybrid+hybrid
 def test_kept_hierarchy_is_the_galerkin_hierarchy_of_the_edited_map(n):
     w = walls_map(n)
     state = HarmonicState.build(w)
     assert state is not None and len(state.hc.levels) >= 3
-    kinds = {("grid" if lv.grid is not None else "ell" if lv.ell is not None else "csr")
-             for lv in state.hc.levels}
+    kinds = {("grid" if lv.grid is not None else "csr" if lv.ell is None
+              else "ell" if lv.over is None else "hybrid") for lv in state.hc.levels}
     assert "grid" in kinds and len(kinds) >= 2
+    assert n != 192 or "hybrid" in kinds  # the overflow entries are edited in place too
     edits = [w.replace(obstacle=w.obstacle | block(w.shape, n // 2, n // 3, 12)),
              w.replace(obstacle=w.obstacle | block(w.shape, 5, 7, 9) | block(w.shape, 70, 90, 3)),
              w]  # and back

@@ -168,15 +168,8 @@ def test_ell_sweeps_against_csr_and_twin(symmetric, pattern):
     nc = int(agg.max()) + 1
     b = rng.normal(size=n)
     Ad = A.toarray()
-    D = np.diag(Ad)
-    xf = np.zeros(n)  # naive forward sweep from zero
-    for i in range(n):
-        xf[i] = (b[i] - Ad[i, :i] @ xf[:i]) / D[i]
-    rc_ref = np.bincount(agg, weights=b - Ad @ xf, minlength=nc)
     x0 = rng.normal(size=n)
-    xb = x0.copy()  # naive backward sweep
-    for i in range(n - 1, -1, -1):
-        xb[i] += (b[i] - Ad[i] @ xb) / D[i]
+    xf, rc_ref, xb = _naive_sweeps(Ad, b, x0, agg, nc)
     for M in (K, R):
         x = np.full(n, np.nan, np.float32)
         rc = np.full(nc, np.nan, np.float32)
@@ -198,6 +191,106 @@ def test_ell_sweeps_against_csr_and_twin(symmetric, pattern):
         getattr(K.ell_backward_matvec, tag)(ecol, ea, dg, lv.invdiag, xb4, b.astype(np.float32), y)
         runs[tag] = (x, rc, xb4, y)
     for a, c in zip(runs["k4"], runs["kn"], strict=True):
+        np.testing.assert_array_equal(a, c)
+
+
+def _naive_sweeps(Ad, b, x0, agg, nc):
+    """A forward Gauss–Seidel sweep from zero and its restricted residual, and a backward sweep
+    from ``x0``, on the dense matrix ``Ad``."""
+    n = Ad.shape[0]
+    D = np.diag(Ad)
+    xf = np.zeros(n)
+    for i in range(n):
+        xf[i] = (b[i] - Ad[i, :i] @ xf[:i]) / D[i]
+    rc_ref = np.bincount(agg, weights=b - Ad @ xf, minlength=nc)
+    xb = x0.copy()
+    for i in range(n - 1, -1, -1):
+        xb[i] += (b[i] - Ad[i] @ xb) / D[i]
+    return xf, rc_ref, xb
+
+
+def _random_map_hierarchy(symmetric, seed=5):
+    """The hierarchy of a 30 % random-obstacle map: its coarse aggregates touch up to ~10 others."""
+    from hjbplan.solvers.multigrid import setup_hierarchy
+    from tests.test_multigrid import hjb_system
+
+    rng = np.random.default_rng(seed)
+    free = rng.random((120, 120)) > 0.3
+    if symmetric:
+        diag, W, col, _ = laplace_system(free, rng=rng)
+    else:
+        diag, W, col, _ = hjb_system(free, 0.7, rng=rng)
+    return setup_hierarchy(free.shape, free, diag, W, col, symmetric=symmetric), rng
+
+
+@pytest.mark.parametrize("symmetric", [True, False])
+def test_hybrid_sweeps_against_naive_and_twin(symmetric):
+    # a level with rows of more than 4 off-diagonal entries is stored as 4 ELL slots a row plus
+    # the overflow entries (hyb_from_csr); its sweeps are the ELL sweeps with an overflow loop
+    h, rng = _random_map_hierarchy(symmetric)
+    lvl = next(k for k, lv in enumerate(h.levels[:-1]) if lv.over is not None)
+    lv = h.levels[lvl]
+    ecol, ea, dg, band = lv.ell
+    optr, ocol, oa = lv.over
+    n = lv.n
+    A = naive_csr_from(lv)
+    wide = np.diff(A.indptr) - 1 > 4
+    assert wide.any() and ocol.size == (np.diff(A.indptr) - 1 - 4)[wide].sum()
+    for M in (K, R):
+        got = M.hyb_from_csr(lv.indptr, lv.indices, lv.data, 4)
+        for a, c in zip(got, (ecol, ea, band, optr, ocol, oa), strict=True):
+            np.testing.assert_array_equal(a, c)
+    # the hybrid form is the level, and band is the largest j − i of its entries
+    r = np.repeat(np.arange(n), 4)
+    E = sp.csr_matrix((ea.ravel().astype(float), (r, ecol.ravel())), shape=(n, n))
+    E = E - sp.diags(E.diagonal()) + sp.diags(dg.astype(float))
+    E = E + sp.csr_matrix((oa.astype(float), ocol, optr), shape=(n, n))
+    assert abs(E - A).max() == 0
+    assert band == max(int(j) - i for i in range(n) for j in A.indices[A.indptr[i]:A.indptr[i + 1]])
+    agg = h.aggs[lvl + 1]
+    nc = int(agg.max()) + 1
+    b, x0 = rng.normal(size=n), rng.normal(size=n)
+    Ad = A.toarray()
+    xf, rc_ref, xb = _naive_sweeps(Ad, b, x0, agg, nc)
+    for M in (K, R):
+        x = np.full(n, np.nan, np.float32)
+        rc = np.full(nc, np.nan, np.float32)
+        M.hyb_forward_zero_restrict(ecol, ea, band, optr, ocol, oa, lv.invdiag, x,
+                                    b.astype(np.float32), agg, rc)
+        np.testing.assert_allclose(x, xf, rtol=2e-5, atol=2e-5)
+        np.testing.assert_allclose(rc, rc_ref, rtol=2e-4, atol=2e-4)
+        x = x0.astype(np.float32)
+        y = np.full(n, np.nan, np.float32)
+        M.hyb_backward_matvec(ecol, ea, optr, ocol, oa, dg, lv.invdiag, x, b.astype(np.float32), y)
+        np.testing.assert_allclose(x, xb, rtol=2e-4, atol=2e-4)
+        np.testing.assert_allclose(y, Ad @ x.astype(float), rtol=2e-4, atol=2e-4)
+
+
+@pytest.mark.parametrize("symmetric", [True, False])
+def test_hybrid_sweeps_without_overflow_are_the_ell_ones(symmetric):
+    # the same body: with no overflow entry the hybrid kernels are the ELL ones, bit for bit
+    h, lv, rng = _ell_level(4, symmetric)
+    ecol, ea, dg, band = lv.ell
+    he, ha, hband, optr, ocol, oa = K.hyb_from_csr(lv.indptr, lv.indices, lv.data, 4)
+    np.testing.assert_array_equal(he, ecol)
+    np.testing.assert_array_equal(ha, ea)
+    assert hband == band and ocol.size == 0 and not optr.any()
+    agg = h.aggs[1]
+    nc = int(agg.max()) + 1
+    b = rng.normal(size=lv.n).astype(np.float32)
+    x0 = rng.normal(size=lv.n).astype(np.float32)
+    runs = []
+    for hyb in (False, True):
+        x, rc = np.zeros(lv.n, np.float32), np.zeros(nc, np.float32)
+        xb, y = x0.copy(), np.zeros(lv.n, np.float32)
+        if hyb:
+            K.hyb_forward_zero_restrict(ecol, ea, band, optr, ocol, oa, lv.invdiag, x, b, agg, rc)
+            K.hyb_backward_matvec(ecol, ea, optr, ocol, oa, dg, lv.invdiag, xb, b, y)
+        else:
+            K.ell_forward_zero_restrict(ecol, ea, band, lv.invdiag, x, b, agg, rc)
+            K.ell_backward_matvec(ecol, ea, dg, lv.invdiag, xb, b, y)
+        runs.append((x, rc, xb, y))
+    for a, c in zip(*runs, strict=True):
         np.testing.assert_array_equal(a, c)
 
 
@@ -351,3 +444,21 @@ def test_harmonic_on_odd_maps_with_and_without_box_grids(family):
     assert np.linalg.norm(b - A @ x) <= 1e-10 * np.linalg.norm(b)
     ref = spla.spsolve(A.tocsc(), b)
     assert np.max(np.abs(x - ref)) <= 1e-8 * np.max(np.abs(ref))
+
+
+@pytest.mark.parametrize("sigma", [None, 0.5, 50.0])
+def test_solve_with_hybrid_levels_against_direct(sigma):
+    # a 30 % random-obstacle map: its coarse levels past the first are hybrid; the multigrid
+    # solve (CG for the Laplacian, BiCGStab for a policy system) agrees with sparse LU
+    from tests.test_multigrid import check_against_direct, hjb_system
+
+    rng = np.random.default_rng(11)
+    free = rng.random((150, 150)) > 0.3
+    if sigma is None:
+        diag, W, col, rhs = laplace_system(free, rng=rng)
+    else:
+        diag, W, col, rhs = hjb_system(free, sigma, rng=rng)
+    x, info = check_against_direct(free.shape, free, diag, W, col, rhs)
+    assert info.method == ("cg+mg" if sigma is None else "bicgstab+mg")
+    assert any(lv.over is not None for lv in info.hierarchy.levels)
+    assert info.convergence_factor < 0.3

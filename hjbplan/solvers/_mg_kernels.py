@@ -369,8 +369,53 @@ def ell_from_csr(indptr, indices, data, width):  # pragma: no cover - compiled
     return True, ecol, ea, band
 
 
+@njit(cache=True)
+def hyb_from_csr(indptr, indices, data, width):  # pragma: no cover - compiled
+    """(ecol, ea, band, optr, ocol, oa) of a CSR level in the hybrid ELL + overflow form: each
+    row's first ``width`` off-diagonal entries (CSR order) in the ELL slots, the rest in a CSR of
+    overflow entries (``optr`` int64 (n + 1,), ``ocol`` int32, ``oa``); ``band`` = max (j − i) over
+    all of them. The overflow form of a level that ``ell_from_csr`` refuses."""
+    n = indptr.shape[0] - 1
+    ecol = np.empty((n, width), np.int32)
+    ea = np.zeros((n, width), data.dtype)
+    optr = np.zeros(n + 1, np.int64)
+    for i in range(n):
+        s = 0
+        for p in range(indptr[i], indptr[i + 1]):
+            if indices[p] != i:
+                s += 1
+        optr[i + 1] = optr[i] + max(s - width, 0)
+    ocol = np.empty(optr[n], np.int32)
+    oa = np.empty(optr[n], data.dtype)
+    band = 0
+    for i in range(n):
+        s = 0
+        q = optr[i]
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            if j == i:
+                continue
+            if s < width:
+                ecol[i, s] = j
+                ea[i, s] = data[p]
+                s += 1
+            else:
+                ocol[q] = j
+                oa[q] = data[p]
+                q += 1
+            band = max(band, j - i)
+        for t in range(s, width):
+            ecol[i, t] = i
+    return ecol, ea, band, optr, ocol, oa
+
+
+# The ELL sweeps below are one body each with the overflow entries of the hybrid form
+# (``hyb_from_csr``) behind the literal flag ``over``: the plain ELL entry points pass False (the
+# overflow loops are compiled out; their arrays are placeholders of the right types), the
+# hybrid ones True. Within a row the ELL slots are summed first, then the overflow entries.
 @njit(cache=True, inline="always")
-def _ell_forward_zero_restrict(ecol, ea, band, invdiag, x, b, agg, rc, w):  # pragma: no cover
+def _ell_forward_zero_restrict(ecol, ea, band, optr, ocol, oa, invdiag, x, b, agg, rc, w,
+                               over):  # pragma: no cover - compiled
     n = ecol.shape[0]
     zero = x.dtype.type(0.0)
     for i in range(n):
@@ -381,6 +426,9 @@ def _ell_forward_zero_restrict(ecol, ea, band, invdiag, x, b, agg, rc, w):  # pr
             s = b[i]
             for t in range(w):  # the entries above i (and the unused slots) meet x = 0
                 s -= ea[i, t] * x[ecol[i, t]]
+            if over:
+                for p in range(optr[i], optr[i + 1]):
+                    s -= oa[p] * x[ocol[p]]
             x[i] = s * invdiag[i]
         k = i - band
         if k >= 0:
@@ -388,17 +436,22 @@ def _ell_forward_zero_restrict(ecol, ea, band, invdiag, x, b, agg, rc, w):  # pr
             for t in range(w):
                 j = ecol[k, t]
                 r += x.dtype.type(_neg_if_less(k, j)) * ea[k, t] * x[j]
+            if over:
+                for p in range(optr[k], optr[k + 1]):
+                    j = ocol[p]
+                    r += x.dtype.type(_neg_if_less(k, j)) * oa[p] * x[j]
             rc[agg[k]] += r
 
 
 @njit(cache=True)
 def _ell_forward_zero_restrict4(ecol, ea, band, invdiag, x, b, agg, rc):  # pragma: no cover
-    _ell_forward_zero_restrict(ecol, ea, band, invdiag, x, b, agg, rc, 4)
+    _ell_forward_zero_restrict(ecol, ea, band, agg, agg, invdiag, invdiag, x, b, agg, rc, 4, False)
 
 
 @njit(cache=True)
 def _ell_forward_zero_restrictn(ecol, ea, band, invdiag, x, b, agg, rc):  # pragma: no cover
-    _ell_forward_zero_restrict(ecol, ea, band, invdiag, x, b, agg, rc, ecol.shape[1])
+    _ell_forward_zero_restrict(ecol, ea, band, agg, agg, invdiag, invdiag, x, b, agg, rc,
+                               ecol.shape[1], False)
 
 
 ell_forward_zero_restrict = by_width(
@@ -411,36 +464,59 @@ ell_forward_zero_restrict = by_width(
     aggregate. (Compiled for ``ELL_WIDTH`` = 4 slots a row and for any width: ``by_width``.)""")
 
 
+@njit(cache=True)
+def hyb_forward_zero_restrict(ecol, ea, band, optr, ocol, oa, invdiag, x, b, agg,
+                              rc):  # pragma: no cover - compiled
+    """``ell_forward_zero_restrict`` on a level in the hybrid form (``hyb_from_csr``, 4 ELL slots
+    a row and the overflow entries)."""
+    _ell_forward_zero_restrict(ecol, ea, band, optr, ocol, oa, invdiag, x, b, agg, rc, 4, True)
+
+
 @njit(cache=True, inline="always")
-def _ell_backward_matvec(ecol, ea, diag, invdiag, x, b, y, w):  # pragma: no cover - compiled
+def _ell_backward_matvec(ecol, ea, optr, ocol, oa, diag, invdiag, x, b, y, w,
+                         over):  # pragma: no cover - compiled
     n = ecol.shape[0]
     for t in range(n):
         i = n - 1 - t
         s = b[i]
         for u in range(w):
             s -= ea[i, u] * x[ecol[i, u]]
+        if over:
+            for p in range(optr[i], optr[i + 1]):
+                s -= oa[p] * x[ocol[p]]
         x[i] = s * invdiag[i]
     for i in range(n):
         s = diag[i] * x[i]
         for u in range(w):
             s += ea[i, u] * x[ecol[i, u]]
+        if over:
+            for p in range(optr[i], optr[i + 1]):
+                s += oa[p] * x[ocol[p]]
         y[i] = s
 
 
 @njit(cache=True)
 def _ell_backward_matvec4(ecol, ea, diag, invdiag, x, b, y):  # pragma: no cover - compiled
-    _ell_backward_matvec(ecol, ea, diag, invdiag, x, b, y, 4)
+    _ell_backward_matvec(ecol, ea, ecol[:, 0], ecol[:, 0], diag, diag, invdiag, x, b, y, 4, False)
 
 
 @njit(cache=True)
 def _ell_backward_matvecn(ecol, ea, diag, invdiag, x, b, y):  # pragma: no cover - compiled
-    _ell_backward_matvec(ecol, ea, diag, invdiag, x, b, y, ecol.shape[1])
+    _ell_backward_matvec(ecol, ea, ecol[:, 0], ecol[:, 0], diag, diag, invdiag, x, b, y,
+                         ecol.shape[1], False)
 
 
 ell_backward_matvec = by_width(
     _ell_backward_matvec4, _ell_backward_matvecn, 0, "ell_backward_matvec",
     """One backward Gauss–Seidel sweep on x (in place), then y = A x of the swept x (a gathered
     product, a second pass) on an ELL level; ``diag`` the diagonal (1 / invdiag).""")
+
+
+@njit(cache=True)
+def hyb_backward_matvec(ecol, ea, optr, ocol, oa, diag, invdiag, x, b,
+                        y):  # pragma: no cover - compiled
+    """``ell_backward_matvec`` on a level in the hybrid form (``hyb_from_csr``)."""
+    _ell_backward_matvec(ecol, ea, optr, ocol, oa, diag, invdiag, x, b, y, 4, True)
 
 
 # --------------------------------------------------------------------------- setup

@@ -512,6 +512,49 @@ def ell_backward_matvec(ecol, ea, diag, invdiag, x, b, y):
     y[:] = _csr(indptr, indices, data) @ x
 
 
+def hyb_from_csr(indptr, indices, data, width):
+    n = indptr.shape[0] - 1
+    rows = _rows(indptr)
+    off = indices != rows
+    r, c, v = rows[off], indices[off], data[off]
+    cnt = np.bincount(r, minlength=n)
+    slot = np.arange(r.size) - np.repeat(np.cumsum(cnt) - cnt, cnt)  # CSR order within the row
+    in_ell = slot < width
+    ecol = np.repeat(np.arange(n, dtype=np.int32)[:, None], width, axis=1)
+    ea = np.zeros((n, width), data.dtype)
+    ecol[r[in_ell], slot[in_ell]] = c[in_ell]
+    ea[r[in_ell], slot[in_ell]] = v[in_ell]
+    optr = np.concatenate([[0], np.cumsum(np.maximum(cnt - width, 0))]).astype(np.int64)
+    band = int(np.max(c.astype(np.int64) - r, initial=0))
+    return ecol, ea, band, optr, c[~in_ell].astype(np.int32), v[~in_ell].astype(data.dtype)
+
+
+def _hyb_csr(ecol, ea, optr, ocol, oa, diag):
+    """The CSR (diagonal, ELL slots, overflow entries in each row) of a hybrid level."""
+    n, w = ecol.shape
+    over = np.diff(optr)
+    indptr = np.concatenate([[0], np.cumsum(w + 1 + over)]).astype(np.int64)
+    rows = np.concatenate([np.repeat(np.arange(n), w + 1), np.repeat(np.arange(n), over)])
+    cols = np.concatenate([np.concatenate([np.arange(n)[:, None], ecol], axis=1).ravel(), ocol])
+    vals = np.concatenate([np.concatenate([diag[:, None].astype(ea.dtype), ea], axis=1).ravel(),
+                           oa])
+    order = np.argsort(rows, kind="stable")
+    return indptr, cols[order].astype(np.int32), vals[order]
+
+
+def hyb_forward_zero_restrict(ecol, ea, band, optr, ocol, oa, invdiag, x, b, agg, rc):
+    indptr, indices, data = _hyb_csr(ecol, ea, optr, ocol, oa, 1.0 / invdiag)
+    gs_forward_zero(indptr, indices, data, invdiag, x, b)
+    rc[:] = 0.0
+    np.add.at(rc, agg, b - _csr(indptr, indices, data) @ x)
+
+
+def hyb_backward_matvec(ecol, ea, optr, ocol, oa, diag, invdiag, x, b, y):
+    indptr, indices, data = _hyb_csr(ecol, ea, optr, ocol, oa, diag)
+    gs_backward(indptr, indices, data, invdiag, x, b, 1)
+    y[:] = _csr(indptr, indices, data) @ x
+
+
 # --------------------------------------------------------------------------- weighted red–black level
 def _rbw_nbsum(wts, g):
     """Σ_d w_d · (neighbour d of each cell) on the padded grid (weights as full grids)."""

@@ -154,13 +154,20 @@ def _apply_csr(lv, I, J, V) -> None:
 
 
 def _apply_ell(lv, I, J, V) -> None:
+    """An ELL level, or a hybrid one (an entry beyond the row's ELL slots is an overflow one)."""
     ecol, ea, dg, _ = lv.ell
     for i, j, v in zip(I.tolist(), J.tolist(), V.tolist(), strict=True):
         if i == j:
             dg[i] += v
             lv.invdiag[i] = 1.0 / dg[i] if dg[i] != 0 else 0.0
             continue
-        ea[i, int(np.flatnonzero(ecol[i] == j)[0])] += v
+        slot = np.flatnonzero(ecol[i] == j)
+        if slot.size:
+            ea[i, int(slot[0])] += v
+            continue
+        optr, ocol, oa = lv.over
+        p0 = int(optr[i])
+        oa[p0 + int(np.flatnonzero(ocol[p0:optr[i + 1]] == j)[0])] += v
 
 
 def _apply_grid(lv, pos, I, J, V) -> None:

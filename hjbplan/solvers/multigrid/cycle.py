@@ -46,7 +46,11 @@ def _smooth_down_restrict(K, h, lvl, x, b, bc):
     lv = h.levels[lvl - 1]
     if lv.ell is not None:
         ecol, ea, _, band = lv.ell
-        K.ell_forward_zero_restrict(ecol, ea, band, lv.invdiag, x, b, h.aggs[lvl], bc)
+        if lv.over is None:
+            K.ell_forward_zero_restrict(ecol, ea, band, lv.invdiag, x, b, h.aggs[lvl], bc)
+        else:
+            K.hyb_forward_zero_restrict(ecol, ea, band, *lv.over, lv.invdiag, x, b, h.aggs[lvl],
+                                        bc)
         return
     if lv.tpos is not None:
         K.gs_forward_zero_restrict(lv.indptr, lv.indices, lv.data, lv.invdiag, lv.tpos, x, b,
@@ -68,7 +72,11 @@ def _smooth_up(K, h, lvl, fine, x, b, y=None):
     lv = h.levels[lvl - 1]
     if lv.ell is not None:
         ecol, ea, dg, _ = lv.ell
-        K.ell_backward_matvec(ecol, ea, dg, lv.invdiag, x, b, lv.vec("y") if y is None else y)
+        y = lv.vec("y") if y is None else y
+        if lv.over is None:
+            K.ell_backward_matvec(ecol, ea, dg, lv.invdiag, x, b, y)
+        else:
+            K.hyb_backward_matvec(ecol, ea, *lv.over, dg, lv.invdiag, x, b, y)
         return
     if y is not None and lv.tpos is not None:
         K.gs_backward_matvec(lv.indptr, lv.indices, lv.data, lv.invdiag, lv.tpos, x, b, y)

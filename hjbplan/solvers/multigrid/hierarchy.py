@@ -48,6 +48,9 @@ class Level:
     #: the level as ELL (``ell_from_csr``: columns, entries, diagonal, bandwidth) when
     #: every row has at most ``ELL_WIDTH`` off-diagonal entries, else None; the sweeps then use it
     ell: tuple | None = None
+    #: the overflow entries of a level whose rows have more than ``ELL_WIDTH`` (``hyb_from_csr``:
+    #: ``optr``, ``ocol``, ``oa``; ``ell`` then holds each row's first ``ELL_WIDTH``), else None
+    over: tuple | None = None
     #: the level on its red–black box grid (``rbw_layout``: weights, diagonal, 1/diagonal, the
     #: next level's aggregates of the red cells, a work row), set only inside a solve whose
     #: finest level is red–black (:func:`.grid.red_black_coarse`); its vectors then have
@@ -72,6 +75,7 @@ class Level:
         arrs = [self.indptr, self.indices, self.data, self.invdiag, *self.work.values()]
         arrs += [] if self.tpos is None else [self.tpos]
         arrs += [] if self.ell is None else list(self.ell[:3])
+        arrs += [] if self.over is None else list(self.over)
         return int(sum(a.nbytes for a in arrs))
 
 
@@ -162,13 +166,15 @@ def _level(indptr, indices, data, diag, dtype) -> Level:
     data = np.ascontiguousarray(data, dtype=dtype)
     inv = np.ascontiguousarray(inv, dtype=dtype)
     # the ELL sweeps take any pattern of at most ELL_WIDTH off-diagonal entries a row and no
-    # transpose positions; a wider level's fused CSR sweeps need them (a symmetric pattern)
+    # transpose positions; a wider level takes the hybrid form (ELL_WIDTH slots a row and the
+    # overflow entries in a small CSR), whose sweeps are the ELL ones with an overflow loop
+    diag = np.ascontiguousarray(diag, dtype=dtype)
     ok, ecol, ea, band = K.ell_from_csr(indptr, indices, data, ELL_WIDTH)
     if ok:
-        ell = (ecol, ea, np.ascontiguousarray(diag, dtype=dtype), int(band))
-        return Level(indptr, indices, data, inv, ell=ell)
-    tpos, complete = K.csr_transpose_positions(indptr, indices)
-    return Level(indptr, indices, data, inv, tpos=tpos if complete else None)
+        return Level(indptr, indices, data, inv, ell=(ecol, ea, diag, int(band)))
+    ecol, ea, band, optr, ocol, oa = K.hyb_from_csr(indptr, indices, data, ELL_WIDTH)
+    return Level(indptr, indices, data, inv, ell=(ecol, ea, diag, int(band)),
+                 over=(optr, ocol, oa))
 
 
 def _coarse_factor(lv: Level):
