@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import scipy.sparse as sp
 
 from hjbplan import World, solve_harmonic
 from hjbplan.solvers import _mg_reference as R
@@ -74,70 +73,6 @@ def test_absmax():
         for M in (K, R):
             v = M.absmax(a)
             assert v == ref or (np.isnan(v) and np.isnan(ref))
-
-
-def _coarse(kind, seed):
-    """A Galerkin coarse level of a problem (CSR) and its aggregates, built by the kernels."""
-    free, diag, W, col, coords, rng = _problem(kind, seed)
-    cshape = (np.array(free.shape, np.int64) + 1) // 2
-    agg, nc, cc = K.stencil_box_aggregate(W, col, coords.astype(np.int32), cshape)
-    cp, cj, cx, cd = K.stencil_to_coarse_csr(diag, W, col, agg, nc)
-    agg2, nc2, _ = K.box_aggregate(cp, cj, cx, cc, (cshape + 1) // 2)
-    return cp, cj, cx, cd, agg2, nc2, rng
-
-
-@pytest.mark.parametrize("kind", ["sym", "nonsym"])
-def test_transpose_positions(kind):
-    cp, cj, cx, *_ = _coarse(kind, 3)
-    rows = np.repeat(np.arange(cp.size - 1), np.diff(cp))
-    tk, ok_k = K.csr_transpose_positions(cp, cj)
-    tr, ok_r = R.csr_transpose_positions(cp, cj)
-    np.testing.assert_array_equal(tk, tr)
-    assert ok_k == ok_r
-    have = tk >= 0
-    # entry p = (i, j) points at (j, i), and back
-    np.testing.assert_array_equal(rows[tk[have]], cj[have])
-    np.testing.assert_array_equal(cj[tk[have]], rows[have])
-    pattern = {(int(i), int(j)) for i, j in zip(rows, cj, strict=True)}
-    expect = np.array([(int(j), int(i)) in pattern for i, j in zip(rows, cj, strict=True)])
-    np.testing.assert_array_equal(have, expect)
-    assert ok_k == bool(expect.all())
-    # a one-way link: the pattern is not structurally symmetric
-    ip = np.array([0, 2, 3], np.int64)
-    ij = np.array([0, 1, 1], np.int32)
-    for M in (K, R):
-        t, ok = M.csr_transpose_positions(ip, ij)
-        assert not ok and list(t) == [0, -1, 2]
-
-
-@pytest.mark.parametrize("dtype", [np.float64, np.float32])
-def test_coarse_fused_sweeps(dtype):
-    cp, cj, cx, cd, agg, nc, rng = _coarse("sym", 4)
-    n = cp.size - 1
-    tpos, ok = K.csr_transpose_positions(cp, cj)
-    assert ok  # a diffusion pattern coarsens to a structurally symmetric one
-    data, inv = cx.astype(dtype), (1.0 / cd).astype(dtype)
-    A = sp.csr_matrix((data.astype(np.float64), cj, cp), shape=(n, n)).toarray()
-    P = np.zeros((n, nc))
-    P[np.arange(n), agg] = 1.0
-    b, x0 = rng.normal(size=n).astype(dtype), rng.normal(size=n).astype(dtype)
-    tol = 1e-12 if dtype == np.float64 else 2e-5
-    # forward sweep from zero, written here
-    xf = np.zeros(n)
-    for i in range(n):
-        xf[i] = (b[i] - A[i, :i] @ xf[:i]) / A[i, i]
-    xb = x0.astype(np.float64)
-    _naive_backward(A, xb, b.astype(np.float64))
-    for M in (K, R):
-        x, rc = np.empty(n, dtype), np.empty(nc, dtype)
-        M.gs_forward_zero_restrict(cp, cj, data, inv, tpos, x, b, agg, rc)
-        scale = np.abs(P.T @ np.abs(b)).max()
-        np.testing.assert_allclose(x, xf, rtol=tol, atol=tol * np.abs(xf).max())
-        np.testing.assert_allclose(rc, P.T @ (b - A @ x), atol=tol * scale)
-        x, y = x0.copy(), np.empty(n, dtype)
-        M.gs_backward_matvec(cp, cj, data, inv, tpos, x, b, y)
-        np.testing.assert_allclose(x, xb, rtol=tol, atol=tol * np.abs(xb).max())
-        np.testing.assert_allclose(y, A @ x, atol=tol * np.abs(A).max() * np.abs(x).max())
 
 
 @pytest.mark.parametrize("shape", [(13,), (9, 11), (5, 7, 6)])

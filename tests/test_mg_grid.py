@@ -134,7 +134,8 @@ def _one_way(lv, rng):
     keep = (lv.indices == rows) | (rng.random(rows.size) > 0.3)
     indptr = np.concatenate([[0], np.cumsum(np.bincount(rows[keep], minlength=lv.n))])
     indices, data = lv.indices[keep], lv.data[keep]
-    assert not K.csr_transpose_positions(indptr, indices)[1]
+    S = sp.csr_matrix((np.ones(indices.size), indices, indptr), shape=(lv.n, lv.n))
+    assert (S != S.T).nnz > 0  # some entry has no transposed one
     ok, ecol, ea, band = K.ell_from_csr(indptr, indices, data, 4)
     assert ok
     return Level(indptr, indices, data, lv.invdiag, ell=(ecol, ea, lv.ell[2], int(band)))

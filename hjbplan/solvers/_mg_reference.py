@@ -180,30 +180,6 @@ def gs_forward_zero(indptr, indices, data, invdiag, x, b):
     x[:] = spsolve_triangular((Dm + L).tocsr(), b, lower=True)
 
 
-def csr_transpose_positions(indptr, indices):
-    n = indptr.shape[0] - 1
-    rows = _rows(indptr)
-    nnz = rows.size
-    key = rows.astype(np.int64) * n + indices
-    tkey = indices.astype(np.int64) * n + rows
-    order = np.argsort(key, kind="stable")
-    loc = np.searchsorted(key[order], tkey)
-    loc = np.minimum(loc, nnz - 1) if nnz else loc
-    found = key[order][loc] == tkey if nnz else np.zeros(0, bool)
-    tpos = np.where(found, order[loc] if nnz else loc, -1).astype(np.int32)
-    return tpos, bool(found.all())
-
-
-def gs_forward_zero_restrict(indptr, indices, data, invdiag, tpos, x, b, agg, rc):
-    gs_forward_zero(indptr, indices, data, invdiag, x, b)
-    residual_restrict_agg(indptr, indices, data, x, b, agg, rc)
-
-
-def gs_backward_matvec(indptr, indices, data, invdiag, tpos, x, b, y):
-    gs_backward(indptr, indices, data, invdiag, x, b, 1)
-    matvec(indptr, indices, data, x, y)
-
-
 def ordered_substitution(indptr, indices, data, invdiag, order, x, b):
     for i in order:
         lo, hi = indptr[i], indptr[i + 1]

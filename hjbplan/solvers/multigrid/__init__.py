@@ -17,7 +17,8 @@ Algorithm
   applied matrix-free from the stencil form (no CSR copy); the coarse levels are stored in
   float32 (the cycle is only a preconditioner; every outer residual is float64), as ELL (fixed
   4 slots; the steps after the sweeps gather, with no branch) where no row has more than 4
-  neighbours (every level 1 in 2-D).
+  neighbours (every level 1 in 2-D), else as hybrid ELL (4 slots a row and a small CSR of the
+  overflow entries, the same sweeps with an overflow loop).
 * **Red–black grids** (:mod:`.grid`). When the operator is the unit 2-D 5-point Laplacian (the
   harmonic system without reflecting walls or periodic axes) the finest level lives on its padded
   grid, the two colours stored apart, smoothed by symmetric red–black Gauss–Seidel (vectorised
@@ -31,8 +32,7 @@ Algorithm
 * **Passes over memory.** Every sweep is fused with the step after it: the forward sweep with
   the restriction of its residual, the backward sweep with the product ``A z`` the Krylov
   iteration needs next (so an iteration has no separate fine matrix–vector product), on the
-  fine level through the grid-stencil pattern and on the CSR coarse levels through the transpose
-  positions of their (structurally symmetric) Galerkin pattern (the ELL levels, of any pattern,
+  fine level through the grid-stencil pattern (the ELL and hybrid coarse levels, of any pattern,
   gather instead: the forward sweep's residual a bandwidth behind it, the product in a second
   pass); ``col`` is read as int32 and the sweeps multiply by ``1/diag``; on 2-D stencils the
   fine kernels are compiled for 4 links a row (their loops unrolled, the same arithmetic).

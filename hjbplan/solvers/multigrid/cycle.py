@@ -41,8 +41,7 @@ OVERCORRECTION = 1.8
 # ----------------------------------------------------------------------------- level operations
 def _smooth_down_restrict(K, h, lvl, x, b, bc):
     """Coarse level ``lvl``: x = forward sweep from 0 on b, bc = Pᵀ(b − A x) (one kernel on an
-    ELL level, which gathers the residual behind its sweep, or on a CSR level with its transpose
-    positions; two otherwise)."""
+    ELL or hybrid level, which gathers the residual behind its sweep; two on a CSR-only one)."""
     lv = h.levels[lvl - 1]
     if lv.ell is not None:
         ecol, ea, _, band = lv.ell
@@ -51,10 +50,6 @@ def _smooth_down_restrict(K, h, lvl, x, b, bc):
         else:
             K.hyb_forward_zero_restrict(ecol, ea, band, *lv.over, lv.invdiag, x, b, h.aggs[lvl],
                                         bc)
-        return
-    if lv.tpos is not None:
-        K.gs_forward_zero_restrict(lv.indptr, lv.indices, lv.data, lv.invdiag, lv.tpos, x, b,
-                                   h.aggs[lvl], bc)
         return
     K.gs_forward_zero(lv.indptr, lv.indices, lv.data, lv.invdiag, x, b)
     K.residual_restrict_agg(lv.indptr, lv.indices, lv.data, x, b, h.aggs[lvl], bc)
@@ -77,9 +72,6 @@ def _smooth_up(K, h, lvl, fine, x, b, y=None):
             K.ell_backward_matvec(ecol, ea, dg, lv.invdiag, x, b, y)
         else:
             K.hyb_backward_matvec(ecol, ea, *lv.over, dg, lv.invdiag, x, b, y)
-        return
-    if y is not None and lv.tpos is not None:
-        K.gs_backward_matvec(lv.indptr, lv.indices, lv.data, lv.invdiag, lv.tpos, x, b, y)
         return
     K.gs_backward(lv.indptr, lv.indices, lv.data, lv.invdiag, x, b, 1)
     if y is not None:

@@ -42,9 +42,6 @@ class Level:
     data: NDArray[np.floating]
     invdiag: NDArray[np.floating]
     work: dict = field(default_factory=dict)
-    #: position of each entry's transpose (None unless the pattern is structurally symmetric);
-    #: with it the sweeps fuse the restriction and the product (``gs_*_restrict/_matvec``)
-    tpos: NDArray[np.int32] | None = None
     #: the level as ELL (``ell_from_csr``: columns, entries, diagonal, bandwidth) when
     #: every row has at most ``ELL_WIDTH`` off-diagonal entries, else None; the sweeps then use it
     ell: tuple | None = None
@@ -73,7 +70,6 @@ class Level:
     @property
     def nbytes(self) -> int:
         arrs = [self.indptr, self.indices, self.data, self.invdiag, *self.work.values()]
-        arrs += [] if self.tpos is None else [self.tpos]
         arrs += [] if self.ell is None else list(self.ell[:3])
         arrs += [] if self.over is None else list(self.over)
         return int(sum(a.nbytes for a in arrs))

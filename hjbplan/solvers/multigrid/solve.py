@@ -315,7 +315,7 @@ class LaplacePreconditioner:
         self.h = Hierarchy(**{**h.__dict__, "grid_form": None, "levels": tuple(
             lv if lv.grid is None else replace(
                 lv, indices=np.empty(0, lv.indices.dtype), data=np.empty(0, lv.data.dtype),
-                tpos=None, ell=None)
+                ell=None, over=None)
             for lv in h.levels)})
         self.fine = rb
         self._r, self._z = np.zeros(rb.size), np.zeros(rb.size)
