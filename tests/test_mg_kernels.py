@@ -255,6 +255,33 @@ def _compiled(f):
     return None
 
 
+@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("aggregates", ["boxes", "scattered"])
+def test_coarse_csr_with_and_without_the_counting_pass(kind, aggregates):
+    # stencil_to_coarse_csr fills buffers of (k + 1) entries per coarse row first and counts the
+    # entries exactly only when they would overflow: box pieces fit; aggregates of nodes scattered
+    # over the grid (each touching ~4·3 others) do not. Either way A_c = Pᵀ A P, written out here.
+    free, diag, W, col, coords, rng = _problem(kind, seed=4)
+    m = diag.size
+    if aggregates == "boxes":
+        cshape = (np.array(free.shape, np.int64) + 1) // 2
+        agg, nc, _ = K.stencil_box_aggregate(W, col, coords, cshape)
+    else:
+        nc = m // 3
+        agg = rng.permutation(np.arange(m) % nc).astype(np.int32)
+    P = sp.csr_matrix((np.ones(m), (np.arange(m), agg)), shape=(m, nc))
+    ip, ix, dt = K.stencil_to_csr(diag, W, col)
+    ref = P.T @ sp.csr_matrix((dt, ix, ip), shape=(m, m)) @ P
+    for k in (K.stencil_to_coarse_csr.k4, K.stencil_to_coarse_csr.kn):
+        cip, cj, cx, cd = k(diag, W, col, agg, nc)
+        nnz_per_row = np.diff(cip)
+        assert (nnz_per_row.mean() > 5) == (aggregates == "scattered")
+        assert cj.size == cx.size == cip[-1]
+        got = sp.csr_matrix((cx, cj, cip), shape=(nc, nc))
+        np.testing.assert_allclose(got.toarray(), ref.toarray(), rtol=1e-13, atol=1e-13)
+        np.testing.assert_allclose(cd, ref.diagonal(), rtol=1e-13, atol=1e-13)
+
+
 def test_every_kernel_has_a_twin():
     import inspect
 

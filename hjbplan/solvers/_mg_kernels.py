@@ -657,29 +657,35 @@ def stencil_two_way_fraction(W, col):  # pragma: no cover - compiled
 
 
 @njit(cache=True, inline="always")
-def _to_coarse_csr(diag, W, col, agg, nc, k):  # pragma: no cover - compiled
-    start, members = _members(agg, nc)
-    # first pass: the exact number of coarse entries (no m·(2n+1) worst-case buffers)
+def _to_coarse_csr(diag, W, col, agg, nc, k, start, members, counted):  # pragma: no cover
+    """(ok, cip, cj, cx, cdiag). With ``counted`` a first pass counts the coarse entries exactly;
+    without, the buffers hold (k + 1) entries per coarse row on average (what aggregates that are
+    pieces of boxes need: at most one neighbouring aggregate per side) and ok is False when they
+    would overflow (the caller then counts). The fill pass is the same either way."""
     marker = np.full(nc, -1, np.int64)
-    cap = 0
-    for c in range(nc):
-        marker[c] = c
-        cap += 1
-        for t in range(start[c], start[c + 1]):
-            i = members[t]
-            for d in range(k):
-                j = col[i, d]
-                if j >= 0 and W[i, d] != 0.0 and marker[agg[j]] != c:
-                    marker[agg[j]] = c
-                    cap += 1
+    cap = nc * (k + 1)
+    if counted:  # the exact number of coarse entries (no m·(2n+1) worst-case buffers)
+        cap = 0
+        for c in range(nc):
+            marker[c] = c
+            cap += 1
+            for t in range(start[c], start[c + 1]):
+                i = members[t]
+                for d in range(k):
+                    j = col[i, d]
+                    if j >= 0 and W[i, d] != 0.0 and marker[agg[j]] != c:
+                        marker[agg[j]] = c
+                        cap += 1
+        marker[:] = -1
     cip = np.zeros(nc + 1, np.int64)
     cj = np.empty(cap, np.int32)
     cx = np.empty(cap, np.float64)
     cdiag = np.zeros(nc, np.float64)
-    marker[:] = -1
     pos = 0
     for c in range(nc):
         row0 = pos
+        if pos == cap:
+            return False, cip, cj, cx, cdiag
         marker[c] = pos
         cj[pos] = c
         cx[pos] = 0.0
@@ -694,6 +700,8 @@ def _to_coarse_csr(diag, W, col, agg, nc, k):  # pragma: no cover - compiled
                 J = agg[j]
                 q = marker[J]
                 if q < row0:
+                    if pos == cap:
+                        return False, cip, cj, cx, cdiag
                     marker[J] = pos
                     cj[pos] = J
                     cx[pos] = -W[i, d]
@@ -702,21 +710,32 @@ def _to_coarse_csr(diag, W, col, agg, nc, k):  # pragma: no cover - compiled
                     cx[q] -= W[i, d]
         cip[c + 1] = pos
         cdiag[c] = cx[row0]
+    return True, cip, cj[:pos], cx[:pos], cdiag
+
+
+@njit(cache=True, inline="always")
+def _to_coarse_csr_either(diag, W, col, agg, nc, k):  # pragma: no cover - compiled
+    start, members = _members(agg, nc)
+    ok, cip, cj, cx, cdiag = _to_coarse_csr(diag, W, col, agg, nc, k, start, members, False)
+    if not ok:
+        ok, cip, cj, cx, cdiag = _to_coarse_csr(diag, W, col, agg, nc, k, start, members, True)
     return cip, cj, cx, cdiag
 
 
 @njit(cache=True)
 def _to_coarse_csr4(diag, W, col, agg, nc):  # pragma: no cover - compiled
-    return _to_coarse_csr(diag, W, col, agg, nc, 4)
+    return _to_coarse_csr_either(diag, W, col, agg, nc, 4)
 
 
 @njit(cache=True)
 def _to_coarse_csrn(diag, W, col, agg, nc):  # pragma: no cover - compiled
-    return _to_coarse_csr(diag, W, col, agg, nc, W.shape[1])
+    return _to_coarse_csr_either(diag, W, col, agg, nc, W.shape[1])
 
 
 #: (the link loops of a known width: see :func:`._mg_fine_kernels.by_width`; 1024² maze, a
-#: σ = 0.5 evaluation system: 37.2 → 31.7 ms)
+#: σ = 0.5 evaluation system: 37.2 → 31.7 ms; the counting pass skipped where the entries fit
+#: k + 1 a row on average, as box pieces do: the 1024² harmonic systems, median of 7 calls,
+#: maze 39.0 → 27.7 ms, random 38.2 → 33.4 ms)
 stencil_to_coarse_csr = by_width(
     _to_coarse_csr4, _to_coarse_csrn, 1, "stencil_to_coarse_csr",
     """A_c = P^T A P of a stencil-form A (see galerkin_aggregate); returns (cip, cj, cx, cdiag).""")
