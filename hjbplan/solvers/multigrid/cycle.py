@@ -206,14 +206,16 @@ def _true_residual(K, fine, x, b, r, bnorm) -> float:
 def _work_vectors(b, work, names):
     """Work vectors like ``b``: zeros, or kept in ``work`` (a dict) across calls. Zeros, not
     empty: the red–black kernels never write the grid's padding cells, so a kept vector stays 0
-    there (and every other entry is overwritten before it is read)."""
+    there (and every other entry is overwritten before it is read). ``np.zeros``, not
+    ``zeros_like``: fresh zero pages, not a pass writing zeros (five red–black vectors of the
+    1024² maps: 13.6 → 10.3 ms with their first write)."""
     if work is None:
-        return [np.zeros_like(b) for _ in names]
+        return [np.zeros(b.shape, b.dtype) for _ in names]
     out = []
     for nm in names:
         v = work.get(nm)
         if v is None or v.shape != b.shape:
-            v = work[nm] = np.zeros_like(b)
+            v = work[nm] = np.zeros(b.shape, b.dtype)
         out.append(v)
     return out
 

@@ -52,15 +52,25 @@ class RedBlackFine:
     def size(self) -> int:
         return int(self.q.size)
 
-    def scatter(self, v: NDArray[np.float64]) -> NDArray[np.float64]:
-        """A flat grid vector holding ``v`` (one value per unknown) on the free cells, 0 elsewhere."""
+    def scatter(self, v: NDArray[np.float64], K=None) -> NDArray[np.float64]:
+        """A flat grid vector holding ``v`` (one value per unknown) on the free cells, 0 elsewhere
+        (by the kernel ``K.scatter_absmax`` when the kernels ``K`` are given: 1024² maps ~4 →
+        ~1.5 ms)."""
         g = np.zeros(self.size)
-        g[self.pos] = v
+        if K is None:
+            g[self.pos] = v
+        else:
+            K.scatter_absmax(self.pos, np.asarray(v, dtype=np.float64), g)
         return g
 
-    def gather(self, g: NDArray[np.float64]) -> NDArray[np.float64]:
-        """The values of the flat grid vector ``g`` on the unknowns."""
-        return g[self.pos]
+    def gather(self, g: NDArray[np.float64], K=None) -> NDArray[np.float64]:
+        """The values of the flat grid vector ``g`` on the unknowns (by ``K.gather`` when the
+        kernels ``K`` are given)."""
+        if K is None:
+            return g[self.pos]
+        v = np.empty(self.pos.shape[0])
+        K.gather(self.pos, g, v)
+        return v
 
 
 def red_black_fine(K, shape, free, diag, W, col, agg) -> RedBlackFine | None:

@@ -229,9 +229,9 @@ def solve_stencil(
     res: list[float] = []
     if rb is not None:  # the unit 5-point Laplacian: the finest level on its red–black grid
         hc, rbc = grid.red_black_coarse(K, h, rb, shape, free) or (h, rb)
-        xg = rbc.scatter(x)
-        status, it = cycle.fcg(K, hc, rbc, rbc.scatter(b), xg, tol, max_iter, bnorm, res)
-        x = rb.gather(xg)
+        xg = rbc.scatter(x, K)
+        status, it = cycle.fcg(K, hc, rbc, rbc.scatter(b, K), xg, tol, max_iter, bnorm, res)
+        x = rb.gather(xg, K)
         method = "cg+mg"
         h = replace(h, grid_form=(hc, rbc))
     elif symmetric:
