@@ -463,3 +463,15 @@ def test_solve_with_hybrid_levels_against_direct(sigma):
     assert info.method == ("cg+mg" if sigma is None else "bicgstab+mg")
     assert any(lv.over is not None for lv in info.hierarchy.levels)
     assert info.convergence_factor < 0.3
+
+
+def test_hybrid_kernels_refuse_another_width():
+    ecol = np.zeros((3, 5), np.int32)
+    ea = np.zeros((3, 5), np.float32)
+    optr, ocol, oa = np.zeros(4, np.int64), np.zeros(0, np.int32), np.zeros(0, np.float32)
+    v = np.ones(3, np.float32)
+    with pytest.raises(ValueError, match="4 ELL slots"):
+        K.hyb_forward_zero_restrict(ecol, ea, 0, optr, ocol, oa, v, v.copy(), v, np.zeros(3, np.int32),
+                                    np.zeros(1, np.float32))
+    with pytest.raises(ValueError, match="4 ELL slots"):
+        K.hyb_backward_matvec(ecol, ea, optr, ocol, oa, v, v, v.copy(), v, v.copy())

@@ -399,6 +399,8 @@ def hyb_forward_zero_restrict(ecol, ea, band, optr, ocol, oa, invdiag, x, b, agg
                               rc):  # pragma: no cover - compiled
     """``ell_forward_zero_restrict`` on a level in the hybrid form (``hyb_from_csr``, 4 ELL slots
     a row and the overflow entries)."""
+    if ecol.shape[1] != 4:
+        raise ValueError("hybrid levels have 4 ELL slots a row (hierarchy.ELL_WIDTH)")
     _ell_forward_zero_restrict(ecol, ea, band, optr, ocol, oa, invdiag, x, b, agg, rc, 4, True)
 
 
@@ -445,7 +447,10 @@ ell_backward_matvec = by_width(
 @njit(cache=True)
 def hyb_backward_matvec(ecol, ea, optr, ocol, oa, diag, invdiag, x, b,
                         y):  # pragma: no cover - compiled
-    """``ell_backward_matvec`` on a level in the hybrid form (``hyb_from_csr``)."""
+    """``ell_backward_matvec`` on a level in the hybrid form (``hyb_from_csr``, 4 ELL slots a
+    row)."""
+    if ecol.shape[1] != 4:
+        raise ValueError("hybrid levels have 4 ELL slots a row (hierarchy.ELL_WIDTH)")
     _ell_backward_matvec(ecol, ea, optr, ocol, oa, diag, invdiag, x, b, y, 4, True)
 
 
