@@ -52,22 +52,15 @@ class RedBlackFine:
     def size(self) -> int:
         return int(self.q.size)
 
-    def scatter(self, v: NDArray[np.float64], K=None) -> NDArray[np.float64]:
+    def scatter(self, v: NDArray[np.float64], K) -> NDArray[np.float64]:
         """A flat grid vector holding ``v`` (one value per unknown) on the free cells, 0 elsewhere
-        (by the kernel ``K.scatter_absmax`` when the kernels ``K`` are given: 1024² maps ~4 →
-        ~1.5 ms)."""
+        (by the kernel ``K.scatter_absmax``: 1024² maps ~4 → ~1.5 ms against fancy indexing)."""
         g = np.zeros(self.size)
-        if K is None:
-            g[self.pos] = v
-        else:
-            K.scatter_absmax(self.pos, np.asarray(v, dtype=np.float64), g)
+        K.scatter_absmax(self.pos, np.asarray(v, dtype=np.float64), g)
         return g
 
-    def gather(self, g: NDArray[np.float64], K=None) -> NDArray[np.float64]:
-        """The values of the flat grid vector ``g`` on the unknowns (by ``K.gather`` when the
-        kernels ``K`` are given)."""
-        if K is None:
-            return g[self.pos]
+    def gather(self, g: NDArray[np.float64], K) -> NDArray[np.float64]:
+        """The values of the flat grid vector ``g`` on the unknowns (by ``K.gather``)."""
         v = np.empty(self.pos.shape[0])
         K.gather(self.pos, g, v)
         return v
