@@ -102,7 +102,7 @@ class Solution(Converging):
         The outer iteration that ran: ``"policy"``, ``"jacobi"``, ``"gauss-seidel"`` (HJB), or
         ``"linear"`` (harmonic: one linear solve), or a label such as ``"mixed(alpha=0.5)"``.
     linear_solver : str or None
-        The linear solver actually used (e.g. ``"direct"``, ``"cg+mg"``,
+        The linear solver actually used (e.g. ``"direct"``, ``"cr+mg"``,
         ``"bicgstab+upwind-gs"``), never ``"auto"``; None when no linear system was solved.
     solve_time : float
         Wall time of the solve in seconds.

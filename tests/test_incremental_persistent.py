@@ -220,7 +220,7 @@ def test_maps_take_the_persistent_path():
     assert w.free.sum() > linalg.DIRECT_LIMIT
     p = IncrementalPlanner(w)
     p.solve()
-    assert p._state is not None and p.solution.linear_solver == "cg+mg"
+    assert p._state is not None and p.solution.linear_solver == "cr+mg"
 
 
 @needs_numba

@@ -95,7 +95,7 @@ def test_auto_takes_direct_below_and_multigrid_or_amg_above_the_limit():
     d, W, col, r = laplace_system(big)
     assert d.size > DIRECT_LIMIT
     _, info = solve_stencil_system(big.shape, big, d, W, col, r, symmetric=True, tol=1e-10)
-    assert info.method == ("cg+mg" if linalg.numba_available() else "pyamg-rs+cg")
+    assert info.method == ("cr+mg" if linalg.numba_available() else "pyamg-rs+cg")
     assert info.converged
 
 
@@ -134,7 +134,7 @@ def test_large_maze_multigrid_path_agrees_with_direct(monkeypatch, numba, sigma)
     cache: dict = {}
     x, info = solve_stencil_system(free.shape, free, d, W, col, r, tol=1e-12, symmetric=sigma is None,
                                    cache=cache)
-    expect = ("cg+mg" if sigma is None else "bicgstab+mg") if numba else None
+    expect = ("cr+mg" if sigma is None else "bicgstab+mg") if numba else None
     if expect:
         assert info.method == expect
     else:

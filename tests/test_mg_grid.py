@@ -460,7 +460,7 @@ def test_solve_with_hybrid_levels_against_direct(sigma):
     else:
         diag, W, col, rhs = hjb_system(free, sigma, rng=rng)
     x, info = check_against_direct(free.shape, free, diag, W, col, rhs)
-    assert info.method == ("cg+mg" if sigma is None else "bicgstab+mg")
+    assert info.method == ("cr+mg" if sigma is None else "bicgstab+mg")
     assert any(lv.over is not None for lv in info.hierarchy.levels)
     assert info.convergence_factor < 0.3
 

@@ -139,9 +139,58 @@ def test_laplace_thin_walls_2d(seed):
     diag, W, col, rhs = laplace_system(free, rng=rng)
     x, info = check_against_direct(free.shape, free, diag, W, col, rhs)
     if mg.numba_available():
-        assert info.method == "cg+mg"
+        assert info.method == "cr+mg"
         assert info.hierarchy.n_levels >= 3
         assert info.convergence_factor < 0.3
+
+
+@pytest.mark.skipif(not mg.numba_available(), reason="the multigrid cycle needs numba")
+@pytest.mark.parametrize("start", ["zero", "ring"])
+def test_conjugate_residuals_never_raise_the_residual(start):
+    """The symmetric outer iteration is flexible conjugate residuals: each step minimises ‖r‖₂
+    along its new direction, so the recorded residuals never rise — also from the incremental
+    planner's kind of warm start, whose residual sits on a thin ring (the solution of the map
+    before a block of obstacle was added, then solved exactly in a window around the block with
+    the field outside held: there flexible CG's first step left ‖r‖₂ where it was) — and the
+    result meets the direct solution."""
+    from hjbplan import World
+    from hjbplan.solvers.harmonic import _system
+    from hjbplan.stencil import build_stencil
+
+    def system(obstacle):
+        w = World(obstacle, goal)
+        st = build_stencil(w)
+        diag, W, rhs, _ = _system(w, st)
+        return w, st, diag, W, st.col, rhs
+
+    obstacle = np.zeros((160, 176), bool)
+    obstacle[40:44, 20:120] = obstacle[100:140, 130:134] = obstacle[120:124, 10:90] = True
+    goal = np.zeros(obstacle.shape, bool)
+    goal[20:24, 150:156] = True
+    edited = obstacle.copy()
+    edited[70:82, 80:92] = True  # the edit (Φ changes by up to 0.02, at 93 % of the cells)
+    w, st, diag, W, col, rhs = system(edited)
+    free = w.free
+    A = naive_csr(diag, W, col).tocsc()
+    ref = spla.spsolve(A, rhs)
+    x0 = None
+    if start == "ring":
+        w0, st0, d0, W0, c0, b0 = system(obstacle)
+        old = np.array(w0.cost, dtype=float)
+        old.ravel()[st0.free_flat] = spla.spsolve(naive_csr(d0, W0, c0).tocsc(), b0)
+        x0 = old.ravel()[st.free_flat]  # the old field on the new free cells
+        inner = np.zeros(free.shape, bool)
+        inner[54:98, 64:108] = True
+        win = np.flatnonzero(inner.ravel()[st.free_flat])
+        rest = np.setdiff1d(np.arange(x0.size), win)  # the window solved given the rest
+        x0[win] = spla.spsolve(A[win][:, win].tocsc(), rhs[win] - A[win][:, rest] @ x0[rest])
+    x, info = solve_stencil(free.shape, free, diag, W, col, rhs, tol=1e-10, initial=x0,
+                            symmetric=True)
+    assert info.method == "cr+mg" and info.converged and info.hierarchy.n_levels >= 3
+    res = np.array(info.residuals)
+    assert np.all(res[1:-1] <= res[:-2] * (1 + 1e-12))  # the recurrence ones (the last: recomputed)
+    assert res[-1] <= 1e-10 and res[1] < 0.7 * res[0]
+    np.testing.assert_allclose(x, ref, rtol=0, atol=1e-8 * np.max(np.abs(ref)))
 
 
 def test_maximum_principle_and_exact_constant():
@@ -376,7 +425,7 @@ def test_laplace_convergence_factor_is_flat_with_size(maps, bound):
         free = (thin_wall_mask((n, n), rng, n_walls=n // 4) if maps == "walls"
                 else long_maze(n, 3, seed=1).free)
         info = _factor(free, laplace_system, rng)
-        assert info.method == "cg+mg" and info.hierarchy.n_levels >= 3
+        assert info.method == "cr+mg" and info.hierarchy.n_levels >= 3
         facs.append(info.convergence_factor)
     # measured 0.163 / 0.210 (walls: level 1 on its red–black box grid at 96², where no 2×2 box
     # is split, CSR/ELL at 384²; 0.180 / 0.172 with the lexicographic fine sweep of the stencil

@@ -98,7 +98,7 @@ class LinearInfo(Converging):
     Attributes
     ----------
     method : str
-        The solver actually used (never ``"auto"``): ``"direct"``, ``"cg+mg"``,
+        The solver actually used (never ``"auto"``): ``"direct"``, ``"cr+mg"``,
         ``"bicgstab+mg"``, ``"ordered-substitution"``, ``"bicgstab+upwind-gs"``,
         ``"pyamg-rs+cg"``, ``"pyamg-rs+gmres"`` or ``"trivial"``.
     iterations : int

@@ -16,7 +16,7 @@ none of that changes. :class:`HarmonicState` keeps it:
   hierarchy of the new free cells on the same aggregates (:meth:`HarmonicState.update`: the
   Galerkin product is linear, so the change of level 1 is carried down through the aggregates
   and added into each level's storage; the coarsest level is factorised again). It is only a
-  preconditioner either way: the outer flexible CG stops on the true float64 residual
+  preconditioner either way: the outer flexible conjugate residuals stop on the true float64 residual
   ``‖b − AΦ‖₂/‖b‖₂`` of the *current* map. A cell freed outside S, or a solve that needs more
   iterations than the owner allows (``IncrementalPlanner``: ``REBUILD_ITERATIONS``), rebuilds it
   for the current free cells.
@@ -24,7 +24,8 @@ none of that changes. :class:`HarmonicState` keeps it:
   obstacles or goals are zeroed, newly freed cells start from the nearest previously free
   value. Before the global iterations, the warm-start residual (concentrated around the edit)
   is removed by an exact sparse solve in a window around the edited cells with the field
-  outside held fixed; the global flexible CG (its work vectors kept too) then starts from it.
+  outside held fixed; the global flexible conjugate residuals (their work vectors kept too)
+  then start from it.
   Value and policy are read off the red–black vector by a grid kernel (no stencil is built).
 * **As a preconditioner.** :meth:`HarmonicState.laplace_preconditioner` hands the kept
   hierarchy to nonsymmetric systems on the current free cells (:class:`LaplaceOnState`, the
@@ -454,8 +455,8 @@ class HarmonicState:
         to_red_black(xw, self.x, k0, j0)
 
     def solve(self, tol: float, max_iter: int, res: list[float]) -> tuple[Status, int]:
-        """Flexible CG preconditioned by the kept hierarchy on the current map, from ``x``;
-        appends the relative residuals to ``res``."""
+        """Flexible conjugate residuals (:func:`~.multigrid.cycle.fcr`) preconditioned by the
+        kept hierarchy on the current map, from ``x``; appends the relative residuals to ``res``."""
         from .multigrid import cycle, grid
 
         K = linalg.kernels()
@@ -469,7 +470,7 @@ class HarmonicState:
             return Status.CONVERGED, 0
         if self.work is None:
             self.work = {}
-        status, it = cycle.fcg(K, self.hc, rb, bf, self.x.reshape(-1), tol, max_iter, bnorm, res,
+        status, it = cycle.fcr(K, self.hc, rb, bf, self.x.reshape(-1), tol, max_iter, bnorm, res,
                                work=self.work)
         if not np.all(np.isfinite(res)):
             self.work = None
@@ -497,7 +498,7 @@ class HarmonicState:
         value, policy = self.value_policy()
         sol = Solution(world=world, planner="harmonic", value=value, policy=policy,
                        iterations=iters, residuals=tuple(float(r) for r in hist), status=status,
-                       iteration="linear", linear_solver="cg+mg", tol=tol,
+                       iteration="linear", linear_solver="cr+mg", tol=tol,
                        solve_time=time.perf_counter() - t0)
         return checked(sol, bool(np.all(np.isfinite(value))), throw)
 

@@ -28,7 +28,8 @@ Algorithm
 * **Cycle** (:mod:`.cycle`). Forward Gauss–Seidel down, backward up, and a **K-cycle** on the
   coarse levels (two Krylov-accelerated coarse visits per level), which keeps the iteration
   count flat with grid size; the coarsest level (≤ 1500 unknowns) is solved by sparse LU.
-* **Krylov.** Flexible CG for symmetric operators, right-preconditioned BiCGStab otherwise.
+* **Krylov.** Flexible conjugate residuals (GCR truncated to one direction) for symmetric
+  operators, right-preconditioned BiCGStab otherwise.
 * **Passes over memory.** Every sweep is fused with the step after it: the forward sweep with
   the restriction of its residual, the backward sweep with the product ``A z`` the Krylov
   iteration needs next (so an iteration has no separate fine matrix–vector product), on the

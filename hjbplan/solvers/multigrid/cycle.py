@@ -13,9 +13,12 @@ coarsening the work stays bounded by ~2× a V-cycle in 2-D). The second step is 
 first already reduced the coarse residual 4× (``_KCYCLE_T``); below ``KCYCLE_LEVELS`` the
 levels get a plain over-corrected cycle.
 
-The outer iteration is flexible CG (the K-cycle is a nonlinear preconditioner: the
-Polak–Ribière-like orthogonalisation against the previous direction keeps CG convergent) for
-symmetric operators and right-preconditioned BiCGStab otherwise.
+The outer iteration is flexible conjugate residuals for symmetric operators (GCR truncated to
+one previous direction: the K-cycle is a nonlinear preconditioner, so the new direction is
+orthogonalised explicitly against the last, and each step minimises the residual norm that the
+stopping test reads; against the flexible CG it replaced, one iteration fewer to 1e-10 on the
+maze and room maps from 512² to 2048², the same count on the random and long-maze maps) and
+right-preconditioned BiCGStab otherwise.
 """
 
 from __future__ import annotations
@@ -220,8 +223,12 @@ def _work_vectors(b, work, names):
     return out
 
 
-def fcg(K, h, fine, b, x, tol, max_iter, bnorm, res, work=None):
-    """Flexible preconditioned CG (truncated to one previous direction) on the stencil operator.
+def fcr(K, h, fine, b, x, tol, max_iter, bnorm, res, work=None):
+    """Flexible preconditioned conjugate residuals (GCR truncated to one previous direction) on
+    the stencil operator: each step minimises ‖r‖₂ along the new direction, the quantity the
+    stopping test reads (flexible CG minimised the A-norm of the error instead, and its ‖r‖₂
+    could stall for a step: a warm start whose residual sits on a ring of a few hundred cells,
+    ``docs/incremental.md``).
 
     ``fine`` = (diag, W, col, invdiag): the stencil form (``col`` may be int32) and 1 / diag, or a
     :class:`~.grid.RedBlackFine` (then every vector is a flat red–black grid vector, and the
@@ -235,19 +242,19 @@ def fcg(K, h, fine, b, x, tol, max_iter, bnorm, res, work=None):
     if res[-1] <= tol:
         return Status.CONVERGED, 0
     it = 0
-    pq = beta = 0.0
+    qq = beta = 0.0
     rmax = None
     while True:
         # z = M r and y = A z (fused into the last fine sweep); p = z + beta p, q = A p
         if not precondition(K, h, fine, r, z, y, rmax):
             K.stencil_matvec_dot(diag, W, col, z, y)
         if it:
-            beta = -K.dot(z, q) / pq  # A-orthogonal to the previous direction
-        pq, rz = K.fcg_direction(z, y, beta, p, q, r)
+            beta = -K.dot(y, q) / qq  # A p orthogonal to the previous A p
+        qq, rq = K.fcr_direction(z, y, beta, p, q, r)
         it += 1
-        if not pq > 0:
+        if not qq > 0:
             return Status.STAGNATED, it
-        alpha = rz / pq
+        alpha = rq / qq
         rr, rmax = K.axpy2_norm_max(x, r, p, q, alpha)
         res.append(np.sqrt(rr) / bnorm)
         if res[-1] <= tol:
@@ -279,7 +286,7 @@ _BICGSTAB_IDLE = ("rhat", "p", "v", "s", "phat", "shat", "t")
 
 def bicgstab(K, precond, fine, b, x, tol, max_iter, bnorm, res, work=None):
     """Right-preconditioned BiCGStab (restarted on breakdown) on the stencil operator (``fine``
-    as in :func:`fcg`). ``precond(r, z, y)``: z = M r; returns True when it also set y = A z.
+    as in :func:`fcr`). ``precond(r, z, y)``: z = M r; returns True when it also set y = A z.
     Stops as STAGNATED after ``STAGNATION_WINDOW`` iterations without a new lowest residual, as
     soon as the residual exceeds ``DIVERGENCE`` × the lowest, or once the recurrence residual has
     met ``tol`` ``FALSE_CONVERGENCE`` times without the true one.

@@ -230,14 +230,14 @@ def solve_stencil(
     if rb is not None:  # the unit 5-point Laplacian: the finest level on its red–black grid
         hc, rbc = grid.red_black_coarse(K, h, rb, shape, free) or (h, rb)
         xg = rbc.scatter(x, K)
-        status, it = cycle.fcg(K, hc, rbc, rbc.scatter(b, K), xg, tol, max_iter, bnorm, res)
+        status, it = cycle.fcr(K, hc, rbc, rbc.scatter(b, K), xg, tol, max_iter, bnorm, res)
         x = rb.gather(xg, K)
-        method = "cg+mg"
+        method = "cr+mg"
         h = replace(h, grid_form=(hc, rbc))
     elif symmetric:
         fine = fine[:3] + (1.0 / diag,)
-        status, it = cycle.fcg(K, h, fine, b, x, tol, max_iter, bnorm, res)
-        method = "cg+mg"
+        status, it = cycle.fcr(K, h, fine, b, x, tol, max_iter, bnorm, res)
+        method = "cr+mg"
     else:
         pre = lambda r, z, y: cycle.precondition(K, h, fine, r, z, y)  # noqa: E731
         # BiCGStab's start, for the hand-over below: `initial` itself (None: 0), copied only
