@@ -426,6 +426,36 @@ def test_weighted_layout_refuses_split_boxes():
     for M in (K, R):
         assert not M.rbw_layout(coords, np.array(free.shape, np.int64), h.aggs[0], lv.n,
                                 lv.indptr, lv.indices, lv.data, h.aggs[1])[0]
+    assert h.boxes_whole is False
+
+
+@pytest.mark.parametrize("kind", ["blocky", "split", "walls", "random"])
+def test_boxes_whole_flag_is_the_layouts_verdict(kind):
+    """``Hierarchy.boxes_whole`` (which lets ``red_black_coarse_layout`` return at once) says
+    whether some 2×2 box holds two aggregates, counted here box by box, and agrees with the
+    layout kernel's own check of level 1."""
+    from hjbplan.problems import mapgen
+    from hjbplan.solvers.multigrid import grid, setup_hierarchy
+
+    free = {"blocky": lambda: _blocky((90, 101), 6),
+            "split": lambda: _blocky((90, 101), 6) & ~np.eye(90, 101, dtype=bool),
+            "walls": lambda: thin_wall_mask((96, 110), np.random.default_rng(3), n_walls=12),
+            "random": lambda: mapgen.random_map(120, 0.3, seed=1).free}[kind]()
+    diag, W, col, _ = laplace_system(free)
+    h = setup_hierarchy(free.shape, free, diag, W, col, symmetric=True)
+    ys, xs = np.nonzero(free)
+    box = (ys // 2) * ((free.shape[1] + 1) // 2) + xs // 2
+    pairs = np.unique(np.stack([box, h.aggs[0]]), axis=1)  # distinct (box, aggregate) pairs
+    split = np.unique(pairs[0]).size < pairs.shape[1]
+    assert h.boxes_whole is (not split)
+    lv = h.levels[0]
+    ok = K.rbw_layout(np.argwhere(free).astype(np.int32), np.array(free.shape, np.int64),
+                      h.aggs[0], lv.n, lv.indptr, lv.indices, lv.data, h.aggs[1])[0]
+    assert ok == (not split)
+    if split:
+        assert grid.red_black_coarse_layout(K, h, None, free.shape, free) is None
+    expect = {"blocky": True, "split": False, "random": False}.get(kind)  # walls: either
+    assert expect is None or h.boxes_whole is expect
 
 
 @pytest.mark.parametrize("family", ["room", "longmaze", "random"])

@@ -99,7 +99,7 @@ def red_black_coarse_layout(K, h, rb: RedBlackFine, shape, free):
     """
     from .hierarchy import Hierarchy
 
-    if len(h.levels) < 2 or len(shape) != 2:
+    if len(h.levels) < 2 or len(shape) != 2 or h.boxes_whole is False:
         return None
     coords = K.free_coords(np.asarray(free).ravel(), np.array(shape, np.int64))
     gshape = np.array(shape, np.int64)

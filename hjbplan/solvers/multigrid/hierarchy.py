@@ -124,6 +124,11 @@ class Hierarchy:
     #: :class:`~hjbplan.solvers.multigrid.LaplacePreconditioner` take the levels as they are,
     #: with no system or layout built again.
     grid_form: Any = None
+    #: False when some 2×2 box of the finest grid holds two or more level-1 aggregates (a box
+    #: split by an obstacle into pieces: then level 1 has no red–black box grid, and
+    #: ``grid.red_black_coarse_layout`` returns at once instead of computing the grid
+    #: coordinates to find out, ~6 ms at 1024²); None when not known (aggregates passed in)
+    boxes_whole: bool | None = None
 
     @property
     def n_levels(self) -> int:
@@ -213,7 +218,11 @@ def build(shape, free, diag, W, col, symmetric: bool, aggs=None, coarse_size: in
         coords = K.free_coords(free.ravel(), np.array(shape, np.int64))
         cshape = (np.array(shape, np.int64) + 1) // 2
         agg, nc, coords = K.stencil_box_aggregate(W, col32, coords, cshape)
+        # the pieces' boxes are their coarse coordinates: a box repeated is a split box
+        boxes_whole = None if len(shape) != 2 else (nc == 0 or int(np.bincount(
+            coords[:, 0].astype(np.int64) * int(cshape[1]) + coords[:, 1]).max()) <= 1)
     else:
+        boxes_whole = None
         agg = aggs[0]
         nc = int(agg.max()) + 1 if agg.size else 0
     cp, cj, cx, cd = K.stencil_to_coarse_csr(diag, W, col32, agg, nc)
@@ -242,4 +251,4 @@ def build(shape, free, diag, W, col, symmetric: bool, aggs=None, coarse_size: in
     lu = _coarse_factor(Level(cur[0], cur[1], cur[2].astype(np.float64), levels[-1].invdiag))
     return Hierarchy(shape=tuple(shape), m=m, backend="numba", setup_time=time.perf_counter() - t0,
                      aggs=tuple(new_aggs), levels=tuple(levels), coarse_lu=lu, symmetric=symmetric,
-                     dtype=dtype, col32=col32, col_src=col)
+                     dtype=dtype, col32=col32, col_src=col, boxes_whole=boxes_whole)
