@@ -108,3 +108,21 @@ def test_a_failure_names_the_deviation_form(maze):
     with pytest.raises(ConvergenceError) as err:  # the deviation form itself: no such hint
         solve_hjb(maze, sigma=50.0, gamma=0.99, max_iter=1, formulation="deviation")
     assert "harmonic base" not in str(err.value)
+
+
+def test_the_base_is_solved_by_cg_and_phi_by_conjugate_residuals(maze, monkeypatch):
+    """The loose harmonic base is only a start: its Laplace solve minimises the energy norm of
+    the error (flexible CG); the deviation form's Φ, a definition solved to 1e-12, the residual
+    (conjugate residuals). Both reach the same fixed point (the test above)."""
+    calls: list[tuple[float, str]] = []
+    real = hjb.linear_potential
+
+    def spy(world, st, *, tol, **kw):
+        x, info = real(world, st, tol=tol, **kw)
+        calls.append((tol, info.method))
+        return x, info
+
+    monkeypatch.setattr(hjb, "linear_potential", spy)
+    solve_hjb(maze, sigma=50.0, gamma=0.99)
+    solve_hjb(maze, sigma=50.0, gamma=0.99, formulation="deviation")
+    assert calls == [(hjb.HARMONIC_BASE_TOL, "cg+mg"), (1e-12, "cr+mg")]

@@ -55,16 +55,16 @@ def test_fine_backward_sweep_with_product(kind, periodic):
         np.testing.assert_allclose(y, A @ x, rtol=1e-12, atol=1e-12)  # the product of the swept x
 
 
-def test_fcr_direction():
+def test_krylov_direction():
     rng = np.random.default_rng(2)
     z, y, p, q, r = (rng.normal(size=50) for _ in range(5))
     pe, qe = z - 0.3 * p, y - 0.3 * q
     for M in (K, R):
         pp, qq = p.copy(), q.copy()
-        sq, rq = M.fcr_direction(z, y, -0.3, pp, qq, r)
+        sums = M.krylov_direction(z, y, -0.3, pp, qq, r)
         np.testing.assert_allclose(pp, pe, rtol=1e-15)
         np.testing.assert_allclose(qq, qe, rtol=1e-15)
-        assert sq == pytest.approx(qe @ qe, rel=1e-13) and rq == pytest.approx(r @ qe, rel=1e-13)
+        np.testing.assert_allclose(sums, [pe @ qe, r @ pe, qe @ qe, r @ qe], rtol=1e-13)
 
 
 def test_absmax():

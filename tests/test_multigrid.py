@@ -193,6 +193,21 @@ def test_conjugate_residuals_never_raise_the_residual(start):
     np.testing.assert_allclose(x, ref, rtol=0, atol=1e-8 * np.max(np.abs(ref)))
 
 
+@pytest.mark.skipif(not mg.numba_available(), reason="the multigrid cycle needs numba")
+def test_cg_on_request_meets_the_direct_solution():
+    """``minimise="energy"``: flexible CG (the harmonic base's solve) instead of conjugate
+    residuals: the same tolerance on the same residual, the direct solution; a bad value is
+    refused."""
+    rng = np.random.default_rng(11)
+    free = thin_wall_mask((150, 170), rng, n_walls=25)
+    diag, W, col, rhs = laplace_system(free, rng=rng)
+    for minimise, label in (("energy", "cg+mg"), ("residual", "cr+mg")):
+        x, info = check_against_direct(free.shape, free, diag, W, col, rhs, minimise=minimise)
+        assert info.method == label and info.hierarchy.n_levels >= 3
+    with pytest.raises(ValueError, match="minimise"):
+        solve_stencil(free.shape, free, diag, W, col, rhs, minimise="error")
+
+
 def test_maximum_principle_and_exact_constant():
     """With C = 1 on every boundary node the harmonic solution is exactly 1."""
     free = thin_wall_mask((64, 64), np.random.default_rng(5))

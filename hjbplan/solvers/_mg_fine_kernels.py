@@ -1,6 +1,6 @@
 """Numba kernels of the matrix-free finest level of :mod:`hjbplan.solvers.multigrid` (the
 operator applied straight from the stencil form, its sweeps fused with a restriction or a
-product) and the flexible conjugate-residual direction update.
+product) and the direction update of the symmetric Krylov iterations.
 
 Private; re-exported by :mod:`hjbplan.solvers._mg_kernels` (NumPy twins in
 :mod:`hjbplan.solvers._mg_reference`). ``W`` and ``col`` are (m, 2n); a -1 in ``col`` is not an
@@ -177,9 +177,12 @@ stencil_gs_backward_matvec = by_width(
 
 
 @njit(cache=True)
-def fcr_direction(z, y, beta, p, q, r):  # pragma: no cover - compiled
-    """p = z + beta p; q = y + beta q (= A p when y = A z, q = A p); return (q . q, r . q): the
-    flexible conjugate-residual step's direction and the two sums of its step length."""
+def krylov_direction(z, y, beta, p, q, r):  # pragma: no cover - compiled
+    """p = z + beta p; q = y + beta q (= A p when y = A z, q = A p); return (p . q, r . p, q . q,
+    r . q): the step-length sums of flexible CG (the first two) and of flexible conjugate
+    residuals (the last two), in the one pass (it is bound by memory, not by the sums)."""
+    pq = 0.0
+    rp = 0.0
     qq = 0.0
     rq = 0.0
     for i in range(p.shape[0]):
@@ -187,9 +190,12 @@ def fcr_direction(z, y, beta, p, q, r):  # pragma: no cover - compiled
         qi = y[i] + beta * q[i]
         p[i] = pi
         q[i] = qi
+        ri = r[i]
+        pq += pi * qi
+        rp += ri * pi
         qq += qi * qi
-        rq += r[i] * qi
-    return qq, rq
+        rq += ri * qi
+    return pq, rp, qq, rq
 
 
 @njit(cache=True, inline="always")

@@ -16,7 +16,7 @@ from numba import njit
 
 from hjbplan.solvers._mg_fine_kernels import (  # noqa: F401 - the fine level, one namespace
     by_width,
-    fcr_direction,
+    krylov_direction,
     rb_backward,
     rb_backward_matvec,
     rb_forward_restrict,

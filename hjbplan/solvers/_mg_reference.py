@@ -322,12 +322,12 @@ def stencil_gs_backward_matvec(diag, invdiag, W, col, x, b, y):
     y[:] = _stencil_matrix(diag, W, col) @ x
 
 
-def fcr_direction(z, y, beta, p, q, r):
+def krylov_direction(z, y, beta, p, q, r):
     p *= beta
     p += z
     q *= beta
     q += y
-    return float(np.dot(q, q)), float(np.dot(r, q))
+    return float(np.dot(p, q)), float(np.dot(r, p)), float(np.dot(q, q)), float(np.dot(r, q))
 
 
 def stencil_gs_forward_restrict(invdiag, W, col, x, b, agg, rc):

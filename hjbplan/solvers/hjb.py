@@ -287,7 +287,11 @@ class _Problem:
                 check_potential(world, st, phi, source="harmonic")
             base = phi
         elif base_tol is not None:  # the standard form on a harmonic base (HARMONIC_BASE_TOL)
-            base, _ = self._potential(base_tol)
+            # only a start (its own Laplacian stays in the equation): flexible CG, whose
+            # iterate at 1e-6 keeps less smooth error than conjugate residuals' (2048² maze,
+            # σ = 50: the same 4 evaluations, but 4 + 8 BiCGStab iterations in the first two
+            # from the conjugate-residual base against 5 + 4: 6.2–6.6 against 5.2 s)
+            base, _ = self._potential(base_tol, minimise="energy")
             if not np.all(np.isfinite(base)):
                 base = np.where(world.free, 0.0, world.cost)
         else:
@@ -303,12 +307,12 @@ class _Problem:
         self._lap_phi = None  # the deviation form's _dbase_sum (Φ's), made for its sweeps
         self.coarse_levels = 0  # set by multilevel.coarse_start when its start is used
 
-    def _potential(self, tol):
+    def _potential(self, tol, minimise="residual"):
         """Φ solved to ``tol`` as a full field (boundary cells hold C) and its LinearInfo; its
         hierarchy is kept for :meth:`laplace_preconditioner`."""
         world, st = self.world, self.st
         cache: dict = {}
-        x, info = linear_potential(world, st, tol=tol, cache=cache)
+        x, info = linear_potential(world, st, tol=tol, cache=cache, minimise=minimise)
         self._laplace_h = cache.get("hierarchy")
         phi = np.array(world.cost, dtype=float)
         phi.ravel()[st.free_flat] = x

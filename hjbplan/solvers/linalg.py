@@ -374,6 +374,7 @@ def solve_stencil_system(
     symmetric: bool = False,
     max_iter: int | None = None,
     cache: dict | None = None,
+    minimise: Literal["residual", "energy"] = "residual",
     **deprecated: Any,
 ) -> tuple[NDArray[np.float64], LinearInfo]:
     """Solve ``A x = rhs`` for a stencil-form system (see the module docstring).
@@ -398,6 +399,9 @@ def solve_stencil_system(
         iterations): the multigrid keeps its aggregates there and refreshes only the weights.
         A :class:`~hjbplan.solvers.multigrid.LaplacePreconditioner` the caller puts under
         ``"laplace"`` is tried first on nonsymmetric systems (multigrid path only).
+    minimise : {"residual", "energy"}
+        Symmetric systems on the multigrid path: conjugate residuals (default) or CG (for a
+        loosely solved start); see :func:`~hjbplan.solvers.multigrid.solve_stencil`.
 
     Returns
     -------
@@ -432,6 +436,7 @@ def solve_stencil_system(
             symmetric=symmetric, hierarchy=hier, reuse="values", throw=False, check=False,
             preconditioner=cache.get("laplace") if cache is not None else None,
             work=cache.setdefault("work", {}) if cache is not None else None,
+            minimise=minimise,
         )
         if cache is not None:
             cache["hierarchy"] = info.hierarchy

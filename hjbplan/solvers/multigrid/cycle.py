@@ -223,12 +223,15 @@ def _work_vectors(b, work, names):
     return out
 
 
-def fcr(K, h, fine, b, x, tol, max_iter, bnorm, res, work=None):
+def fcr(K, h, fine, b, x, tol, max_iter, bnorm, res, work=None, minimise="residual"):
     """Flexible preconditioned conjugate residuals (GCR truncated to one previous direction) on
     the stencil operator: each step minimises ‖r‖₂ along the new direction, the quantity the
-    stopping test reads (flexible CG minimised the A-norm of the error instead, and its ‖r‖₂
-    could stall for a step: a warm start whose residual sits on a ring of a few hundred cells,
-    ``docs/incremental.md``).
+    stopping test reads (flexible CG, which minimises the A-norm of the error instead, lets ‖r‖₂
+    stall for a step: a warm start whose residual sits on a ring of a few hundred cells,
+    ``docs/incremental.md``). ``minimise="energy"``: flexible CG itself (the same passes; its
+    β and α from the other two sums of :func:`krylov_direction`), for a solve whose result only
+    starts another iteration: at a loose tolerance its iterate keeps less of the smooth error
+    (the harmonic base of large-σ policy iteration, ``hjb.HARMONIC_BASE_TOL``).
 
     ``fine`` = (diag, W, col, invdiag): the stencil form (``col`` may be int32) and 1 / diag, or a
     :class:`~.grid.RedBlackFine` (then every vector is a flat red–black grid vector, and the
@@ -236,25 +239,29 @@ def fcr(K, h, fine, b, x, tol, max_iter, bnorm, res, work=None):
     ``work``: a dict that keeps the five work vectors across calls (a persistent solver state;
     allocating and first touching them costs about as much as an iteration at 1024²).
     """
+    if minimise not in ("residual", "energy"):
+        raise ValueError(f"minimise must be 'residual' or 'energy', got {minimise!r:.40}")
+    cg = minimise == "energy"
     diag, W, col, _ = (None,) * 4 if isinstance(fine, RedBlackFine) else fine
     r, z, y, p, q = _work_vectors(b, work, ("r", "z", "y", "p", "q"))
     res.append(_true_residual(K, fine, x, b, r, bnorm))
     if res[-1] <= tol:
         return Status.CONVERGED, 0
     it = 0
-    qq = beta = 0.0
+    den = beta = 0.0
     rmax = None
     while True:
         # z = M r and y = A z (fused into the last fine sweep); p = z + beta p, q = A p
         if not precondition(K, h, fine, r, z, y, rmax):
             K.stencil_matvec_dot(diag, W, col, z, y)
-        if it:
-            beta = -K.dot(y, q) / qq  # A p orthogonal to the previous A p
-        qq, rq = K.fcr_direction(z, y, beta, p, q, r)
+        if it:  # the new q orthogonal to the last (CR), or the new p A-orthogonal to it (CG)
+            beta = -K.dot(z if cg else y, q) / den
+        pq, rp, qq, rq = K.krylov_direction(z, y, beta, p, q, r)
+        den, num = (pq, rp) if cg else (qq, rq)
         it += 1
-        if not qq > 0:
+        if not den > 0:
             return Status.STAGNATED, it
-        alpha = rq / qq
+        alpha = num / den
         rr, rmax = K.axpy2_norm_max(x, r, p, q, alpha)
         res.append(np.sqrt(rr) / bnorm)
         if res[-1] <= tol:

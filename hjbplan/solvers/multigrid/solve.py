@@ -54,6 +54,10 @@ def setup_hierarchy(shape, free, diag, W, col, *, symmetric: bool | None = None)
     return hierarchy_module.build(shape, free, diag, W, col, sym)
 
 
+#: ``info.method`` of a symmetric multigrid solve by what its Krylov iteration minimises
+_SYMMETRIC_METHOD = {"residual": "cr+mg", "energy": "cg+mg"}
+
+
 def solve_stencil(
     shape: tuple[int, ...],
     free: ArrayLike,
@@ -72,6 +76,7 @@ def solve_stencil(
     check: bool = True,
     preconditioner: LaplacePreconditioner | None = None,
     work: dict | None = None,
+    minimise: Literal["residual", "energy"] = "residual",
 ) -> tuple[NDArray[np.float64], LinearInfo]:
     """Solve ``A x = rhs`` for a stencil-form M-matrix (see :mod:`hjbplan.solvers.linalg`).
 
@@ -117,6 +122,11 @@ def solve_stencil(
     work : dict, optional
         Keeps BiCGStab's work vectors between calls on systems of the same size (the caller
         holds it; policy iteration passes one per solve).
+    minimise : {"residual", "energy"}
+        Symmetric operators: flexible conjugate residuals (default; each step minimises
+        ``‖rhs − A x‖₂``, what ``tol`` bounds) or flexible CG (each step minimises the A-norm
+        of the error: for a loosely solved start of another iteration, whose smooth error it
+        leaves smaller). ``info.method`` says which (``"cr+mg"``, ``"cg+mg"``).
 
     Returns
     -------
@@ -150,6 +160,8 @@ def solve_stencil(
     max_iter = int(max_iter)
     if reuse not in ("all", "values"):
         raise ValueError(f"reuse must be 'all' or 'values', got {repr(reuse)[:80]}")
+    if minimise not in ("residual", "energy"):
+        raise ValueError(f"minimise must be 'residual' or 'energy', got {repr(minimise)[:80]}")
     if hierarchy is not None and (not isinstance(hierarchy, Hierarchy) or hierarchy.m != m
                                   or hierarchy.shape != shape):
         raise ValueError(
@@ -230,14 +242,15 @@ def solve_stencil(
     if rb is not None:  # the unit 5-point Laplacian: the finest level on its red–black grid
         hc, rbc = grid.red_black_coarse(K, h, rb, shape, free) or (h, rb)
         xg = rbc.scatter(x, K)
-        status, it = cycle.fcr(K, hc, rbc, rbc.scatter(b, K), xg, tol, max_iter, bnorm, res)
+        status, it = cycle.fcr(K, hc, rbc, rbc.scatter(b, K), xg, tol, max_iter, bnorm, res,
+                               minimise=minimise)
         x = rb.gather(xg, K)
-        method = "cr+mg"
+        method = _SYMMETRIC_METHOD[minimise]
         h = replace(h, grid_form=(hc, rbc))
     elif symmetric:
         fine = fine[:3] + (1.0 / diag,)
-        status, it = cycle.fcr(K, h, fine, b, x, tol, max_iter, bnorm, res)
-        method = "cr+mg"
+        status, it = cycle.fcr(K, h, fine, b, x, tol, max_iter, bnorm, res, minimise=minimise)
+        method = _SYMMETRIC_METHOD[minimise]
     else:
         pre = lambda r, z, y: cycle.precondition(K, h, fine, r, z, y)  # noqa: E731
         # BiCGStab's start, for the hand-over below: `initial` itself (None: 0), copied only
