@@ -110,6 +110,8 @@ def test_old_keywords_warn_and_still_work():
         solve_stencil_system(free.shape, free, d, W, col, r, bogus=1)
     with pytest.raises(ValueError, match="linear_solver must be"):
         solve_stencil_system(free.shape, free, d, W, col, r, linear_solver="lu")
+    with pytest.raises(ValueError, match="minimise must be"):  # on every path, direct included
+        solve_stencil_system(free.shape, free, d, W, col, r, minimise="error")
 
 
 @pytest.mark.parametrize("numba", [True, False])

@@ -98,8 +98,8 @@ class LinearInfo(Converging):
     Attributes
     ----------
     method : str
-        The solver actually used (never ``"auto"``): ``"direct"``, ``"cr+mg"``,
-        ``"bicgstab+mg"``, ``"ordered-substitution"``, ``"bicgstab+upwind-gs"``,
+        The solver actually used (never ``"auto"``): ``"direct"``, ``"cr+mg"`` (``"cg+mg"``
+        with ``minimise="energy"``), ``"bicgstab+mg"``, ``"ordered-substitution"``, ``"bicgstab+upwind-gs"``,
         ``"pyamg-rs+cg"``, ``"pyamg-rs+gmres"`` or ``"trivial"``.
     iterations : int
         Outer iterations (Krylov steps; 1 for the direct solve and the ordered substitution).
@@ -417,6 +417,8 @@ def solve_stencil_system(
     linear_solver = _pop_alias(deprecated, "method", "linear_solver", linear_solver)
     if deprecated:
         raise TypeError(f"solve_stencil_system got unexpected keywords {sorted(deprecated)!r}"[:200])
+    if minimise not in ("residual", "energy"):
+        raise ValueError(f"minimise must be 'residual' or 'energy'; got {repr(minimise)[:80]}")
     method = linear_solver or "auto"
     max_iter = 500 if max_iter is None else int(max_iter)
     m = diag.size
