@@ -151,8 +151,9 @@ def test_conjugate_residuals_never_raise_the_residual(start):
     along its new direction, so the recorded residuals never rise — also from the incremental
     planner's kind of warm start, whose residual sits on a thin ring (the solution of the map
     before a block of obstacle was added, then solved exactly in a window around the block with
-    the field outside held: there flexible CG's first step left ‖r‖₂ where it was) — and the
-    result meets the direct solution."""
+    the field outside held: there flexible CG's first step left 0.85 of ‖r‖₂, this one 0.42,
+    measured; at the incremental planner's 1024² ring 0.93 against 0.33) — and the result meets
+    the direct solution."""
     from hjbplan import World
     from hjbplan.solvers.harmonic import _system
     from hjbplan.stencil import build_stencil
@@ -442,10 +443,11 @@ def test_laplace_convergence_factor_is_flat_with_size(maps, bound):
         info = _factor(free, laplace_system, rng)
         assert info.method == "cr+mg" and info.hierarchy.n_levels >= 3
         facs.append(info.convergence_factor)
-    # measured 0.163 / 0.210 (walls: level 1 on its red–black box grid at 96², where no 2×2 box
-    # is split, CSR/ELL at 384²; 0.180 / 0.172 with the lexicographic fine sweep of the stencil
-    # form: the red–black fine sweep is a slightly weaker smoother next to 1-cell walls),
-    # 0.109 / 0.112 (long_maze, 3-cell corridors; 0.079 / 0.083 lexicographic)
+    # measured with conjugate residuals (round 21) 0.158 / 0.176 (walls: level 1 on its
+    # red–black box grid at 96², where no 2×2 box is split, CSR/ELL at 384²), 0.109 / 0.112
+    # (long_maze, 3-cell corridors); with flexible CG before: 0.163 / 0.210 and the same
+    # 0.109 / 0.112 (and 0.180 / 0.172, 0.079 / 0.083 with the lexicographic fine sweep of the
+    # stencil form: the red–black fine sweep is a slightly weaker smoother next to 1-cell walls)
     assert max(facs) <= bound
     assert facs[1] <= facs[0] + 0.05  # 16x the unknowns, about the same factor
 
