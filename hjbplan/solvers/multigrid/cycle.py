@@ -239,9 +239,7 @@ def fcr(K, h, fine, b, x, tol, max_iter, bnorm, res, work=None, minimise="residu
     ``work``: a dict that keeps the five work vectors across calls (a persistent solver state;
     allocating and first touching them costs about as much as an iteration at 1024²).
     """
-    if minimise not in ("residual", "energy"):
-        raise ValueError(f"minimise must be 'residual' or 'energy', got {minimise!r:.40}")
-    cg = minimise == "energy"
+    cg = minimise == "energy"  # checked by the callers (solve_stencil, solve_stencil_system)
     diag, W, col, _ = (None,) * 4 if isinstance(fine, RedBlackFine) else fine
     r, z, y, p, q = _work_vectors(b, work, ("r", "z", "y", "p", "q"))
     res.append(_true_residual(K, fine, x, b, r, bnorm))

@@ -127,7 +127,8 @@ class Hierarchy:
     #: False when some 2×2 box of the finest grid holds two or more level-1 aggregates (a box
     #: split by an obstacle into pieces: then level 1 has no red–black box grid, and
     #: ``grid.red_black_coarse_layout`` returns at once instead of computing the grid
-    #: coordinates to find out, ~6 ms at 1024²); None when not known (aggregates passed in)
+    #: coordinates to find out, ~6 ms at 1024²); None when not known (aggregates passed in, or
+    #: a nonsymmetric operator, which never takes that layout)
     boxes_whole: bool | None = None
 
     @property
@@ -218,8 +219,9 @@ def build(shape, free, diag, W, col, symmetric: bool, aggs=None, coarse_size: in
         coords = K.free_coords(free.ravel(), np.array(shape, np.int64))
         cshape = (np.array(shape, np.int64) + 1) // 2
         agg, nc, coords = K.stencil_box_aggregate(W, col32, coords, cshape)
-        # the pieces' boxes are their coarse coordinates: a box repeated is a split box
-        boxes_whole = None if len(shape) != 2 else (nc == 0 or int(np.bincount(
+        # the pieces' boxes are their coarse coordinates: a box repeated is a split box (only
+        # symmetric solves read it: the red–black layout is the unit Laplacian's)
+        boxes_whole = None if (len(shape) != 2 or not symmetric) else (nc == 0 or int(np.bincount(
             coords[:, 0].astype(np.int64) * int(cshape[1]) + coords[:, 1]).max()) <= 1)
     else:
         boxes_whole = None
