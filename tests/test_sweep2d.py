@@ -202,10 +202,15 @@ def test_sweeps2_equal_generic_and_a_naive_sweep(kind, rule):
     _sweep._sweeps2(a, order, st.nbr, st.free_flat, sigma**2, lam, dl, cost, 1, exact, 2, 1,
                     np.zeros(1), 0)
     _sweep._sweeps(b, order, st.nbr, st.free_flat, 2, sigma**2, lam, dl, cost, exact, 2, 1)
+    # the paper rule's 2-D sweeps take expm1 from a polynomial here (λδ² = 0.067 ≤ 0.08·(2σ² + δ)):
+    # equal to round-off; with the library expm1 they are the generic kernel bit for bit
+    np.testing.assert_allclose(a, b, atol=1e-15, rtol=0)
     if rule == "paper":
-        np.testing.assert_array_equal(a, b)
-    else:
-        np.testing.assert_allclose(a, b, atol=1e-15, rtol=0)
+        assert lam * dl**2 <= _sweep.EM1_POLY_MAX * (2 * sigma**2 + dl)  # the polynomial ran
+        e = ext0.copy()
+        _sweep._sweeps2_paper(e, order, st.nbr, st.free_flat, sigma**2, lam, dl, cost, 1, 2, 1,
+                              np.zeros(1), 0, False)
+        np.testing.assert_array_equal(e, b)
     ref = _naive_sweeps(ext0, st, order, sigma, lam, dl, cost, rule, 2)
     np.testing.assert_allclose(a, ref, atol=1e-13, rtol=0)
     assert np.max(np.abs(a - ext0)) > 1e-3  # the sweeps did change the field
@@ -217,6 +222,65 @@ def test_sweeps2_equal_generic_and_a_naive_sweep(kind, rule):
     _sweep._sweeps2(y, order, st.nbr, st.free_flat, sigma**2, lam, dl, np.full(st.m, 0.1), 1,
                     exact, 1, 3, np.zeros(1), 0)
     np.testing.assert_array_equal(x, y)
+
+
+def test_em1_polynomial_is_expm1_to_round_off():
+    # over the whole range the sweeps use it on, against math.expm1 (correctly rounded to ~1 ulp)
+    import math
+
+    t = -np.concatenate([np.linspace(0.0, _sweep.EM1_POLY_MAX, 20001), np.geomspace(1e-300, 1e-3, 301)])
+    got = np.array([_sweep._em1_poly(x) for x in t])
+    want = np.array([math.expm1(x) for x in t])
+    nz = want != 0.0
+    assert np.all(got[~nz] == 0.0)
+    assert np.max(np.abs(got[nz] - want[nz]) / np.abs(want[nz])) < 4e-16
+    # beyond the range the truncated series is wrong by more than round-off: the bound matters
+    x = -4 * _sweep.EM1_POLY_MAX
+    assert abs(_sweep._em1_poly(x) - math.expm1(x)) > 1e-14 * abs(math.expm1(x))
+
+
+@pytest.mark.parametrize("kind", ["plain", "reflecting"])
+@pytest.mark.parametrize("gamma", [0.9, 0.05])
+def test_paper_sweeps_with_a_large_discount_rate_use_the_library_expm1(gamma, kind):
+    # λδ²/(2σ² + δ) above EM1_POLY_MAX (γ = 0.05: 0.92 here) takes math.expm1: the sweeps are then
+    # the generic n-D kernel bit for bit; below it (γ = 0.9) equal to round-off. Two local
+    # iterations a node: a reflecting link (a neighbour that is the node itself) reads the update
+    w, st, rng, ext0 = _case(kind, 4)
+    sigma, lam, dl = 0.5, -np.log(gamma), 0.8
+    cost = rng.uniform(0, 0.2, st.m)
+    order = np.argsort(ext0[st.free_flat], kind="stable").astype(np.int64)
+    a, b = ext0.copy(), ext0.copy()
+    _sweep._sweeps2(a, order, st.nbr, st.free_flat, sigma**2, lam, dl, cost, 1, False, 2, 2,
+                    np.zeros(1), 0)
+    _sweep._sweeps(b, order, st.nbr, st.free_flat, 2, sigma**2, lam, dl, cost, False, 2, 2)
+    poly = lam * dl**2 <= _sweep.EM1_POLY_MAX * (2 * sigma**2 + dl)
+    assert poly == (gamma == 0.9)
+    if poly:
+        np.testing.assert_allclose(a, b, atol=1e-15, rtol=0)
+    else:
+        np.testing.assert_array_equal(a, b)
+    assert np.max(np.abs(a - ext0)) > 1e-3
+
+
+@pytest.mark.parametrize("m", [1, 2, 3, 1000, 70_000])
+def test_sweep_order_sorts_by_value_up_to_its_key_resolution(m):
+    rng = np.random.default_rng(m)
+    v = rng.choice([-1.0, 1.0], m) * np.exp(-rng.uniform(0, 40, m))
+    v[rng.integers(0, m, max(1, m // 10))] = 0.0  # ties (and ±0)
+    if m > 3:
+        v[:3] = [-0.0, 1e-300, -1e-300]
+        v[3:6] = v[3] * (1 + np.array([0.0, 1e-13, -1e-13]))  # nearer than the key resolves
+    o = _sweep.sweep_order(v)
+    assert o.dtype == np.int64 and np.array_equal(np.sort(o), np.arange(m))
+    sv = v[o]
+    res = 2.0 ** (max(1, (m - 1).bit_length()) - 52)
+    assert np.all(np.diff(sv) >= -res * 2 * np.abs(sv[1:]))  # non-decreasing up to resolution
+    ref = np.argsort(v, kind="stable")
+    # equal values keep index order; only values within the key's resolution may trade places
+    swapped = o != ref
+    assert np.all(np.abs(v[o[swapped]] - v[ref[swapped]]) <= res * 2 * np.abs(v[ref[swapped]]))
+    if m > 6:
+        assert np.mean(swapped) < 0.01
 
 
 @pytest.mark.parametrize("kind", ["plain", "periodic", "reflecting"])

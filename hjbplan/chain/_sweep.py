@@ -28,7 +28,7 @@ import math
 
 import numpy as np
 
-__all__ = ["AVAILABLE", "upwind_sweeps", "ordered_upwind", "improve_all"]
+__all__ = ["AVAILABLE", "upwind_sweeps", "sweep_order", "ordered_upwind", "improve_all"]
 
 try:  # pragma: no cover - exercised when numba is installed
     from numba import njit, prange
@@ -792,6 +792,86 @@ def _sweeps(ext, order, nbr, free_flat, n, sig2, lam, dl, cost, exact, nsweeps, 
                     break
 
 
+#: The sweeps' paper-rule update takes ``expm1(−λτ)`` (τ = δ²/N) from its Taylor polynomial of
+#: degree :data:`EM1_DEGREE` when every node's |λτ| is at most EM1_POLY_MAX (λδ²/(2σ² + δ) ≤
+#: EM1_POLY_MAX, checked once per call; γ = 0.99 on a unit grid: 0.0067 at σ = 0.5): the
+#: truncation is below 3·10⁻¹⁷ of the value there, and the library call was a third of a node's
+#: cost (1024² maze, σ = 0.5: 2 sweeps 80–94 → 53–64 ms). Elsewhere it calls ``math.expm1``. The
+#: sweeps only move the iterate towards the fixed point (the Bellman residual, by
+#: :func:`improve_all`'s exact arithmetic, decides convergence), so a last-bit difference from
+#: :func:`_node2` changes no answer beyond the solve's tolerance.
+EM1_POLY_MAX = 0.08
+EM1_DEGREE = 9
+
+
+@njit(cache=True, inline="always")
+def _em1_poly(t):  # pragma: no cover - compiled
+    """``expm1(t)`` by Horner's rule on its Taylor polynomial of degree 9 (|t| ≤ EM1_POLY_MAX)."""
+    return t * (1.0 + t * (1.0 / 2.0 + t * (1.0 / 6.0 + t * (1.0 / 24.0 + t * (
+        1.0 / 120.0 + t * (1.0 / 720.0 + t * (1.0 / 5040.0 + t * (1.0 / 40320.0 + t * (
+            1.0 / 362880.0)))))))))
+
+
+@njit(cache=True, inline="always")
+def _paper2_inc(d0, d1, d2, d3, J0, lp, half, two, dl, dd, lam, c, poly):  # pragma: no cover
+    """BJ − J of the paper's rule at a 2-D node (:func:`_node2`'s arithmetic; ``half`` = σ²/2,
+    ``two`` = 2σ², ``dd`` = δ², ``lp`` the base's difference sum taken out of the diffusion)."""
+    L = half * ((d0 + d1 + d2 + d3) - lp)
+    a0 = d1 if d1 <= d0 else d0
+    a1 = d3 if d3 <= d2 else d2
+    g0 = -a0 if a0 < 0.0 else 0.0
+    g1 = -a1 if a1 < 0.0 else 0.0
+    norm2 = g0 * g0 + g1 * g1
+    if norm2 > 0.0:
+        nrm = math.sqrt(norm2)
+        u0, u1 = g0 / nrm, g1 / nrm
+    elif a1 < a0:
+        u0, u1 = 0.0, 1.0
+    else:
+        u0, u1 = 1.0, 0.0
+    flow = dl * u0 * a0 + dl * u1 * a1
+    N = two + dl * (u0 + u1)
+    tau = dd / N
+    em1 = _em1_poly(-lam * tau) if poly else math.expm1(-lam * tau)
+    return c * tau + em1 * J0 + (1.0 + em1) * (L + flow) / N
+
+
+@njit(cache=True)
+def _sweeps2_paper(ext, order, nbr, free_flat, sig2, lam, dl, cost, cstride, nsweeps, local,
+                   lap, lstride, poly):  # pragma: no cover - compiled
+    """:func:`_sweeps2` for the paper's rule: :func:`_paper2_inc` per node, with ``expm1`` from
+    :func:`_em1_poly` where ``poly``, else ``math.expm1`` (bit for bit :func:`_node2` then)."""
+    m = order.size
+    D = PREFETCH_AHEAD
+    half = 0.5 * sig2
+    two = 2.0 * sig2
+    dd = dl * dl
+    for _ in range(nsweeps):
+        for kk in range(m):
+            if kk + 2 * D < m:
+                k2 = order[kk + 2 * D]
+                _prefetch(nbr, k2)
+                _prefetch(free_flat, k2)
+            if kk + D < m:
+                k1 = order[kk + D]
+                _prefetch(ext, free_flat[k1])
+                _prefetch(ext, nbr[k1, 0])
+                _prefetch(ext, nbr[k1, 1])
+            k = order[kk]
+            x = free_flat[k]
+            q0, q1, q2, q3 = nbr[k, 0], nbr[k, 1], nbr[k, 2], nbr[k, 3]
+            c = cost[k * cstride]
+            lp = lap[kk * lstride]
+            J0 = ext[x]
+            for _l in range(local):
+                inc = _paper2_inc(ext[q0] - J0, ext[q1] - J0, ext[q2] - J0, ext[q3] - J0, J0, lp,
+                                  half, two, dl, dd, lam, c, poly)
+                J0 += inc
+                ext[x] = J0  # at once: a reflecting link is a neighbour that is x itself
+                if abs(inc) < 1e-16:
+                    break
+
+
 @njit(cache=True)
 def _sweeps2(ext, order, nbr, free_flat, sig2, lam, dl, cost, cstride, exact, nsweeps, local,
              lap, lstride):
@@ -799,7 +879,14 @@ def _sweeps2(ext, order, nbr, free_flat, sig2, lam, dl, cost, cstride, exact, ns
     diffusion term is σ²/2·(Σ_j d_j − ``lap[kk·lstride]``) at the kk-th node of ``order``: 0 in
     the standard form; in the deviation form the base Φ's own difference sum Σ_j (Φ_j − Φ_0) of
     node ``order[kk]`` (given in sweep order: read in the node's order it cost 20 % more), so
-    that the term is U's alone, as in :func:`_improve2` (the evaluations' fixed point)."""
+    that the term is U's alone, as in :func:`_improve2` (the evaluations' fixed point).
+    The paper's rule runs :func:`_sweeps2_paper` (``expm1`` by polynomial where
+    EM1_POLY_MAX allows), the exact rule :func:`_node2` here."""
+    if not exact:
+        poly = lam * dl * dl <= EM1_POLY_MAX * (2.0 * sig2 + dl)
+        _sweeps2_paper(ext, order, nbr, free_flat, sig2, lam, dl, cost, cstride, nsweeps, local,
+                       lap, lstride, poly)
+        return
     m = order.size
     D = PREFETCH_AHEAD
     tab = _scan_table(sig2, lam, dl, True)
@@ -826,10 +913,50 @@ def _sweeps2(ext, order, nbr, free_flat, sig2, lam, dl, cost, cstride, exact, ns
                 d2 = ext[q2] - J0
                 d3 = ext[q3] - J0
                 inc = _node2(d0, d1, d2, d3, J0, 0.5 * sig2 * ((d0 + d1 + d2 + d3) - lp), sig2,
-                             lam, dl, c, exact, tab)[4]
+                             lam, dl, c, True, tab)[4]
                 ext[x] += inc
                 if abs(inc) < 1e-16:
                     break
+
+
+@njit(cache=True)
+def _pack_order_keys(raw, bits, keys):  # pragma: no cover - compiled
+    """``keys[k]``: the order-preserving unsigned image of the float64 whose bits are ``raw[k]``
+    (sign bit flipped for x ≥ 0, every bit for x < 0), its lowest ``bits`` bits replaced by k."""
+    low = (np.uint64(1) << np.uint64(bits)) - np.uint64(1)
+    top = np.uint64(1) << np.uint64(63)
+    for k in range(raw.size):
+        b = raw[k]
+        b = ~b if b & top else b | top
+        keys[k] = (b & ~low) | np.uint64(k)
+
+
+def sweep_order(values) -> np.ndarray:
+    """The nodes in increasing order of ``values`` (m,), as int64 — the sweeps' order.
+
+    One sort of 64-bit keys (:func:`_pack_order_keys`: the value's order-preserving image with
+    the node index in its lowest ⌈log₂ m⌉ bits; NumPy's ``sort`` of integers, vectorised) instead
+    of ``argsort`` (1024² maze, 829,430 nodes: 12–14 ms against 33 ms). Values that agree in all
+    but those low bits (relative 2^(⌈log₂ m⌉ − 52): 2·10⁻¹⁰ at a million nodes) come in index
+    order; the order is a heuristic of the sweeps (upwind first), not part of any answer.
+    """
+    v = np.ascontiguousarray(values, dtype=np.float64)
+    m = v.size
+    bits = max(1, int(m - 1).bit_length())
+    if bits > 40:  # pragma: no cover - 10^12 nodes do not fit in memory anyway
+        return np.argsort(v).astype(np.int64)
+    keys = np.empty(m, dtype=np.uint64)
+    if AVAILABLE:
+        _pack_order_keys(v.view(np.uint64), bits, keys)
+    else:  # the same keys in NumPy (callers sweep only with numba; this keeps the function whole)
+        raw = v.view(np.uint64)
+        neg = raw >> np.uint64(63) == 1
+        keys[:] = np.where(neg, ~raw, raw | np.uint64(1 << 63))
+        keys &= ~np.uint64((1 << bits) - 1)
+        keys |= np.arange(m, dtype=np.uint64)
+    keys.sort()
+    keys &= np.uint64((1 << bits) - 1)
+    return keys.view(np.int64)
 
 
 def upwind_sweeps(ext, st, sigma, lam, spacing, cost, exact: bool, nsweeps: int = 2,
@@ -841,7 +968,7 @@ def upwind_sweeps(ext, st, sigma, lam, spacing, cost, exact: bool, nsweeps: int 
     kernel :func:`_sweeps2`, other dimensions the generic one (standard formulation only).
     ``lap`` (m,), 2-D only: the deviation form's Σ_j (Φ_j − Φ_0) per node (see :func:`_sweeps2`).
     """
-    order = np.argsort(ext[st.free_flat]).astype(np.int64)  # introsort: 4× the stable sort
+    order = sweep_order(ext[st.free_flat])
     if st.ndim == 2:
         c, cstride = _cost_array(cost, st.m)
         lp, lstride = (np.zeros(1), 0) if lap is None else (np.asarray(lap, float)[order], 1)
