@@ -70,7 +70,7 @@ def test_below_the_laplace_regime_the_end_game_is_off(evaluation_tolerances):
     # σ = 2 (σ² = 4δ): policy iteration cuts the residual only ~100× per step there, and every
     # tolerance stays the old rule's (tests/test_lin_tol_slow.py), also where the end game would
     # have set it to tol
-    w = mapgen.random_map(120, 0.2, 1)  # its fourth residual: 1.5e-7
+    w = mapgen.random_map(120, 0.2, 7)  # its fourth residual: 3.6e-7 (seed 1's before round 22's sweeps)
     tol = 1e-10
     got = solve_hjb(w, sigma=2.0, gamma=0.99, tol=tol, multilevel=False)
     assert got.converged

@@ -124,8 +124,15 @@ def test_solve_hjb_sigma0_on_a_benchmark_sized_maze_is_the_policy_iteration_answ
     direct = solve_hjb(w, sigma=0.0, gamma=0.99)
     assert direct.iterations == 0 and direct.residual <= 1e-10
     pi = solve_hjb(w, sigma=0.0, gamma=0.99, running_cost=np.zeros(w.shape), initial=np.full(w.shape, -0.5))
-    assert pi.iterations > 0
-    assert np.max(np.abs(direct.value - pi.value)) < 1e-13
+    assert pi.iterations > 0 and pi.residual <= 1e-10
+    # policy iteration stops at a scaled Bellman residual r ≤ tol, not at the fixed point: there
+    # max|BJ − J| ≤ r (N ≥ δ at σ = 0), and the chain contracts by e^(−λτ) ≤ e^(−λδ/√2) per step,
+    # so J is within r / (1 − e^(−λδ/√2)) of the direct answer (from this all-tied start the
+    # sweeps' order is the index order: 27 iterations, r = 2.5e-11, off by 2.9e-11; with
+    # argsort's order of ties it had found the final policy, off by 1e-15)
+    bound = pi.residual / -math.expm1(np.log(0.99) * w.spacing / math.sqrt(2.0))
+    assert np.max(np.abs(direct.value - pi.value)) <= bound
+    assert np.max(np.abs(direct.value - pi.value)) < 1e-9
 
 
 @pytest.mark.parametrize("A, delta, lam", [(-0.011570725961840935, 3.277801724439061e-05, 0.01005),
