@@ -59,6 +59,15 @@ SWEEP_SIGMA2 = 25.0
 #: Upwind sweeps per call, before the first evaluation and after each (1 doubles the evaluations
 #: of 2040² σ = 0.5 from a coarse start, docs/multilevel.md).
 NSWEEPS = 2
+#: An evaluation of the final level (not a coarse level: its sweeps improve the next level's
+#: start) that starts from a scaled Bellman residual within SWEEP_CHECK × tol is likely the
+#: last one (policy iteration cuts ~100× a step in its tail): its result is checked before the
+#: sweeps, which are skipped where it has met the tolerance (the check is the next step, made
+#: once either way). Elsewhere the course is the same, the sweeps applied as before; the saving
+#: is one sweep call of the finest level (1024²: ~90 ms of 2.4–8 s at σ ≤ 1), the cost where the
+#: check fails one step (~40 ms). On the benchmark maps (1024², σ = 0.5 and 1) the last sweeps
+#: had cut the residual ≤ 2–5×, and every solve ended below tol without them.
+SWEEP_CHECK = 100.0
 #: Policy evaluations at σ² >= LAPLACE_SIGMA2·δ are preconditioned by the multigrid of the
 #: Laplace system (Φ's, kept from its solve) instead of a hierarchy built per evaluation: the
 #: system is σ²/2 times the Laplacian up to a relative ~2δ/σ². On the 1020² maze it wins from
@@ -531,7 +540,8 @@ def _deep_far_field(prob: _Problem, U, tol: float) -> bool:
 
 
 def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int, linear_solver,
-                      callback, cold: bool = False, absolute: bool = False) -> _Outcome:
+                      callback, cold: bool = False, absolute: bool = False,
+                      final: bool = True) -> _Outcome:
     """Howard's policy iteration with inexact evaluations and (numba) upwind sweeps between them.
 
     Each evaluation is solved to min(cap, max(floor, LIN_TOL_FACTOR·residual)); the cap is looser
@@ -550,6 +560,10 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
     where its residual is lower (``_Outcome.local_solves`` counts them). A correction that did
     not cut the residual 1/``local.SLOW``-fold is the last one tried (that stall was not a
     front: a slow linear tail).
+
+    With ``final`` (the solve whose answer is returned, not a coarse level's start) an evaluation
+    that starts within SWEEP_CHECK·tol is checked before its sweeps, which are skipped where it
+    met the tolerance.
     """
     from ..chain import _sweep
     from . import local as _local
@@ -569,8 +583,12 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
         slow_cap = LIN_TOL_CAP_SLOW
     miss_res = None  # the outer residual before the last evaluation that missed, if it did
     misses_hurt = False  # ... and the outer residual did not fall after it: redo misses directly
+    checked = None  # the step of U made already (the end-game check before the sweeps)
     for it in range(cap + 1):
-        u, w, N, inc = prob.step(U)
+        if checked is not None:
+            (u, w, N, inc), checked = checked, None
+        else:
+            u, w, N, inc = prob.step(U)
         res = prob.residual(N, inc)
         if fronts and it > 0 and tol < res and res > _local.SLOW * out.hist[-1]:
             # a stall: if its residual sits in a few small boxes, solve them exactly (local.py)
@@ -638,6 +656,13 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
         U = U_new
         del system, U_new
         if nsweeps:
+            if final and res <= SWEEP_CHECK * tol:
+                # likely the last evaluation: if it met the tolerance by itself, no sweeps (the
+                # step is the next iteration's, which records the convergence)
+                checked = prob.step(U)
+                if prob.residual(checked[2], checked[3]) <= tol:
+                    continue
+                checked = None
             U = prob.sweep(U, nsweeps)
     out.U, out.u, out.iterations = U, u, len(out.hist) - 1
     return out

@@ -346,7 +346,7 @@ def coarse_start(prob, *, tol: float, linear_solver, levels=None) -> NDArray[np.
                     ltol = max(SHALLOW_COARSE_TOL, ctol)  # a shallow far field
             out = _policy_iteration(lp, U, ordered=ordered, tol=ltol, cap=100,
                                     linear_solver=_level_solver(lp, linear_solver), callback=None,
-                                    cold=prev is None)
+                                    cold=prev is None, final=False)
             if not np.all(np.isfinite(out.U)):
                 return None
             field = np.zeros(world.shape)
