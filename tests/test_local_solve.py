@@ -177,3 +177,26 @@ def test_no_front_correction_in_the_diffusion_dominated_regime(fine_counts):
     got = solve_hjb(w, sigma=sigma, gamma=0.99, tol=1e-10)
     assert got.converged
     assert fine_counts and all(c[2] == 0 for c in fine_counts)
+
+
+def test_a_rejected_front_correction_leaves_the_course_as_it_was(monkeypatch):
+    # a correction whose residual is higher is dropped, and policy iteration goes on from U with
+    # U's step made again (the first one is freed for the correction's): the same residuals and
+    # the same answer, bit for bit, as a solve whose corrections all came back empty
+    w = mapgen.scaled(paper_maze(), 5)  # 300² maze at σ = 1: its fine level stalls on a front
+    calls = []
+    real = local.front_correction
+
+    def worse(prob, U, N, inc, res, tol):
+        fixed = real(prob, U, N, inc, res, tol)
+        calls.append(fixed is not None)
+        return None if fixed is None else U + 1e-3  # a start whose residual is far higher
+
+    monkeypatch.setattr(local, "front_correction", worse)
+    rejected = solve_hjb(w, sigma=1.0, gamma=0.99, tol=1e-10)
+    assert any(calls)  # some correction was offered, and dropped
+    monkeypatch.setattr(local, "front_correction", lambda *a: None)
+    none = solve_hjb(w, sigma=1.0, gamma=0.99, tol=1e-10)
+    assert rejected.converged and none.converged
+    assert rejected.residuals == none.residuals
+    np.testing.assert_array_equal(rejected.value, none.value)

@@ -594,12 +594,18 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
             # a stall: if its residual sits in a few small boxes, solve them exactly (local.py)
             fixed = _local.front_correction(prob, U, N, inc, res, tol)
             if fixed is not None:
+                # U's step is freed for fixed's (never two alive: at 4096² a step's arrays are
+                # ~64 B per free cell) and made again if fixed is not kept (the same arrays)
+                u = w = N = inc = None
                 again = prob.step(fixed)
                 res2 = prob.residual(again[2], again[3])
                 fronts = res2 <= _local.SLOW * res  # one that did not cut it 1/SLOW×: the last
                 if res2 < res:
                     U, (u, w, N, inc), res = fixed, again, res2
                     out.local_solves += 1
+                else:
+                    again = None
+                    u, w, N, inc = prob.step(U)
                 del again
         del inc
         if miss_res is not None and not res < miss_res:
