@@ -626,6 +626,24 @@ def _lower(dm, dp):  # pragma: no cover - compiled
 
 
 @njit(cache=True, inline="always")
+def _paper_u2(a0, a1):  # pragma: no cover - compiled
+    """The paper rule's |u| in 2-D from the lower differences ``a0``, ``a1`` along each axis: the
+    normalised descent direction (−a_i)⁺ / |(−a)⁺|, or the axis of the lower difference (axis 0
+    on a tie) where no difference is negative."""
+    g0 = -a0 if a0 < 0.0 else 0.0
+    g1 = -a1 if a1 < 0.0 else 0.0
+    norm2 = g0 * g0 + g1 * g1
+    if norm2 > 0.0:
+        nrm = math.sqrt(norm2)
+        u0, u1 = g0 / nrm, g1 / nrm
+    elif a1 < a0:
+        u0, u1 = 0.0, 1.0
+    else:
+        u0, u1 = 1.0, 0.0
+    return u0, u1
+
+
+@njit(cache=True, inline="always")
 def _node2(dm0, dp0, dm1, dp1, J0, L, sig2, lam, dl, c, exact, tab):
     """2-D form of :func:`_node_update` in scalar locals: the differences to x ∓ e_0, x ∓ e_1 and
     the diffusion term ``L`` = σ²/2·Σd; ``tab`` the exact rule's scan constants
@@ -649,16 +667,7 @@ def _node2(dm0, dp0, dm1, dp1, J0, L, sig2, lam, dl, c, exact, tab):
             return u0, u1, s0, s1, G, 2.0 * sig2 + dl * (v1 + v2)
         u0, u1 = (v1, v2) if first else (v2, v1)
     else:
-        g0 = -a0 if a0 < 0.0 else 0.0
-        g1 = -a1 if a1 < 0.0 else 0.0
-        norm2 = g0 * g0 + g1 * g1
-        if norm2 > 0.0:
-            nrm = math.sqrt(norm2)
-            u0, u1 = g0 / nrm, g1 / nrm
-        elif a1 < a0:
-            u0, u1 = 0.0, 1.0
-        else:
-            u0, u1 = 1.0, 0.0
+        u0, u1 = _paper_u2(a0, a1)
     flow = dl * u0 * a0 + dl * u1 * a1
     N = 2.0 * sig2 + dl * (u0 + u1)
     tau = dl * dl / N
@@ -817,18 +826,9 @@ def _paper2_inc(d0, d1, d2, d3, J0, lp, half, two, dl, dd, lam, c, poly):  # pra
     """BJ − J of the paper's rule at a 2-D node (:func:`_node2`'s arithmetic; ``half`` = σ²/2,
     ``two`` = 2σ², ``dd`` = δ², ``lp`` the base's difference sum taken out of the diffusion)."""
     L = half * ((d0 + d1 + d2 + d3) - lp)
-    a0 = d1 if d1 <= d0 else d0
+    a0 = d1 if d1 <= d0 else d0  # _lower's value, without its direction
     a1 = d3 if d3 <= d2 else d2
-    g0 = -a0 if a0 < 0.0 else 0.0
-    g1 = -a1 if a1 < 0.0 else 0.0
-    norm2 = g0 * g0 + g1 * g1
-    if norm2 > 0.0:
-        nrm = math.sqrt(norm2)
-        u0, u1 = g0 / nrm, g1 / nrm
-    elif a1 < a0:
-        u0, u1 = 0.0, 1.0
-    else:
-        u0, u1 = 1.0, 0.0
+    u0, u1 = _paper_u2(a0, a1)
     flow = dl * u0 * a0 + dl * u1 * a1
     N = two + dl * (u0 + u1)
     tau = dd / N
@@ -842,7 +842,7 @@ def _sweeps2_paper(ext, order, nbr, free_flat, sig2, lam, dl, cost, cstride, nsw
     """:func:`_sweeps2` for the paper's rule: :func:`_paper2_inc` per node, with ``expm1`` from
     :func:`_em1_poly` where ``poly``, else ``math.expm1`` (bit for bit :func:`_node2` then)."""
     m = order.size
-    D = PREFETCH_AHEAD
+    D = PREFETCH_AHEAD  # the prefetches in line, as in _sweeps2 (an inlined helper: 20–40 % slower)
     half = 0.5 * sig2
     two = 2.0 * sig2
     dd = dl * dl
