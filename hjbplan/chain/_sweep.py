@@ -804,8 +804,9 @@ def _sweeps(ext, order, nbr, free_flat, n, sig2, lam, dl, cost, exact, nsweeps, 
 #: The sweeps' paper-rule update takes ``expm1(−λτ)`` (τ = δ²/N) from its Taylor polynomial of
 #: degree :data:`EM1_DEGREE` when every node's |λτ| is at most EM1_POLY_MAX (λδ²/(2σ² + δ) ≤
 #: EM1_POLY_MAX, checked once per call; γ = 0.99 on a unit grid: 0.0067 at σ = 0.5): the
-#: truncation is below 3·10⁻¹⁷ of the value there, and the library call was a third of a node's
-#: cost (1024² maze, σ = 0.5: 2 sweeps 80–94 → 53–64 ms). Elsewhere it calls ``math.expm1``. The
+#: truncation is below 3·10⁻¹⁷ of the value there, and the library call was ~15 % of a node's
+#: cost (1024² maze, σ = 0.5, 2 sweeps, the best of 15 interleaved calls: 73–81 → 67–69 ms).
+#: Elsewhere it calls ``math.expm1``. The
 #: sweeps only move the iterate towards the fixed point (the Bellman residual, by
 #: :func:`improve_all`'s exact arithmetic, decides convergence), so a last-bit difference from
 #: :func:`_node2` changes no answer beyond the solve's tolerance.
@@ -936,7 +937,7 @@ def sweep_order(values) -> np.ndarray:
 
     One sort of 64-bit keys (:func:`_pack_order_keys`: the value's order-preserving image with
     the node index in its lowest ⌈log₂ m⌉ bits; NumPy's ``sort`` of integers, vectorised) instead
-    of ``argsort`` (1024² maze, 829,430 nodes: 12–14 ms against 33 ms). Values that agree in all
+    of ``argsort`` (1024² maze, 829,430 nodes: 12–15 ms against 28–33 ms). Values that agree in all
     but those low bits (relative 2^(⌈log₂ m⌉ − 52): 2·10⁻¹⁰ at a million nodes) come in index
     order; the order is a heuristic of the sweeps (upwind first), not part of any answer.
     """

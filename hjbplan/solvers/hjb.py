@@ -65,8 +65,9 @@ NSWEEPS = 2
 #: sweeps, which are skipped where it has met the tolerance (the check is the next step, made
 #: once either way). Elsewhere the course is the same, the sweeps applied as before; the saving
 #: is one sweep call of the finest level (1024²: ~90 ms of 2.4–8 s at σ ≤ 1), the cost where the
-#: check fails one step (~40 ms). On the benchmark maps (1024², σ = 0.5 and 1) the last sweeps
-#: had cut the residual ≤ 2–5×, and every solve ended below tol without them.
+#: check fails one step (~40 ms). The four benchmark families at 1024², σ = 0.5 and 1: taken in
+#: 4 of the 8 solves (their last sweeps had cut the residual 1.2–5×), no count changed; 4096²
+#: maze σ = 0.5: it failed twice (the evaluations alone stalled at 1.9e-10 there).
 SWEEP_CHECK = 100.0
 #: Policy evaluations at σ² >= LAPLACE_SIGMA2·δ are preconditioned by the multigrid of the
 #: Laplace system (Φ's, kept from its solve) instead of a hierarchy built per evaluation: the
