@@ -802,7 +802,7 @@ def _sweeps(ext, order, nbr, free_flat, n, sig2, lam, dl, cost, exact, nsweeps, 
 
 
 #: The sweeps' paper-rule update takes ``expm1(−λτ)`` (τ = δ²/N) from its Taylor polynomial of
-#: degree :data:`EM1_DEGREE` when every node's |λτ| is at most EM1_POLY_MAX (λδ²/(2σ² + δ) ≤
+#: degree 9 (:func:`_em1_poly`) when every node's |λτ| is at most EM1_POLY_MAX (λδ²/(2σ² + δ) ≤
 #: EM1_POLY_MAX, checked once per call; γ = 0.99 on a unit grid: 0.0067 at σ = 0.5): the
 #: truncation is below 3·10⁻¹⁷ of the value there, and the library call was ~15 % of a node's
 #: cost (1024² maze, σ = 0.5, 2 sweeps, the best of 15 interleaved calls: 73–81 → 67–69 ms).
@@ -811,7 +811,6 @@ def _sweeps(ext, order, nbr, free_flat, n, sig2, lam, dl, cost, exact, nsweeps, 
 #: :func:`improve_all`'s exact arithmetic, decides convergence), so a last-bit difference from
 #: :func:`_node2` changes no answer beyond the solve's tolerance.
 EM1_POLY_MAX = 0.08
-EM1_DEGREE = 9
 
 
 @njit(cache=True, inline="always")
@@ -838,15 +837,17 @@ def _paper2_inc(d0, d1, d2, d3, J0, lp, half, two, dl, dd, lam, c, poly):  # pra
 
 
 @njit(cache=True)
-def _sweeps2_paper(ext, order, nbr, free_flat, sig2, lam, dl, cost, cstride, nsweeps, local,
-                   lap, lstride, poly):  # pragma: no cover - compiled
-    """:func:`_sweeps2` for the paper's rule: :func:`_paper2_inc` per node, with ``expm1`` from
-    :func:`_em1_poly` where ``poly``, else ``math.expm1`` (bit for bit :func:`_node2` then)."""
+def _sweeps2_run(ext, order, nbr, free_flat, sig2, lam, dl, cost, cstride, exact, nsweeps, local,
+                 lap, lstride, poly):  # pragma: no cover - compiled
+    """The loop of :func:`_sweeps2`: the paper rule by :func:`_paper2_inc` (``expm1`` from
+    :func:`_em1_poly` where ``poly``, else ``math.expm1``: bit for bit :func:`_node2` then), the
+    exact rule by :func:`_node2`."""
     m = order.size
-    D = PREFETCH_AHEAD  # the prefetches in line, as in _sweeps2 (an inlined helper: 20–40 % slower)
+    D = PREFETCH_AHEAD
     half = 0.5 * sig2
     two = 2.0 * sig2
     dd = dl * dl
+    tab = _scan_table(sig2, lam, dl, True)
     for _ in range(nsweeps):
         for kk in range(m):
             if kk + 2 * D < m:
@@ -865,12 +866,27 @@ def _sweeps2_paper(ext, order, nbr, free_flat, sig2, lam, dl, cost, cstride, nsw
             lp = lap[kk * lstride]
             J0 = ext[x]
             for _l in range(local):
-                inc = _paper2_inc(ext[q0] - J0, ext[q1] - J0, ext[q2] - J0, ext[q3] - J0, J0, lp,
-                                  half, two, dl, dd, lam, c, poly)
+                d0 = ext[q0] - J0
+                d1 = ext[q1] - J0
+                d2 = ext[q2] - J0
+                d3 = ext[q3] - J0
+                if exact:
+                    inc = _node2(d0, d1, d2, d3, J0, half * ((d0 + d1 + d2 + d3) - lp), sig2,
+                                 lam, dl, c, True, tab)[4]
+                else:
+                    inc = _paper2_inc(d0, d1, d2, d3, J0, lp, half, two, dl, dd, lam, c, poly)
                 J0 += inc
                 ext[x] = J0  # at once: a reflecting link is a neighbour that is x itself
                 if abs(inc) < 1e-16:
                     break
+
+
+@njit(cache=True)
+def _sweeps2_paper(ext, order, nbr, free_flat, sig2, lam, dl, cost, cstride, nsweeps, local,
+                   lap, lstride, poly):  # pragma: no cover - compiled
+    """:func:`_sweeps2_run` for the paper's rule with ``poly`` given (tests pin it)."""
+    _sweeps2_run(ext, order, nbr, free_flat, sig2, lam, dl, cost, cstride, False, nsweeps, local,
+                 lap, lstride, poly)
 
 
 @njit(cache=True)
@@ -881,43 +897,10 @@ def _sweeps2(ext, order, nbr, free_flat, sig2, lam, dl, cost, cstride, exact, ns
     the standard form; in the deviation form the base Φ's own difference sum Σ_j (Φ_j − Φ_0) of
     node ``order[kk]`` (given in sweep order: read in the node's order it cost 20 % more), so
     that the term is U's alone, as in :func:`_improve2` (the evaluations' fixed point).
-    The paper's rule runs :func:`_sweeps2_paper` (``expm1`` by polynomial where
-    EM1_POLY_MAX allows), the exact rule :func:`_node2` here."""
-    if not exact:
-        poly = lam * dl * dl <= EM1_POLY_MAX * (2.0 * sig2 + dl)
-        _sweeps2_paper(ext, order, nbr, free_flat, sig2, lam, dl, cost, cstride, nsweeps, local,
-                       lap, lstride, poly)
-        return
-    m = order.size
-    D = PREFETCH_AHEAD
-    tab = _scan_table(sig2, lam, dl, True)
-    for _ in range(nsweeps):
-        for kk in range(m):
-            if kk + 2 * D < m:
-                k2 = order[kk + 2 * D]
-                _prefetch(nbr, k2)
-                _prefetch(free_flat, k2)
-            if kk + D < m:
-                k1 = order[kk + D]
-                _prefetch(ext, free_flat[k1])
-                _prefetch(ext, nbr[k1, 0])
-                _prefetch(ext, nbr[k1, 1])
-            k = order[kk]
-            x = free_flat[k]
-            q0, q1, q2, q3 = nbr[k, 0], nbr[k, 1], nbr[k, 2], nbr[k, 3]
-            c = cost[k * cstride]
-            lp = lap[kk * lstride]
-            for _l in range(local):
-                J0 = ext[x]
-                d0 = ext[q0] - J0
-                d1 = ext[q1] - J0
-                d2 = ext[q2] - J0
-                d3 = ext[q3] - J0
-                inc = _node2(d0, d1, d2, d3, J0, 0.5 * sig2 * ((d0 + d1 + d2 + d3) - lp), sig2,
-                             lam, dl, c, True, tab)[4]
-                ext[x] += inc
-                if abs(inc) < 1e-16:
-                    break
+    The paper's rule takes ``expm1`` by polynomial where EM1_POLY_MAX allows."""
+    poly = (not exact) and lam * dl * dl <= EM1_POLY_MAX * (2.0 * sig2 + dl)
+    _sweeps2_run(ext, order, nbr, free_flat, sig2, lam, dl, cost, cstride, exact, nsweeps, local,
+                 lap, lstride, poly)
 
 
 @njit(cache=True)
@@ -944,17 +927,8 @@ def sweep_order(values) -> np.ndarray:
     v = np.ascontiguousarray(values, dtype=np.float64)
     m = v.size
     bits = max(1, int(m - 1).bit_length())
-    if bits > 40:  # pragma: no cover - 10^12 nodes do not fit in memory anyway
-        return np.argsort(v).astype(np.int64)
     keys = np.empty(m, dtype=np.uint64)
-    if AVAILABLE:
-        _pack_order_keys(v.view(np.uint64), bits, keys)
-    else:  # the same keys in NumPy (callers sweep only with numba; this keeps the function whole)
-        raw = v.view(np.uint64)
-        neg = raw >> np.uint64(63) == 1
-        keys[:] = np.where(neg, ~raw, raw | np.uint64(1 << 63))
-        keys &= ~np.uint64((1 << bits) - 1)
-        keys |= np.arange(m, dtype=np.uint64)
+    _pack_order_keys(v.view(np.uint64), bits, keys)
     keys.sort()
     keys &= np.uint64((1 << bits) - 1)
     return keys.view(np.int64)

@@ -584,13 +584,13 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
         slow_cap = LIN_TOL_CAP_SLOW
     miss_res = None  # the outer residual before the last evaluation that missed, if it did
     misses_hurt = False  # ... and the outer residual did not fall after it: redo misses directly
-    checked = None  # the step of U made already (the end-game check before the sweeps)
+    checked = None  # (step, residual) of U made already (the end-game check before the sweeps)
     for it in range(cap + 1):
         if checked is not None:
-            (u, w, N, inc), checked = checked, None
+            ((u, w, N, inc), res), checked = checked, None
         else:
             u, w, N, inc = prob.step(U)
-        res = prob.residual(N, inc)
+            res = prob.residual(N, inc)
         if fronts and it > 0 and tol < res and res > _local.SLOW * out.hist[-1]:
             # a stall: if its residual sits in a few small boxes, solve them exactly (local.py)
             fixed = _local.front_correction(prob, U, N, inc, res, tol)
@@ -604,10 +604,9 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
                 if res2 < res:
                     U, (u, w, N, inc), res = fixed, again, res2
                     out.local_solves += 1
-                else:
-                    again = None
-                    u, w, N, inc = prob.step(U)
                 del again
+                if u is None:  # fixed not kept: U's step again
+                    u, w, N, inc = prob.step(U)
         del inc
         if miss_res is not None and not res < miss_res:
             misses_hurt = True
@@ -666,8 +665,10 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
             if final and res <= SWEEP_CHECK * tol:
                 # likely the last evaluation: if it met the tolerance by itself, no sweeps (the
                 # step is the next iteration's, which records the convergence)
-                checked = prob.step(U)
-                if prob.residual(checked[2], checked[3]) <= tol:
+                step = prob.step(U)
+                checked = (step, prob.residual(step[2], step[3]))
+                del step
+                if checked[1] <= tol:
                     continue
                 checked = None
             U = prob.sweep(U, nsweeps)
