@@ -39,6 +39,45 @@ def test_a_met_warm_start_is_redone_until_the_bellman_residual_converges(loose_e
 
 
 @pytest.mark.parametrize("linear_solver", SOLVERS)
+def test_a_redo_near_the_tolerance_aims_only_as_far_as_the_outer_test_needs(loose_evaluations,
+                                                                           monkeypatch,
+                                                                           linear_solver):
+    # the last continuation starts from a Bellman residual 5–7× the tolerance: it is solved to
+    # LIN_TOL_REDO_AIM·tol/residual of its start (0.04–0.06×), not LIN_TOL_REDO (0.01×), in fewer
+    # Krylov iterations than the old rule took, and the solve still converges to the same answer
+    w = mapgen.random_map(100, 0.3, 0)
+    kw = dict(sigma=0.5, gamma=0.99, linear_solver=linear_solver, multilevel=False,
+              max_iter=40, tol=1e-11)
+    evaluate = hjb._Problem.evaluate
+
+    def runs(aim):
+        monkeypatch.setattr(hjb, "LIN_TOL_REDO_AIM", aim)
+        redos = []
+
+        def spy(self, U, system, ls, tol, cache=None, max_iter=100):
+            out = evaluate(self, U, system, ls, tol, cache, max_iter)
+            if max_iter == hjb.LIN_TOL_REDO_ITERS:
+                redos.append((tol, out[1].residuals[0], out[1].iterations))
+            return out
+
+        monkeypatch.setattr(hjb._Problem, "evaluate", spy)
+        got = solve_hjb(w, **kw)
+        monkeypatch.setattr(hjb._Problem, "evaluate", evaluate)
+        return got, redos
+
+    got, redos = runs(hjb.LIN_TOL_REDO_AIM)
+    old, old_redos = runs(0.0)
+    assert got.converged and got.residuals[-1] <= 1e-11
+    (tol, start, its), (old_tol, old_start, old_its) = redos[-1], old_redos[-1]
+    assert start == old_start and tol > 3 * hjb.LIN_TOL_REDO * start  # the aim applied there
+    assert old_tol == pytest.approx(hjb.LIN_TOL_REDO * start)
+    assert its < old_its
+    ref = solve_hjb(w, sigma=0.5, gamma=0.99, linear_solver="direct", multilevel=False,
+                    tol=1e-12)
+    np.testing.assert_allclose(got.value, ref.value, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("linear_solver", SOLVERS)
 def test_without_the_redo_the_same_solve_stalls(loose_evaluations, monkeypatch, linear_solver):
     # the control experiment: the redo switched off, the loose evaluations leave PI stuck
     monkeypatch.setattr(hjb, "LIN_TOL_MIN", np.inf)

@@ -178,6 +178,14 @@ DEEP_J = 1e-5
 DEEP_LOW = 10.0
 DEEP_SHARE = 0.05
 LIN_TOL_REDO = 1e-2
+#: ... or only to max(LIN_TOL_REDO, LIN_TOL_REDO_AIM·tol/residual) × its start where the scaled
+#: Bellman residual is already within tol/LIN_TOL_REDO·LIN_TOL_REDO_AIM of the tolerance: there
+#: the outer residual falls in proportion to the linear one (the paper rule on the 1024²
+#: longmaze at σ = 0.5: 3.4× on the linear, 5× on the outer), and a cut to ~0.3·tol is all the
+#: last evaluation needs. Five of 26 solves of the families at 1024² (σ = 0.5 to 3, both rules)
+#: ended on such a continuation from 1.1e-10 to 3.4e-10, each 3–8 BiCGStab iterations to 1e-2 of
+#: its start (0.28–0.81 s).
+LIN_TOL_REDO_AIM = 0.3
 LIN_TOL_MIN = 1e-14
 LIN_TOL_REDO_ITERS = 30
 Formulation = Literal["auto", "standard", "deviation"]
@@ -640,8 +648,8 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
                 and info.residuals[0] >= 10 * LIN_TOL_MIN):
             # the warm start already met the tolerance: continue (its info stands: it met its
             # tolerance; the continuation, capped, is kept where it lowered the residual)
-            U_more, more = prob.evaluate(U_new, system, linear_solver,
-                                         max(LIN_TOL_REDO * info.residuals[0], LIN_TOL_MIN),
+            redo = max(LIN_TOL_REDO, LIN_TOL_REDO_AIM * tol / res) * info.residuals[0]
+            U_more, more = prob.evaluate(U_new, system, linear_solver, max(redo, LIN_TOL_MIN),
                                          lin_cache, max_iter=LIN_TOL_REDO_ITERS)
             if more.residuals and more.residuals[-1] < info.residuals[-1]:
                 U_new = U_more
