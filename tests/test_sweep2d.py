@@ -94,6 +94,30 @@ def test_exact_theta_is_the_dense_minimum(seed):
         assert G <= best + 1e-15 * scale, (args, G, best)
 
 
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_sweeps_exact_update_is_the_dense_minimum_without_the_paper_candidate(seed):
+    # the sweeps' exact-rule update (_exact2_inc) drops the paper direction as a candidate: it is
+    # still the minimum over θ (against the dense scan), and the improvement step's value at the
+    # node (_node2, with the candidate) to round-off, never below it
+    rng = np.random.default_rng(10 + seed)
+    for _ in range(150):
+        lu = lambda a, b: 10 ** rng.uniform(a, b)  # noqa: E731
+        d = rng.normal(size=4) * lu(-3, 1)
+        sig2, lam, dl = lu(-3, 2), lu(-3, 0.5), lu(-1, 0.5)
+        c = float(rng.choice([0.0, lu(-3, 1)]))
+        J0 = float(rng.normal() * lu(-2, 1))
+        L = 0.5 * sig2 * float(d.sum())
+        tab = _sweep._scan_table(sig2, lam, dl, True)
+        got = _sweep._exact2_inc(*d, J0, L, sig2, lam, dl, c, tab)
+        a = np.minimum(d[0::2], d[1::2])
+        args = (float(a.min()), float(a.max()), L, J0, sig2, lam, dl, c)
+        best = _dense_min(args)
+        _, scale = _objective(np.linspace(0.0, np.pi / 4, 9), *args)
+        assert abs(got - best) <= 1e-15 * scale.max() + 1e-300, (args, got, best)
+        withp = _sweep._node2(*d, J0, L, sig2, lam, dl, c, True, tab)[4]
+        assert withp <= got <= withp + 1e-15 * scale.max()
+
+
 def test_the_multi_minimum_instances_have_several_minima():
     """MULTI above exercises the scan-by-values path: its objectives really have two minima."""
     th = np.linspace(0.0, np.pi / 4, 2001)

@@ -836,6 +836,21 @@ def _paper2_inc(d0, d1, d2, d3, J0, lp, half, two, dl, dd, lam, c, poly):  # pra
     return c * tau + em1 * J0 + (1.0 + em1) * (L + flow) / N
 
 
+@njit(cache=True, inline="always")
+def _exact2_inc(d0, d1, d2, d3, J0, L, sig2, lam, dl, c, tab):  # pragma: no cover - compiled
+    """BJ − J of the exact rule at a 2-D node for the sweeps: :func:`_node2`'s value without the
+    paper's direction as a candidate (σ > 0). That candidate guards the improvement step's
+    minimiser; it never won by more than round-off in a sweep (1024² room, σ = 1: the swept
+    fields agree to 1.1e-16 after 2 sweeps) and cost ~10 % of the kernel (its square root,
+    division and exponential)."""
+    if sig2 == 0.0:
+        return _node2(d0, d1, d2, d3, J0, L, sig2, lam, dl, c, True, tab)[4]
+    a0 = d1 if d1 <= d0 else d0
+    a1 = d3 if d3 <= d2 else d2
+    dc1, dc2 = (a0, a1) if a0 <= a1 else (a1, a0)
+    return _exact_theta_t(tab, dc1, dc2, L, J0, sig2, lam, dl, c, False)[2]
+
+
 @njit(cache=True)
 def _sweeps2_run(ext, order, nbr, free_flat, sig2, lam, dl, cost, cstride, exact, nsweeps, local,
                  lap, lstride, poly):  # pragma: no cover - compiled
@@ -871,8 +886,8 @@ def _sweeps2_run(ext, order, nbr, free_flat, sig2, lam, dl, cost, cstride, exact
                 d2 = ext[q2] - J0
                 d3 = ext[q3] - J0
                 if exact:
-                    inc = _node2(d0, d1, d2, d3, J0, half * ((d0 + d1 + d2 + d3) - lp), sig2,
-                                 lam, dl, c, True, tab)[4]
+                    inc = _exact2_inc(d0, d1, d2, d3, J0, half * ((d0 + d1 + d2 + d3) - lp),
+                                      sig2, lam, dl, c, tab)
                 else:
                     inc = _paper2_inc(d0, d1, d2, d3, J0, lp, half, two, dl, dd, lam, c, poly)
                 J0 += inc
