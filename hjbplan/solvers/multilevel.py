@@ -224,15 +224,20 @@ def _upsample(a: NDArray, shape: tuple[int, ...]) -> NDArray:
 def keeps_topology(fine: World, coarse: World) -> bool:
     """No coarse region cut off from the goals where the fine one reaches them, and at most
     ``MAX_LOST`` of the goal-reaching fine cells under coarse obstacles."""
-    rf = _reaching(fine)
+    return _keeps(_reaching(fine), coarse)[0]
+
+
+def _keeps(rf: NDArray[np.bool_], coarse: World) -> tuple[bool, NDArray[np.bool_] | None]:
+    """:func:`keeps_topology` from the fine world's :func:`_reaching` cells ``rf``; also returns
+    the coarse world's (the next level's ``rf``: each level's is computed once)."""
     if not rf.any():
-        return False
+        return False, None
     rc = _reaching(coarse)
-    cut = _upsample(coarse.free & ~rc, fine.shape) & rf
+    cut = _upsample(coarse.free & ~rc, rf.shape) & rf
     if cut.any():
-        return False
-    lost = _upsample(coarse.obstacle, fine.shape) & rf
-    return lost.sum() <= MAX_LOST * rf.sum()
+        return False, rc
+    lost = _upsample(coarse.obstacle, rf.shape) & rf
+    return bool(lost.sum() <= MAX_LOST * rf.sum()), rc
 
 
 def _up2(a: NDArray, n: int, axis: int) -> NDArray:
@@ -283,9 +288,11 @@ def hierarchy(world: World, running_cost: NDArray[np.float64] | None, sigma: flo
     c = np.zeros(world.shape) if running_cost is None else np.where(world.free, running_cost, 0.0)
     levels = []
     cur = world
+    reach = None  # _reaching(cur), carried from the level before
     while int(cur.free.sum()) > COARSEST_CELLS and min(cur.shape) >= 8:
         nxt, c = coarsen(cur, c)
-        if not keeps_topology(cur, nxt):
+        ok, reach = _keeps(_reaching(cur) if reach is None else reach, nxt)
+        if not ok:
             break
         sig = level_sigma(sigma, world.spacing, nxt.spacing)
         if sig == 0.0 and gamma == 1.0:
