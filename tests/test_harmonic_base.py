@@ -126,3 +126,46 @@ def test_the_base_is_solved_by_cg_and_phi_by_conjugate_residuals(maze, monkeypat
     solve_hjb(maze, sigma=50.0, gamma=0.99)
     solve_hjb(maze, sigma=50.0, gamma=0.99, formulation="deviation")
     assert calls == [(hjb.HARMONIC_BASE_TOL, "cg+mg"), (1e-12, "cr+mg")]
+
+
+def test_the_base_is_the_screened_laplacian_on_its_red_black_grid(maze, monkeypatch):
+    """The base carries the discount: its system is the unit Laplacian with the diagonal shifted by
+    ``hjb.base_shift`` (the chain's rows without the advective weights), solved on the red–black
+    grid form like Φ (its hierarchy, the shift included, then preconditions the evaluations). It
+    lies closer to J than Φ does, and the solve needs fewer evaluations from it (γ = 0.9: the
+    screening length √(σ²/2λ) ≈ 109 cells is within this 180² map)."""
+    import math
+
+    import scipy.sparse.linalg as spla
+
+    from hjbplan.solvers import harmonic
+    from hjbplan.stencil import build_stencil
+
+    calls = []
+    real = hjb.linear_potential
+
+    def spy(world, st, *, tol, **kw):
+        x, info = real(world, st, tol=tol, **kw)
+        calls.append((kw.get("shift", 0.0), x, info))
+        return x, info
+
+    monkeypatch.setattr(hjb, "linear_potential", spy)
+    kw = dict(sigma=50.0, gamma=0.9)
+    got = solve_hjb(maze, **kw)
+    (shift, base, info), = calls
+    lam = -math.log(0.9)
+    assert shift == hjb.base_shift(50.0, lam, 1.0, 2)
+    assert shift == pytest.approx(4 * math.expm1(lam / (2 * 50.0**2)), rel=1e-15) and shift > 0
+    assert info.hierarchy.grid_form is not None  # the red–black path, not the stencil form
+    st = build_stencil(maze)
+    diag, W, rhs, _ = harmonic._system(maze, st)
+    A = linalg.stencil_csr(diag + shift, W, st.col)
+    assert np.linalg.norm(rhs - A @ base) <= hjb.HARMONIC_BASE_TOL * np.linalg.norm(rhs)
+    exact = spla.spsolve(A.tocsc(), rhs)
+    phi = solve_harmonic(maze, tol=1e-12).value.ravel()[st.free_flat]
+    J = got.value.ravel()[st.free_flat]
+    assert np.linalg.norm(J - exact) < 0.25 * np.linalg.norm(J - phi)
+    monkeypatch.setattr(hjb, "base_shift", lambda *a: 0.0)  # the unscreened base Φ̃ of round 22
+    old = solve_hjb(maze, **kw)
+    assert got.converged and old.converged and got.iterations < old.iterations
+    np.testing.assert_allclose(got.value, old.value, rtol=0, atol=1e-9)

@@ -40,14 +40,17 @@ def _rb_sweep(A, x, b, colours, order):
             x[i] += (b[i] - A[i] @ x) / A[i, i]
 
 
+@pytest.mark.parametrize("shift", [0.0, 0.37])  # the unit Laplacian and a screened one (d = 4.37)
 @pytest.mark.parametrize("shape", [(17, 22), (20, 15)])  # an odd width pads one column more
-def test_red_black_kernels_against_naive_sweeps(shape):
+def test_red_black_kernels_against_naive_sweeps(shape, shift):
     free, diag, W, col, _, rng = _unit_laplacian(shape, 1)
+    diag = diag + shift
+    d = 4.0 + shift
     m = diag.size
     A = naive_csr(diag, W, col)
     agg, nc = _aggregates(free, m, rng)
-    ok, pos, q, aggR = K.rb_layout(free, diag, W, col.astype(np.int32), agg)
-    assert ok
+    ok, pos, q, aggR = K.rb_layout(free, diag, W, col.astype(np.int32), agg, d)
+    assert ok and set(np.unique(q)) == {0.0, 1.0 / d}
     kk, jj = np.nonzero(free)
     colours = (kk + jj) % 2
     b = rng.normal(size=m)
@@ -65,21 +68,21 @@ def test_red_black_kernels_against_naive_sweeps(shape):
         xg = np.zeros(q.shape)
         rc = np.full(nc, np.nan)
         tmp = np.zeros(q.shape[2])
-        M.rb_forward_restrict(q, bg, xg, aggR, rc, tmp)
+        M.rb_forward_restrict(q, bg, xg, aggR, rc, tmp, d)
         np.testing.assert_allclose(xg.ravel()[pos], x1, rtol=1e-13, atol=1e-13)
         np.testing.assert_allclose(rc, rc_ref, rtol=1e-12, atol=1e-12)
         assert np.count_nonzero(xg) == np.count_nonzero(xg.ravel()[pos])  # 0 off the free cells
         y = np.zeros(q.shape)
         xg_np = xg.copy()
-        M.rb_backward(q, bg, xg_np, aggR, xc, tmp)  # the same sweep without the product
-        M.rb_backward_matvec(q, bg, xg, aggR, xc, y, tmp)
+        M.rb_backward(q, bg, xg_np, aggR, xc, tmp, d)  # the same sweep without the product
+        M.rb_backward_matvec(q, bg, xg, aggR, xc, y, tmp, d)
         np.testing.assert_array_equal(xg_np, xg)  # bit for bit
         np.testing.assert_allclose(xg.ravel()[pos], x2, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(y.ravel()[pos], A @ x2, rtol=1e-12, atol=1e-12)
         assert np.count_nonzero(y) == np.count_nonzero(y.ravel()[pos])
         r = np.full(q.shape, np.nan)
         r[:, 0], r[:, -1] = 0.0, 0.0  # the padding rows are never written (the callers zero them)
-        rr = M.rb_residual_norm(q, bg, xg, r, tmp)
+        rr = M.rb_residual_norm(q, bg, xg, r, tmp, d)
         np.testing.assert_allclose(r.ravel()[pos], b - A @ x2, rtol=1e-12, atol=1e-12)
         assert rr == pytest.approx(np.sum((b - A @ x2) ** 2), rel=1e-12)
 
@@ -101,6 +104,12 @@ def test_red_black_layout_only_for_the_unit_laplacian():
         d2 = diag.copy()
         d2[3] = 3.0  # a reflecting wall next to one cell
         assert not M.rb_layout(free, d2, W, col, agg)[0]
+        # a screened Laplacian: one diagonal d on every cell (q = 1/d), and only that d
+        assert M.rb_layout(free, diag + 0.5, W, col, agg, 4.5)[0]
+        assert not M.rb_layout(free, diag + 0.5, W, col, agg)[0]
+        d3 = diag + 0.5
+        d3[5] = 4.6
+        assert not M.rb_layout(free, d3, W, col, agg, 4.5)[0]
         W2 = W.copy()
         W2[np.flatnonzero(col[:, 3] >= 0)[0], 3] = 0.5  # a weighted link
         assert not M.rb_layout(free, diag, W2, col, agg)[0]

@@ -266,7 +266,9 @@ stencil_residual_restrict = by_width(
 # row of one colour then reads its four neighbours at unit stride in the other colour, so a
 # half-sweep is a straight vectorised loop with no dependency chain and no branch: no ``col``,
 # ``W`` or ``diag`` is read at all. ``q`` (same layout) is 1/4 on the free cells, 0 elsewhere,
-# so ``q · (b + Σ neighbours)`` keeps every non-free cell at 0. Only the red cells of the
+# so ``q · (b + Σ neighbours)`` keeps every non-free cell at 0. The kernels take the diagonal
+# ``d`` (4 by default) and then ``q`` = 1/d: the screened Laplacian dI − Σ neighbours (d > 4) of
+# the harmonic base of large-σ policy iteration (:mod:`hjbplan.solvers.hjb`). Only the red cells of the
 # aggregate map ``aggR[k, h]`` are used (see :func:`rb_forward_restrict`).
 @njit(cache=True, inline="always")
 def _rb_update(out, q, b, c, up, dn, left, n):  # pragma: no cover - compiled
@@ -292,11 +294,11 @@ def _rb_nsum(out, c, up, dn, left, n):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def rb_forward_restrict(q, b, x, aggR, rc, tmp):  # pragma: no cover - compiled
+def rb_forward_restrict(q, b, x, aggR, rc, tmp, d=4.0):  # pragma: no cover - compiled
     """x = one red–black Gauss–Seidel sweep from x = 0 (red, then black) and rc = Pᵀ(b − A x).
 
-    After it the black residual is 0 and the red one is the sum of the black neighbours (b − 4x
-    is exactly 0 on a red cell: x = b/4), so only red cells are restricted. One pass down the
+    After it the black residual is 0 and the red one is the sum of the black neighbours (b − dx
+    is 0 on a red cell: x = b/d), so only red cells are restricted. One pass down the
     rows: red row k, black row k − 1 (its red neighbours are final), restriction of red row k − 2
     (its black neighbours are final). ``tmp``: a work row of ``q.shape[2]``.
     """
@@ -316,11 +318,11 @@ def rb_forward_restrict(q, b, x, aggR, rc, tmp):  # pragma: no cover - compiled
             _rb_nsum(tmp, xb[kr], xb[kr - 1], xb[kr + 1], kr % 2 == 0, n)
             qk, ak = q[0, kr], aggR[kr]
             for h in range(n):
-                rc[ak[h]] += (4.0 * qk[h]) * tmp[h]
+                rc[ak[h]] += (d * qk[h]) * tmp[h]
 
 
 @njit(cache=True, inline="always")
-def _rb_backward(q, b, x, aggR, xc, y, tmp, with_y):  # pragma: no cover - compiled
+def _rb_backward(q, b, x, aggR, xc, y, tmp, with_y, d):  # pragma: no cover - compiled
     """x += P xc, then one red–black sweep in the reverse colour order (black, then red), and
     with ``with_y`` y = A x, in one pass down the rows.
 
@@ -334,7 +336,7 @@ def _rb_backward(q, b, x, aggR, xc, y, tmp, with_y):  # pragma: no cover - compi
         if k <= ny2 - 2:
             qk, ak, xk = q[0, k], aggR[k], xr[k]
             for h in range(n):
-                xk[h] += (4.0 * qk[h]) * xc[ak[h]]
+                xk[h] += (d * qk[h]) * xc[ak[h]]
         kb = k - 1
         if 1 <= kb <= ny2 - 2:
             _rb_update(xb[kb], q[1, kb], b[1, kb], xr[kb], xr[kb - 1], xr[kb + 1], kb % 2 == 1, n)
@@ -347,7 +349,7 @@ def _rb_backward(q, b, x, aggR, xc, y, tmp, with_y):  # pragma: no cover - compi
                 for h in range(n):
                     xi = qk[h] * (bk[h] + tmp[h])
                     xk[h] = xi
-                    yk[h] = (4.0 * qk[h]) * (4.0 * xi - tmp[h])
+                    yk[h] = (d * qk[h]) * (d * xi - tmp[h])
             else:
                 for h in range(n):
                     xk[h] = qk[h] * (bk[h] + tmp[h])
@@ -356,25 +358,25 @@ def _rb_backward(q, b, x, aggR, xc, y, tmp, with_y):  # pragma: no cover - compi
             _rb_nsum(tmp, xr[ky], xr[ky - 1], xr[ky + 1], ky % 2 == 1, n)
             qk, xk, yk = q[1, ky], xb[ky], y[1, ky]
             for h in range(n):
-                yk[h] = (4.0 * qk[h]) * (4.0 * xk[h] - tmp[h])
+                yk[h] = (d * qk[h]) * (d * xk[h] - tmp[h])
 
 
 @njit(cache=True)
-def rb_backward_matvec(q, b, x, aggR, xc, y, tmp):  # pragma: no cover - compiled
+def rb_backward_matvec(q, b, x, aggR, xc, y, tmp, d=4.0):  # pragma: no cover - compiled
     """x += P xc, one red–black sweep (black, then red) and y = A x, in one pass down the rows
     (:func:`_rb_backward`)."""
-    _rb_backward(q, b, x, aggR, xc, y, tmp, True)
+    _rb_backward(q, b, x, aggR, xc, y, tmp, True, d)
 
 
 @njit(cache=True)
-def rb_backward(q, b, x, aggR, xc, tmp):  # pragma: no cover - compiled
+def rb_backward(q, b, x, aggR, xc, tmp, d=4.0):  # pragma: no cover - compiled
     """:func:`rb_backward_matvec` without the product ``y = A x`` (the Laplace preconditioners of
     nonsymmetric systems multiply by their own operator and drop it): the same x bit for bit."""
-    _rb_backward(q, b, x, aggR, xc, x, tmp, False)
+    _rb_backward(q, b, x, aggR, xc, x, tmp, False, d)
 
 
 @njit(cache=True)
-def rb_residual_norm(q, b, x, r, tmp):  # pragma: no cover - compiled
+def rb_residual_norm(q, b, x, r, tmp, d=4.0):  # pragma: no cover - compiled
     """r = b − A x on the red–black grid (0 off the free cells); return ||r||²."""
     ny2, n = q.shape[1], q.shape[2]
     acc = 0.0
@@ -384,23 +386,25 @@ def rb_residual_norm(q, b, x, r, tmp):  # pragma: no cover - compiled
             _rb_nsum(tmp, xo[k], xo[k - 1], xo[k + 1], (k + c) % 2 == 0, n)
             qk, bk, xk, rk = q[c, k], b[c, k], x[c, k], r[c, k]
             for h in range(n):
-                v = (4.0 * qk[h]) * (bk[h] - 4.0 * xk[h] + tmp[h])
+                v = (d * qk[h]) * (bk[h] - d * xk[h] + tmp[h])
                 rk[h] = v
                 acc += v * v
     return acc
 
 
 @njit(cache=True)
-def rb_layout(free, diag, W, col, agg):  # pragma: no cover - compiled
+def rb_layout(free, diag, W, col, agg, dg=4.0):  # pragma: no cover - compiled
     """The red–black grid of a stencil-form operator on the 2-D grid ``free`` (ny, nx), if it is
-    the unit 5-point Laplacian: diag 4, ``col`` the plain (non-periodic) grid neighbours among the
-    free cells, weight 1 on each. Returns ``(ok, pos, q, aggR)``: the flat red–black position of
-    each unknown, q = 1/4 on the free cells (else 0), ``agg`` (level 0 → 1) on the red cells
+    the unit 5-point Laplacian: diag ``dg`` (4; more for a screened one), ``col`` the plain
+    (non-periodic) grid neighbours among the free cells, weight 1 on each. Returns
+    ``(ok, pos, q, aggR)``: the flat red–black position of each unknown, q = 1/dg on the free
+    cells (else 0), ``agg`` (level 0 → 1) on the red cells
     (aggregate 0 elsewhere, where q = 0 multiplies it away); empty arrays when not ``ok``.
     """
     ny, nx = free.shape
     m = diag.shape[0]
     ny2 = ny + 2
+    qd = 1.0 / dg
     n = (nx + 3) // 2
     bad = (np.zeros(0, np.int64), np.zeros((2, 0, 0)), np.zeros((0, 0), np.int32))
     if m >= 2**31 - 1:  # int32 unknown indices (col is int32 here anyway)
@@ -422,7 +426,7 @@ def rb_layout(free, diag, W, col, agg):  # pragma: no cover - compiled
             i = idx[k * nx + j]
             if i < 0:
                 continue
-            if diag[i] != 4.0:
+            if diag[i] != dg:
                 return (False,) + bad
             for d in range(4):
                 kk = k + (d == 1) - (d == 0)
@@ -435,7 +439,7 @@ def rb_layout(free, diag, W, col, agg):  # pragma: no cover - compiled
             c = (k + j) % 2  # padded (k + 1, j + 1): the same parity
             h = (j + 1) // 2
             pos[i] = (c * ny2 + k + 1) * n + h
-            q[c, k + 1, h] = 0.25
+            q[c, k + 1, h] = qd
             if c == 0:
                 aggR[k + 1, h] = agg[i]
     return True, pos, q, aggR

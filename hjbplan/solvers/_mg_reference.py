@@ -390,47 +390,47 @@ def _rb_colour(shape):
     return (np.arange(ny2)[:, None] + np.arange(2 * n)[None, :]) % 2 == 1
 
 
-def rb_forward_restrict(q, b, x, aggR, rc, tmp):
+def rb_forward_restrict(q, b, x, aggR, rc, tmp, d=4.0):
     G, B = _rb_full(q), _rb_full(b)
     black = _rb_colour(q.shape)
     X = np.where(black, 0.0, G * B)
     X = np.where(black, G * (B + _rb_nbsum(X)), X)
     x[...] = _rb_back(X, q.shape)
-    r = 4.0 * q[0] * _rb_back(_rb_nbsum(np.where(black, X, 0.0)), q.shape)[0]
+    r = d * q[0] * _rb_back(_rb_nbsum(np.where(black, X, 0.0)), q.shape)[0]
     rc[:] = 0.0
     np.add.at(rc, aggR.ravel(), r.ravel())
 
 
-def rb_backward_matvec(q, b, x, aggR, xc, y, tmp):
+def rb_backward_matvec(q, b, x, aggR, xc, y, tmp, d=4.0):
     G, B = _rb_full(q), _rb_full(b)
     black = _rb_colour(q.shape)
-    x[0] += 4.0 * q[0] * xc[aggR]
+    x[0] += d * q[0] * xc[aggR]
     X = _rb_full(x)
     X = np.where(black, G * (B + _rb_nbsum(X)), X)
     X = np.where(black, X, G * (B + _rb_nbsum(X)))
     x[...] = _rb_back(X, q.shape)
-    y[...] = _rb_back(4.0 * G * (4.0 * X - _rb_nbsum(X)), q.shape)
+    y[...] = _rb_back(d * G * (d * X - _rb_nbsum(X)), q.shape)
 
 
-def rb_backward(q, b, x, aggR, xc, tmp):
+def rb_backward(q, b, x, aggR, xc, tmp, d=4.0):
     y = np.zeros_like(x)
-    rb_backward_matvec(q, b, x, aggR, xc, y, tmp)
+    rb_backward_matvec(q, b, x, aggR, xc, y, tmp, d)
 
 
-def rb_residual_norm(q, b, x, r, tmp):
+def rb_residual_norm(q, b, x, r, tmp, d=4.0):
     G, B, X = _rb_full(q), _rb_full(b), _rb_full(x)
-    r[...] = _rb_back(4.0 * G * (B - 4.0 * X + _rb_nbsum(X)), q.shape)
+    r[...] = _rb_back(d * G * (B - d * X + _rb_nbsum(X)), q.shape)
     return float(np.sum(r * r))
 
 
-def rb_layout(free, diag, W, col, agg):
+def rb_layout(free, diag, W, col, agg, dg=4.0):
     ny, nx = free.shape
     m = diag.shape[0]
     ny2, n = ny + 2, (nx + 3) // 2
     bad = (False, np.zeros(0, np.int64), np.zeros((2, 0, 0)), np.zeros((0, 0), np.int32))
     idx = np.full((ny, nx), -1, np.int64)
     idx[free] = np.arange(np.count_nonzero(free))
-    if np.count_nonzero(free) != m or W.shape[1] != 4 or np.any(diag != 4.0):
+    if np.count_nonzero(free) != m or W.shape[1] != 4 or np.any(diag != dg):
         return bad
     pad = np.pad(idx, 1, constant_values=-1)
     kk, jj = np.nonzero(free)
@@ -441,7 +441,7 @@ def rb_layout(free, diag, W, col, agg):
     h = (jj + 1) // 2
     pos = (c * ny2 + kk + 1) * n + h
     q = np.zeros((2, ny2, n))
-    q.ravel()[pos] = 0.25
+    q.ravel()[pos] = 1.0 / dg
     aggR = np.zeros((ny2, n), np.int32)
     red = c == 0
     aggR[kk[red] + 1, h[red]] = agg[red]

@@ -237,14 +237,17 @@ def solve_harmonic(
 
 def linear_potential(world: World, st: Stencil, *, tol: float, initial=None,
                      linear_solver: LinearMethod = "auto", max_iter: int = 500, cache=None,
-                     minimise="residual"):
+                     minimise="residual", shift: float = 0.0):
     """Φ^δ on the free nodes by one linear solve of the harmonic system, and its LinearInfo
     (no validation: ``solve_harmonic`` and the deviation formulation of ``solve_hjb`` call it).
     ``cache``: a dict that receives the multigrid hierarchy of the system (``"hierarchy"``),
     which ``solve_hjb`` reuses as the preconditioner of its evaluations at large σ.
     ``minimise``: see :func:`~hjbplan.solvers.linalg.solve_stencil_system` (``"energy"`` for
-    ``solve_hjb``'s loosely solved harmonic base)."""
+    ``solve_hjb``'s loosely solved harmonic base). ``shift`` ≥ 0 is added to the diagonal: the
+    screened system (the discounted base of ``solve_hjb``, ``hjb.base_shift``)."""
     diag, W, rhs, _ = _system(world, st)
+    if shift:
+        diag = diag + shift
     return solve_stencil_system(world.shape, world.free, diag, W, st.col, rhs, initial=initial,
                                 tol=tol, linear_solver=linear_solver, symmetric=True,
                                 max_iter=max_iter, cache=cache, minimise=minimise)

@@ -25,6 +25,7 @@ so ``max|J_σ − Φ|`` ~ σ⁻² is resolved with relative precision up to σ =
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Literal
@@ -97,6 +98,22 @@ DEVIATION_SIGMA2 = 50.0
 #: σ = 100: tol >= 1e-10).
 HARMONIC_BASE_TOL = 1e-6
 HARMONIC_BASE_ROUNDOFF = 1e-14
+
+
+def base_shift(sigma: float, lam: float, spacing: float, ndim: int) -> float:
+    """The diagonal shift that makes the harmonic base's system the chain's without advection.
+
+    A node's evaluation row without the advective weights is e^(λτ)·J = the mean of its 2n
+    neighbours, τ = δ²/(nσ²): on the unit Laplacian (diag 2n) that is the diagonal shifted by
+    ``2n·expm1(λδ²/(nσ²))``. The base then carries the discount, which over the screening length
+    √(σ²/2λ) (1024² maps, γ = 0.99, σ = 50: ~350 cells) moves J far from Φ, and the first
+    evaluation starts from a right-hand side that is mostly the advective part. Its hierarchy
+    preconditions the evaluations (``laplace_preconditioner``), the discount included. 1024²,
+    γ = 0.99, σ = 10 / 20 / 50 / 100 (screened base against Φ̃, the other families the same or
+    one fewer): the maze's evaluations 6 / 5 / 4 / 3 → 4 / 4 / 3 / 3, room's 6 / 5 / 4 / 4 →
+    5 / 4 / 3 / 3, random's BiCGStab iterations 9 / 9 / 9 / 9 → 7 / 8 / 8 / 8.
+    """
+    return 2.0 * ndim * math.expm1(lam * spacing**2 / (ndim * sigma**2))
 #: Largest σ (and δ) accepted: σ² must stay far from float64 overflow (σ ≈ 1.3e154).
 MAX_SIGMA = 1e150
 #: A policy evaluation whose linear solve misses its tolerance is redone by sparse LU when the
@@ -309,7 +326,8 @@ class _Problem:
             # iterate at 1e-6 keeps less smooth error than conjugate residuals' (2048² maze,
             # σ = 50: the same 4 evaluations, but 4 + 8 BiCGStab iterations in the first two
             # from the conjugate-residual base against 5 + 4: 6.2–6.6 against 5.2 s)
-            base, _ = self._potential(base_tol, minimise="energy")
+            base, _ = self._potential(base_tol, minimise="energy",
+                                      shift=base_shift(sigma, self.p.lam, self.delta, world.ndim))
             if not np.all(np.isfinite(base)):
                 base = np.where(world.free, 0.0, world.cost)
         else:
@@ -325,12 +343,14 @@ class _Problem:
         self._lap_phi = None  # the deviation form's _dbase_sum (Φ's), made for its sweeps
         self.coarse_levels = 0  # set by multilevel.coarse_start when its start is used
 
-    def _potential(self, tol, minimise="residual"):
+    def _potential(self, tol, minimise="residual", shift=0.0):
         """Φ solved to ``tol`` as a full field (boundary cells hold C) and its LinearInfo; its
-        hierarchy is kept for :meth:`laplace_preconditioner`."""
+        hierarchy is kept for :meth:`laplace_preconditioner`. ``shift``: see
+        :func:`base_shift` (the screened system; 0: Φ itself)."""
         world, st = self.world, self.st
         cache: dict = {}
-        x, info = linear_potential(world, st, tol=tol, cache=cache, minimise=minimise)
+        x, info = linear_potential(world, st, tol=tol, cache=cache, minimise=minimise,
+                                   shift=shift)
         self._laplace_h = cache.get("hierarchy")
         phi = np.array(world.cost, dtype=float)
         phi.ravel()[st.free_flat] = x

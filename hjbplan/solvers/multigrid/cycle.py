@@ -140,12 +140,13 @@ def two_grid(K, h, lvl, fine, b, x, y=None):
     if isinstance(fine, RedBlackFine) and lvl == 0:  # the red–black grid (flat vectors)
         shp = fine.q.shape
         b3, x3 = b.reshape(shp), x.reshape(shp)
-        K.rb_forward_restrict(fine.q, b3, x3, fine.aggR, bc, fine.tmp)
+        K.rb_forward_restrict(fine.q, b3, x3, fine.aggR, bc, fine.tmp, fine.d)
         _coarse_solve(K, h, 1, bc, xc)
         if y is None:  # a preconditioner of another operator: no Laplacian product
-            K.rb_backward(fine.q, b3, x3, fine.aggR, xc, fine.tmp)
+            K.rb_backward(fine.q, b3, x3, fine.aggR, xc, fine.tmp, fine.d)
         else:
-            K.rb_backward_matvec(fine.q, b3, x3, fine.aggR, xc, y.reshape(shp), fine.tmp)
+            K.rb_backward_matvec(fine.q, b3, x3, fine.aggR, xc, y.reshape(shp), fine.tmp,
+                                 fine.d)
         return
     lv = h.levels[lvl - 1] if lvl else None
     if lv is not None and lv.grid is not None:  # level 1 on its red–black box grid
@@ -200,7 +201,8 @@ def _true_residual(K, fine, x, b, r, bnorm) -> float:
     """r = b − A x in float64; return ||r|| / ||b|| (recomputed, so no recurrence drift)."""
     if isinstance(fine, RedBlackFine):
         shp = fine.q.shape
-        rr = K.rb_residual_norm(fine.q, b.reshape(shp), x.reshape(shp), r.reshape(shp), fine.tmp)
+        rr = K.rb_residual_norm(fine.q, b.reshape(shp), x.reshape(shp), r.reshape(shp), fine.tmp,
+                                fine.d)
         return float(np.sqrt(rr) / bnorm)
     diag, W, col, _ = fine
     return float(np.sqrt(K.stencil_residual_norm(diag, W, col, x, b, r)) / bnorm)

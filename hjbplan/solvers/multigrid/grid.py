@@ -41,12 +41,16 @@ class RedBlackFine:
         The level-1 aggregate of each red cell (0 where q = 0).
     tmp : float64 ndarray, shape (n,)
         A work row of the kernels.
+    d : float
+        The diagonal: 4 for the unit Laplacian, more for the screened one dI − Σ neighbours
+        (then q = 1/d).
     """
 
     pos: NDArray[np.integer]
     q: NDArray[np.float64]
     aggR: NDArray[np.int32]
     tmp: NDArray[np.float64]
+    d: float = 4.0
 
     @property
     def size(self) -> int:
@@ -68,15 +72,19 @@ class RedBlackFine:
 
 def red_black_fine(K, shape, free, diag, W, col, agg) -> RedBlackFine | None:
     """The red–black finest level of this operator, or None when it is not the unit 2-D
-    5-point Laplacian (then the stencil-form fine level is used)."""
-    if len(shape) != 2 or W.shape[1] != 4:
+    5-point Laplacian or a screened one (one diagonal d ≥ 4 on every free cell; then the
+    stencil-form fine level is used)."""
+    if len(shape) != 2 or W.shape[1] != 4 or diag.shape[0] == 0:
         return None
-    ok, pos, q, aggR = K.rb_layout(np.asarray(free).reshape(shape), diag, W, col, agg)
+    d = float(diag[0])
+    if not 4.0 <= d < np.inf:
+        return None
+    ok, pos, q, aggR = K.rb_layout(np.asarray(free).reshape(shape), diag, W, col, agg, d)
     if not ok:
         return None
     if q.size < 2**31:  # half the index stream of every scatter and gather
         pos = pos.astype(np.int32)
-    return RedBlackFine(pos, q, aggR, np.zeros(q.shape[2]))
+    return RedBlackFine(pos, q, aggR, np.zeros(q.shape[2]), d)
 
 
 def red_black_coarse(K, h, rb: RedBlackFine, shape, free):
