@@ -268,7 +268,7 @@ stencil_residual_restrict = by_width(
 # ``W`` or ``diag`` is read at all. ``q`` (same layout) is 1/4 on the free cells, 0 elsewhere,
 # so ``q · (b + Σ neighbours)`` keeps every non-free cell at 0. The kernels take the diagonal
 # ``d`` (4 by default) and then ``q`` = 1/d: the screened Laplacian dI − Σ neighbours (d > 4) of
-# the harmonic base of large-σ policy iteration (:mod:`hjbplan.solvers.hjb`). Only the red cells of the
+# the harmonic base of large-σ policy iteration (``hjb.base_shift``). Only the red cells of the
 # aggregate map ``aggR[k, h]`` are used (see :func:`rb_forward_restrict`).
 @njit(cache=True, inline="always")
 def _rb_update(out, q, b, c, up, dn, left, n):  # pragma: no cover - compiled

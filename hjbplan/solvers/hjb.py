@@ -108,12 +108,16 @@ def base_shift(sigma: float, lam: float, spacing: float, ndim: int) -> float:
     ``2n·expm1(λδ²/(nσ²))``. The base then carries the discount, which over the screening length
     √(σ²/2λ) (1024² maps, γ = 0.99, σ = 50: ~350 cells) moves J far from Φ, and the first
     evaluation starts from a right-hand side that is mostly the advective part. Its hierarchy
-    preconditions the evaluations (``laplace_preconditioner``), the discount included. 1024²,
-    γ = 0.99, σ = 10 / 20 / 50 / 100 (screened base against Φ̃, the other families the same or
-    one fewer): the maze's evaluations 6 / 5 / 4 / 3 → 4 / 4 / 3 / 3, room's 6 / 5 / 4 / 4 →
-    5 / 4 / 3 / 3, random's BiCGStab iterations 9 / 9 / 9 / 9 → 7 / 8 / 8 / 8.
+    (the shift in every Galerkin level) preconditions the evaluations
+    (``laplace_preconditioner``), the discount included. 1024², γ = 0.99, σ = 10 / 20 / 50 /
+    100, the unscreened base Φ̃ → this one, evaluations (BiCGStab iterations): maze 6 / 5 / 4 / 3
+    → 4 / 4 / 3 / 3 (32 / 18 / 14 / 13 → 24 / 13 / 11 / 10), room 6 / 5 / 4 / 4 → 5 / 4 / 3 / 3
+    (32 / 19 / 15 / 15 → 25 / 14 / 12 / 11), random 4 / 4 / 3 / 4 → 3 / 4 / 3 / 4 (9 / 9 / 9 / 9
+    → 7 / 8 / 8 / 8), longmaze 4 / 4 / 3 / 3 → 3 / 3 / 3 / 3 (9 / 9 / 8 / 8 → 7 / 7 / 6 / 7).
     """
     return 2.0 * ndim * math.expm1(lam * spacing**2 / (ndim * sigma**2))
+
+
 #: Largest σ (and δ) accepted: σ² must stay far from float64 overflow (σ ≈ 1.3e154).
 MAX_SIGMA = 1e150
 #: A policy evaluation whose linear solve misses its tolerance is redone by sparse LU when the
