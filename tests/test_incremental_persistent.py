@@ -262,7 +262,9 @@ def test_deviation_formulation_keeps_its_potential_warm(monkeypatch):
     monkeypatch.setattr(hjb_mod._Problem, "laplace_preconditioner",
                         lambda self, ls: given.append(orig(self, ls)) or given[-1])
     w = walls_map(160)
-    p = IncrementalPlanner(w, planner="hjb", sigma=50.0, gamma=0.95)
+    # tol 1e-11 < HARMONIC_BASE_ROUNDOFF·σ²/δ: solve_hjb keeps the deviation form (no base path)
+    p = IncrementalPlanner(w, planner="hjb", sigma=50.0, gamma=0.95, tol=1e-11)
+    assert not hjb_mod.takes_harmonic_base(w, 50.0, tol=1e-11)
     p.solve()
     b1 = block(w.shape, 80, 50, 12) & ~w.goal
     for edit in (lambda: p.add_obstacle(b1), lambda: p.remove_obstacle(b1)):
@@ -273,9 +275,30 @@ def test_deviation_formulation_keeps_its_potential_warm(monkeypatch):
         # the warm evaluations were preconditioned by the kept Φ state's hierarchy
         assert given and all(isinstance(g, LaplaceOnState) for g in given)
         assert warm.linear_solver == "bicgstab+laplace-mg"
+        cold = solve_hjb(p.world.replace(), sigma=50.0, gamma=0.95, tol=1e-11)
+        assert bellman_residual(warm) <= 1e-11
+        assert np.max(np.abs(warm.value - cold.value)) <= 1e-10
+
+
+@needs_numba
+def test_where_solve_hjb_takes_the_harmonic_base_the_re_solve_is_cold():
+    # σ = 50 at the default tol: solve_hjb's standard form on the screened base; a warm start
+    # from the previous J was slower there (round 23), so the planner solves cold: the very
+    # answer of a fresh solve_hjb, and no Φ state is kept
+    from hjbplan.solvers import hjb as hjb_mod
+
+    w = walls_map(160)
+    assert hjb_mod.takes_harmonic_base(w, 50.0)
+    p = IncrementalPlanner(w, planner="hjb", sigma=50.0, gamma=0.95)
+    p.solve()
+    b1 = block(w.shape, 80, 50, 12) & ~w.goal
+    for edit in (lambda: p.add_obstacle(b1), lambda: p.remove_obstacle(b1)):
+        edit()
+        warm = p.solution
         cold = solve_hjb(p.world.replace(), sigma=50.0, gamma=0.95)
-        assert bellman_residual(warm) <= 1e-10
-        assert np.max(np.abs(warm.value - cold.value)) <= 1e-9
+        assert warm.deviation is None and p._phi_state is None
+        np.testing.assert_array_equal(warm.value, cold.value)
+        assert warm.iterations == cold.iterations and bellman_residual(warm) <= 1e-10
 
 
 def test_without_numba_the_planner_falls_back_with_the_same_answer(monkeypatch):

@@ -20,7 +20,10 @@ from the previous value instead of from scratch:
 * the optimal-control planner passes the warm field as ``solve_hjb(initial=...)``; in the
   deviation formulation (σ² ≥ δ) the harmonic potential Φ^δ is re-solved on its own kept
   :class:`~hjbplan.solvers.persistent.HarmonicState` (tolerance 1e-12) and handed to
-  ``solve_hjb(harmonic=...)``.
+  ``solve_hjb(harmonic=...)``. Where ``solve_hjb`` would take the standard form on its screened
+  harmonic base instead (:func:`~hjbplan.solvers.hjb.takes_harmonic_base`: σ² ≥ 50δ at the
+  default tolerance up to σ = 100√δ), the re-solve is a cold solve: it is faster there than
+  every warm start measured (round 23).
 
 The result is the same fixed point as a cold solve of the final map, to the solver's tolerance
 (the warm start and the kept hierarchy change the iterations, not the equations: the Krylov
@@ -29,11 +32,11 @@ and ``tests/test_incremental_persistent.py`` check this over update sequences). 
 measured by ``benchmarks/bench_incremental.py`` at 1024² (a 12 × 12 block added), the harmonic
 warm re-solve is 6 flexible-CG iterations and no set-up, 0.16–0.26× a cold solve over the
 rounds' runs (0.23×, the median of 5 repetitions, in round 14's); at σ = 0.5 the window solve
-leaves the global policy iteration nothing to do (~0.1×); at σ = 50 policy iteration still needs
-4 evaluations from the warm start against 5 cold, 0.8–1.0× a cold solve (what would
-change that, and the hook that would hand the kept Φ state's hierarchy to the evaluations as
-their preconditioner, :meth:`~hjbplan.solvers.persistent.HarmonicState.laplace_preconditioner`,
-are in ``docs/incremental.md``).
+leaves the global policy iteration nothing to do (~0.1×); at σ = 50 the re-solve is a cold
+solve (1×: above; what would change that is in ``docs/incremental.md``), and the deviation
+form's warm path, with the kept Φ state's hierarchy as the evaluations' preconditioner
+(:meth:`~hjbplan.solvers.persistent.HarmonicState.laplace_preconditioner`), serves σ above the
+base's gate.
 
 Updates are validated at once (a cell cannot be goal and obstacle; the world must keep a goal);
 an invalid update raises ``ValueError`` and leaves the planner unchanged.
@@ -51,7 +54,7 @@ from scipy import ndimage
 
 from ..result import Solution
 from ..solvers.harmonic import solve_harmonic
-from ..solvers.hjb import LAPLACE_SIGMA2, solve_hjb
+from ..solvers.hjb import LAPLACE_SIGMA2, solve_hjb, takes_harmonic_base
 from ..solvers.local import crop_solve
 from ..solvers.persistent import HarmonicState
 from ..world import World
@@ -282,6 +285,17 @@ class IncrementalPlanner:
             # Deviation formulation (σ² ≥ δ): warm-start Φ^δ too, from the previous Φ = J − U
             phi = init = None
             prev = self._solution
+            o = self.options
+            if takes_harmonic_base(world, self.sigma, tol=o.get("tol", 1e-10),
+                                   formulation=o.get("formulation", "auto"),
+                                   iteration=o.get("iteration", "policy"),
+                                   linear_solver=o.get("linear_solver", "auto")):
+                # a cold solve on the screened harmonic base (hjb.base_shift): every warm start
+                # measured was slower. The benchmark's 1024² map, σ = 50, γ = 0.95, a 12 × 12
+                # block added: the deviation form on the kept Φ state 1.00–1.33 s and the base
+                # path from the previous J 1.07–1.17 s (4 evaluations each: the old J's residual
+                # at the block, 4.1e2, costs one), the cold solve 0.91–0.99 s (3)
+                prev = None
             if prev is not None:
                 init = self._warm_field(prev.world, prev.value, world)
                 if init is not None and self.sigma**2 < world.spacing:
@@ -297,9 +311,9 @@ class IncrementalPlanner:
             kept = self._phi_state if (phi is not None and self._phi_state is not None
                                        and self._phi_state.world is world) else None
             opts = dict(self.options)
-            if self.sigma**2 >= LAPLACE_SIGMA2 * world.spacing:
+            if self.sigma**2 >= LAPLACE_SIGMA2 * world.spacing and prev is not None:
                 # the deviation form, whose Φ the next re-solve warm-starts on its kept state
-                # (auto would take the harmonic base of hjb.HARMONIC_BASE_TOL on a cold solve)
+                # (where auto would take the harmonic base, the re-solve is cold: above)
                 if opts.get("formulation", "auto") == "auto":
                     opts["formulation"] = "deviation"
             sol = solve_hjb(world, sigma=self.sigma, gamma=self.gamma,

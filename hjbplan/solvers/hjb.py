@@ -732,6 +732,24 @@ def _value_iteration(prob: _Problem, U, *, gauss_seidel: bool, tol: float, cap: 
     return out
 
 
+def _base_gate(world, sigma, tol, linear_solver) -> bool:
+    """Whether a deviation-form solve at this σ and ``tol`` (policy iteration's; None for value
+    iteration) takes the standard form on the harmonic base instead (``HARMONIC_BASE_TOL``)."""
+    return (tol is not None and HARMONIC_BASE_ROUNDOFF * sigma**2 / world.spacing <= tol
+            and _laplace_path(sigma, world.spacing, int(np.count_nonzero(world.free)),
+                              linear_solver))
+
+
+def takes_harmonic_base(world, sigma, *, tol=1e-10, formulation="auto", iteration="policy",
+                        linear_solver=None) -> bool:
+    """Whether :func:`solve_hjb` with these arguments (and no ``harmonic=``) solves the standard
+    form on the screened harmonic base (:func:`base_shift`), not the deviation from Φ: the
+    incremental planner then re-solves cold, since a warm start from the previous J is slower
+    there (:mod:`hjbplan.problems.incremental`)."""
+    return (formulation == "auto" and iteration == "policy" and sigma**2 >= world.spacing
+            and _base_gate(world, sigma, tol, linear_solver))
+
+
 def _prepare(world, sigma, gamma, control, running_cost, formulation, harmonic, *, tol=None,
              linear_solver=None):
     """Stencil, running cost, formulation and the fixed problem data of a solve. With ``tol``
@@ -749,9 +767,7 @@ def _prepare(world, sigma, gamma, control, running_cost, formulation, harmonic, 
     phi = base_tol = None
     if harmonic is not None and deviation:
         phi = harmonic.value if isinstance(harmonic, Solution) else np.asarray(harmonic, float)
-    elif (deviation and formulation == "auto" and tol is not None
-          and HARMONIC_BASE_ROUNDOFF * sigma**2 / world.spacing <= tol
-          and _laplace_path(sigma, world.spacing, st.m, linear_solver)):
+    elif deviation and formulation == "auto" and _base_gate(world, sigma, tol, linear_solver):
         deviation, base_tol = False, HARMONIC_BASE_TOL
     prob = _Problem(world, st, sigma, gamma, control, c, deviation, phi, base_tol)
     prob.formulation = formulation
