@@ -856,7 +856,7 @@ def _sweeps2_run(ext, order, nbr, free_flat, sig2, lam, dl, cost, cstride, exact
                  lap, lstride, poly):  # pragma: no cover - compiled
     """The loop of :func:`_sweeps2`: the paper rule by :func:`_paper2_inc` (``expm1`` from
     :func:`_em1_poly` where ``poly``, else ``math.expm1``: bit for bit :func:`_node2` then), the
-    exact rule by :func:`_node2`."""
+    exact rule by :func:`_exact2_inc`."""
     m = order.size
     D = PREFETCH_AHEAD
     half = 0.5 * sig2

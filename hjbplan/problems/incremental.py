@@ -286,10 +286,11 @@ class IncrementalPlanner:
             phi = init = None
             prev = self._solution
             o = self.options
-            if takes_harmonic_base(world, self.sigma, tol=o.get("tol", 1e-10),
-                                   formulation=o.get("formulation", "auto"),
-                                   iteration=o.get("iteration", "policy"),
-                                   linear_solver=o.get("linear_solver", "auto")):
+            cold = takes_harmonic_base(world, self.sigma, tol=o.get("tol", 1e-10),
+                                       formulation=o.get("formulation", "auto"),
+                                       iteration=o.get("iteration", "policy"),
+                                       linear_solver=o.get("linear_solver", "auto"))
+            if cold:
                 # a cold solve on the screened harmonic base (hjb.base_shift): every warm start
                 # measured was slower. The benchmark's 1024² map, σ = 50, γ = 0.95, a 12 × 12
                 # block added: the deviation form on the kept Φ state 1.00–1.33 s and the base
@@ -311,7 +312,7 @@ class IncrementalPlanner:
             kept = self._phi_state if (phi is not None and self._phi_state is not None
                                        and self._phi_state.world is world) else None
             opts = dict(self.options)
-            if self.sigma**2 >= LAPLACE_SIGMA2 * world.spacing and prev is not None:
+            if self.sigma**2 >= LAPLACE_SIGMA2 * world.spacing and not cold:
                 # the deviation form, whose Φ the next re-solve warm-starts on its kept state
                 # (where auto would take the harmonic base, the re-solve is cold: above)
                 if opts.get("formulation", "auto") == "auto":

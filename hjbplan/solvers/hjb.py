@@ -732,12 +732,14 @@ def _value_iteration(prob: _Problem, U, *, gauss_seidel: bool, tol: float, cap: 
     return out
 
 
-def _base_gate(world, sigma, tol, linear_solver) -> bool:
+def _base_gate(world, sigma, tol, linear_solver, m=None) -> bool:
     """Whether a deviation-form solve at this σ and ``tol`` (policy iteration's; None for value
-    iteration) takes the standard form on the harmonic base instead (``HARMONIC_BASE_TOL``)."""
+    iteration) takes the standard form on the harmonic base instead (``HARMONIC_BASE_TOL``).
+    ``m``: the number of free nodes, when the caller has it."""
+    if m is None:
+        m = int(np.count_nonzero(world.free))
     return (tol is not None and HARMONIC_BASE_ROUNDOFF * sigma**2 / world.spacing <= tol
-            and _laplace_path(sigma, world.spacing, int(np.count_nonzero(world.free)),
-                              linear_solver))
+            and _laplace_path(sigma, world.spacing, m, linear_solver))
 
 
 def takes_harmonic_base(world, sigma, *, tol=1e-10, formulation="auto", iteration="policy",
@@ -767,7 +769,8 @@ def _prepare(world, sigma, gamma, control, running_cost, formulation, harmonic, 
     phi = base_tol = None
     if harmonic is not None and deviation:
         phi = harmonic.value if isinstance(harmonic, Solution) else np.asarray(harmonic, float)
-    elif deviation and formulation == "auto" and _base_gate(world, sigma, tol, linear_solver):
+    elif deviation and formulation == "auto" and _base_gate(world, sigma, tol, linear_solver,
+                                                            st.m):
         deviation, base_tol = False, HARMONIC_BASE_TOL
     prob = _Problem(world, st, sigma, gamma, control, c, deviation, phi, base_tol)
     prob.formulation = formulation
