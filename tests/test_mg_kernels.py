@@ -353,3 +353,77 @@ def test_width_specialised_kernels_are_the_generic_ones_bit_for_bit(kind, period
         for a, c in zip(got, twin, strict=True):  # float32 sums (the restrictions) in their order
             tol = 1e-5 if np.float32 in (a.dtype, c.dtype) else 1e-12
             np.testing.assert_allclose(a, c, rtol=tol, atol=tol, err_msg=name)
+
+
+def _kept_weights(col, rng):
+    """Weights on every link (col ≥ 0): the pattern a kept Galerkin hierarchy needs."""
+    W = np.where(col >= 0, rng.random(col.shape) + 0.05, 0.0)
+    return W.sum(1) * 1.1 + 0.05, W
+
+
+@pytest.mark.parametrize("dims", [2, 3])
+@pytest.mark.parametrize("aggregates", ["boxes", "scattered"])
+def test_kept_pattern_refresh_is_the_galerkin_product_bit_for_bit(dims, aggregates):
+    # hierarchy.build keeps the Galerkin pattern of a nonsymmetric operator whose every link
+    # carries weight; a refresh adds the new weights into it in node order. Every coarse entry gets
+    # the same contributions in the same order as stencil_to_coarse_csr / galerkin_aggregate, so
+    # the values are theirs bit for bit (and their CSR arrays, the pattern, unchanged)
+    rng = np.random.default_rng(11)
+    free = rng.random((23, 31) if dims == 2 else (7, 8, 9)) > 0.2
+    col = _col(free, (1,))
+    m = col.shape[0]
+    coords = np.argwhere(free).astype(np.int32)
+    diag, W = _kept_weights(col, rng)
+    if aggregates == "boxes":
+        agg, nc, ccoords = K.stencil_box_aggregate(W, col, coords,
+                                                   (np.array(free.shape, np.int64) + 1) // 2)
+    else:
+        nc = m // 3
+        agg = rng.permutation(np.arange(m) % nc).astype(np.int32)
+    kept = K.stencil_to_coarse_csr_kept(diag, W, col, agg, nc)
+    for a, b in zip(kept[:4], K.stencil_to_coarse_csr(diag, W, col, agg, nc), strict=True):
+        assert np.array_equal(a, b)
+    cip, cj, _, _, ok, off = kept
+    assert ok and off.dtype == np.uint8
+    # the offsets point at the coarse entry of each link
+    i, d = np.nonzero(col >= 0)
+    assert np.array_equal(cj[cip[agg[i]] + off[i, d]], agg[col[i, d]])
+    diag2, W2 = _kept_weights(col, rng)
+    ref = K.stencil_to_coarse_csr(diag2, W2, col, agg, nc)
+    for f in ((K.coarse_values.k4, K.coarse_values.kn) if dims == 2 else (K.coarse_values,)):
+        ok2, cx2, cd2 = f(diag2, W2, col, off, agg, cip)
+        assert ok2 and np.array_equal(cx2, ref[2]) and np.array_equal(cd2, ref[3])
+    # a link without weight: the pattern would change, the refresh refuses
+    W0 = W2.copy()
+    W0[i[5], d[5]] = 0.0
+    assert not K.coarse_values(diag2, W0, col, off, agg, cip)[0]
+    assert not K.stencil_to_coarse_csr_kept(diag2, W0, col, agg, nc)[4]
+    # the NumPy twin on its own pattern (it orders each row its own way): the same matrix
+    rk = R.stencil_to_coarse_csr_kept(diag, W, col, agg, nc)
+    assert rk[4]
+    okr, cxr, cdr = R.coarse_values(diag2, W2, col, rk[5], agg, rk[0])
+    assert okr
+    _same_csr((rk[0], rk[1], cxr), ref[:3], nc)
+    np.testing.assert_allclose(cdr, ref[3], rtol=1e-13)
+    assert not R.coarse_values(diag2, W0, col, rk[5], agg, rk[0])[0]
+    # the next level: galerkin_aggregate on a kept pattern
+    nc2 = max(1, nc // 3)
+    agg2 = rng.permutation(np.arange(nc) % nc2).astype(np.int32)
+    lvl2 = K.galerkin_aggregate(cip, cj, ref[2], agg2, nc2)
+    for M, pat in ((K, (cip, cj)), (R, (cip, cj))):
+        ok3, goff, dpos = M.galerkin_offsets(pat[0], pat[1], agg2, lvl2[0], lvl2[1])
+        assert ok3
+        cx3, cd3 = M.galerkin_values(cip, ref[2], agg2, goff, lvl2[0], dpos)
+        if M is K:
+            assert np.array_equal(cx3, lvl2[2]) and np.array_equal(cd3, lvl2[3])
+        else:
+            np.testing.assert_allclose(cx3, lvl2[2], rtol=1e-13, atol=1e-15)
+            np.testing.assert_allclose(cd3, lvl2[3], rtol=1e-13, atol=1e-15)
+    # the ELL entries of new values on the same pattern
+    okl, ecol, ea, band = K.ell_from_csr(*lvl2[:3], 40)
+    assert okl
+    for M in (K, R):
+        ea2 = np.full_like(ea, np.nan)
+        vals = rng.random(lvl2[2].size)
+        M.ell_values(lvl2[0], lvl2[1], vals, ea2)
+        assert np.array_equal(ea2, K.ell_from_csr(lvl2[0], lvl2[1], vals, 40)[2])

@@ -296,6 +296,51 @@ def test_hierarchy_reuse_for_a_changed_operator(reuse):
         assert info2.hierarchy is info1.hierarchy
 
 
+@pytest.mark.skipif(not mg.numba_available(), reason="the numba hierarchy")
+def test_values_refresh_on_the_kept_pattern_is_the_rebuild_bit_for_bit():
+    # a nonsymmetric operator whose every link carries weight (policy evaluation at σ > 0) keeps
+    # its Galerkin pattern: the refresh of policy iteration (reuse="values") adds the new weights
+    # into it. The refreshed hierarchy, and the solve on it, are the rebuild's bit for bit
+    import dataclasses
+
+    from hjbplan.solvers.multigrid import hierarchy as H
+
+    rng = np.random.default_rng(21)
+    free = thin_wall_mask((96, 80), rng)
+    diag, W, col, rhs = hjb_system(free, 0.7, rng=rng)
+    x1, info1 = solve_stencil(free.shape, free, diag, W, col, rhs)
+    h = info1.hierarchy
+    assert info1.method == "bicgstab+mg" and h.kept is not None and len(h.levels) >= 2
+    d2, W2, _, rhs2 = hjb_system(free, 0.6, rng=np.random.default_rng(22))
+    kept = H.build(free.shape, free, d2, W2, col, False, aggs=h.aggs, col32=h.col32, old=h)
+    plain = H.build(free.shape, free, d2, W2, col, False, aggs=h.aggs, col32=h.col32)
+    assert kept.kept is h.kept and len(kept.levels) == len(plain.levels)
+    for a, b in zip(kept.levels, plain.levels, strict=True):
+        for u, v in [(a.indptr, b.indptr), (a.indices, b.indices), (a.data, b.data),
+                     (a.invdiag, b.invdiag), *zip(a.ell, b.ell, strict=True)]:
+            assert np.array_equal(u, v)
+    xs = {}
+    for name, old in (("kept", h), ("rebuilt", dataclasses.replace(h, kept=None))):
+        xs[name] = solve_stencil(free.shape, free, d2, W2, col, rhs2, initial=x1, hierarchy=old,
+                                 reuse="values", tol=1e-11)
+    assert xs["kept"][1].converged
+    assert np.array_equal(xs["kept"][0], xs["rebuilt"][0])
+    assert xs["kept"][1].residuals == xs["rebuilt"][1].residuals
+    assert xs["kept"][1].hierarchy.kept is h.kept
+    # a link without weight now (the pattern would change): rebuilt, the same answer again
+    W0 = W2.copy()
+    i = int(np.flatnonzero(col[:, 1] >= 0)[7])
+    W0[i, 1] = 0.0
+    got = H.build(free.shape, free, d2, W0, col, False, aggs=h.aggs, col32=h.col32, old=h)
+    ref = H.build(free.shape, free, d2, W0, col, False, aggs=h.aggs, col32=h.col32)
+    assert got.kept is None and ref.kept is None  # no pattern kept for such an operator
+    for a, b in zip(got.levels, ref.levels, strict=True):
+        assert np.array_equal(a.data, b.data) and np.array_equal(a.indices, b.indices)
+    # symmetric operators (one solve each) keep none
+    dl, Wl, cl, rl = laplace_system(free)
+    assert solve_stencil(free.shape, free, dl, Wl, cl, rl)[1].hierarchy.kept is None
+
+
 def test_hierarchy_from_another_problem_is_refused():
     free = np.ones((20, 20), bool)
     diag, W, col, rhs = laplace_system(free)

@@ -662,11 +662,14 @@ def stencil_two_way_fraction(W, col):  # pragma: no cover - compiled
 
 
 @njit(cache=True, inline="always")
-def _to_coarse_csr(diag, W, col, agg, nc, k, start, members, counted):  # pragma: no cover
+def _to_coarse_csr(diag, W, col, agg, nc, k, start, members, counted, off):  # pragma: no cover
     """(ok, cip, cj, cx, cdiag). With ``counted`` a first pass counts the coarse entries exactly;
     without, the buffers hold (k + 1) entries per coarse row on average (what aggregates that are
     pieces of boxes need: at most one neighbouring aggregate per side) and ok is False when they
-    would overflow (the caller then counts). The fill pass is the same either way."""
+    would overflow (the caller then counts). The fill pass is the same either way. Where ``off``
+    has rows (m, k), the fill pass also writes each weighted link's position within its coarse
+    row there (the low 8 bits: the caller checks the row lengths; see coarse_values)."""
+    rec = off.shape[0] > 0
     marker = np.full(nc, -1, np.int64)
     cap = nc * (k + 1)
     if counted:  # the exact number of coarse entries (no m·(2n+1) worst-case buffers)
@@ -710,31 +713,63 @@ def _to_coarse_csr(diag, W, col, agg, nc, k, start, members, counted):  # pragma
                     marker[J] = pos
                     cj[pos] = J
                     cx[pos] = -W[i, d]
+                    if rec:
+                        off[i, d] = (pos - row0) & 255
                     pos += 1
                 else:
                     cx[q] -= W[i, d]
+                    if rec:
+                        off[i, d] = (q - row0) & 255
         cip[c + 1] = pos
         cdiag[c] = cx[row0]
     return True, cip, cj[:pos], cx[:pos], cdiag
 
 
 @njit(cache=True, inline="always")
-def _to_coarse_csr_either(diag, W, col, agg, nc, k):  # pragma: no cover - compiled
+def _to_coarse_csr_either(diag, W, col, agg, nc, k, off):  # pragma: no cover - compiled
     start, members = _members(agg, nc)
-    ok, cip, cj, cx, cdiag = _to_coarse_csr(diag, W, col, agg, nc, k, start, members, False)
+    ok, cip, cj, cx, cdiag = _to_coarse_csr(diag, W, col, agg, nc, k, start, members, False, off)
     if not ok:
-        ok, cip, cj, cx, cdiag = _to_coarse_csr(diag, W, col, agg, nc, k, start, members, True)
+        ok, cip, cj, cx, cdiag = _to_coarse_csr(diag, W, col, agg, nc, k, start, members, True,
+                                                off)
     return cip, cj, cx, cdiag
 
 
 @njit(cache=True)
 def _to_coarse_csr4(diag, W, col, agg, nc):  # pragma: no cover - compiled
-    return _to_coarse_csr_either(diag, W, col, agg, nc, 4)
+    return _to_coarse_csr_either(diag, W, col, agg, nc, 4, np.zeros((0, 4), np.uint8))
 
 
 @njit(cache=True)
 def _to_coarse_csrn(diag, W, col, agg, nc):  # pragma: no cover - compiled
-    return _to_coarse_csr_either(diag, W, col, agg, nc, W.shape[1])
+    return _to_coarse_csr_either(diag, W, col, agg, nc, W.shape[1],
+                                 np.zeros((0, W.shape[1]), np.uint8))
+
+
+@njit(cache=True, inline="always")
+def _to_coarse_kept(diag, W, col, agg, nc, k):  # pragma: no cover - compiled
+    m = W.shape[0]
+    off = np.zeros((m, k), np.uint8)
+    cip, cj, cx, cdiag = _to_coarse_csr_either(diag, W, col, agg, nc, k, off)
+    ok = True
+    for c in range(nc):
+        if cip[c + 1] - cip[c] > 255:
+            ok = False
+    for i in range(m):
+        for d in range(k):
+            if col[i, d] >= 0 and W[i, d] == 0.0:
+                ok = False
+    return cip, cj, cx, cdiag, ok, off
+
+
+@njit(cache=True)
+def _to_coarse_kept4(diag, W, col, agg, nc):  # pragma: no cover - compiled
+    return _to_coarse_kept(diag, W, col, agg, nc, 4)
+
+
+@njit(cache=True)
+def _to_coarse_keptn(diag, W, col, agg, nc):  # pragma: no cover - compiled
+    return _to_coarse_kept(diag, W, col, agg, nc, W.shape[1])
 
 
 #: (the link loops of a known width: see :func:`._mg_fine_kernels.by_width`; 1024² maze, a
@@ -744,6 +779,124 @@ def _to_coarse_csrn(diag, W, col, agg, nc):  # pragma: no cover - compiled
 stencil_to_coarse_csr = by_width(
     _to_coarse_csr4, _to_coarse_csrn, 1, "stencil_to_coarse_csr",
     """A_c = P^T A P of a stencil-form A (see galerkin_aggregate); returns (cip, cj, cx, cdiag).""")
+stencil_to_coarse_csr_kept = by_width(
+    _to_coarse_kept4, _to_coarse_keptn, 1, "stencil_to_coarse_csr_kept",
+    """stencil_to_coarse_csr's (cip, cj, cx, cdiag), then (ok, off): ``off[i, d]`` the position of
+    link (i, d)'s coarse entry within row agg[i] (uint8), for every link with col ≥ 0; ok is
+    False where coarse_values cannot refresh on that pattern (some such link carries no weight:
+    the pattern then depends on the weights; or some coarse row has more than 255 entries).""")
+
+
+# --------------------------------------------------------------------------- kept Galerkin patterns
+# Policy iteration refreshes one hierarchy's Galerkin operators 3–10 times on the same aggregates
+# and the same pattern (at σ > 0 every link carries weight). The offsets are each fine entry's
+# position within its coarse row (uint8; rows of at most 255 entries), computed once with the
+# hierarchy (stencil_to_coarse_csr_kept, galerkin_offsets); a refresh then adds every entry into
+# its place in node order. Each coarse entry receives the same contributions in the same order
+# as in stencil_to_coarse_csr / galerkin_aggregate (an aggregate's members are in node order),
+# from −0.0 (the identity of IEEE addition, so the first contribution is an assignment there
+# too): bit for bit their result (tests/test_mg_kernels.py, tests/test_multigrid.py).
+@njit(cache=True, inline="always")
+def _coarse_values(diag, W, col, off, agg, cip, k):  # pragma: no cover - compiled
+    m = W.shape[0]
+    nc = cip.shape[0] - 1
+    cx = np.full(cip[nc], -0.0)
+    cdiag = np.empty(nc, np.float64)
+    for c in range(nc):
+        cx[cip[c]] = 0.0
+    for i in range(m):
+        r0 = cip[agg[i]]
+        cx[r0] += diag[i]
+        for d in range(k):
+            if col[i, d] >= 0:
+                w = W[i, d]
+                if w == 0.0:
+                    return False, cx, cdiag
+                cx[r0 + off[i, d]] -= w
+    for c in range(nc):
+        cdiag[c] = cx[cip[c]]
+    return True, cx, cdiag
+
+
+@njit(cache=True)
+def _coarse_values4(diag, W, col, off, agg, cip):  # pragma: no cover - compiled
+    return _coarse_values(diag, W, col, off, agg, cip, 4)
+
+
+@njit(cache=True)
+def _coarse_valuesn(diag, W, col, off, agg, cip):  # pragma: no cover - compiled
+    return _coarse_values(diag, W, col, off, agg, cip, W.shape[1])
+
+
+#: (1024² maze, a σ = 0.5 evaluation system, medians of 15 calls: 25.8 ms for
+#: stencil_to_coarse_csr, 10.4 ms this)
+coarse_values = by_width(
+    _coarse_values4, _coarse_valuesn, 1, "coarse_values",
+    """(ok, cx, cdiag): the values of stencil_to_coarse_csr's level-1 operator on its kept
+    pattern (cip, stencil_to_coarse_csr_kept's ``off``); ok is False (the values unfinished) when a link with
+    col ≥ 0 carries no weight.""")
+
+
+@njit(cache=True)
+def galerkin_offsets(indptr, indices, agg, cip, cj):  # pragma: no cover - compiled
+    """(ok, off, dpos) of galerkin_aggregate's result (cip, cj) on ``agg``: ``off[p]`` the
+    position of entry p's coarse entry within its coarse row, ``dpos[c]`` the position of row c's
+    diagonal in ``cj`` (−1: none); ok is False when some coarse row has more than 255 entries."""
+    n = indptr.shape[0] - 1
+    nc = cip.shape[0] - 1
+    off = np.zeros(indptr[n], np.uint8)
+    dpos = np.full(nc, -1, np.int64)
+    for c in range(nc):
+        if cip[c + 1] - cip[c] > 255:
+            return False, off, dpos
+    start, members = _members(agg, nc)
+    marker = np.full(nc, -1, np.int64)
+    for c in range(nc):
+        for p in range(cip[c], cip[c + 1]):
+            marker[cj[p]] = p - cip[c]
+            if cj[p] == c:
+                dpos[c] = p
+        for t in range(start[c], start[c + 1]):
+            i = members[t]
+            for p in range(indptr[i], indptr[i + 1]):
+                off[p] = marker[agg[indices[p]]]
+        for p in range(cip[c], cip[c + 1]):
+            marker[cj[p]] = -1
+    return True, off, dpos
+
+
+@njit(cache=True)
+def galerkin_values(indptr, data, agg, off, cip, dpos):  # pragma: no cover - compiled
+    """(cx, cdiag): the values of galerkin_aggregate's result on its kept pattern (cip,
+    galerkin_offsets' ``off`` and ``dpos``)."""
+    n = indptr.shape[0] - 1
+    nc = cip.shape[0] - 1
+    cx = np.full(cip[nc], -0.0)
+    cdiag = np.zeros(nc, np.float64)
+    for i in range(n):
+        r0 = cip[agg[i]]
+        for p in range(indptr[i], indptr[i + 1]):
+            cx[r0 + off[p]] += data[p]
+    for c in range(nc):
+        if dpos[c] >= 0:
+            cdiag[c] = cx[dpos[c]]
+    return cx, cdiag
+
+
+@njit(cache=True)
+def ell_values(indptr, indices, data, ea):  # pragma: no cover - compiled
+    """ea[:] = the ELL entries of ell_from_csr for new ``data`` on the same pattern (its
+    columns and bandwidth do not change)."""
+    n = indptr.shape[0] - 1
+    width = ea.shape[1]
+    for i in range(n):
+        s = 0
+        for p in range(indptr[i], indptr[i + 1]):
+            if indices[p] != i:
+                ea[i, s] = data[p]
+                s += 1
+        for t in range(s, width):
+            ea[i, t] = 0.0
 
 
 @njit(cache=True)

@@ -345,6 +345,86 @@ def stencil_to_coarse_csr(diag, W, col, agg, nc):
     return galerkin_aggregate(indptr, indices, data, agg, nc)
 
 
+def _positions(cip, cj, rows, cols):
+    """Position of entry (rows[t], cols[t]) within its row of the CSR (cip, cj), or −1."""
+    nc = cip.shape[0] - 1
+    crow = _rows(cip)
+    key = crow.astype(np.int64) * max(nc, 1) + cj
+    o = np.argsort(key, kind="stable")
+    want = rows.astype(np.int64) * max(nc, 1) + cols
+    at = np.minimum(np.searchsorted(key[o], want), max(key.size - 1, 0))
+    hit = key.size > 0
+    found = o[at] if hit else np.zeros(want.size, np.int64)
+    ok = (key[found] == want) if hit else np.zeros(want.size, bool)
+    return np.where(ok, found - cip[rows], -1)
+
+
+def _coarse_offsets(W, col, agg, cip, cj):
+    m, k = W.shape
+    off = np.zeros((m, k), np.uint8)
+    if np.any(np.diff(cip) > 255):
+        return False, off
+    link = col >= 0
+    if np.any(W[link] == 0.0):
+        return False, off
+    i, d = np.nonzero(link)
+    q = _positions(cip, cj, agg[i], agg[col[i, d]])
+    if np.any(q < 0):
+        return False, off
+    off[i, d] = q
+    return True, off
+
+
+def stencil_to_coarse_csr_kept(diag, W, col, agg, nc):
+    cip, cj, cx, cdiag = stencil_to_coarse_csr(diag, W, col, agg, nc)
+    # each row's diagonal first (as in the kernel's rows: coarse_values reads it there)
+    crow = _rows(cip)
+    o = np.lexsort((cj != crow, crow))
+    cj, cx = cj[o], cx[o]
+    ok, off = _coarse_offsets(W, col, agg, cip, cj)
+    return cip, cj, cx, cdiag, ok, off
+
+
+def coarse_values(diag, W, col, off, agg, cip):
+    nc = cip.shape[0] - 1
+    cx = np.full(cip[nc], -0.0)
+    cx[cip[:-1]] = 0.0
+    link = col >= 0
+    if np.any(W[link] == 0.0):
+        return False, cx, np.empty(nc)
+    r0 = cip[agg].astype(np.int64)
+    # per node: its diagonal (first in its coarse row), then its links in order (the kernel's
+    # order of additions)
+    tgt = np.concatenate([r0[:, None], np.where(link, r0[:, None] + off, -1)], axis=1).ravel()
+    val = np.concatenate([diag[:, None], np.where(link, -W, 0.0)], axis=1).ravel()
+    keep = tgt >= 0
+    np.add.at(cx, tgt[keep], val[keep])
+    return True, cx, cx[cip[:-1]].copy()
+
+
+def galerkin_offsets(indptr, indices, agg, cip, cj):
+    nc = cip.shape[0] - 1
+    off = np.zeros(indptr[-1], np.uint8)
+    dpos = np.full(nc, -1, np.int64)
+    if np.any(np.diff(cip) > 255):
+        return False, off, dpos
+    crow = _rows(cip)
+    d = np.flatnonzero(cj == crow)
+    dpos[crow[d]] = d
+    rows = _rows(indptr)
+    off[:] = _positions(cip, cj, agg[rows], agg[indices])
+    return True, off, dpos
+
+
+def galerkin_values(indptr, data, agg, off, cip, dpos):
+    nc = cip.shape[0] - 1
+    cx = np.full(cip[nc], -0.0)
+    rows = _rows(indptr)
+    np.add.at(cx, cip[agg[rows]] + off, data)
+    cdiag = np.where(dpos >= 0, cx[np.maximum(dpos, 0)] if cx.size else 0.0, 0.0)
+    return cx, cdiag
+
+
 def stencil_box_aggregate(W, col, coords, cshape):
     m = W.shape[0]
     indptr, indices, data = stencil_to_csr(np.ones(m), W, col)
@@ -464,6 +544,17 @@ def ell_from_csr(indptr, indices, data, width):
     ea[r, slot] = data[off]
     band = int(np.max(indices[off].astype(np.int64) - r, initial=0))
     return True, ecol, ea, band
+
+
+def ell_values(indptr, indices, data, ea):
+    n = indptr.shape[0] - 1
+    rows = _rows(indptr)
+    off = indices != rows
+    cnt = np.bincount(rows[off], minlength=n)
+    r = rows[off]
+    slot = np.arange(r.size) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+    ea[:] = 0.0
+    ea[r, slot] = data[off]
 
 
 def _ell_csr(ecol, ea, diag):

@@ -130,6 +130,11 @@ class Hierarchy:
     #: coordinates to find out, ~6 ms at 1024²); None when not known (aggregates passed in, or
     #: a nonsymmetric operator, which never takes that layout)
     boxes_whole: bool | None = None
+    #: The Galerkin pattern kept for a refresh on the same aggregates (nonsymmetric operators
+    #: whose every link carries weight: policy evaluation at σ > 0): ``(off, steps)`` with ``off``
+    #: the level-1 offsets of the finest links (``coarse_offsets``) and ``steps[ℓ]`` the
+    #: ``(off, dpos)`` of level ℓ+1 → ℓ+2 (``galerkin_offsets``); None when not kept.
+    kept: Any = None
 
     @property
     def n_levels(self) -> int:
@@ -199,18 +204,79 @@ def _fine_lu(diag, W, col):
         raise ValueError(f"the operator is singular; give every region a Dirichlet node ({e})") from None
 
 
+def _level_values(lv: Level, data, diag, dtype) -> Level:
+    """``lv`` with new values on its pattern (what :func:`_level` returns for them)."""
+    if lv.ell is None or lv.over is not None:
+        return _level(lv.indptr, lv.indices, data, diag, dtype)
+    K = linalg.kernels()
+    with np.errstate(divide="ignore"):
+        inv = np.where(diag != 0, 1.0 / np.where(diag != 0, diag, 1.0), 0.0)
+    data = np.ascontiguousarray(data, dtype=dtype)
+    ecol, ea, _, band = lv.ell
+    ea = np.empty_like(ea)
+    K.ell_values(lv.indptr, lv.indices, data, ea)
+    return Level(lv.indptr, lv.indices, data, np.ascontiguousarray(inv, dtype=dtype),
+                 ell=(ecol, ea, np.ascontiguousarray(diag, dtype=dtype), band))
+
+
+def _kept_pattern(off, levels, aggs):
+    """The ``Hierarchy.kept`` of a new hierarchy (``off``: the level-1 offsets of
+    ``stencil_to_coarse_csr_kept``), or None where its pattern is not kept."""
+    K = linalg.kernels()
+    steps = []
+    for k in range(1, len(levels)):
+        fine, coarse = levels[k - 1], levels[k]
+        ok, goff, dpos = K.galerkin_offsets(fine.indptr, fine.indices, aggs[k], coarse.indptr,
+                                            coarse.indices)
+        if not ok:
+            return None
+        steps.append((goff, dpos))
+    return off, tuple(steps)
+
+
+def _refresh(old: Hierarchy, diag, W, col32, t0) -> Hierarchy | None:
+    """``old`` rebuilt for new weights on its kept pattern (bit for bit what :func:`build` with
+    ``aggs=old.aggs`` returns), or None when a link of the finest level carries no weight now."""
+    K = linalg.kernels()
+    off, steps = old.kept
+    lv = old.levels[0]
+    ok, cx, cd = K.coarse_values(diag, W, col32, off, old.aggs[0], lv.indptr)
+    if not ok:
+        return None
+    levels = [_level_values(lv, cx, cd, old.dtype)]
+    for k, (goff, dpos) in enumerate(steps, start=1):
+        cx, cd = K.galerkin_values(old.levels[k - 1].indptr, cx, old.aggs[k], goff,
+                                   old.levels[k].indptr, dpos)
+        levels.append(_level_values(old.levels[k], cx, cd, old.dtype))
+    last = levels[-1]
+    lu = _coarse_factor(Level(last.indptr, last.indices, cx, last.invdiag))
+    return Hierarchy(shape=old.shape, m=old.m, backend="numba",
+                     setup_time=time.perf_counter() - t0, aggs=old.aggs, levels=tuple(levels),
+                     coarse_lu=lu, symmetric=old.symmetric, dtype=old.dtype, col32=col32,
+                     col_src=old.col_src, kept=old.kept)
+
+
 def build(shape, free, diag, W, col, symmetric: bool, aggs=None, coarse_size: int = COARSE_SIZE,
-          dtype=np.float32, col32=None) -> Hierarchy:
+          dtype=np.float32, col32=None, old: Hierarchy | None = None) -> Hierarchy:
     """Build the hierarchy of a stencil-form operator (numba kernels).
 
     ``aggs``: the aggregates of an earlier hierarchy on the same pattern (only the Galerkin
     products are recomputed); otherwise new aggregates are formed from the grid coordinates.
     ``col32``: ``col`` as int32 when the caller has it already (:func:`compact_col`).
+    ``old``: that earlier hierarchy (with ``aggs=old.aggs``): where it kept its Galerkin pattern
+    (:attr:`Hierarchy.kept`: a nonsymmetric operator whose every link carries weight, built on
+    this very ``col``) and every link still carries weight, the products are added into that
+    pattern (bit for bit the same hierarchy; 1024² maze, σ = 0.5: 67 → 27 ms).
     """
     K = linalg.kernels()
     t0 = time.perf_counter()
     m = diag.shape[0]
     col32 = compact_col(col) if col32 is None else col32
+    if (old is not None and old.kept is not None and aggs is old.aggs and old.col_src is col
+            and old.dtype == dtype and not symmetric):
+        h = _refresh(old, diag, W, col32, t0)
+        if h is not None:
+            return h
     if m <= coarse_size:
         return Hierarchy(shape=tuple(shape), m=m, backend="numba", setup_time=time.perf_counter() - t0,
                          coarse_lu=_fine_lu(diag, W, col), symmetric=symmetric, dtype=dtype,
@@ -227,7 +293,12 @@ def build(shape, free, diag, W, col, symmetric: bool, aggs=None, coarse_size: in
         boxes_whole = None
         agg = aggs[0]
         nc = int(agg.max()) + 1 if agg.size else 0
-    cp, cj, cx, cd = K.stencil_to_coarse_csr(diag, W, col32, agg, nc)
+    off = None  # the pattern kept for refreshes (policy evaluation: nonsymmetric; ~10 ms at 1024²)
+    if symmetric:
+        cp, cj, cx, cd = K.stencil_to_coarse_csr(diag, W, col32, agg, nc)
+    else:
+        cp, cj, cx, cd, ok, off = K.stencil_to_coarse_csr_kept(diag, W, col32, agg, nc)
+        off = off if ok else None
     new_aggs = [agg]
     levels = [_level(cp, cj, cx, cd, dtype)]
     # the coarse levels aggregate in float64 values (pattern only), stored in `dtype`
@@ -251,6 +322,7 @@ def build(shape, free, diag, W, col, symmetric: bool, aggs=None, coarse_size: in
         levels.append(_level(cp, cj, cx, cd, dtype))
         cur = (cp, cj, cx)
     lu = _coarse_factor(Level(cur[0], cur[1], cur[2].astype(np.float64), levels[-1].invdiag))
+    kept = None if off is None else _kept_pattern(off, levels, new_aggs)
     return Hierarchy(shape=tuple(shape), m=m, backend="numba", setup_time=time.perf_counter() - t0,
                      aggs=tuple(new_aggs), levels=tuple(levels), coarse_lu=lu, symmetric=symmetric,
-                     dtype=dtype, col32=col32, col_src=col, boxes_whole=boxes_whole)
+                     dtype=dtype, col32=col32, col_src=col, boxes_whole=boxes_whole, kept=kept)

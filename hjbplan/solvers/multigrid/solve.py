@@ -232,9 +232,12 @@ def solve_stencil(
         h = hierarchy
     else:
         old = hierarchy if (hierarchy is not None and hierarchy.backend == "numba") else None
-        h = hierarchy_build(shape, free, diag, W, col, symmetric, getattr(old, "aggs", None), fine[2])
+        h = hierarchy_build(shape, free, diag, W, col, symmetric, getattr(old, "aggs", None), fine[2],
+                            old=old)
     if h.symmetric != symmetric or h.col_src is not col:
-        h = Hierarchy(**{**h.__dict__, "symmetric": symmetric, "col32": fine[2], "col_src": col})
+        # (a kept Galerkin pattern belongs to the col it was built on: not carried over)
+        h = Hierarchy(**{**h.__dict__, "symmetric": symmetric, "col32": fine[2], "col_src": col,
+                         "kept": h.kept if h.col_src is col else None})
     rb = grid.red_black_fine(K, shape, free, diag, W, fine[2], h.aggs[0]) if (
         symmetric and h.levels) else None
     t1 = time.perf_counter()
@@ -347,8 +350,10 @@ class LaplacePreconditioner:
         return False
 
 
-def hierarchy_build(shape, free, diag, W, col, symmetric, aggs=None, col32=None) -> Hierarchy:
-    return hierarchy_module.build(shape, free, diag, W, col, symmetric, aggs=aggs, col32=col32)
+def hierarchy_build(shape, free, diag, W, col, symmetric, aggs=None, col32=None,
+                    old=None) -> Hierarchy:
+    return hierarchy_module.build(shape, free, diag, W, col, symmetric, aggs=aggs, col32=col32,
+                                  old=old)
 
 
 def _advection_paths(K, fine, b, x, initial, tol, max_iter, bnorm):
@@ -410,7 +415,7 @@ def precompile() -> float:
     b = np.where(col < 0, 1.0, 0.0).sum(1)
     diag = np.full(m, 4.0)
     solve_stencil(shape, free, diag, W, col, b, symmetric=True, throw=False)
-    solve_stencil(shape, free, diag * 1.1, W, col, b, symmetric=False, throw=False)
+    _refreshed(shape, free, diag, W, col, b)
     Wup = W.copy()
     Wup[:, 1::2] = 0.0
     solve_stencil(shape, free, diag, Wup, col, b, symmetric=False, throw=False)
@@ -426,8 +431,16 @@ def precompile() -> float:
     b = np.where(col < 0, 1.0, 0.0).sum(1)
     diag = np.full(col.shape[0], 6.0)
     solve_stencil(shape, free, diag, W, col, b, symmetric=True, throw=False)
-    solve_stencil(shape, free, diag * 1.1, W, col, b, symmetric=False, throw=False)
+    _refreshed(shape, free, diag, W, col, b)
     return time.perf_counter() - t0
+
+
+def _refreshed(shape, free, diag, W, col, b) -> None:
+    """A nonsymmetric solve, then one on its hierarchy refreshed for new weights (the kernels of
+    the kept Galerkin pattern: :func:`.hierarchy.build` with ``old=``)."""
+    _, info = solve_stencil(shape, free, diag * 1.1, W, col, b, symmetric=False, throw=False)
+    solve_stencil(shape, free, diag * 1.2, W, col, b, symmetric=False, throw=False,
+                  hierarchy=info.hierarchy, reuse="values")
 
 
 def _grid_col(shape, free) -> NDArray[np.int64]:
