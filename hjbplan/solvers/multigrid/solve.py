@@ -220,7 +220,14 @@ def solve_stencil(
             moved = True
         lead_it, lead_res = it, lres
         max_iter = max(1, max_iter - it)
-    if not symmetric:
+    old = hierarchy if (hierarchy is not None and hierarchy.backend == "numba") else None
+    h = None
+    if not symmetric and reuse == "values" and old is not None and old.kept is not None:
+        # the refresh on the kept Galerkin pattern first: where it takes, every link carries
+        # weight both ways now, so the σ ≈ 0 paths below (for mostly one-way links) are not
+        # checked (a pass over the operator, ~5 ms at 1024²)
+        h = hierarchy_build(shape, free, diag, W, col, symmetric, old.aggs, fine[2], old=old)
+    if not symmetric and not (h is not None and h.kept is old.kept):
         out = _advection_paths(K, fine, b, x, initial, tol, max_iter, bnorm)
         if out is not None:
             x1, status, it, res, method, t1 = out
@@ -228,10 +235,11 @@ def solve_stencil(
                 return finish(x1, status, it, res, method, "numba", hierarchy, t1 - t0,
                               time.perf_counter() - t1)
 
-    if hierarchy is not None and hierarchy.backend == "numba" and reuse == "all":
+    if h is not None:
+        pass  # refreshed above
+    elif old is not None and reuse == "all":
         h = hierarchy
     else:
-        old = hierarchy if (hierarchy is not None and hierarchy.backend == "numba") else None
         h = hierarchy_build(shape, free, diag, W, col, symmetric, getattr(old, "aggs", None), fine[2],
                             old=old)
     if h.symmetric != symmetric or h.col_src is not col:
