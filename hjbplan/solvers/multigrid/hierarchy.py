@@ -132,8 +132,8 @@ class Hierarchy:
     boxes_whole: bool | None = None
     #: The Galerkin pattern kept for a refresh on the same aggregates (nonsymmetric operators
     #: whose every link carries weight: policy evaluation at σ > 0): ``(off, steps)`` with ``off``
-    #: the level-1 offsets of the finest links (``coarse_offsets``) and ``steps[ℓ]`` the
-    #: ``(off, dpos)`` of level ℓ+1 → ℓ+2 (``galerkin_offsets``); None when not kept.
+    #: the level-1 offsets of the finest links (``stencil_to_coarse_csr_kept``) and ``steps[k-1]``
+    #: the ``(off, dpos)`` of level k → k+1 (``galerkin_offsets``); None when not kept.
     kept: Any = None
 
     @property
@@ -266,7 +266,7 @@ def build(shape, free, diag, W, col, symmetric: bool, aggs=None, coarse_size: in
     ``old``: that earlier hierarchy (with ``aggs=old.aggs``): where it kept its Galerkin pattern
     (:attr:`Hierarchy.kept`: a nonsymmetric operator whose every link carries weight, built on
     this very ``col``) and every link still carries weight, the products are added into that
-    pattern (bit for bit the same hierarchy; 1024² maze, σ = 0.5: 67 → 27 ms).
+    pattern (bit for bit the same hierarchy; 1024² maze, a σ = 0.5 system: 58.6 → 16.9 ms).
     """
     K = linalg.kernels()
     t0 = time.perf_counter()
