@@ -166,7 +166,9 @@ def compact_col(col, old: Hierarchy | None = None):
     return np.ascontiguousarray(col, dtype=np.int32)  # the stencil's own array when already int32
 
 
-def _level(indptr, indices, data, diag, dtype) -> Level:
+def _level(indptr, indices, data, diag, dtype, like: Level | None = None) -> Level:
+    """A coarse level of CSR (indptr, indices, data). ``like``: a level of the same pattern
+    stored as ELL (a refresh): its columns and bandwidth are kept, only the entries refilled."""
     with np.errstate(divide="ignore"):
         inv = np.where(diag != 0, 1.0 / np.where(diag != 0, diag, 1.0), 0.0)
     K = linalg.kernels()
@@ -176,6 +178,11 @@ def _level(indptr, indices, data, diag, dtype) -> Level:
     # transpose positions; a wider level takes the hybrid form (ELL_WIDTH slots a row and the
     # overflow entries in a small CSR), whose sweeps are the ELL ones with an overflow loop
     diag = np.ascontiguousarray(diag, dtype=dtype)
+    if like is not None and like.ell is not None and like.over is None:
+        ecol, _, _, band = like.ell
+        ea = np.empty_like(like.ell[1])
+        K.ell_values(indptr, indices, data, ea)
+        return Level(indptr, indices, data, inv, ell=(ecol, ea, diag, band))
     ok, ecol, ea, band = K.ell_from_csr(indptr, indices, data, ELL_WIDTH)
     if ok:
         return Level(indptr, indices, data, inv, ell=(ecol, ea, diag, int(band)))
@@ -204,21 +211,6 @@ def _fine_lu(diag, W, col):
         raise ValueError(f"the operator is singular; give every region a Dirichlet node ({e})") from None
 
 
-def _level_values(lv: Level, data, diag, dtype) -> Level:
-    """``lv`` with new values on its pattern (what :func:`_level` returns for them)."""
-    if lv.ell is None or lv.over is not None:
-        return _level(lv.indptr, lv.indices, data, diag, dtype)
-    K = linalg.kernels()
-    with np.errstate(divide="ignore"):
-        inv = np.where(diag != 0, 1.0 / np.where(diag != 0, diag, 1.0), 0.0)
-    data = np.ascontiguousarray(data, dtype=dtype)
-    ecol, ea, _, band = lv.ell
-    ea = np.empty_like(ea)
-    K.ell_values(lv.indptr, lv.indices, data, ea)
-    return Level(lv.indptr, lv.indices, data, np.ascontiguousarray(inv, dtype=dtype),
-                 ell=(ecol, ea, np.ascontiguousarray(diag, dtype=dtype), band))
-
-
 def _kept_pattern(off, levels, aggs):
     """The ``Hierarchy.kept`` of a new hierarchy (``off``: the level-1 offsets of
     ``stencil_to_coarse_csr_kept``), or None where its pattern is not kept."""
@@ -243,11 +235,12 @@ def _refresh(old: Hierarchy, diag, W, col32, t0) -> Hierarchy | None:
     ok, cx, cd = K.coarse_values(diag, W, col32, off, old.aggs[0], lv.indptr)
     if not ok:
         return None
-    levels = [_level_values(lv, cx, cd, old.dtype)]
+    levels = [_level(lv.indptr, lv.indices, cx, cd, old.dtype, like=lv)]
     for k, (goff, dpos) in enumerate(steps, start=1):
         cx, cd = K.galerkin_values(old.levels[k - 1].indptr, cx, old.aggs[k], goff,
                                    old.levels[k].indptr, dpos)
-        levels.append(_level_values(old.levels[k], cx, cd, old.dtype))
+        lv = old.levels[k]
+        levels.append(_level(lv.indptr, lv.indices, cx, cd, old.dtype, like=lv))
     last = levels[-1]
     lu = _coarse_factor(Level(last.indptr, last.indices, cx, last.invdiag))
     return Hierarchy(shape=old.shape, m=old.m, backend="numba",

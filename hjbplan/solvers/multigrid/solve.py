@@ -235,13 +235,9 @@ def solve_stencil(
                 return finish(x1, status, it, res, method, "numba", hierarchy, t1 - t0,
                               time.perf_counter() - t1)
 
-    if h is not None:
-        pass  # refreshed above
-    elif old is not None and reuse == "all":
-        h = hierarchy
-    else:
-        h = hierarchy_build(shape, free, diag, W, col, symmetric, getattr(old, "aggs", None), fine[2],
-                            old=old)
+    if h is None:  # (not refreshed above)
+        h = old if (old is not None and reuse == "all") else hierarchy_build(
+            shape, free, diag, W, col, symmetric, getattr(old, "aggs", None), fine[2], old=old)
     if h.symmetric != symmetric or h.col_src is not col:
         # (a kept Galerkin pattern belongs to the col it was built on: not carried over)
         h = Hierarchy(**{**h.__dict__, "symmetric": symmetric, "col32": fine[2], "col_src": col,
