@@ -1,6 +1,7 @@
 """The coarse levels of a multilevel start above the coarsest are solved loosely where the far
-field is shallow (multilevel.SHALLOW_COARSE_TOL), to COARSE_TOL where it is deep; the coarsest
-(a cold start) always to COARSE_TOL. The fine fixed point is the direct solver's either way."""
+field is shallow (multilevel.SHALLOW_COARSE_TOL, their evaluations capped at
+multilevel.SHALLOW_LIN_CAP), to COARSE_TOL where it is deep; the coarsest (a cold start) always
+to COARSE_TOL. The fine fixed point is the direct solver's either way."""
 
 import numpy as np
 import pytest
@@ -25,6 +26,27 @@ def level_tolerances(monkeypatch):
         return pi(prob, U, **kw)
 
     monkeypatch.setattr(hjb, "_policy_iteration", spy)
+    return seen
+
+
+@pytest.fixture
+def evaluation_tolerances(monkeypatch):
+    """[(unknowns, linear_cap passed, [linear tolerance of each evaluation])] of every policy
+    iteration of the solves that follow, in order."""
+    seen: list = []
+    pi = hjb._policy_iteration
+    evaluate = hjb._Problem.evaluate
+
+    def spy(prob, U, **kw):
+        seen.append((prob.st.m, kw.get("linear_cap"), []))
+        return pi(prob, U, **kw)
+
+    def spy_evaluate(self, U, system, linear_solver, lin_tol, *args, **kw):
+        seen[-1][2].append(lin_tol)
+        return evaluate(self, U, system, linear_solver, lin_tol, *args, **kw)
+
+    monkeypatch.setattr(hjb, "_policy_iteration", spy)
+    monkeypatch.setattr(hjb._Problem, "evaluate", spy_evaluate)
     return seen
 
 
@@ -59,3 +81,29 @@ def test_a_deep_far_field_keeps_the_coarse_tolerance(level_tolerances):
     coarse = _coarse(seen, w)
     assert len(coarse) >= 2 and coarse == [ml.COARSE_TOL] * len(coarse)
 
+
+
+def test_the_shallow_levels_evaluations_are_capped_loosely_and_the_answer_is_the_same(
+        evaluation_tolerances):
+    """The shallow levels' evaluations take the factor rule up to SHALLOW_LIN_CAP (not
+    LIN_TOL_CAP): the first evaluation of each, from a prolonged start with a residual of ~1e-2,
+    asks for more than 1e-6; the coarsest and the fine level keep their caps; the fine answer is
+    the direct solver's."""
+    seen = evaluation_tolerances
+    w = mapgen.scaled(paper_maze(), 4)  # 240²: two shallow levels above the coarsest
+    got = solve_hjb(w, sigma=0.5, gamma=0.99, tol=TOL)
+    assert got.converged and got.residuals[-1] <= TOL
+    assert seen[-1][0] == int(np.count_nonzero(w.free))
+    coarsest, *shallow, fine = seen
+    assert coarsest[1] is None and fine[1] is None
+    assert all(t <= hjb.LIN_TOL_CAP_SLOW for t in coarsest[2] + fine[2])  # their own caps
+    assert fine[2][0] <= hjb.LIN_TOL_CAP  # a multilevel start is not a cold one
+    assert len(shallow) >= 1
+    assert ml.SHALLOW_LIN_CAP > hjb.LIN_TOL_CAP
+    for _, cap, tols in shallow:
+        assert cap == ml.SHALLOW_LIN_CAP
+        assert tols and all(t <= ml.SHALLOW_LIN_CAP for t in tols)
+        assert tols[0] > hjb.LIN_TOL_CAP  # looser than the cap it replaces
+    direct = solve_hjb(w, sigma=0.5, gamma=0.99, tol=1e-12, linear_solver="direct",
+                       multilevel=False)
+    np.testing.assert_allclose(got.value, direct.value, rtol=0, atol=1e-9)

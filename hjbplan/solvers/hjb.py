@@ -574,7 +574,7 @@ def _deep_far_field(prob: _Problem, U, tol: float) -> bool:
 
 def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int, linear_solver,
                       callback, cold: bool = False, absolute: bool = False,
-                      final: bool = True) -> _Outcome:
+                      final: bool = True, linear_cap: float | None = None) -> _Outcome:
     """Howard's policy iteration with inexact evaluations and (numba) upwind sweeps between them.
 
     Each evaluation is solved to min(cap, max(floor, LIN_TOL_FACTOR·residual)); the cap is looser
@@ -597,6 +597,10 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
     With ``final`` (the solve whose answer is returned, not a coarse level's start) an evaluation
     that starts within SWEEP_CHECK·tol is checked before its sweeps, which are skipped where it
     met the tolerance.
+
+    ``linear_cap``: where given, the cap of every evaluation's tolerance, slow step or not, in
+    place of LIN_TOL_CAP and LIN_TOL_CAP_SLOW (a coarse level solved loosely, only as a start:
+    ``multilevel.SHALLOW_LIN_CAP``).
     """
     from ..chain import _sweep
     from . import local as _local
@@ -614,6 +618,8 @@ def _policy_iteration(prob: _Problem, U, *, ordered: bool, tol: float, cap: int,
         lin_cap = slow_cap = max(LIN_TOL_CAP, min(LIN_TOL_CAP_LOOSE, world.spacing / prob.sigma**2))
     elif prob.sigma > 0:
         slow_cap = LIN_TOL_CAP_SLOW
+    if linear_cap is not None:
+        lin_cap = slow_cap = linear_cap
     miss_res = None  # the outer residual before the last evaluation that missed, if it did
     misses_hurt = False  # ... and the outer residual did not fall after it: redo misses directly
     checked = None  # (step, residual) of U made already (the end-game check before the sweeps)

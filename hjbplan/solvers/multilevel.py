@@ -50,8 +50,8 @@ from scipy import ndimage
 from ..result import ConvergenceError
 from ..world import World
 
-__all__ = ["MIN_CELLS", "BETA", "SIGMA_FLOOR", "COARSE_TOL", "SHALLOW_COARSE_TOL", "coarsen",
-           "prolong", "level_sigma", "wanted", "hierarchy", "coarse_start"]
+__all__ = ["MIN_CELLS", "BETA", "SIGMA_FLOOR", "COARSE_TOL", "SHALLOW_COARSE_TOL", "SHALLOW_LIN_CAP",
+           "coarsen", "prolong", "level_sigma", "wanted", "hierarchy", "coarse_start"]
 
 #: Default threshold: multilevel when the map has at least this many free nodes (see the
 #: measurements in docs/architecture.md: below it the single-level solve is already short).
@@ -106,6 +106,18 @@ MAX_LOST = 0.25
 #: 4 → 5 fine evaluations at σ = 0.5, 3 → 6 at σ = 1), so they keep ``COARSE_TOL`` (the gate is
 #: open on every level there, as on the 1024² room at σ ≤ 2).
 SHALLOW_COARSE_TOL = 1e-4
+#: ... and the evaluations of such a level are solved to at most this relative tolerance (the
+#: factor rule, ``hjb.LIN_TOL_FACTOR`` × the residual, below it) instead of ``hjb.LIN_TOL_CAP``
+#: (1e-6): a level solved to 1e-4 as a start gains nothing from evaluations solved to 1e-6.
+#: One process against the cap of 1e-6, the 1024² maze, paper rule, σ = 0.25 / 0.5 / 1 / 2 / 3
+#: / 5 / 7: BiCGStab iterations 43 / 44 / 53 / 63 / 60 / 49 / 46 → 34 / 38 / 49 / 57 / 54 / 42 /
+#: 41 (all saved on the shallow levels: σ = 0.5, 205,774 nodes 5 → 3, 50,659 nodes 9 → 7), the
+#: same fine evaluations but at σ = 3, whose fine iteration takes another course: 6 → 4. Exact
+#: rule σ = 0.5 / 1 / 3: 4 / 4 / 6 → 4 / 4 / 4 evaluations; 512² maze σ = 0.5 / 1 / 3: the same
+#: counts, 43 / 67 / 72 → 37 / 62 / 65 iterations; room σ = 5: 7 → 6 evaluations. No count
+#: rose. Levels with a deep far field (the 1024² room at σ ≤ 3, the 2048² maze) keep COARSE_TOL
+#: and this cap does not reach them (benchmarks/analysis.md, "Round 25").
+SHALLOW_LIN_CAP = 1e-4
 
 
 def level_sigma(sigma: float, spacing: float, coarse_spacing: float, beta: float | None = None,
@@ -344,16 +356,18 @@ def coarse_start(prob, *, tol: float, linear_solver, levels=None) -> NDArray[np.
         for world, c, sig in reversed(levels):
             lp = _prepare(world, sig, prob.gamma, COARSE_CONTROL.get(prob.control, prob.control),
                           c, formulation, None)
-            ltol = ctol
+            ltol, shallow = ctol, False
             if prev is None:
                 U, ordered = _start(lp, None, levels=None, tol=ctol, linear_solver=linear_solver)
             else:
                 U, ordered = _to_U(lp, *prev), False
-                if prob.sigma > 0 and not _deep_far_field(lp, U, tol):
-                    ltol = max(SHALLOW_COARSE_TOL, ctol)  # a shallow far field
+                shallow = prob.sigma > 0 and not _deep_far_field(lp, U, tol)
+                if shallow:
+                    ltol = max(SHALLOW_COARSE_TOL, ctol)
             out = _policy_iteration(lp, U, ordered=ordered, tol=ltol, cap=100,
                                     linear_solver=_level_solver(lp, linear_solver), callback=None,
-                                    cold=prev is None, final=False)
+                                    cold=prev is None, final=False,
+                                    linear_cap=SHALLOW_LIN_CAP if shallow else None)
             if not np.all(np.isfinite(out.U)):
                 return None
             field = np.zeros(world.shape)
