@@ -82,7 +82,6 @@ def test_a_deep_far_field_keeps_the_coarse_tolerance(level_tolerances):
     assert len(coarse) >= 2 and coarse == [ml.COARSE_TOL] * len(coarse)
 
 
-
 def test_the_shallow_levels_evaluations_are_capped_loosely_and_the_answer_is_the_same(
         evaluation_tolerances):
     """The shallow levels' evaluations take the factor rule up to SHALLOW_LIN_CAP (not
@@ -90,7 +89,7 @@ def test_the_shallow_levels_evaluations_are_capped_loosely_and_the_answer_is_the
     asks for more than 1e-6; the coarsest and the fine level keep their caps; the fine answer is
     the direct solver's."""
     seen = evaluation_tolerances
-    w = mapgen.scaled(paper_maze(), 4)  # 240²: two shallow levels above the coarsest
+    w = mapgen.scaled(paper_maze(), 4)  # 240²: a shallow 11,480-node level above the coarsest
     got = solve_hjb(w, sigma=0.5, gamma=0.99, tol=TOL)
     assert got.converged and got.residuals[-1] <= TOL
     assert seen[-1][0] == int(np.count_nonzero(w.free))

@@ -111,7 +111,7 @@ SHALLOW_COARSE_TOL = 1e-4
 #: (1e-6): a level solved to 1e-4 as a start gains nothing from evaluations solved to 1e-6.
 #: One process against the cap of 1e-6, the 1024² maze, paper rule, σ = 0.25 / 0.5 / 1 / 2 / 3
 #: / 5 / 7: BiCGStab iterations 43 / 44 / 53 / 63 / 60 / 49 / 46 → 34 / 38 / 49 / 57 / 54 / 42 /
-#: 41 (all saved on the shallow levels: σ = 0.5, 205,774 nodes 5 → 3, 50,659 nodes 9 → 7), the
+#: 41 (on the shallow levels: σ = 0.5, 205,774 nodes 5 → 3, 50,659 nodes 9 → 7), the
 #: same fine evaluations but at σ = 3, whose fine iteration takes another course: 6 → 4. Exact
 #: rule σ = 0.5 / 1 / 3: 4 / 4 / 6 → 4 / 4 / 4 evaluations; 512² maze σ = 0.5 / 1 / 3: the same
 #: counts, 43 / 67 / 72 → 37 / 62 / 65 iterations; room σ = 5: 7 → 6 evaluations. No count
