@@ -66,8 +66,9 @@ DIAL_N = 1024
 # the targets of issue 9 (ratios measured side by side in one run)
 HARMONIC_VS_PYAMG = 0.25  # harmonic setup+solve over pyamg Ruge–Stuben setup+solve
 SIGMA_VS_HARMONIC = 3.0  # every σ > 0, paper rule, over our own harmonic solve
-#: Largest n whose σ > 0 paper-rule cases time the harmonic solve beside each run (the ratio's
-#: denominator from the same process and minutes; above it the memory target is what counts)
+#: Largest n whose σ > 0 paper-rule cases time the harmonic solve beside each run, and whose
+#: exact-rule cases the paper rule's (the ratio's denominator from the same process and minutes;
+#: above it the memory target is what counts)
 PAIRED_MAX = 2048
 SIGMA0_VS_FMM = 1.0  # σ = 0 over scikit-fmm travel_time
 EXACT_VS_PAPER = 1.5  # exact rule over the paper rule, every σ
@@ -361,20 +362,35 @@ def _warm_up(spec: dict) -> float:
     return time.perf_counter() - t
 
 
-def _harmonic_timer(spec: dict, world):
-    """For a case whose target is a ratio to our harmonic solve (``spec["paired"]``): a function
-    that times one such solve of ``world`` (warmed up here, plus one untimed solve: the first in
-    a process pays its first touches, 1024² maze 0.64–0.80 s against 0.48–0.56 s after).
+def _partner_spec(spec: dict) -> tuple[str, dict] | tuple[None, None]:
+    """The solve timed beside each run of ``spec``, and the result's key for it.
+
+    ``spec["paired"]`` (a solver, our harmonic one): the σ > 0 paper-rule cases, whose target is
+    a ratio to it. ``spec["paired_rule"]`` (a control rule, the paper's): the exact-rule cases,
+    whose target is a ratio to the same solve under that rule.
+    """
+    if spec.get("paired"):
+        return "paired", dict(family=spec["family"], n=spec["n"], solver=spec["paired"])
+    if spec.get("paired_rule"):
+        keep = ("family", "n", "solver", "sigma", "gamma", "tol")
+        return "paired_rule", dict({k: spec[k] for k in keep if k in spec},
+                                   control=spec["paired_rule"])
+    return None, None
+
+
+def _partner_timer(pspec: dict, world):
+    """A function that times one solve of the partner case ``pspec`` (:func:`_partner_spec`) on
+    ``world``, warmed up here, plus one untimed solve: the first in a process pays its first
+    touches (1024² maze harmonic 0.64–0.80 s against 0.48–0.56 s after).
 
     :func:`run_case` calls it before the case's first run and after each run (H₀, S₁, H₁, ...,
     S_k, H_k); run i's ratio is S_i / ((H_{i-1} + H_i)/2), so a load change during the case
     enters both sides of it.
     """
-    hspec = dict(family=spec["family"], n=spec["n"], solver=spec["paired"])
-    _warm_up(hspec)  # the harmonic solve's kernels and caches, as its own case has them
+    _warm_up(pspec)  # the partner's kernels and caches, as its own case has them
 
     def timed() -> float:
-        return _solve_once(hspec, world, {})["time"]  # its value field is dropped at once
+        return _solve_once(pspec, world, {})["time"]  # its value field is dropped at once
 
     timed()
     return timed
@@ -401,24 +417,29 @@ def run_case(spec: dict, cache: Path | None, outdir: Path | None, *, warm: bool 
     res["baseline_mb"] = _rss_mb("VmRSS")
     reps = int(spec.get("reps", 3))
     runs = []
-    harmonic = _harmonic_timer(spec, world) if spec.get("paired") else None
-    hs = [harmonic()] if harmonic else []
-    # the peak is reset before each run and read after it: the paired harmonic solves between
-    # the runs are not in it
+    pkey, pspec = _partner_spec(spec)
+    partner = _partner_timer(pspec, world) if pspec else None
+    hs = [partner()] if partner else []
+    # the peak is reset before each run and read after it: the partner's solves between the
+    # runs are not in it
     peak, reset_ok = 0.0, True
     for i in range(reps):
         reset_ok = _reset_peak() and reset_ok
         runs.append(_solve_once(spec, world, state))
         peak = max(peak, _rss_mb("VmHWM"))
-        if harmonic:
-            hs.append(harmonic())
+        if partner:
+            hs.append(partner())
         if i == 0 and runs[0]["time"] > spec.get("rep_limit_s", 10.0):
             break  # one run is all that is affordable
     res["peak_mb"] = peak
-    if harmonic:
+    if partner:
         ratios = [r["time"] / (0.5 * (hs[k] + hs[k + 1])) for k, r in enumerate(runs)]
-        res["paired"] = dict(solver=spec["paired"], harmonic_times=hs, ratios=ratios,
-                             ratio=float(np.median(ratios)), harmonic=float(np.median(hs)))
+        if pkey == "paired":
+            res["paired"] = dict(solver=spec["paired"], harmonic_times=hs, ratios=ratios,
+                                 ratio=float(np.median(ratios)), harmonic=float(np.median(hs)))
+        else:
+            res["paired_rule"] = dict(control=spec["paired_rule"], times=hs, ratios=ratios,
+                                      ratio=float(np.median(ratios)), time=float(np.median(hs)))
     res["peak_method"] = "VmHWM after clear_refs" if reset_ok else "ru_maxrss (process lifetime)"
     # the solve's own peak: the first run's VmHWM read right after its solve (the HJB cases then
     # build bellman_residual's stencil and differences, which peak_mb includes)
@@ -473,7 +494,8 @@ def make_plan(families: Sequence[str], sizes: Sequence[int], *, reps: int, vi_ca
     ≤ ``all_families_max``. The exact rule runs above ``exact_max`` only at σ = 0.5; pyamg up
     to ``pyamg_max``; the direct solve up to ``direct_max``; value iteration on the maze at
     ``vi_size`` only. The paper rule's σ > 0 cases up to ``PAIRED_MAX`` time our harmonic solve
-    beside each run (:func:`_harmonic_timer`): their target is a ratio to it.
+    beside each run, and the exact rule's cases the paper rule's solve (:func:`_partner_timer`):
+    their targets are ratios to these.
     """
     plan = Plan()
     ns = sorted(sizes)
@@ -498,6 +520,8 @@ def make_plan(families: Sequence[str], sizes: Sequence[int], *, reps: int, vi_ca
                 extra = {}
                 if c == "paper" and s > 0 and n <= PAIRED_MAX:
                     extra["paired"] = "hjbplan-harmonic"  # its target is a ratio to it
+                if c == "exact" and n <= PAIRED_MAX:
+                    extra["paired_rule"] = "paper"  # its target is a ratio to the paper rule
                 plan.add(group="hjb", solver="hjbplan-hjb", sigma=float(s), control=c, **common,
                          **extra)
         if f == "maze" and n == DIAL_N:
@@ -706,6 +730,22 @@ def _ratio(a, b) -> float | None:
     return a["time"] / b["time"] if b["time"] > 0 else None
 
 
+def _exact_vs_paper(e, p) -> tuple[float | None, str]:
+    """The exact rule's time over the paper rule's, and how it was measured: the median ratio to
+    the paper solve timed beside the exact case (``paired_rule``) where it was, else the ratio
+    of the two rows."""
+    sep = _ratio(e, p)
+    pr = None if e is None or "error" in e else e.get("paired_rule")
+    if pr:
+        rs = ", ".join(f"{x:.2f}" for x in pr["ratios"])
+        sep_txt = f"; {sep:.2f}× the paper row" if sep is not None else ""
+        return pr["ratio"], (f"{e['time']:.3f} s = **{pr['ratio']:.2f}×** the paper rule timed "
+                             f"beside it (median {pr['time']:.3f} s; run ratios {rs}){sep_txt}")
+    if sep is None:
+        return None, ""
+    return sep, f"{e['time']:.3f} s / {p['time']:.3f} s = {sep:.2f}×"
+
+
 def _mb(r) -> str:
     return "—" if r is None or "error" in r else f"{r['peak_mb']:.0f}"
 
@@ -769,6 +809,13 @@ def write_report(results: list[dict], meta: dict, path: Path) -> str:
           "both sides of each ratio; the ratio to the separate harmonic case is shown beside "
           "it. The harmonic solves are not in the case's peak memory (the peak is reset before "
           "each of its runs and read after it).")
+    if any(r.get("paired_rule") for r in R):
+        A("- **The exact rule against the paper rule** (up to "
+          f"{meta.get('paired_max', PAIRED_MAX)}²): the exact rule's subprocess times the paper "
+          "rule's solve of the same map and σ the same way (P₀, E₁, P₁, ..., E_k, P_k, after one "
+          "untimed paper solve); *exact / paper* and the target's verdict are the median of "
+          "E_i / ((P_{i−1} + P_i)/2), the ratio of the two separate rows is shown beside it "
+          "(two processes minutes apart differ by up to ±15 % on the same code here).")
     A("- **Peak memory**: the subprocess's peak resident set (VmHWM of /proc/self/status) during "
       "the timed solves, reset with `/proc/self/clear_refs` just before them; it includes the "
       "interpreter, the libraries and the map (the *baseline* RSS before the solve is "
@@ -868,7 +915,7 @@ def write_report(results: list[dict], meta: dict, path: Path) -> str:
             pp = _one(R, family=f, n=n, solver="hjbplan-hjb", sigma=float(s), control="paper")
             for c in ("paper", "exact"):
                 for r in _by(R, family=f, n=n, solver="hjbplan-hjb", sigma=float(s), control=c):
-                    ep = _ratio(r, pp) if c == "exact" else None
+                    ep = _exact_vs_paper(r, pp)[0] if c == "exact" else None
                     A(f"| {f} | {_shape(r)} | {s:g} | {c} | {_time_or_err(r)} | {r.get('reps', '—')}"
                       f" | {r.get('iterations', '—')} | {_fmt(r.get('bellman'))} | {_mb(r)} | "
                       f"{_fmt(_ratio(r, pa), '.2f')} | {_fmt(ep, '.2f')} | {_passes(r)} | {_bpc(r)} |")
@@ -1151,7 +1198,7 @@ def _targets(R, meta) -> list[list[str]]:
     for s in SIGMAS:
         p = _one(R, family="maze", n=n, solver="hjbplan-hjb", sigma=float(s), control="paper")
         e = _one(R, family="maze", n=n, solver="hjbplan-hjb", sigma=float(s), control="exact")
-        rr = _ratio(e, p)
+        rr, how = _exact_vs_paper(e, p)
         if rr is None:
             bad = _by(R, family="maze", n=n, solver="hjbplan-hjb", sigma=float(s), control="exact")
             why = _why_missing(meta, family="maze", n=n, solver="hjbplan-hjb", sigma=float(s),
@@ -1161,8 +1208,7 @@ def _targets(R, meta) -> list[list[str]]:
                          "**missed** (no result)" if bad or "failure" in why else "not measured"])
             continue
         rows.append([f"σ = {s:g}: exact rule ≤ {EXACT_VS_PAPER:g}× paper rule",
-                     f"{e['time']:.3f} s / {p['time']:.3f} s = {rr:.2f}×; Bellman "
-                     f"{e['bellman']:.2g}",
+                     f"{how}; Bellman {e['bellman']:.2g}",
                      verdict(rr <= EXACT_VS_PAPER and e["bellman"] <= 1e-10,
                              f"(by {rr / EXACT_VS_PAPER:.1f}×)" if rr > EXACT_VS_PAPER
                              else "(residual)")])

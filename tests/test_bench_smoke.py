@@ -106,17 +106,26 @@ def test_smoke_run_writes_the_table_and_values_agree(tmp_path):
             for c in ("paper", "exact"):
                 assert by[(fam, "hjbplan-hjb", s, c)]["bellman"] <= 1e-9
     assert "| room | 32×32 |" in text
-    # the paper rule's σ > 0 cases timed the harmonic solve before and after each run
+    # the paper rule's σ > 0 cases timed the harmonic solve before and after each run, the
+    # exact rule's cases (σ = 0 included) the paper rule's solve
     for fam in ("room", "longmaze"):
         for s in bench.SIGMAS:
             for c in ("paper", "exact"):
                 r = by[(fam, "hjbplan-hjb", s, c)]
-                if c == "exact" or s == 0:
+                if c == "exact":
                     assert "paired" not in r
+                    pr = r["paired_rule"]
+                    assert pr["control"] == "paper"
+                    times = pr["times"]
+                elif s == 0:
+                    assert "paired" not in r and "paired_rule" not in r
                     continue
-                pr = r["paired"]
-                assert len(pr["ratios"]) == r["reps"] == 1 and len(pr["harmonic_times"]) == 2
-                h0, h1 = pr["harmonic_times"]
+                else:
+                    assert "paired_rule" not in r
+                    pr = r["paired"]
+                    times = pr["harmonic_times"]
+                assert len(pr["ratios"]) == r["reps"] == 1 and len(times) == 2
+                h0, h1 = times
                 assert pr["ratios"][0] == pytest.approx(r["time"] / (0.5 * (h0 + h1)))
     # no maze: no target rows to show it in (the table's rows; the hand-written analysis.md
     # that the report embeds below them may use the words)
@@ -147,6 +156,41 @@ def test_sigma_target_is_judged_on_the_paired_ratio(paired_ratio, verdict):
     assert row[2].startswith(verdict), row
     assert f"**{paired_ratio:.2f}×** the harmonic solve timed beside it" in row[1]
     assert f"{sep:.2f}× the harmonic case above" in row[1]
+
+
+@pytest.mark.parametrize("paired_ratio, verdict", [(1.3, "**met**"), (1.7, "**missed**")])
+def test_exact_rule_target_is_judged_on_the_paired_ratio(paired_ratio, verdict, tmp_path):
+    # the two separate rows say 2× (missed) / 1× (met): the ratio to the paper solve timed
+    # beside the exact case decides, in the verdict and in the table's exact / paper column
+    sep = 1.0 if paired_ratio > 1.5 else 2.0
+    R = [_fake("hjbplan-harmonic", 1.0), _fake("pyamg", 5.0), _fake("skfmm", 1.0)]
+    for s in bench.SIGMAS:
+        R.append(_fake("hjbplan-hjb", 1.0, sigma=float(s), control="paper", group="hjb"))
+        e = _fake("hjbplan-hjb", sep, sigma=float(s), control="exact", group="hjb")
+        e["paired_rule"] = dict(control="paper", ratio=paired_ratio, ratios=[paired_ratio],
+                                time=1.0, times=[1.0, 1.0])
+        R.append(e)
+    rows = {row[0]: row for row in bench._targets(R, {})}
+    row = rows["σ = 1: exact rule ≤ 1.5× paper rule"]
+    assert row[2].startswith(verdict), row
+    assert f"**{paired_ratio:.2f}×** the paper rule timed beside it" in row[1]
+    assert f"{sep:.2f}× the paper row" in row[1]
+    # the table: the committed results, their maze exact rows given a paired ratio
+    meta, R = bench._load_results(Path(bench.__file__).parent / "results.json")
+    n = 0
+    for r in R:
+        sp = r["spec"]
+        if sp["solver"] == "hjbplan-hjb" and sp["family"] == "maze" and sp["control"] == "exact":
+            r["paired_rule"] = dict(control="paper", ratio=paired_ratio + n / 100,
+                                    ratios=[paired_ratio], time=1.0, times=[1.0, 1.0])
+            n += 1
+    assert n >= len(bench.SIGMAS)
+    text = bench.write_report(R, meta, tmp_path / "b.md")
+    table = text.split("## Optimal control, hjbplan's fast path", 1)[1].split("\n## ", 1)[0]
+    cells = [[c.strip() for c in ln.split("|")[1:-1]] for ln in table.splitlines()
+             if ln.startswith("| maze |") and "| exact |" in ln]
+    assert sorted(c[10] for c in cells) == [f"{paired_ratio + k / 100:.2f}" for k in range(n)]
+    assert "**The exact rule against the paper rule**" in text
 
 
 def test_value_iteration_case_is_extrapolated():
