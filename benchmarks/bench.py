@@ -366,11 +366,14 @@ def _partner_spec(spec: dict) -> tuple[str, dict] | tuple[None, None]:
     """The solve timed beside each run of ``spec``, and the result's key for it.
 
     ``spec["paired"]`` (a solver, our harmonic one): the σ > 0 paper-rule cases, whose target is
-    a ratio to it. ``spec["paired_rule"]`` (a control rule, the paper's): the exact-rule cases,
-    whose target is a ratio to the same solve under that rule.
+    a ratio to it. ``spec["paired_ref"]`` (a reference solver, pyamg): our harmonic cases, whose
+    target is a ratio to it. ``spec["paired_rule"]`` (a control rule, the paper's): the
+    exact-rule cases, whose target is a ratio to the same solve under that rule.
     """
     if spec.get("paired"):
         return "paired", dict(family=spec["family"], n=spec["n"], solver=spec["paired"])
+    if spec.get("paired_ref"):
+        return "paired_ref", dict(family=spec["family"], n=spec["n"], solver=spec["paired_ref"])
     if spec.get("paired_rule"):
         keep = ("family", "n", "solver", "sigma", "gamma", "tol")
         return "paired_rule", dict({k: spec[k] for k in keep if k in spec},
@@ -378,19 +381,23 @@ def _partner_spec(spec: dict) -> tuple[str, dict] | tuple[None, None]:
     return None, None
 
 
-def _partner_timer(pspec: dict, world):
+def _partner_timer(pspec: dict, world, state: dict):
     """A function that times one solve of the partner case ``pspec`` (:func:`_partner_spec`) on
     ``world``, warmed up here, plus one untimed solve: the first in a process pays its first
-    touches (1024² maze harmonic 0.64–0.80 s against 0.48–0.56 s after).
+    touches (1024² maze harmonic 0.64–0.80 s against 0.48–0.56 s after). ``state``: the case's
+    own, whose Laplace system (``A``, ``b``) a pyamg partner solves.
 
     :func:`run_case` calls it before the case's first run and after each run (H₀, S₁, H₁, ...,
     S_k, H_k); run i's ratio is S_i / ((H_{i-1} + H_i)/2), so a load change during the case
     enters both sides of it.
     """
     _warm_up(pspec)  # the partner's kernels and caches, as its own case has them
+    pstate = {k: state[k] for k in ("A", "b", "free_flat") if k in state}
+    if pspec["solver"] in ("pyamg", "direct") and "A" not in pstate:
+        pstate["A"], pstate["b"], pstate["free_flat"] = laplace_system(world)
 
     def timed() -> float:
-        return _solve_once(pspec, world, {})["time"]  # its value field is dropped at once
+        return _solve_once(pspec, world, dict(pstate))["time"]  # its fields are dropped at once
 
     timed()
     return timed
@@ -418,7 +425,7 @@ def run_case(spec: dict, cache: Path | None, outdir: Path | None, *, warm: bool 
     reps = int(spec.get("reps", 3))
     runs = []
     pkey, pspec = _partner_spec(spec)
-    partner = _partner_timer(pspec, world) if pspec else None
+    partner = _partner_timer(pspec, world, state) if pspec else None
     hs = [partner()] if partner else []
     # the peak is reset before each run and read after it: the partner's solves between the
     # runs are not in it
@@ -437,9 +444,10 @@ def run_case(spec: dict, cache: Path | None, outdir: Path | None, *, warm: bool 
         if pkey == "paired":
             res["paired"] = dict(solver=spec["paired"], harmonic_times=hs, ratios=ratios,
                                  ratio=float(np.median(ratios)), harmonic=float(np.median(hs)))
-        else:
-            res["paired_rule"] = dict(control=spec["paired_rule"], times=hs, ratios=ratios,
-                                      ratio=float(np.median(ratios)), time=float(np.median(hs)))
+        else:  # paired_ref / paired_rule: who the partner was, its times, the ratios
+            who = {k: v for k, v in pspec.items() if k in ("solver", "control")}
+            res[pkey] = dict(who, times=hs, ratios=ratios, ratio=float(np.median(ratios)),
+                             time=float(np.median(hs)))
     res["peak_method"] = "VmHWM after clear_refs" if reset_ok else "ru_maxrss (process lifetime)"
     # the solve's own peak: the first run's VmHWM read right after its solve (the HJB cases then
     # build bellman_residual's stencil and differences, which peak_mb includes)
@@ -507,7 +515,8 @@ def make_plan(families: Sequence[str], sizes: Sequence[int], *, reps: int, vi_ca
     order += [(f, n) for n in ns[1:] if n <= all_families_max for f in others]
     for f, n in order:
         common = dict(family=f, n=n, reps=reps)
-        plan.add(group="harmonic", solver="hjbplan-harmonic", **common)
+        ref = dict(paired_ref="pyamg") if n <= min(pyamg_max, PAIRED_MAX) else {}
+        plan.add(group="harmonic", solver="hjbplan-harmonic", **common, **ref)
         if n <= pyamg_max:
             plan.add(group="harmonic", solver="pyamg", **common)
         if n <= direct_max:
@@ -730,20 +739,26 @@ def _ratio(a, b) -> float | None:
     return a["time"] / b["time"] if b["time"] > 0 else None
 
 
-def _exact_vs_paper(e, p) -> tuple[float | None, str]:
-    """The exact rule's time over the paper rule's, and how it was measured: the median ratio to
-    the paper solve timed beside the exact case (``paired_rule``) where it was, else the ratio
-    of the two rows."""
-    sep = _ratio(e, p)
-    pr = None if e is None or "error" in e else e.get("paired_rule")
+def _paired_or_apart(r, other, key: str, name: str, row: str) -> tuple[float | None, str]:
+    """``r``'s time over ``other``'s, and how it was measured: the median ratio to the partner
+    timed beside ``r`` (its result's ``key``: ``paired_ref``, ``paired_rule``) where it was, else
+    the ratio of the two rows (``name``, ``row``: what the partner and its row are called in the
+    text)."""
+    sep = _ratio(r, other)
+    pr = None if r is None or "error" in r else r.get(key)
     if pr:
         rs = ", ".join(f"{x:.2f}" for x in pr["ratios"])
-        sep_txt = f"; {sep:.2f}× the paper row" if sep is not None else ""
-        return pr["ratio"], (f"{e['time']:.3f} s = **{pr['ratio']:.2f}×** the paper rule timed "
-                             f"beside it (median {pr['time']:.3f} s; run ratios {rs}){sep_txt}")
+        sep_txt = f"; {sep:.2f}× the {row} row" if sep is not None else ""
+        return pr["ratio"], (f"{r['time']:.3f} s = **{pr['ratio']:.2f}×** {name} timed beside "
+                             f"it (median {pr['time']:.3f} s; run ratios {rs}){sep_txt}")
     if sep is None:
         return None, ""
-    return sep, f"{e['time']:.3f} s / {p['time']:.3f} s = {sep:.2f}×"
+    return sep, f"{r['time']:.3f} s / {other['time']:.3f} s = {sep:.2f}×"
+
+
+def _exact_vs_paper(e, p) -> tuple[float | None, str]:
+    """The exact rule's time over the paper rule's (:func:`_paired_or_apart`)."""
+    return _paired_or_apart(e, p, "paired_rule", "the paper rule", "paper")
 
 
 def _mb(r) -> str:
@@ -809,6 +824,13 @@ def write_report(results: list[dict], meta: dict, path: Path) -> str:
           "both sides of each ratio; the ratio to the separate harmonic case is shown beside "
           "it. The harmonic solves are not in the case's peak memory (the peak is reset before "
           "each of its runs and read after it).")
+    if any(r.get("paired_ref") for r in R):
+        A("- **Our harmonic solve against pyamg** (up to "
+          f"{meta.get('paired_max', PAIRED_MAX)}²): the harmonic case's subprocess times pyamg's "
+          "setup + solve of the same Laplace system the same way (P₀, H₁, P₁, ..., H_k, P_k, "
+          "after one untimed pyamg solve); *time / pyamg* of the harmonic rows and the target's "
+          "verdict are the median of H_i / ((P_{i−1} + P_i)/2), the ratio of the two separate "
+          "rows is shown beside it.")
     if any(r.get("paired_rule") for r in R):
         A("- **The exact rule against the paper rule** (up to "
           f"{meta.get('paired_max', PAIRED_MAX)}²): the exact rule's subprocess times the paper "
@@ -867,7 +889,8 @@ def write_report(results: list[dict], meta: dict, path: Path) -> str:
                 sp_ = f"{r['setup']:.3f} / {r['solve']:.3f}" if ok and "setup" in r else "—"
                 A(f"| {f} | {_shape(r)} | {_free(r)} | {solver} | {_time_or_err(r)} | {sp_} | "
                   f"{r.get('reps', '—')} | {r.get('iterations', '—')} | {_fmt(r.get('relres'))} | "
-                  f"{_fmt(r.get('maxdiff'))} | {_mb(r)} | {_fmt(_ratio(r, pa), '.2f')} | "
+                  f"{_fmt(r.get('maxdiff'))} | {_mb(r)} | "
+                  f"{_fmt(_paired_or_apart(r, pa, 'paired_ref', 'pyamg', 'pyamg')[0], '.2f')} | "
                   f"{_passes(r)} | {_bpc(r)} |")
     A("")
     # ------------------------------------------------------------------ sigma = 0
@@ -1158,12 +1181,12 @@ def _targets(R, meta) -> list[list[str]]:
 
     h = _one(R, family="maze", n=n, solver="hjbplan-harmonic")
     pa = _one(R, family="maze", n=n, solver="pyamg")
-    rat = _ratio(h, pa)
+    rat, how = _paired_or_apart(h, pa, "paired_ref", "pyamg", "pyamg")
     if rat is not None:
         okres = h.get("relres", 1) <= 1e-10
         rows.append([f"harmonic ≤ 0.25× pyamg setup+solve, rel. res. ≤ 1e-10 ({where})",
-                     f"hjbplan {h['time']:.3f} s vs pyamg {pa['time']:.3f} s = {rat:.2f}× "
-                     f"(target ≤ {HARMONIC_VS_PYAMG}); rel. res. {h['relres']:.2g}",
+                     f"hjbplan {how} (target ≤ {HARMONIC_VS_PYAMG}); rel. res. "
+                     f"{h['relres']:.2g}",
                      verdict(rat <= HARMONIC_VS_PYAMG and okres,
                              f"(by {rat / HARMONIC_VS_PYAMG:.1f}×)" if rat > HARMONIC_VS_PYAMG
                              else "(residual)")])

@@ -127,6 +127,12 @@ def test_smoke_run_writes_the_table_and_values_agree(tmp_path):
                 assert len(pr["ratios"]) == r["reps"] == 1 and len(times) == 2
                 h0, h1 = times
                 assert pr["ratios"][0] == pytest.approx(r["time"] / (0.5 * (h0 + h1)))
+        # our harmonic solve timed pyamg's beside its run; pyamg's own case did not
+        r = by[(fam, "hjbplan-harmonic", None, None)]
+        pr = r["paired_ref"]
+        assert pr["solver"] == "pyamg" and len(pr["times"]) == 2 and pr["ratios"][0] > 0
+        assert pr["ratios"][0] == pytest.approx(r["time"] / (0.5 * sum(pr["times"])))
+        assert not {"paired", "paired_ref", "paired_rule"} & set(by[(fam, "pyamg", None, None)])
     # no maze: no target rows to show it in (the table's rows; the hand-written analysis.md
     # that the report embeds below them may use the words)
     targets = text.split("## Targets (issue 9)", 1)[1].split("\n#", 1)[0]
@@ -156,6 +162,20 @@ def test_sigma_target_is_judged_on_the_paired_ratio(paired_ratio, verdict):
     assert row[2].startswith(verdict), row
     assert f"**{paired_ratio:.2f}×** the harmonic solve timed beside it" in row[1]
     assert f"{sep:.2f}× the harmonic case above" in row[1]
+
+
+@pytest.mark.parametrize("paired_ratio, verdict", [(0.2, "**met**"), (0.3, "**missed**")])
+def test_harmonic_target_is_judged_on_the_ratio_to_pyamg_timed_beside_it(paired_ratio, verdict):
+    # the two separate rows say 0.4× (missed) / 0.1× (met): the paired ratio decides
+    sep = 0.1 if paired_ratio > 0.25 else 0.4
+    h = _fake("hjbplan-harmonic", sep)
+    h["paired_ref"] = dict(solver="pyamg", ratio=paired_ratio, ratios=[paired_ratio], time=1.0,
+                           times=[1.0, 1.0])
+    R = [h, _fake("pyamg", 1.0), _fake("skfmm", 1.0)]
+    row = bench._targets(R, {})[0]
+    assert row[0].startswith("harmonic ≤ 0.25× pyamg") and row[2].startswith(verdict), row
+    assert f"**{paired_ratio:.2f}×** pyamg timed beside it" in row[1]
+    assert f"{sep:.2f}× the pyamg row" in row[1]
 
 
 @pytest.mark.parametrize("paired_ratio, verdict", [(1.3, "**met**"), (1.7, "**missed**")])
