@@ -98,6 +98,64 @@ def test_bicgstab_stops_at_once_when_it_diverges():
     assert res[-1] > cycle.DIVERGENCE * min(res)
 
 
+def _spiking_bicgstab(spike_calls, eps=1e-3):
+    """BiCGStab on the σ = 1 system with a preconditioner that, on the given calls, makes
+    r̂ · A p̂ small (shrunk 1/eps-fold): α large, a residual jump of ~10³ from the lowest (below
+    DIVERGENCE). r̂ is rhs on the third call (the second iteration's p̂); after a restart it is
+    the residual, which the restarted iteration's first call receives as p."""
+    free, diag, W, col, rhs = _system(1.0)
+    A = naive_csr(diag, W, col)
+    K = linalg.kernels()
+    h = setup_hierarchy(free.shape, free, diag, W, col, symmetric=False)
+    fine = (diag, W, hierarchy.compact_col(col, h), 1.0 / diag)
+    e = np.random.default_rng(0).standard_normal(diag.size)
+    calls = [0]
+
+    def bad(r, z, y):
+        calls[0] += 1
+        cycle.precondition(K, h, fine, r, z)
+        if calls[0] in spike_calls:
+            hat = rhs if calls[0] == 3 else r
+            z -= (1 - eps) * (hat @ (A @ z)) / (hat @ (A @ e)) * e
+        return False
+
+    res: list[float] = []
+    x = np.zeros(diag.size)
+    status, it = cycle.bicgstab(K, bad, fine, rhs, x, 1e-12, 100, float(np.linalg.norm(rhs)), res)
+    return A, rhs, x, status, it, res
+
+
+def test_a_bicgstab_step_that_jumps_from_the_lowest_residual_is_undone(monkeypatch):
+    # without the rule the second iteration's residual jumps 750× and BiCGStab needs two more
+    # iterations to recover; with it the step is undone (the entry is the restored iterate's)
+    # and the recurrence restarts from the lowest iterate
+    with monkeypatch.context() as m:
+        m.setattr(cycle, "SPIKE", np.inf)
+        _, _, x0, status0, it0, res0 = _spiking_bicgstab({3})
+    assert status0 is Status.CONVERGED and res0[2] > 100 * res0[1]
+    assert res0[2] < cycle.DIVERGENCE * res0[1]  # a spike, not a divergence
+    A, rhs, x, status, it, res = _spiking_bicgstab({3})
+    assert status is Status.CONVERGED and it < it0
+    assert res[2] == pytest.approx(res[1], rel=1e-8)  # the iterate before the step, restored
+    assert all(b <= cycle.SPIKE * min(res[:k + 1]) for k, b in enumerate(res[1:]))
+    ref = spla.spsolve(A.tocsc(), rhs)
+    assert np.linalg.norm(rhs - A @ x) <= 1e-12 * np.linalg.norm(rhs)
+    assert np.max(np.abs(x - ref)) <= 1e-10 * np.max(np.abs(ref))
+
+
+def test_bicgstab_undoes_at_most_spike_restarts_steps():
+    # a spike after every restart (each restart's first iteration calls the preconditioner
+    # twice): the first SPIKE_RESTARTS are undone, the next one is left to BiCGStab itself
+    spikes = {3 + 2 * k for k in range(cycle.SPIKE_RESTARTS + 1)}
+    A, rhs, x, status, it, res = _spiking_bicgstab(spikes)
+    restored = [k for k in range(2, len(res)) if res[k] == pytest.approx(res[k - 1], rel=1e-8)]
+    assert restored == list(range(2, 2 + cycle.SPIKE_RESTARTS))
+    jump = 2 + cycle.SPIKE_RESTARTS
+    assert res[jump] > cycle.SPIKE * res[jump - 1]  # the fourth is not undone
+    assert status is Status.CONVERGED
+    assert np.linalg.norm(rhs - A @ x) <= 1e-12 * np.linalg.norm(rhs)
+
+
 def test_a_bicgstab_that_stalled_near_its_tolerance_is_returned_as_it_is(monkeypatch):
     """No hand-over for a BiCGStab that stalled within RESCUE_FAR × its tolerance: policy
     iteration takes such an evaluation as progress."""

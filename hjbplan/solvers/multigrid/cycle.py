@@ -287,6 +287,18 @@ FALSE_CONVERGENCE = 3
 #: maze at σ = 0.5: 2.1e-8 → 1.4e-6, then down to its tolerance): 100 stopped such solves and
 #: changed that solve's course (4 → 7 fine evaluations).
 DIVERGENCE = 1e4
+#: A step that takes the residual from its lowest to above SPIKE times it (a near-breakdown of
+#: the Lanczos part: α large, ‖s‖ ≫ ‖r‖), but not above DIVERGENCE times it, is undone and the
+#: recurrence restarted from the iterate before it, with that residual as the new shadow vector
+#: (at most SPIKE_RESTARTS times a solve; the step's iteration is counted, and its residual entry
+#: is the restored iterate's). 1024² room, σ = 1, exact rule: a fine evaluation went 1.6e-10 →
+#: 1.4e-8 and took 9 more iterations to its tolerance (16 in all; the paper rule's took 4); undone,
+#: 11. Smaller jumps are BiCGStab's irregular convergence, which the next step usually undoes
+#: (random 1024², σ = 0.5: 2.1e-5 → 6.6e-4 (31×) → 7.4e-6). The other benchmark solves (the four
+#: families at 512² and 1024², σ = 0.5, 1, 3, 50, 10⁶, both rules; the maze's dial; 2048² σ = 0.5
+#: and 1; 4096² σ = 0.5) meet no such step: bit for bit the solves without the rule.
+SPIKE = 50.0
+SPIKE_RESTARTS = 3
 #: BiCGStab's work vectors besides ``r``: :func:`fgmres`, its rescue, borrows them
 _BICGSTAB_IDLE = ("rhat", "p", "v", "s", "phat", "shat", "t")
 
@@ -310,10 +322,11 @@ def bicgstab(K, precond, fine, b, x, tol, max_iter, bnorm, res, work=None):
         v[:] = 0.0
     rho = alpha = omega = 1.0
     it = 0
-    restarts = 0
+    restarts = spikes = 0
     best, since, false = res[-1], 0, 0
     while it < max_iter:
         it += 1
+        at_best = since == 0  # x is the lowest-residual iterate so far
         rho_new = K.dot(rhat, r)
         if rho_new == 0.0 or omega == 0.0:
             if restarts > 5:
@@ -342,6 +355,18 @@ def bicgstab(K, precond, fine, b, x, tol, max_iter, bnorm, res, work=None):
             tt = K.dot(t, t)
             omega = K.dot(t, s) / tt if tt > 0 else 0.0
             res.append(np.sqrt(K.bicg_update(x, alpha, phat, omega, shat, s, t, r)) / bnorm)
+            if (at_best and SPIKE * best < res[-1] <= DIVERGENCE * best
+                    and spikes < SPIKE_RESTARTS):
+                # undo the step (x back to the lowest iterate) and restart the recurrence there
+                spikes += 1
+                K.axpy(x, -alpha, phat)
+                K.axpy(x, -omega, shat)
+                res[-1] = _true_residual(K, fine, x, b, r, bnorm)
+                rhat[:] = r
+                p[:] = 0.0
+                v[:] = 0.0
+                rho = alpha = omega = 1.0
+                continue
         rho = rho_new
         if res[-1] <= tol:
             res[-1] = _true_residual(K, fine, x, b, r, bnorm)
