@@ -72,37 +72,12 @@ def test_a_converged_start_costs_nothing():
     np.testing.assert_array_equal(again, x)
 
 
-def test_bicgstab_stops_at_once_when_it_diverges():
-    """A preconditioned direction nearly orthogonal to the shadow residual makes BiCGStab's step
-    α huge (α = ρ / (r̂ · A p̂)): the residual jumps, and BiCGStab stops there."""
-    free, diag, W, col, rhs = _system(1.0)
-    A = naive_csr(diag, W, col)
-    K = linalg.kernels()
-    h = setup_hierarchy(free.shape, free, diag, W, col, symmetric=False)
-    fine = (diag, W, hierarchy.compact_col(col, h), 1.0 / diag)
-    e = np.random.default_rng(0).standard_normal(diag.size)
-    calls = [0]
-
-    def bad(r, z, y):
-        calls[0] += 1
-        cycle.precondition(K, h, fine, r, z)
-        if calls[0] == 3:  # the second iteration's p̂: r̂ · A p̂ shrunk 10⁶-fold (r̂ = rhs)
-            z -= (1 - 1e-6) * (rhs @ (A @ z)) / (rhs @ (A @ e)) * e
-        return False
-
-    res: list[float] = []
-    status, it = cycle.bicgstab(K, bad, fine, rhs, np.zeros(diag.size), 1e-12, 100,
-                                float(np.linalg.norm(rhs)), res)
-    assert status is Status.STAGNATED
-    assert it == 2  # stopped at the jump, not STAGNATION_WINDOW iterations later
-    assert res[-1] > cycle.DIVERGENCE * min(res)
-
-
 def _spiking_bicgstab(spike_calls, eps=1e-3):
     """BiCGStab on the σ = 1 system with a preconditioner that, on the given calls, makes
-    r̂ · A p̂ small (shrunk 1/eps-fold): α large, a residual jump of ~10³ from the lowest (below
-    DIVERGENCE). r̂ is rhs on the third call (the second iteration's p̂); after a restart it is
-    the residual, which the restarted iteration's first call receives as p."""
+    r̂ · A p̂ small (shrunk 1/eps-fold): α large, a residual jump of roughly 1/eps from the
+    lowest (eps = 1e-3: ~750×, below DIVERGENCE). r̂ is rhs on the third call (the second
+    iteration's p̂); after a restart it is the residual, which the restarted iteration's first
+    call receives as p."""
     free, diag, W, col, rhs = _system(1.0)
     A = naive_csr(diag, W, col)
     K = linalg.kernels()
@@ -123,6 +98,16 @@ def _spiking_bicgstab(spike_calls, eps=1e-3):
     x = np.zeros(diag.size)
     status, it = cycle.bicgstab(K, bad, fine, rhs, x, 1e-12, 100, float(np.linalg.norm(rhs)), res)
     return A, rhs, x, status, it, res
+
+
+def test_bicgstab_stops_at_once_when_it_diverges():
+    """A preconditioned direction nearly orthogonal to the shadow residual makes BiCGStab's step
+    α huge (α = ρ / (r̂ · A p̂)): the residual jumps, and BiCGStab stops there."""
+    # the second iteration's p̂: r̂ · A p̂ shrunk 10⁶-fold (r̂ = rhs)
+    *_, status, it, res = _spiking_bicgstab({3}, eps=1e-6)
+    assert status is Status.STAGNATED
+    assert it == 2  # stopped at the jump, not STAGNATION_WINDOW iterations later
+    assert res[-1] > cycle.DIVERGENCE * min(res)
 
 
 def test_a_bicgstab_step_that_jumps_from_the_lowest_residual_is_undone(monkeypatch):

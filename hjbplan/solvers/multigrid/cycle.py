@@ -294,9 +294,9 @@ DIVERGENCE = 1e4
 #: is the restored iterate's). 1024² room, σ = 1, exact rule: a fine evaluation went 1.6e-10 →
 #: 1.4e-8 and took 9 more iterations to its tolerance (16 in all; the paper rule's took 4); undone,
 #: 11. Smaller jumps are BiCGStab's irregular convergence, which the next step usually undoes
-#: (random 1024², σ = 0.5: 2.1e-5 → 6.6e-4 (31×) → 7.4e-6). The other benchmark solves (the four
-#: families at 512² and 1024², σ = 0.5, 1, 3, 50, 10⁶, both rules; the maze's dial; 2048² σ = 0.5
-#: and 1; 4096² σ = 0.5) meet no such step: bit for bit the solves without the rule.
+#: (random 1024², σ = 0.5: 2.1e-5 → 6.6e-4 (31×) → 7.4e-6). Every other benchmark solve checked
+#: (the four families at 256²–1024², the maze's dial, 2048² and 4096²: benchmarks/analysis.md,
+#: "Round 26") meets no such step: bit for bit the solve without the rule.
 SPIKE = 50.0
 SPIKE_RESTARTS = 3
 #: BiCGStab's work vectors besides ``r``: :func:`fgmres`, its rescue, borrows them
