@@ -385,7 +385,8 @@ def _partner_timer(pspec: dict, world, state: dict):
     """A function that times one solve of the partner case ``pspec`` (:func:`_partner_spec`) on
     ``world``, warmed up here, plus one untimed solve: the first in a process pays its first
     touches (1024² maze harmonic 0.64–0.80 s against 0.48–0.56 s after). ``state``: the case's
-    own, whose Laplace system (``A``, ``b``) a pyamg partner solves.
+    own, whose Laplace system (``A``, ``b``: :func:`run_case` builds it for the harmonic cases,
+    the only ones paired with pyamg) a pyamg partner solves.
 
     :func:`run_case` calls it before the case's first run and after each run (H₀, S₁, H₁, ...,
     S_k, H_k); run i's ratio is S_i / ((H_{i-1} + H_i)/2), so a load change during the case
@@ -393,8 +394,6 @@ def _partner_timer(pspec: dict, world, state: dict):
     """
     _warm_up(pspec)  # the partner's kernels and caches, as its own case has them
     pstate = {k: state[k] for k in ("A", "b", "free_flat") if k in state}
-    if pspec["solver"] in ("pyamg", "direct") and "A" not in pstate:
-        pstate["A"], pstate["b"], pstate["free_flat"] = laplace_system(world)
 
     def timed() -> float:
         return _solve_once(pspec, world, dict(pstate))["time"]  # its fields are dropped at once

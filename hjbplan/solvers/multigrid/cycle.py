@@ -303,6 +303,15 @@ SPIKE_RESTARTS = 3
 _BICGSTAB_IDLE = ("rhat", "p", "v", "s", "phat", "shat", "t")
 
 
+def _restart(r, rhat, p, v) -> float:
+    """BiCGStab's recurrence restarted at residual ``r``: the shadow vector r̂ = r, p = v = 0;
+    returns 1.0, the value ρ, α and ω start from."""
+    rhat[:] = r
+    p[:] = 0.0
+    v[:] = 0.0
+    return 1.0
+
+
 def bicgstab(K, precond, fine, b, x, tol, max_iter, bnorm, res, work=None):
     """Right-preconditioned BiCGStab (restarted on breakdown) on the stencil operator (``fine``
     as in :func:`fcr`). ``precond(r, z, y)``: z = M r; returns True when it also set y = A z.
@@ -332,10 +341,7 @@ def bicgstab(K, precond, fine, b, x, tol, max_iter, bnorm, res, work=None):
             if restarts > 5:
                 return Status.STAGNATED, it
             restarts += 1
-            rhat[:] = r
-            p[:] = 0.0
-            v[:] = 0.0
-            rho = alpha = omega = 1.0
+            rho = alpha = omega = _restart(r, rhat, p, v)
             rho_new = K.dot(rhat, r)
         beta = (rho_new / rho) * (alpha / omega)
         K.bicg_p(r, beta, omega, v, p)
@@ -362,10 +368,7 @@ def bicgstab(K, precond, fine, b, x, tol, max_iter, bnorm, res, work=None):
                 K.axpy(x, -alpha, phat)
                 K.axpy(x, -omega, shat)
                 res[-1] = _true_residual(K, fine, x, b, r, bnorm)
-                rhat[:] = r
-                p[:] = 0.0
-                v[:] = 0.0
-                rho = alpha = omega = 1.0
+                rho = alpha = omega = _restart(r, rhat, p, v)
                 continue
         rho = rho_new
         if res[-1] <= tol:
